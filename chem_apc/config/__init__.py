@@ -1,0 +1,1 @@
+"""Typed parameter schemas shared by nodes, runner and tests."""

@@ -1,0 +1,226 @@
+"""The MPC configuration: one typed schema for mpc_node, the controllers and the tests.
+
+Array parameters left empty take the model's values (its bounds, rate limits, nominal
+point) or a neutral default (unit weights), so a scenario YAML names only what it tunes.
+Structural parameters (``read_only``) fix the problem's size and are set at start;
+the others are validated and take effect at the next step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from chem_apc.config.schema import REQUIRED, ParamSpec, Schema
+from chem_apc.errors import ConfigError
+from chem_apc.models.base import ProcessModel
+
+INF = math.inf
+
+
+def _horizons(values: Mapping[str, Any]) -> str | None:
+    if values["control_horizon"] > values["prediction_horizon"]:
+        return (f"'control_horizon' ({values['control_horizon']}) must not exceed "
+                f"'prediction_horizon' ({values['prediction_horizon']})")
+    return None
+
+
+def _ordered(lower: str, upper: str):
+    def check(values: Mapping[str, Any]) -> str | None:
+        lo, hi = values.get(lower, ()), values.get(upper, ())
+        if lo and hi and len(lo) == len(hi) and any(a > b for a, b in zip(lo, hi)):
+            return f"'{lower}' {list(lo)} must not exceed '{upper}' {list(hi)}"
+        return None
+    return check
+
+
+MPC_SPECS = (
+    ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
+    ParamSpec("model_module", "string", "", "a user's model module (.py path or dotted name)",
+              read_only=True),
+    ParamSpec("controller", "string", "linear", "'linear' (OSQP QP) or 'nonlinear' (CasADi/IPOPT)",
+              choices=("linear", "nonlinear"), read_only=True),
+    ParamSpec("sample_time", "double", 0.0, "control interval; 0 takes the model's",
+              "model time unit", lower=0.0, read_only=True),
+    ParamSpec("prediction_horizon", "integer", 10, "prediction horizon Np", "steps",
+              lower=1, upper=500, read_only=True),
+    ParamSpec("control_horizon", "integer", 5, "control horizon Nc (moves after Nc are held)",
+              "steps", lower=1, upper=500, read_only=True),
+    ParamSpec("cv_names", "string_array", (), "controlled outputs; empty: all model outputs",
+              read_only=True),
+    ParamSpec("estimated_disturbances", "string_array", (),
+              "model disturbances estimated as random walks for offset-free control; "
+              "empty: one output-bias disturbance per measured output", read_only=True),
+    ParamSpec("estimator", "string", "kalman",
+              "'kalman' (linear KF / EKF on the augmented model), 'bias' (filtered output bias) "
+              "or 'none' (states measured, no offset correction)",
+              choices=("kalman", "bias", "none"), read_only=True),
+    ParamSpec("process_noise", "double_array", (), "state noise std per state; empty: 1 % of scale",
+              "state units", lower=0.0, read_only=True),
+    ParamSpec("disturbance_noise", "double_array", (),
+              "random-walk std per estimated disturbance per step; empty: 1 % of scale",
+              lower=0.0, read_only=True),
+    ParamSpec("measurement_noise", "double_array", (),
+              "measurement noise std per output; empty: 1 % of scale", "output units",
+              lower=0.0, read_only=True),
+    ParamSpec("bias_filter", "double", 0.5, "filter factor of the 'bias' estimator (1: no filter)",
+              lower=0.0, upper=1.0, read_only=True),
+    ParamSpec("max_iterations", "integer", 4000, "solver iteration limit", lower=1,
+              read_only=True),
+    ParamSpec("setpoint_preview", "bool", False,
+              "use a known future setpoint trajectory when one is given (the core API only)",
+              read_only=True),
+    # ---- tunable
+    ParamSpec("setpoints", "double_array", (), "CV targets; empty: the model's nominal outputs",
+              "output units"),
+    ParamSpec("cv_weights", "double_array", (), "tracking weight per CV (of CV/scale); empty: 1",
+              lower=0.0),
+    ParamSpec("move_weights", "double_array", (),
+              "move-suppression weight per MV (of move/scale), first move included; empty: 0.1",
+              lower=0.0),
+    ParamSpec("mv_weights", "double_array", (),
+              "weight per MV on its distance to the steady-state target; empty: 0", lower=0.0),
+    ParamSpec("mv_lower", "double_array", (), "hard MV lower limits; empty: model bounds",
+              "input units"),
+    ParamSpec("mv_upper", "double_array", (), "hard MV upper limits; empty: model bounds",
+              "input units"),
+    ParamSpec("mv_rate_limits", "double_array", (),
+              "largest move per control interval; empty: model rate limit x interval",
+              "input units per interval", lower=0.0),
+    ParamSpec("cv_lower", "double_array", (), "soft CV lower limits; empty: none", "output units"),
+    ParamSpec("cv_upper", "double_array", (), "soft CV upper limits; empty: none", "output units"),
+    ParamSpec("soft_limit_weight", "double", 1.0e4,
+              "exact-penalty weight on soft CV limit violation (of violation/scale)", lower=0.0),
+    ParamSpec("max_consecutive_failures", "integer", 3,
+              "failed solves in a row before the safe move is held with ERROR", lower=1),
+)
+
+MPC_SCHEMA = Schema("mpc", MPC_SPECS, (_horizons, _ordered("mv_lower", "mv_upper"),
+                                       _ordered("cv_lower", "cv_upper")))
+
+
+@dataclass
+class MPCSettings:
+    """A validated MPC configuration resolved against a model: every array filled in.
+
+    Units are the model's; rates are per control interval.
+    """
+
+    controller: str
+    sample_time: float
+    prediction_horizon: int
+    control_horizon: int
+    cv_names: tuple[str, ...]
+    cv_index: np.ndarray
+    estimated_disturbances: tuple[str, ...]
+    estimator: str
+    process_noise: np.ndarray
+    disturbance_noise: np.ndarray
+    measurement_noise: np.ndarray
+    bias_filter: float
+    max_iterations: int
+    setpoint_preview: bool
+    setpoints: np.ndarray
+    cv_weights: np.ndarray
+    move_weights: np.ndarray
+    mv_weights: np.ndarray
+    mv_lower: np.ndarray
+    mv_upper: np.ndarray
+    mv_rate_limits: np.ndarray
+    cv_lower: np.ndarray
+    cv_upper: np.ndarray
+    soft_limit_weight: float
+    max_consecutive_failures: int
+
+    def tunable_names(self) -> list[str]:
+        return [s.name for s in MPC_SPECS if not s.read_only and s.name in _field_names()]
+
+
+def _field_names() -> set[str]:
+    return {f.name for f in fields(MPCSettings)}
+
+
+def _array(values: Mapping[str, Any], key: str, n: int, default: np.ndarray) -> np.ndarray:
+    given = values.get(key, ())
+    if not given:
+        return np.array(default, float)
+    if len(given) != n:
+        raise ConfigError(f"'{key}' needs {n} values (one per variable), got {len(given)}")
+    return np.array(given, float)
+
+
+def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSettings:
+    """Validate ``values`` against :data:`MPC_SCHEMA` and fill the arrays from ``model``.
+
+    Raises:
+        ConfigError: naming the parameter, for any bad value.
+    """
+    v = MPC_SCHEMA.validate(values, allow_prefixes=("model_parameters.",))
+    dt = v["sample_time"] or model.sample_time
+    if not model.continuous and not np.isclose(dt, model.sample_time):
+        raise ConfigError(f"'sample_time' must be {model.sample_time} for the discrete model "
+                          f"'{model.name}' (or 0 to take it)")
+    cv_names = tuple(v["cv_names"]) or model.output_names
+    cv_index = np.array([model.index("outputs", n) for n in cv_names], int)
+    for n in v["estimated_disturbances"]:
+        model.index("disturbances", n)
+    ncv, nu = len(cv_names), model.nu
+    out_vars = [model.outputs[i] for i in cv_index]
+    u_lo, u_hi = model.bounds("inputs")
+    rate = np.array([iv.rate_limit * dt for iv in model.inputs])
+    s = MPCSettings(
+        controller=v["controller"], sample_time=dt,
+        prediction_horizon=v["prediction_horizon"], control_horizon=v["control_horizon"],
+        cv_names=cv_names, cv_index=cv_index,
+        estimated_disturbances=tuple(v["estimated_disturbances"]), estimator=v["estimator"],
+        process_noise=_array(v, "process_noise", model.nx,
+                             [0.01 * x.scale for x in model.states]),
+        disturbance_noise=_array(
+            v, "disturbance_noise", len(v["estimated_disturbances"]) or model.ny,
+            [0.01 * model.disturbances[model.index("disturbances", n)].scale
+             for n in v["estimated_disturbances"]] or [0.01 * y.scale for y in model.outputs]),
+        measurement_noise=_array(v, "measurement_noise", model.ny,
+                                 [0.01 * y.scale for y in model.outputs]),
+        bias_filter=v["bias_filter"], max_iterations=v["max_iterations"],
+        setpoint_preview=v["setpoint_preview"],
+        setpoints=_array(v, "setpoints", ncv, [o.nominal for o in out_vars]),
+        cv_weights=_array(v, "cv_weights", ncv, np.ones(ncv)),
+        move_weights=_array(v, "move_weights", nu, np.full(nu, 0.1)),
+        mv_weights=_array(v, "mv_weights", nu, np.zeros(nu)),
+        mv_lower=_array(v, "mv_lower", nu, u_lo),
+        mv_upper=_array(v, "mv_upper", nu, u_hi),
+        mv_rate_limits=_array(v, "mv_rate_limits", nu, rate),
+        cv_lower=_array(v, "cv_lower", ncv, np.full(ncv, -INF)),
+        cv_upper=_array(v, "cv_upper", ncv, np.full(ncv, INF)),
+        soft_limit_weight=v["soft_limit_weight"],
+        max_consecutive_failures=v["max_consecutive_failures"],
+    )
+    _check_physical(model, s)
+    return s
+
+
+def _check_physical(model: ProcessModel, s: MPCSettings) -> None:
+    u_lo, u_hi = model.bounds("inputs")
+    for i, iv in enumerate(model.inputs):
+        if s.mv_lower[i] < u_lo[i] or s.mv_upper[i] > u_hi[i]:
+            raise ConfigError(
+                f"MV limits of '{iv.name}' [{s.mv_lower[i]:g}, {s.mv_upper[i]:g}] {iv.unit} "
+                f"must lie within its physical range [{u_lo[i]:g}, {u_hi[i]:g}]")
+        if s.mv_lower[i] > s.mv_upper[i]:
+            raise ConfigError(f"'mv_lower' of '{iv.name}' exceeds 'mv_upper'")
+        if not s.mv_rate_limits[i] > 0:
+            raise ConfigError(f"'mv_rate_limits' of '{iv.name}' must be > 0")
+
+
+def update_settings(model: ProcessModel, settings: MPCSettings, current: Mapping[str, Any],
+                    changes: Mapping[str, Any]) -> MPCSettings:
+    """A new :class:`MPCSettings` with run-time ``changes`` applied, or ConfigError."""
+    reason = MPC_SCHEMA.change_reason(current, changes)
+    if reason:
+        raise ConfigError(reason)
+    merged = dict(current)
+    merged.update(changes)
+    return resolve_settings(model, merged)

@@ -1,0 +1,25 @@
+"""Plant models: names, units, bounds, nominal point, dynamics, outputs, economics.
+
+No solver and no ROS here.
+"""
+
+from chem_apc.models.base import LinearStateSpaceModel, Parameter, ProcessModel, Variable
+from chem_apc.models.registry import (
+    available_models,
+    create_model,
+    load_model_module,
+    model_class,
+    register_model,
+)
+
+__all__ = [
+    "LinearStateSpaceModel",
+    "Parameter",
+    "ProcessModel",
+    "Variable",
+    "available_models",
+    "create_model",
+    "load_model_module",
+    "model_class",
+    "register_model",
+]

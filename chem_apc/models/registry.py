@@ -1,0 +1,86 @@
+"""Models by name, and loading of a user's own model module.
+
+A user's plant is one Python module that defines a :class:`ProcessModel` subclass
+decorated with :func:`register_model`; the scenario YAML names the module (a file path or
+a dotted import path) in ``model_module`` and the model in ``model``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Mapping
+
+from chem_apc.errors import ConfigError
+from chem_apc.models.base import ProcessModel
+
+_REGISTRY: dict[str, type[ProcessModel]] = {}
+
+
+def register_model(cls: type[ProcessModel]) -> type[ProcessModel]:
+    """Class decorator: make ``cls`` available as ``create_model(cls.name)``."""
+    if not cls.name:
+        raise ConfigError(f"{cls.__qualname__} needs a non-empty class attribute 'name'")
+    existing = _REGISTRY.get(cls.name)
+    if existing is not None and existing.__qualname__ != cls.__qualname__:
+        raise ConfigError(
+            f"model name '{cls.name}' is taken by {existing.__module__}.{existing.__qualname__}; "
+            "choose another name"
+        )
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def load_model_module(module: str) -> None:
+    """Import a user's model module from a ``.py`` path or a dotted module name."""
+    path = Path(module).expanduser()
+    if module.endswith(".py"):
+        if not path.is_file():
+            raise ConfigError(f"model_module '{module}' does not exist; give a path to a .py file")
+        name = f"chem_apc_user_model_{path.stem}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            raise ConfigError(f"model_module '{module}' cannot be imported")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        try:
+            spec.loader.exec_module(mod)
+        except Exception as exc:  # a user's module may raise anything
+            raise ConfigError(f"model_module '{module}' failed to import: {exc!r}") from exc
+        return
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        raise ConfigError(f"model_module '{module}' cannot be imported: {exc}") from exc
+
+
+def _load_builtin_models() -> None:
+    importlib.import_module("chem_apc.models.catalog")
+
+
+def available_models() -> list[str]:
+    """Names of every registered model."""
+    _load_builtin_models()
+    return sorted(_REGISTRY)
+
+
+def model_class(name: str, module: str = "") -> type[ProcessModel]:
+    """The class registered as ``name`` (importing ``module`` first, if given)."""
+    _load_builtin_models()
+    if module:
+        load_model_module(module)
+    if name not in _REGISTRY:
+        raise ConfigError(
+            f"unknown model '{name}'; available: {sorted(_REGISTRY)}. "
+            "For your own plant set 'model_module' to its .py file."
+        )
+    return _REGISTRY[name]
+
+
+def create_model(
+    name: str, parameters: Mapping[str, float] | None = None, module: str = ""
+) -> ProcessModel:
+    """Instantiate model ``name`` with parameter overrides."""
+    return model_class(name, module)(**dict(parameters or {}))
