@@ -1,0 +1,193 @@
+"""plant_sim_node: a simulated plant behind the same topics as a real one.
+
+Publishes ``measurements`` (named Float64MultiArray), ``/clock`` (sim time) and
+``/diagnostics``; subscribes to ``mv``. In lockstep mode it publishes step k, waits for the
+controller's answer (a wall-clock timeout holds the last input and says so) and then
+advances, so a closed loop gives the same result on a slow or a fast machine. In
+free-running mode it advances at ``real_time_factor`` with the latest input.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+
+from chem_apc.control.result import DiagnosticLevel
+from chem_apc.errors import MessageError, SolverError
+from chem_apc.ros import qos
+from chem_apc.ros.messages import (
+    diagnostic_array,
+    diagnostic_status,
+    named_array,
+    parse_named_array,
+)
+from chem_apc.ros.params import ParameterGuard, overrides_of
+from chem_apc.ros.node_main import run_node
+from chem_apc.sim.config import plant_schema_for, simulator_from_config
+from chem_apc.sim.simulator import SimStep
+
+POLL_PERIOD_S = 0.002
+EXIT_PLANT_FAILED = 3
+
+
+def _sim_time_msg(seconds: float) -> Time:
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class PlantSimNode(Node):
+    """The plant simulator as a ROS node (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("plant_sim_node")
+        schema, values, self.model = plant_schema_for(overrides_of(self))
+        self.sim = simulator_from_config(self.model, values)
+        self.guard = ParameterGuard(self, schema, values, self._on_change)
+        self.finished = False
+        self.exit_code = 0
+        self.steps_total = int(round(values["duration"] / self.sim.dt))
+        self.u_latest = self.sim.u.copy()
+        self.awaiting_since: float | None = None
+        self.last_step_wall = time.monotonic()
+        self.pending_notes: list[str] = []
+        self.level = DiagnosticLevel.OK
+        self.started = False
+        self.created_wall = time.monotonic()
+        self.mv_received = 0
+        self.timeouts = 0
+
+        self.pub_meas = self.create_publisher(Float64MultiArray, "measurements", qos.MEASUREMENTS)
+        self.pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(POLL_PERIOD_S, self._on_poll, clock=steady)
+        self.get_logger().info(
+            f"plant '{self.model.name}' ready: {values['mode']}, dt={self.sim.dt:g} "
+            f"{self.model.time_unit}, {self.steps_total} steps")
+
+    # ------------------------------------------------------------------ parameters
+    def _on_change(self, changes: dict) -> str | None:
+        for name, value in changes.items():
+            if name == "measurement_noise_std":
+                self.sim.measurement_noise_std = self._noise(value, self.model.ny, name)
+            elif name == "process_noise_std":
+                self.sim.process_noise_std = self._noise(value, self.model.nx, name)
+            elif name.startswith("disturbances."):
+                self.sim.set_disturbance(name.split(".", 1)[1], float(value))
+                self.pending_notes.append(f"{name} set to {value:g} at t={self.sim.t:g}")
+        return None
+
+    @staticmethod
+    def _noise(value, n: int, name: str) -> np.ndarray:
+        arr = np.asarray(value, float) if len(value) else np.zeros(n)
+        if arr.size != n:
+            raise ValueError(f"'{name}' needs {n} values (one per variable), got {arr.size}")
+        return arr
+
+    # ------------------------------------------------------------------ inputs
+    def _on_mv(self, msg: Float64MultiArray) -> None:
+        try:
+            u = parse_named_array(msg, self.model.input_names, "mv")
+        except MessageError as exc:
+            self._note(str(exc), DiagnosticLevel.WARN)
+            self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
+            return
+        self.mv_received += 1
+        self.u_latest = u
+        if self.guard.values["mode"] == "lockstep" and self.awaiting_since is not None:
+            self._advance(u)
+
+    def _note(self, text: str, level: DiagnosticLevel) -> None:
+        self.pending_notes.append(text)
+        self.level = max(self.level, level)
+
+    # ------------------------------------------------------------------ loop
+    def _controller_connected(self) -> bool:
+        return (self.pub_meas.get_subscription_count() > 0
+                and self.count_publishers(self.resolve_topic_name("mv")) > 0)
+
+    def _on_poll(self) -> None:
+        if self.finished:
+            return
+        now = time.monotonic()
+        lockstep = self.guard.values["mode"] == "lockstep"
+        if not self.started:
+            waited = now - self.created_wall
+            if not lockstep or self._controller_connected() \
+                    or waited >= self.guard.values["startup_timeout_s"]:
+                if lockstep and not self._controller_connected():
+                    self._note("no controller connected at start; running with held inputs",
+                               DiagnosticLevel.WARN)
+                self.started = True
+                self._publish_step()
+            return
+        if lockstep:
+            if now - self.awaiting_since >= self.guard.values["lockstep_timeout_s"]:
+                self.timeouts += 1
+                self._note(f"no answer within {self.guard.values['lockstep_timeout_s']:g} s; "
+                           "last input held", DiagnosticLevel.WARN)
+                self._advance(self.sim.u)
+        else:
+            period = self.sim.dt * self.model.seconds_per_time_unit
+            if now - self.last_step_wall >= period / self.guard.values["real_time_factor"]:
+                self._advance(self.u_latest)
+
+    def _advance(self, u: np.ndarray) -> None:
+        self.awaiting_since = None
+        self.last_step_wall = time.monotonic()
+        try:
+            step = self.sim.step(u)
+        except SolverError as exc:
+            self.get_logger().error(str(exc))
+            self._note(str(exc), DiagnosticLevel.ERROR)
+            self._publish_diagnostics(None)
+            self.exit_code = EXIT_PLANT_FAILED
+            self.finished = True
+            return
+        for text in step.messages:
+            self._note(text, DiagnosticLevel.WARN)
+        self._publish_step(step)
+
+    def _publish_step(self, step: SimStep | None = None) -> None:
+        t_s = self.sim.t * self.model.seconds_per_time_unit
+        self.pub_clock.publish(ClockMsg(clock=_sim_time_msg(t_s)))
+        y = step.y if step is not None else self.sim.measure()
+        self.pub_meas.publish(named_array(self.model.output_names, y))
+        self._publish_diagnostics(step)
+        if self.sim.k >= self.steps_total:
+            self.get_logger().info(f"duration reached after {self.sim.k} steps")
+            self.finished = True
+            return
+        self.awaiting_since = time.monotonic()
+
+    def _publish_diagnostics(self, step: SimStep | None) -> None:
+        message = "; ".join(self.pending_notes) if self.pending_notes else "running"
+        values = {"step": self.sim.k, "time": self.sim.t, "time_unit": self.model.time_unit,
+                  "mode": self.guard.values["mode"], "mv_received": self.mv_received,
+                  "lockstep_timeouts": self.timeouts,
+                  "u_applied": self.sim.u, "disturbances": self.sim.disturbances()}
+        if step is not None:
+            values["clamped"] = ",".join(step.clamped)
+            values["input_rejected"] = step.input_rejected
+        status = diagnostic_status(f"{self.get_fully_qualified_name()}: plant",
+                                   int(self.level), message, self.model.name, values)
+        stamp = _sim_time_msg(self.sim.t * self.model.seconds_per_time_unit)
+        self.pub_diag.publish(diagnostic_array(stamp, [status]))
+        self.pending_notes = []
+        self.level = DiagnosticLevel.OK
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PlantSimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,26 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "chem_apc"
+NODES = ["plant_sim_node", "mpc_node", "setpoint_node", "scenario_runner"]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "benchmarks"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="chem_apc developers",
+    maintainer_email="chem-apc@example.org",
+    description="RTO and advanced process control (MPC, NMPC) for chemical plants on ROS 2",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES],
+    },
+)
