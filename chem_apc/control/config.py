@@ -224,3 +224,27 @@ def update_settings(model: ProcessModel, settings: MPCSettings, current: Mapping
     merged = dict(current)
     merged.update(changes)
     return resolve_settings(model, merged)
+
+
+MPC_NODE_SPECS = (
+    ParamSpec("enabled", "bool", True,
+              "operator switch: off publishes no moves; on starts from the current move"),
+    ParamSpec("trigger", "string", "measurement",
+              "'measurement' (solve on each measurement: lockstep) or 'timer' (every interval)",
+              choices=("measurement", "timer"), read_only=True),
+    ParamSpec("stale_after_intervals", "double", 3.0,
+              "timer trigger: a measurement older than this many intervals is stale",
+              "intervals", lower=0.5),
+    ParamSpec("initial_move", "double_array", (),
+              "move assumed before any MV readback arrives; empty: the model's nominal inputs"),
+)
+
+
+def mpc_node_schema(model: ProcessModel) -> Schema:
+    """The full schema of mpc_node for ``model`` (controller, node, model constants)."""
+    model_consts = tuple(
+        ParamSpec(f"model_parameters.{p.name}", "double", p.value,
+                  f"controller model constant: {p.description}", p.unit, read_only=True)
+        for p in model.parameters)
+    return Schema("mpc_node", MPC_SPECS + MPC_NODE_SPECS + model_consts,
+                  MPC_SCHEMA.cross_checks)

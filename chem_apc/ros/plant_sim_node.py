@@ -1,6 +1,7 @@
 """plant_sim_node: a simulated plant behind the same topics as a real one.
 
-Publishes ``measurements`` (named Float64MultiArray), ``/clock`` (sim time) and
+Publishes ``measurements`` (named Float64MultiArray), ``mv_applied`` (the MVs in force
+after clamping: the readback a real plant's valves give), ``/clock`` (sim time) and
 ``/diagnostics``; subscribes to ``mv``. In lockstep mode it publishes step k, waits for the
 controller's answer (a wall-clock timeout holds the last input and says so) and then
 advances, so a closed loop gives the same result on a slow or a fast machine. In
@@ -64,6 +65,7 @@ class PlantSimNode(Node):
         self.timeouts = 0
 
         self.pub_meas = self.create_publisher(Float64MultiArray, "measurements", qos.MEASUREMENTS)
+        self.pub_readback = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
@@ -160,6 +162,7 @@ class PlantSimNode(Node):
         t_s = self.sim.t * self.model.seconds_per_time_unit
         self.pub_clock.publish(ClockMsg(clock=_sim_time_msg(t_s)))
         y = step.y if step is not None else self.sim.measure()
+        self.pub_readback.publish(named_array(self.model.input_names, self.sim.u))
         self.pub_meas.publish(named_array(self.model.output_names, y))
         self._publish_diagnostics(step)
         if self.sim.k >= self.steps_total:

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Set up everything chem_apc needs, from the repository's own files; quick when done before.
+#   1. .venv with the pinned requirements (reinstalled only when requirements change)
+#   2. colcon build of the package into install/
+# Source it (". scripts/setup.sh") or call it; scripts/main.sh and scripts/test.sh call it.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+PYTHON=${PYTHON:-python3.11}
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv with $PYTHON"
+  "$PYTHON" -m venv .venv
+fi
+touch .venv/COLCON_IGNORE
+want=$(cat requirements.txt constraints.txt | sha256sum | cut -d' ' -f1)
+if [ "$(cat .venv/.chem_apc_requirements 2>/dev/null)" != "$want" ]; then
+  echo "setup: installing pinned requirements into .venv"
+  .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt -c constraints.txt
+  echo "$want" > .venv/.chem_apc_requirements
+fi
+echo "setup: colcon build"
+.venv/bin/colcon --log-base log build --base-paths . --build-base build --install-base install \
+  --event-handlers console_cohesion- summary- >/dev/null
+echo "setup: done"
