@@ -18,6 +18,11 @@ if [ "$(cat .venv/.chem_apc_requirements 2>/dev/null)" != "$want" ]; then
   echo "$want" > .venv/.chem_apc_requirements
 fi
 echo "setup: colcon build"
-.venv/bin/colcon --log-base log build --base-paths . --build-base build --install-base install \
-  --event-handlers console_cohesion- summary- >/dev/null
+mkdir -p log
+if ! env -u AMENT_PREFIX_PATH .venv/bin/colcon --log-base log build --base-paths . \
+    --build-base build --install-base install > log/colcon-build.txt 2>&1; then
+  cat log/colcon-build.txt
+  echo "setup: colcon build failed" >&2
+  exit 1
+fi
 echo "setup: done"
