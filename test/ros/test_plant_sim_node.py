@@ -6,7 +6,7 @@ import math
 import signal
 
 import pytest
-from conftest import diag_values, write_yaml
+from rosharness import diag_values, write_yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue

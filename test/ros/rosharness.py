@@ -1,0 +1,139 @@
+"""Harness for multi-process ROS tests: installed executables in their own processes, a
+probe node in the test process, and a ROS domain of this test run's own."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Callable
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "config"
+
+# One domain for this pytest run, fixed before rclpy initialises; localhost only.
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+
+rclpy = pytest.importorskip("rclpy")
+
+
+def executable(name: str) -> Path:
+    """The installed node executable, found through ament_index as ``ros2 run`` does."""
+    from ament_index_python.packages import get_package_prefix
+
+    exe = Path(get_package_prefix("chem_apc")) / "lib" / "chem_apc" / name
+    if not exe.is_file():
+        pytest.fail(f"{exe} missing: run scripts/setup.sh (colcon build) first")
+    return exe
+
+
+class NodeProc:
+    """A node in its own process; its output is kept for assertions."""
+
+    def __init__(self, name: str, params: Path | None, namespace: str = "/cstr",
+                 extra: list[str] = (), log_dir: Path | None = None) -> None:
+        cmd = [str(executable(name)), "--ros-args", "-r", f"__ns:={namespace}"]
+        if params is not None:
+            cmd += ["--params-file", str(params)]
+        cmd += list(extra)
+        self.log = (log_dir or Path("/tmp")) / f"{name}-{time.monotonic_ns()}.log"
+        self._fh = self.log.open("w")
+        self.proc = subprocess.Popen(cmd, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=dict(os.environ))
+
+    def output(self) -> str:
+        self._fh.flush()
+        return self.log.read_text()
+
+    def wait(self, timeout: float = 60.0) -> int:
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            pytest.fail(f"process did not exit within {timeout} s:\n{self.output()}")
+
+    def signal(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        self.proc.send_signal(sig)
+        return self.wait(timeout)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._fh.close()
+
+
+@pytest.fixture
+def launch(tmp_path):
+    """Start nodes; every one still running at the end of the test is killed."""
+    started: list[NodeProc] = []
+
+    def _launch(name: str, params: Path | None = None, **kwargs) -> NodeProc:
+        proc = NodeProc(name, params, log_dir=tmp_path, **kwargs)
+        started.append(proc)
+        return proc
+
+    yield _launch
+    for proc in started:
+        proc.close()
+
+
+class Probe:
+    """An rclpy node in the test process that subscribes, publishes and calls services."""
+
+    def __init__(self) -> None:
+        from rclpy.node import Node
+
+        self.node = Node(f"probe_{os.getpid()}_{time.monotonic_ns()}")
+        self.received: dict[str, list] = {}
+
+    def subscribe(self, msgtype, topic: str, qos) -> list:
+        box = self.received.setdefault(topic, [])
+        self.node.create_subscription(msgtype, topic, box.append, qos)
+        return box
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+            if predicate():
+                return True
+        return False
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def call(self, future, timeout: float = 20.0):
+        if not self.spin_until(future.done, timeout):
+            pytest.fail("service call timed out")
+        return future.result()
+
+
+@pytest.fixture
+def probe():
+    rclpy.init(args=[])
+    p = Probe()
+    yield p
+    p.node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def write_yaml(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def diagnostics_text(msgs, name_part: str) -> list[str]:
+    """Messages of the DiagnosticStatus entries whose name contains ``name_part``."""
+    return [s.message for m in msgs for s in m.status if name_part in s.name]
+
+
+def diag_values(status) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
