@@ -67,5 +67,5 @@ class BagRecorder(Node):
         return write
 
     def close(self) -> None:
-        if self.writer.is_open():
+        if self.writer.is_open:
             self.writer.close()

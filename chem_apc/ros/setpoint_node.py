@@ -68,7 +68,8 @@ class SetpointNode(Node):
 
     def _publish(self) -> None:
         self.pub.publish(named_array(self.names, self.current))
-        self.get_logger().info(f"setpoints {dict(zip(self.names, self.current.round(6)))}")
+        shown = ", ".join(f"{n}={v:g}" for n, v in zip(self.names, self.current))
+        self.get_logger().info(f"setpoints {shown}")
 
     def _on_change(self, changes: dict) -> str | None:
         if "setpoints" in changes:

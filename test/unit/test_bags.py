@@ -495,3 +495,46 @@ def test_compare_bags_detects_changes(tmp_path):
     _write(tmp_path / "short", _content(n=11))
     result = compare_bags(tmp_path / "short", tmp_path / "ref")
     assert not result.passed and any("x 11 vs" in p for p in result.problems)
+
+
+def test_records_and_reports_a_simulated_run(tmp_path):
+    """CSTR (the package's simulator) with a step in Q and in the T setpoint at k = 10:
+    the report's KPIs, read back from the bag, equal those computed in memory."""
+    from chem_apc.models.registry import create_model
+    from chem_apc.sim.simulator import PlantSimulator
+
+    model = create_model("nonlinear_cstr")
+    sim = PlantSimulator(model, measurement_noise_std=0.05, seed=3)
+    iq, it = model.index("inputs", "Q"), model.index("outputs", "T")
+    ns_per_unit = model.seconds_per_time_unit * 1e9
+    q_lo, q_hi = model.bounds("inputs")[0][iq], model.bounds("inputs")[1][iq]
+    u, y, t_model = model.nominal_input(), sim.measure(), 0.0
+    rows = []
+    with BagWriter(tmp_path / "loop") as bag:
+        for topic in ("/cstr/measurements", "/cstr/mv", "/cstr/setpoints"):
+            bag.add_topic(topic, F64)
+        for k in range(40):
+            ns = round(t_model * ns_per_unit)
+            r = 360.0 if k < 10 else 365.0
+            if k in (0, 10):
+                bag.write_message("/cstr/setpoints", ns, named_array_msg(["T"], [r]))
+            if k == 10:
+                u = u.copy()
+                u[iq] += 50.0
+            bag.write_message("/cstr/measurements", ns, named_array_msg(model.output_names, y))
+            bag.write_message("/cstr/mv", ns, named_array_msg(model.input_names, u))
+            rows.append((ns * 1e-9, y[it] - r, u[iq]))
+            step = sim.step(u)
+            y, t_model = step.y, step.t
+    report = write_report(tmp_path / "loop", tmp_path / "out",
+                          mv_limits={"Q": (q_lo, q_hi)}, final_window=5)
+    t_s, e, q = (np.array(c) for c in zip(*rows))
+    absolute = np.abs(e)
+    hand_iae = float(np.sum(0.5 * (absolute[1:] + absolute[:-1]) * np.diff(t_s)))
+    kpis = report.kpis
+    assert kpis["steps"] == 40 and kpis["duration_s"] == pytest.approx(39 * 30.0)
+    assert kpis["cv"]["T"]["iae"] == pytest.approx(hand_iae, rel=1e-12)
+    assert kpis["cv"]["T"]["final_mean_error"] == pytest.approx(np.mean(e[-5:]), rel=1e-12)
+    assert kpis["cv"]["T"]["steady_state_std"] == pytest.approx(np.std(e[-5:]), rel=1e-12)
+    assert kpis["mv"]["Q"]["max_abs_move"] == pytest.approx(np.max(np.abs(np.diff(q))))
+    assert kpis["mv"]["Q"]["outside_limits"] == 0 and hand_iae > 10.0

@@ -1,0 +1,92 @@
+"""The chapter's closed loops over ROS, run by the scenario runner with the scenario YAMLs
+users run, checked on the recorded bag against independently computed targets."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from rosharness import CONFIG, REPO
+from scipy.optimize import brentq, minimize_scalar
+
+from chem_apc.bags.reader import read_bag
+
+pytestmark = pytest.mark.ros
+
+
+def run(scenario: str, out) -> None:
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)  # the runner picks a domain of its own
+    proc = subprocess.run([sys.executable, "-m", "chem_apc.ros.scenario_runner",
+                           str(CONFIG / f"{scenario}.yaml"), "--out", str(out)],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert (out / "bag").is_dir()
+
+
+def test_distillation_tracks_steps_without_preview_and_within_rate_limits(tmp_path):
+    run("distillation_mpc", tmp_path)
+    data = read_bag(tmp_path / "bag")
+    meas, mv = data["/column/measurements"], data["/column/mv"]
+    t_min = meas.t_s / 60.0
+    top, bottom = meas.column("T_top"), meas.column("T_bottom")
+    assert len(meas) == 51 and len(mv) == 50
+    # no preview: nothing moves ahead of the top step at 10 min beyond the noise
+    before = (t_min >= 5) & (t_min < 10)
+    assert np.max(np.abs(top[before])) < 0.25
+    moves = np.diff(np.vstack([np.zeros(2), mv.values]), axis=0)
+    assert np.all(np.abs(moves) <= np.array([0.5, 1.0]) + 1e-6)  # hard rate limits
+    assert np.all(np.abs(mv.values) <= np.array([2.0, 5.0]) + 1e-9)
+    # steady-state error within the noise level (process noise 0.05 K per step)
+    final = t_min >= 40
+    assert abs(np.mean(top[final]) + 1.5) < 0.05
+    assert abs(np.mean(bottom[final]) - 1.0) < 0.05
+    settled_top = (t_min >= 20) & (t_min < 30)
+    assert abs(np.mean(top[settled_top]) + 1.5) < 0.05
+
+
+def cstr_steady_state(T: float, Q: float, C_in: float = 12.0) -> tuple[float, float]:
+    """(C, F) of a steady state at temperature T and duty Q, from the balances in numpy."""
+    k = 1.0e10 * np.exp(-75000.0 / (8.314 * T))
+
+    def energy(F):
+        C = F * C_in / (F + k)
+        return F * (300.0 - T) + 50000.0 * k * C / 4180.0 + Q / 4180.0
+
+    grid = np.linspace(0.02, 0.2, 2001)  # the flow's physical range, m3/min
+    values = np.array([energy(F) for F in grid])
+    i = int(np.flatnonzero(np.diff(np.sign(values)))[0])
+    F = brentq(energy, grid[i], grid[i + 1])
+    return F * C_in / (F + k), F
+
+
+def test_cstr_reaches_unstable_setpoint_then_best_reachable_state(tmp_path):
+    run("cstr_nmpc", tmp_path)
+    data = read_bag(tmp_path / "bag")
+    meas, mv = data["/cstr/measurements"], data["/cstr/mv"]
+    t_min = meas.t_s / 60.0
+    C, T = meas.column("C"), meas.column("T")
+    assert np.max(T) < 380.0  # no runaway, ever
+    before = (t_min >= 15) & (t_min < 20)
+    assert abs(np.mean(C[before]) - 5.0) < 0.1 and abs(np.mean(T[before]) - 360.0) < 0.5
+    # independent best reachable steady state at Q = -5000 for the scenario's CV weights,
+    # which weigh C/20 and T/250 (the model's ranges): the chapter's raw-unit Q = diag(10, 5)
+    w_c, w_t = yaml.safe_load((CONFIG / "cstr_nmpc.yaml").read_text())[
+        "/cstr/mpc_node"]["ros__parameters"]["cv_weights"]
+
+    def cost(T_ss):
+        C_ss, _ = cstr_steady_state(T_ss, -5000.0)
+        return w_c * ((C_ss - 5.0) / 20.0) ** 2 + w_t * ((T_ss - 360.0) / 250.0) ** 2
+
+    best_T = minimize_scalar(cost, bounds=(340.0, 380.0), method="bounded").x
+    best_C, best_F = cstr_steady_state(best_T, -5000.0)
+    final_meas = t_min >= 40
+    final_mv = mv.t_s / 60.0 >= 40
+    assert abs(np.mean(C[final_meas]) - best_C) < 0.1
+    assert abs(np.mean(T[final_meas]) - best_T) < 0.5
+    assert np.mean(mv.column("Q")[final_mv]) == pytest.approx(-5000.0, abs=50.0)
+    assert np.mean(mv.column("F")[final_mv]) == pytest.approx(best_F, rel=0.05)

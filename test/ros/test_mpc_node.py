@@ -1,0 +1,205 @@
+"""mpc_node in its own process: parameters, operator switch, bad data, restart."""
+
+from __future__ import annotations
+
+import math
+import signal
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rosharness import diag_values, write_yaml
+from std_msgs.msg import Float64MultiArray
+
+from chem_apc.ros import qos
+from chem_apc.ros.messages import named_array, names_of
+
+pytestmark = pytest.mark.ros
+
+MPC = """
+/column/mpc_node:
+  ros__parameters:
+    model: distillation_column
+    controller: linear
+    prediction_horizon: 10
+    control_horizon: 5
+    setpoints: [0.0, 0.0]
+    cv_weights: [10.0, 8.0]
+    move_weights: [1.0, 1.0]
+    trigger: {trigger}
+    enabled: {enabled}
+"""
+OUTPUTS = ("T_top", "T_bottom")
+INPUTS = ("reflux_ratio", "reflux_flow")
+
+
+def mpc_yaml(tmp_path, trigger="measurement", enabled="true", extra=""):
+    return write_yaml(tmp_path / "mpc.yaml", MPC.format(trigger=trigger, enabled=enabled) + extra)
+
+
+def set_param(probe, node: str, name: str, value):
+    client = probe.node.create_client(SetParameters, f"{node}/set_parameters")
+    assert client.wait_for_service(timeout_sec=20.0)
+    pv = ParameterValue()
+    if isinstance(value, bool):
+        pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        pv.type, pv.double_value = ParameterType.PARAMETER_DOUBLE, value
+    else:
+        pv.type, pv.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, list(value)
+    req = SetParameters.Request(parameters=[ParameterMsg(name=name, value=pv)])
+    return probe.call(client.call_async(req)).results[0]
+
+
+class FakePlant:
+    """The probe as the plant: publishes measurements and the MV readback."""
+
+    def __init__(self, probe, ns="/column"):
+        self.probe = probe
+        self.meas = probe.node.create_publisher(Float64MultiArray, f"{ns}/measurements",
+                                                qos.MEASUREMENTS)
+        self.readback = probe.node.create_publisher(Float64MultiArray, f"{ns}/mv_applied",
+                                                    qos.MOVES)
+        self.mv = probe.subscribe(Float64MultiArray, f"{ns}/mv", qos.MOVES)
+        self.diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+
+    def connect(self):
+        assert self.probe.spin_until(lambda: self.meas.get_subscription_count() > 0, 30.0)
+        self.probe.spin_for(0.3)
+
+    def send(self, y, u=None, wait_mv=True):
+        if u is not None:
+            self.readback.publish(named_array(INPUTS, u))
+            self.probe.spin_for(0.05)
+        n, nd = len(self.mv), len(self.diag)
+        self.meas.publish(named_array(OUTPUTS, y))
+        if wait_mv:
+            assert self.probe.spin_until(lambda: len(self.mv) > n, 10.0), "no move"
+            return np.array(self.mv[-1].data)
+        assert self.probe.spin_until(lambda: len(self.diag) > nd, 10.0), "no diagnostics"
+        return None
+
+    def mpc_status(self):
+        return [s for m in self.diag for s in m.status if s.name.endswith(": mpc")]
+
+
+def test_parameters_accepted_and_refused(tmp_path, launch, probe):
+    node = launch("mpc_node", mpc_yaml(tmp_path), namespace="/column")
+    plant = FakePlant(probe)
+    plant.connect()
+    ok = set_param(probe, "/column/mpc_node", "cv_weights", [20.0, 8.0])
+    assert ok.successful, ok.reason
+    neg = set_param(probe, "/column/mpc_node", "cv_weights", [-1.0, 8.0])
+    assert not neg.successful and ">= 0" in neg.reason
+    crossed = set_param(probe, "/column/mpc_node", "mv_lower", [1.0, -5.0])
+    crossed2 = set_param(probe, "/column/mpc_node", "mv_upper", [0.5, 5.0])
+    assert crossed.successful, crossed.reason
+    assert not crossed2.successful and "must not exceed" in crossed2.reason
+    wide = set_param(probe, "/column/mpc_node", "mv_upper", [3.0, 5.0])
+    assert not wide.successful and "physical range" in wide.reason
+    horizon = set_param(probe, "/column/mpc_node", "prediction_horizon", 20)
+    assert not horizon.successful and "read-only" in horizon.reason.lower()
+    u = plant.send([0.0, 0.0], [0.0, 0.0])
+    assert u[0] >= 1.0 - 1e-6  # the accepted lower limit is in force at the next step
+    assert node.signal(signal.SIGINT) == 0
+
+
+def test_off_publishes_nothing_and_switching_on_is_bumpless(tmp_path, launch, probe):
+    node = launch("mpc_node", mpc_yaml(tmp_path, enabled="false"), namespace="/column")
+    plant = FakePlant(probe)
+    plant.connect()
+    current = np.array([0.8, -2.0])  # the operator left the MVs here
+    for _ in range(3):
+        plant.send([0.3, -0.2], current, wait_mv=False)
+    assert len(plant.mv) == 0
+    assert set_param(probe, "/column/mpc_node", "setpoints", [-1.5, 1.0]).successful
+    assert set_param(probe, "/column/mpc_node", "enabled", True).successful
+    u = plant.send([0.3, -0.2], current)
+    # bumpless: the first move starts from the current MVs, within the rate limits
+    assert np.all(np.abs(u - current) <= np.array([0.5, 1.0]) + 1e-6)
+    assert np.any(np.abs(u - current) > 1e-3)  # and the controller does act
+    assert node.signal(signal.SIGINT) == 0
+
+
+def test_nan_and_misnamed_measurements_hold_and_say_why(tmp_path, launch, probe):
+    node = launch("mpc_node", mpc_yaml(tmp_path), namespace="/column")
+    plant = FakePlant(probe)
+    plant.connect()
+    u0 = plant.send([0.5, 0.5], [0.0, 0.0])
+    held = plant.send([math.nan, 0.5])
+    assert np.allclose(held, u0)
+    assert any("not finite" in s.message for s in plant.mpc_status())
+    n = len(plant.mv)
+    plant.meas.publish(named_array(("T_top", "pressure"), (0.1, 1.0)))
+    assert probe.spin_until(lambda: any("configured for" in s.message
+                                        for s in plant.mpc_status()), 10.0)
+    assert probe.spin_until(lambda: len(plant.mv) > n, 5.0)
+    assert np.allclose(plant.mv[-1].data, u0)
+    assert node.proc.poll() is None
+    assert node.signal(signal.SIGTERM) == 0
+
+
+def test_stale_measurement_is_not_solved_on(tmp_path, launch, probe):
+    node = launch("mpc_node", mpc_yaml(tmp_path, trigger="timer"), namespace="/column",
+                  extra=["-p", "use_sim_time:=true"])
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    clock = probe.node.create_publisher(Clock, "/clock", qos.CLOCK)
+    plant = FakePlant(probe)
+    plant.connect()
+    for k in range(3):  # fresh measurements each minute of sim time
+        clock.publish(Clock(clock=Time(sec=60 * k)))
+        plant.send([0.2, 0.1], wait_mv=False)
+        probe.spin_for(0.2)
+    for k in range(3, 9):  # the clock runs on, the measurements stop
+        clock.publish(Clock(clock=Time(sec=60 * k)))
+        probe.spin_for(0.2)
+    assert probe.spin_until(lambda: any("stale" in s.message for s in plant.mpc_status()), 10.0)
+    stale = [s for s in plant.mpc_status() if "stale" in s.message][-1]
+    assert diag_values(stale)["status"] == "not_solved"
+    assert node.signal(signal.SIGINT) == 0
+
+
+def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, launch, probe):
+    scenario = write_yaml(tmp_path / "loop.yaml", """
+/column/plant_sim_node:
+  ros__parameters:
+    model: distillation_column
+    mode: lockstep
+    lockstep_timeout_s: 0.3
+    duration: 100000.0
+/column/setpoint_node:
+  ros__parameters:
+    names: [T_top, T_bottom]
+    setpoints: [0.0, 0.0]
+""" + MPC.format(trigger="measurement", enabled="true"))
+    sp_node = launch("setpoint_node", scenario, namespace="/column",
+                     extra=["-p", "use_sim_time:=true"])
+    mpc = launch("mpc_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"])
+    plant = launch("plant_sim_node", scenario, namespace="/column")
+    mv = probe.subscribe(Float64MultiArray, "/column/mv", qos.MOVES)
+    diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+    assert probe.spin_until(lambda: len(mv) >= 5, 30.0), mpc.output() + plant.output()
+    assert set_param(probe, "/column/setpoint_node", "setpoints", [-1.5, 1.0]).successful
+    probe.spin_for(1.0)
+    mpc.proc.kill()  # killed mid-run
+    mpc.wait(10.0)
+    probe.spin_for(1.0)  # the plant holds its last input meanwhile
+    assert any("no answer within" in s.message for m in diag for s in m.status
+               if s.name.endswith(": plant"))
+    restarted = launch("mpc_node", scenario, namespace="/column",
+                       extra=["-p", "use_sim_time:=true"])
+    n = len(mv)
+    assert probe.spin_until(lambda: len(mv) >= n + 5, 30.0), restarted.output()
+    status = [s for m in diag for s in m.status
+              if s.name.endswith(": mpc") and diag_values(s).get("status") == "optimal"]
+    assert diag_values(status[-1])["setpoints"] == "-1.5,1"  # from the latched topic
+    assert names_of(mv[-1]) == INPUTS
+    for proc in (restarted, plant, sp_node):
+        assert proc.signal(signal.SIGINT) == 0
