@@ -122,6 +122,13 @@ class ProcessModel:
         """Return the profit rate as a CasADi expression, or ``None`` if not defined."""
         return None
 
+    def steady_state_constraints(self, x: dict, u: dict, d: dict) -> dict:
+        """Operating constraints of the steady state: ``{name: (expr, lower, upper)}``.
+
+        Used by steady-state optimisation (RTO); none by default.
+        """
+        return {}
+
     # ----------------------------------------------------------------- names
     @property
     def state_names(self) -> tuple[str, ...]:

@@ -1,3 +1,12 @@
 """Imports every built-in model module so that each registers itself."""
 
-from chem_apc.models import distillation, nonlinear_cstr  # noqa: F401
+from chem_apc.models import (  # noqa: F401
+    batch_reactor,
+    cstr_rto,
+    distillation,
+    multiproduct,
+    nonlinear_cstr,
+    reactor_column,
+    rl_cstr,
+    yield_energy,
+)

@@ -413,7 +413,7 @@ def test_reactor_column_rto_optimum_is_interior_with_heat_costed():
     d = model.nominal_disturbance()
     x, u, best = _ipopt_steady_optimum(model, d, np.concatenate([model.nominal_state(),
                                                                  model.nominal_input()]))
-    assert x == pytest.approx([t_grid, r_grid], abs=[0.02, 0.002])
+    assert x[0] == pytest.approx(t_grid, abs=0.02) and x[1] == pytest.approx(r_grid, abs=2e-3)
     assert best == pytest.approx(p_grid, abs=1e-3) and best >= p_grid - 1e-9
     assert model.evaluate_outputs(x, u, d)[3] > 0.955  # purity constraint not active
 
@@ -429,4 +429,4 @@ def test_reactor_column_purity_is_smooth_below_its_cap_and_matches_the_chapter_a
     slope = model.linearize([370.0, 2.0], [0, 0], [10.0, 0.0])["C"][3, 1]
     assert slope == pytest.approx(0.075, rel=1e-9)  # the chapter's slope at R = 2
     chapter = _reactor_column_numpy(370.0, R, chapter=True)[1]
-    assert np.max(np.abs(purity - chapter)) < 0.025
+    assert np.max(np.abs(purity - chapter)) < 0.021
