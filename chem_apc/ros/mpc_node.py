@@ -61,7 +61,6 @@ class MPCNode(Node):
         self.setpoints = self.settings.setpoints.copy()
         self.u_current = (np.array(values["initial_move"], float) if values["initial_move"]
                           else self.model.nominal_input())
-        self.initialized = False
         self.last_y: np.ndarray | None = None
         self.last_y_time: Time | None = None
         self.notes: list[str] = []
@@ -90,8 +89,6 @@ class MPCNode(Node):
             self.settings = new
             if "setpoints" in changes:
                 self.setpoints = new.setpoints.copy()
-        if changes.get("enabled") is True and not self.guard.values["enabled"]:
-            self.initialized = False  # re-initialise from the current move: bumpless
         return None
 
     # ------------------------------------------------------------------ inputs
@@ -158,14 +155,13 @@ class MPCNode(Node):
 
     def _control(self, y: np.ndarray) -> None:
         if not self.guard.values["enabled"]:
+            # Off: keep the estimate on the plant and the previous move on the current MVs,
+            # so the first step after switching on predicts from here: bumpless.
             self.controller.initialize(y, self.u_current)
-            self.initialized = True
             self._publish_diagnostics(MPCResult(status=SolveStatus.NOT_SOLVED,
                                                 u=self.u_current.copy(), message="off"))
             return
-        if not self.initialized:
-            self.controller.initialize(y, self.u_current)
-            self.initialized = True
+        # The first step without initialize() starts its estimate from this measurement.
         result = self.controller.step(y, self.setpoints, self.u_current)
         self.u_current = np.asarray(result.u, float).copy()
         self.pub_mv.publish(named_array(self.model.input_names, self.u_current))

@@ -1,0 +1,344 @@
+"""Extended Kalman filter on a process model augmented with random-walk disturbances.
+
+The augmented state is ``z = [x; p]``. ``p`` is either a chosen set of the model's
+disturbances (``estimated_disturbances``, for example the CSTR's inlet concentration) or,
+when none are chosen, one additive bias per measured output. Both are random walks::
+
+    x[k+1] = F(x[k], u[k], d(p[k])) + w_x,      p[k+1] = p[k] + w_p
+    y[k]   = h(x[k], u[k], d(p[k])) + b(p[k]) + v
+
+``F`` is the RK4 discretisation of the model over one control interval; its Jacobians come
+from CasADi. Disturbances that are not estimated stay at their nominal values. All noise
+figures are standard deviations: ``process_noise`` per state and ``disturbance_noise`` per
+estimated disturbance per control interval, ``measurement_noise`` per output.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+from chem_apc.errors import ConfigError
+from chem_apc.models.base import ProcessModel
+from chem_apc.models.discretize import rk4_step_function
+
+
+class DisturbanceModel:
+    """Maps the estimated disturbance vector ``p`` to model disturbances and output bias.
+
+    Args:
+        model: the process model.
+        estimated: names of model disturbances to estimate; empty: one output bias per
+            model output.
+    """
+
+    def __init__(self, model: ProcessModel, estimated: Sequence[str] = ()) -> None:
+        self.model = model
+        self.estimated = tuple(estimated)
+        self.output_bias = not self.estimated
+        if self.output_bias:
+            self.index = np.zeros(0, int)
+            self.names = tuple(f"{n}_bias" for n in model.output_names)
+            self.variables = tuple(model.outputs)
+            self.nominal = np.zeros(model.ny)
+        else:
+            self.index = np.array([model.index("disturbances", n) for n in self.estimated], int)
+            self.names = self.estimated
+            self.variables = tuple(model.disturbances[i] for i in self.index)
+            self.nominal = model.nominal_disturbance()[self.index]
+        self.n = len(self.names)
+        lo = np.array([-np.inf if self.output_bias else v.lower for v in self.variables])
+        hi = np.array([np.inf if self.output_bias else v.upper for v in self.variables])
+        self.lower, self.upper = lo, hi
+
+    def disturbances(self, p) -> np.ndarray:
+        """Every model disturbance [model units] for the estimate ``p``."""
+        d = self.model.nominal_disturbance()
+        if not self.output_bias:
+            d[self.index] = np.asarray(p, float).ravel()
+        return d
+
+    def bias(self, p) -> np.ndarray:
+        """Additive bias per model output [output units]."""
+        if self.output_bias:
+            return np.asarray(p, float).ravel().copy()
+        return np.zeros(self.model.ny)
+
+    def symbolic(self, p: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """``(d, bias)`` as CasADi expressions of ``p``."""
+        m = self.model
+        if self.output_bias:
+            return ca.SX(ca.DM(m.nominal_disturbance())), p
+        entries = [ca.SX(v) for v in m.nominal_disturbance()]
+        for j, i in enumerate(self.index):
+            entries[i] = p[j]
+        d = ca.vertcat(*entries) if entries else ca.SX(0, 1)
+        return d, ca.SX.zeros(m.ny)
+
+
+def _std(values, n: int, what: str) -> np.ndarray:
+    arr = np.asarray(values, float).ravel()
+    if arr.size != n or np.any(~np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigError(f"{what} needs {n} finite standard deviations >= 0, got {arr.tolist()}")
+    return arr
+
+
+class ExtendedKalmanFilter:
+    """EKF of the augmented model; the estimate it keeps is the filtered one (after ``update``).
+
+    Args:
+        model: the process model.
+        dt: control interval [model time unit].
+        estimated_disturbances: model disturbances to estimate (empty: output biases).
+        process_noise: std per state per interval [state units].
+        disturbance_noise: std per estimated disturbance per interval.
+        measurement_noise: std per model output [output units].
+        substeps: RK4 steps per interval.
+    """
+
+    def __init__(self, model: ProcessModel, dt: float, estimated_disturbances: Sequence[str],
+                 process_noise, disturbance_noise, measurement_noise, substeps: int = 4) -> None:
+        self.model = model
+        self.dist = DisturbanceModel(model, estimated_disturbances)
+        nx, nz = model.nx, model.nx + self.dist.n
+        self.nz = nz
+        q = np.concatenate([_std(process_noise, nx, "process_noise"),
+                            _std(disturbance_noise, self.dist.n, "disturbance_noise")])
+        self.r_std = _std(measurement_noise, model.ny, "measurement_noise")
+        if np.any(self.r_std <= 0):
+            raise ConfigError("measurement_noise must be > 0 for every output (the EKF divides "
+                              "by it); give a small value for a near-perfect sensor")
+        self.Qn = np.diag(q**2)
+        self.Rn = np.diag(self.r_std**2)
+        self.x_lo, self.x_hi = model.bounds("states")
+        self._build(rk4_step_function(model, dt, substeps))
+        self.z = np.concatenate([model.nominal_state(), self.dist.nominal])
+        self.P = self._initial_covariance(np.zeros(0, int))
+        self.initialized = False
+
+    @classmethod
+    def from_settings(cls, model: ProcessModel, settings) -> ExtendedKalmanFilter:
+        """From a resolved :class:`chem_apc.control.config.MPCSettings`."""
+        return cls(model, settings.sample_time, settings.estimated_disturbances,
+                   settings.process_noise, settings.disturbance_noise, settings.measurement_noise)
+
+    def _build(self, step: ca.Function) -> None:
+        m = self.model
+        z, u = ca.SX.sym("z", self.nz), ca.SX.sym("u", m.nu)
+        x, p = z[:m.nx], z[m.nx:]
+        d, bias = self.dist.symbolic(p)
+        z_next = ca.vertcat(step(x, u, d), p)
+        y = m.h(x, u, d) + bias
+        self._predict = ca.Function("ekf_predict", [z, u], [z_next, ca.jacobian(z_next, z)])
+        self._output = ca.Function("ekf_output", [z, u], [y, ca.jacobian(y, z)])
+
+    def _initial_covariance(self, measured: np.ndarray) -> np.ndarray:
+        m = self.model
+        sx = np.array([0.1 * v.scale for v in m.states])
+        states_out = [m.output_names.index(m.state_names[i]) for i in measured]
+        sx[measured] = self.r_std[states_out]
+        q = np.sqrt(np.diag(self.Qn))
+        sp = np.maximum(10.0 * q[m.nx:], 1e-6)
+        return np.diag(np.concatenate([np.maximum(sx, 1e-9), sp]) ** 2)
+
+    # ------------------------------------------------------------------ public
+    @property
+    def x_hat(self) -> np.ndarray:
+        """Filtered state [state units]."""
+        return self.z[:self.model.nx].copy()
+
+    @property
+    def p_hat(self) -> np.ndarray:
+        """Filtered estimated disturbances (or output biases)."""
+        return self.z[self.model.nx:].copy()
+
+    def disturbances(self) -> np.ndarray:
+        """Every model disturbance, estimated ones at their current estimate."""
+        return self.dist.disturbances(self.p_hat)
+
+    def output_bias(self) -> np.ndarray:
+        """Estimated additive output bias (zeros unless the bias model is used)."""
+        return self.dist.bias(self.p_hat)
+
+    def initialize(self, y, u=None) -> None:
+        """Start from measured outputs ``y`` (every model output, in ``model.outputs`` order).
+
+        States that are outputs take the measured value, the others their nominal value;
+        estimated disturbances start at nominal (biases at zero). Non-finite entries are
+        ignored.
+        """
+        m = self.model
+        y = np.asarray(y, float).ravel()
+        if y.size != m.ny:
+            raise ConfigError(f"initialize: y needs {m.ny} values {list(m.output_names)}, "
+                              f"got {y.size}")
+        x = m.nominal_state()
+        measured = []
+        for i, name in enumerate(m.state_names):
+            if name in m.output_names and np.isfinite(y[m.output_names.index(name)]):
+                x[i] = y[m.output_names.index(name)]
+                measured.append(i)
+        self.z = np.concatenate([np.clip(x, self.x_lo, self.x_hi), self.dist.nominal])
+        self.P = self._initial_covariance(np.array(measured, int))
+        self.initialized = True
+
+    def predict(self, u) -> None:
+        """Propagate the estimate over one interval with input ``u`` held."""
+        z_next, a = self._predict(self.z, np.asarray(u, float))
+        z_next = np.asarray(z_next, float).ravel()
+        a = np.asarray(a, float)
+        if not (np.all(np.isfinite(z_next)) and np.all(np.isfinite(a))):
+            self.P = self.P + self.Qn  # keep the estimate, admit more uncertainty
+            return
+        self.z = self._project(z_next)
+        self.P = a @ self.P @ a.T + self.Qn
+        self.P = 0.5 * (self.P + self.P.T)
+
+    def update(self, y, u) -> np.ndarray:
+        """Correct with measurement ``y``; non-finite entries are skipped.
+
+        Returns:
+            the innovation ``y - y_pred`` (NaN where skipped) [output units].
+        """
+        y = np.asarray(y, float).ravel()
+        y_pred, c = self._output(self.z, np.asarray(u, float))
+        y_pred, c = np.asarray(y_pred, float).ravel(), np.asarray(c, float)
+        innovation = y - y_pred
+        ok = np.isfinite(innovation)
+        if not ok.any() or not np.all(np.isfinite(c[ok])):
+            return innovation
+        c_ok, r_ok = c[ok], self.Rn[np.ix_(ok, ok)]
+        s = c_ok @ self.P @ c_ok.T + r_ok
+        gain = np.linalg.solve(s, c_ok @ self.P).T
+        self.z = self._project(self.z + gain @ innovation[ok])
+        ikc = np.eye(self.nz) - gain @ c_ok
+        self.P = ikc @ self.P @ ikc.T + gain @ r_ok @ gain.T  # Joseph form: stays PSD
+        self.P = 0.5 * (self.P + self.P.T)
+        return innovation
+
+    def step(self, y, u_prev) -> np.ndarray:
+        """``predict(u_prev)`` then ``update(y, u_prev)``; returns the innovation."""
+        self.predict(u_prev)
+        return self.update(y, u_prev)
+
+    def _project(self, z: np.ndarray) -> np.ndarray:
+        nx = self.model.nx
+        z = z.copy()
+        z[:nx] = np.clip(z[:nx], self.x_lo, self.x_hi)
+        z[nx:] = np.clip(z[nx:], self.dist.lower, self.dist.upper)
+        return z
+
+
+class NonlinearMeasuredStateEstimator:
+    """``estimator: none``: every state is measured, disturbances stay nominal.
+
+    Same interface as :class:`ExtendedKalmanFilter`.
+    """
+
+    def __init__(self, model: ProcessModel) -> None:
+        missing = [n for n in model.state_names if n not in model.output_names]
+        if missing:
+            raise ConfigError(f"estimator 'none' needs every state measured; states {missing} "
+                              "are not outputs of the model. Use estimator 'kalman'.")
+        self.model = model
+        self.dist = DisturbanceModel(model, ())
+        self._pos = [model.output_names.index(n) for n in model.state_names]
+        self.z = np.concatenate([model.nominal_state(), np.zeros(model.ny)])
+        self.initialized = False
+
+    x_hat = ExtendedKalmanFilter.x_hat
+    p_hat = ExtendedKalmanFilter.p_hat
+
+    def disturbances(self) -> np.ndarray:
+        return self.model.nominal_disturbance()
+
+    def output_bias(self) -> np.ndarray:
+        return np.zeros(self.model.ny)
+
+    def initialize(self, y, u=None) -> None:
+        self.update(y, u)
+        self.initialized = True
+
+    def predict(self, u) -> None:
+        """Nothing to propagate: the next measurement replaces the state."""
+
+    def update(self, y, u) -> np.ndarray:
+        y = np.asarray(y, float).ravel()
+        x = y[self._pos]
+        ok = np.isfinite(x)
+        self.z[:self.model.nx][ok] = x[ok]
+        return np.zeros(self.model.ny)
+
+    def step(self, y, u_prev) -> np.ndarray:
+        return self.update(y, u_prev)
+
+
+class NonlinearOutputBiasEstimator:
+    """``estimator: bias``: open-loop model state plus a filtered output bias.
+
+    ``bias <- (1 - a) bias + a (y - h(x_model))`` with filter factor ``a`` (1: no filter).
+    Same interface as :class:`ExtendedKalmanFilter`.
+    """
+
+    def __init__(self, model: ProcessModel, dt: float, bias_filter: float,
+                 substeps: int = 4) -> None:
+        self.model = model
+        self.dist = DisturbanceModel(model, ())
+        self.alpha = float(bias_filter)
+        self._step = rk4_step_function(model, dt, substeps)
+        self.z = np.concatenate([model.nominal_state(), np.zeros(model.ny)])
+        self.x_lo, self.x_hi = model.bounds("states")
+        self.initialized = False
+
+    x_hat = ExtendedKalmanFilter.x_hat
+    p_hat = ExtendedKalmanFilter.p_hat
+    disturbances = NonlinearMeasuredStateEstimator.disturbances
+
+    def output_bias(self) -> np.ndarray:
+        return self.p_hat
+
+    def initialize(self, y, u=None) -> None:
+        m = self.model
+        y = np.asarray(y, float).ravel()
+        x = m.nominal_state()
+        for i, name in enumerate(m.state_names):
+            if name in m.output_names and np.isfinite(y[m.output_names.index(name)]):
+                x[i] = y[m.output_names.index(name)]
+        self.z = np.concatenate([np.clip(x, self.x_lo, self.x_hi), np.zeros(m.ny)])
+        self.update(y, m.nominal_input() if u is None else u)
+        self.initialized = True
+
+    def predict(self, u) -> None:
+        m = self.model
+        x = np.asarray(self._step(self.x_hat, np.asarray(u, float), m.nominal_disturbance()),
+                       float).ravel()
+        if np.all(np.isfinite(x)):
+            self.z[:m.nx] = np.clip(x, self.x_lo, self.x_hi)
+
+    def update(self, y, u) -> np.ndarray:
+        m = self.model
+        y_model = m.evaluate_outputs(self.x_hat, np.asarray(u, float), m.nominal_disturbance())
+        innovation = np.asarray(y, float).ravel() - y_model - self.p_hat
+        ok = np.isfinite(innovation)
+        self.z[m.nx:][ok] += self.alpha * innovation[ok]
+        return innovation
+
+    def step(self, y, u_prev) -> np.ndarray:
+        self.predict(u_prev)
+        return self.update(y, u_prev)
+
+
+Estimator = ExtendedKalmanFilter | NonlinearMeasuredStateEstimator | NonlinearOutputBiasEstimator
+
+
+def make_estimator(model: ProcessModel, settings) -> Estimator:
+    """The estimator that ``settings.estimator`` names ('kalman', 'bias' or 'none')."""
+    if settings.estimator == "kalman":
+        return ExtendedKalmanFilter.from_settings(model, settings)
+    if settings.estimator == "bias":
+        return NonlinearOutputBiasEstimator(model, settings.sample_time, settings.bias_filter)
+    if settings.estimator == "none":
+        return NonlinearMeasuredStateEstimator(model)
+    raise ConfigError(f"estimator must be 'kalman', 'bias' or 'none', got '{settings.estimator}'")
