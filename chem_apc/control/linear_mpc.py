@@ -1,0 +1,714 @@
+"""Offset-free linear MPC on OSQP.
+
+The controller works in scaled deviation variables of a discrete-time linear model --
+the model itself for a :class:`~chem_apc.models.base.LinearStateSpaceModel`, else the
+zero-order-hold linearisation of the model at an operating point -- augmented with
+random-walk disturbances (see :mod:`chem_apc.estimation.kalman`). Inputs and outputs are
+in absolute model units at the API.
+
+Each step: estimator update -> steady-state target (:mod:`chem_apc.control.targets`) ->
+QP -> result. The problem, every CV and MV divided by its scale::
+
+    min  sum_k=1..Np |y_k - y_t,k|^2_Wy + sum_j=0..Nc-1 |u_j - u_j-1|^2_Wdu
+         + sum_k=0..Np-1 |u_k - u_t,k|^2_Wu + rho * sum s + 0.1 rho * |s|^2
+    s.t. x_k+1 = A x_k + B u_k + Bd p + c,  y_k = C x_k + D u_k-1 + Dd p   (p: estimate)
+         u_lo <= u_j <= u_hi,  |u_j - u_j-1| <= du_max, u_-1 = u_prev        (hard)
+         y_lo - s_k <= y_k <= y_hi + s_k,  s_k >= 0                          (soft)
+         u_k = u_Nc-1 for k >= Nc                                           (blocking)
+
+Two OSQP problems are built once, at construction, and updated in place (``q``, ``l``,
+``u`` each step; the values of ``P`` when weights change):
+
+* a *condensed* one: states eliminated, the moves are the only variables, the rows
+  (MV limits and rates) nearly a box. It is solved first, every step, without the soft
+  limits. If its prediction meets every soft limit, it is also the optimum of the full
+  problem (the penalty is zero there and cannot be lower elsewhere) and is applied;
+* a *sparse* one with the soft limits: states, CVs, moves and slacks as variables,
+  dynamics as equality rows. It is solved only when the condensed plan would violate a
+  soft limit by more than ``ACTIVE_TOL`` of its scale.
+
+Measured on the column: the condensed QP takes 25-75 ADMM iterations; the sparse one
+about a hundred warm-started in closed loop, but up to thousands from a cold start when a
+violation is forced and ``soft_limit_weight`` is far above the CV weights (the problem is
+then nearly a linear program, slow for ADMM); the condensed form with slack rows was
+worse still (dense rows). ``max_iterations`` bounds it; beyond, the fallback applies.
+
+``y_t, u_t`` come from the target calculation (setpoint per step when
+``setpoint_preview`` is on and a trajectory is given, else the current setpoint). The L1
+term is an exact penalty: a soft limit is violated only if no plan within the hard
+limits meets it (for ``rho`` above the constraint's multiplier). ``objective`` in the
+result includes the constant terms.
+
+Solver outcomes: OSQP 'solved' is accepted; 'solved inaccurate' is accepted with WARN
+(the applied move is always projected onto the hard MV limits and rates, so an
+inaccurate solution can cost optimality, never a hard limit); anything else, a
+non-finite solution or an exception in OSQP or the target QP goes to the
+:class:`~chem_apc.control.result.FallbackPolicy`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from chem_apc.control.config import MPCSettings
+from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
+from chem_apc.control.targets import SOFT_QUADRATIC, SteadyStateTarget, TargetLimits
+from chem_apc.errors import ConfigError
+from chem_apc.estimation.kalman import (
+    AugmentedModel,
+    build_augmented_model,
+    build_estimator,
+    linear_deviation_model,
+)
+from chem_apc.models.base import ProcessModel
+
+STRUCTURAL = ("controller", "sample_time", "prediction_horizon", "control_horizon",
+              "cv_names", "estimated_disturbances", "estimator", "process_noise",
+              "disturbance_noise", "measurement_noise", "bias_filter", "max_iterations",
+              "setpoint_preview")
+"""Settings fixed at construction (they change the problem's size or the estimator)."""
+ACTIVE_TOL = 1e-5
+"""A constraint is reported active within this fraction of the variable's scale."""
+OSQP_OPTIONS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, polishing=False,
+                    warm_starting=True)
+"""Polishing is off: OSQP 1.1 prints to stdout whenever it finds nothing to polish."""
+
+
+@dataclass
+class Condensed:
+    """Prediction of the scaled CVs over ``Np`` steps: ``Y = Phi z + G1 u_prev + F + G v``.
+
+    ``z`` is the augmented deviation state, ``u_prev`` the deviation input held over the
+    last interval, ``v`` the scaled moves; rows are ``(k - 1) * ncv + i``.
+    """
+
+    phi: np.ndarray
+    g1: np.ndarray
+    f: np.ndarray
+    g: np.ndarray
+
+
+def condense(aug: AugmentedModel, cv: np.ndarray, n_p: int, n_c: int, su: np.ndarray,
+             sy: np.ndarray) -> Condensed:
+    """Build the condensed prediction (moves after ``n_c`` held)."""
+    na, nu, ncv = aug.na, aug.nu, len(cv)
+    c, b, d = aug.C[cv], aug.B, aug.D[cv]
+    powers = [np.eye(na)]
+    for _ in range(n_p):
+        powers.append(aug.A @ powers[-1])
+    phi = np.vstack([c @ powers[k] for k in range(1, n_p + 1)])
+    gamma = np.zeros((n_p * ncv, n_c * nu))
+    f = np.zeros(n_p * ncv)
+    drift = np.zeros(na)
+    for k in range(1, n_p + 1):
+        rows = slice((k - 1) * ncv, k * ncv)
+        drift = aug.A @ drift + aug.offset
+        f[rows] = c @ drift
+        for j in range(k):
+            blk = min(j, n_c - 1)
+            gamma[rows, blk * nu:(blk + 1) * nu] += c @ powers[k - 1 - j] @ b
+        blk = min(k - 1, n_c - 1)
+        gamma[rows, blk * nu:(blk + 1) * nu] += d
+    g1 = gamma @ np.tile(np.eye(nu), (n_c, 1))
+    cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(nu))
+    g = gamma @ cum * np.tile(su, n_c)
+    inv = 1.0 / np.tile(sy, n_p)
+    return Condensed(phi * inv[:, None], g1 * inv[:, None], f * inv, g * inv[:, None])
+
+
+def _csc(rows, cols, vals, shape: tuple[int, int]) -> tuple[sp.csc_matrix, np.ndarray]:
+    """CSC matrix that keeps every listed entry (zeros too), and the list-to-data order.
+
+    ``data = vals[order]`` for new values given in the same list order (OSQP's ``Px``
+    update). Entries must be unique.
+    """
+    rows, cols = np.asarray(rows, int), np.asarray(cols, int)
+    order = np.lexsort((rows, cols))
+    indptr = np.searchsorted(cols[order], np.arange(shape[1] + 1))
+    mat = sp.csc_matrix((np.asarray(vals, float)[order], rows[order], indptr), shape=shape)
+    return mat, order
+
+
+class _Entries:
+    """COO triplets, collected block by block."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+        self.vals: list[np.ndarray] = []
+
+    def block(self, r0: int, c0: int, m: np.ndarray, upper_full: bool = False) -> None:
+        """Add block ``m`` at (r0, c0): its nonzeros, or its whole upper triangle."""
+        m = np.atleast_2d(m)
+        r, c = np.nonzero(np.triu(np.ones_like(m, bool)) if upper_full else m)
+        self.rows.append(r + r0)
+        self.cols.append(c + c0)
+        self.vals.append(m[r, c])
+
+    def diag(self, r0: int, c0: int, v: np.ndarray) -> None:
+        v = np.asarray(v, float)
+        idx = np.arange(v.size)
+        self.rows.append(idx + r0)
+        self.cols.append(idx + c0)
+        self.vals.append(v)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (np.concatenate(self.rows), np.concatenate(self.cols),
+                np.concatenate(self.vals))
+
+
+class _StepQP:
+    """An OSQP problem of one MPC step, built once; ``P`` values, q, l, u updated in place.
+
+    All variables are scaled (MVs by their scale, CVs by theirs). Subclasses define the
+    layout (``n``, ``m``, ``p_entries``, ``a_entries``, ``vectors``, ``decode``).
+    """
+
+    n: int
+    m: int
+    free: np.ndarray
+    """Free response (inputs held at u_prev) of the scaled CVs at the last ``vectors``."""
+
+    def __init__(self, aug: AugmentedModel, cv: np.ndarray, pred: Condensed, n_p: int,
+                 n_c: int, sx: np.ndarray, su: np.ndarray, sy: np.ndarray) -> None:
+        self.aug, self.cv, self.pred, self.n_p, self.n_c = aug, cv, pred, n_p, n_c
+        self.sx, self.su, self.sy = sx, su, sy
+        self.nx, self.nu, self.ncv = aug.nx, aug.nu, len(cv)
+        self.cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(self.nu))
+
+    def weights(self, s: MPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tiled CV, MV-target and move weights (the last move counts Np - Nc + 1 times)."""
+        counts = np.ones(self.n_c)
+        counts[-1] = self.n_p - self.n_c + 1
+        return (np.tile(np.asarray(s.cv_weights, float), self.n_p),
+                np.kron(counts, np.asarray(s.mv_weights, float)),
+                np.tile(np.asarray(s.move_weights, float), self.n_c))
+
+    def _cache(self, s: MPCSettings) -> None:
+        self.w = self.weights(s)
+        self.has_wu = bool(np.any(self.w[1] > 0))
+        self.rate = np.tile(np.asarray(s.mv_rate_limits, float) / self.su, self.n_c)
+        self.inv_sy = 1.0 / np.tile(self.sy, self.n_p)
+        self.gw = 2.0 * self.pred.g.T * self.w[0]
+
+    def setup(self, s: MPCSettings) -> None:
+        self._cache(s)
+        pr, pc, pv = self.p_entries(s)
+        p, self._p_order = _csc(pr, pc, pv, (self.n, self.n))
+        a, _ = _csc(*self.a_entries(), (self.m, self.n))
+        self.solver = osqp.OSQP()
+        self.solver.setup(p, np.zeros(self.n), a, np.full(self.m, -np.inf),
+                          np.full(self.m, np.inf), max_iter=int(s.max_iterations),
+                          **OSQP_OPTIONS)
+
+    def retune(self, s: MPCSettings) -> None:
+        """New weights: the values of ``P`` in place (same pattern)."""
+        self._cache(s)
+        self.solver.update(Px=self.p_entries(s)[2][self._p_order])
+
+    def reset_warm_start(self) -> None:
+        self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+
+    def _target_terms(self, s: MPCSettings, u_dev: np.ndarray, u_ref: np.ndarray):
+        """Scaled ``a`` (u_prev), per-move MV targets ``b`` and the weights."""
+        wy, wu, m = self.w
+        b = u_ref / self.su
+        b = np.concatenate([b[:self.n_c - 1].ravel(), b[self.n_c - 1:].mean(axis=0)])
+        return u_dev / self.su, b, wy, wu, m
+
+
+class SparseQP(_StepQP):
+    """States kept: variables ``xi_k = dx_k / sx`` (k = 1..Np), ``eta_k = dy_k / sy`` (CVs),
+    ``w_j = du_j / su`` (j < Nc) and soft-limit slacks ``s_k`` (scaled CV units).
+
+    Rows: dynamics and CV definitions (equalities), MV limits, rates (the first relative
+    to ``u_prev``), soft limits on both sides, ``s >= 0``.
+    """
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        nx, nu, ncv, n_p, n_c = self.nx, self.nu, self.ncv, self.n_p, self.n_c
+        self.ie = n_p * nx
+        self.iw = self.ie + n_p * ncv
+        self.it = self.iw + n_c * nu
+        self.n = self.it + n_p * ncv
+        ns = n_p * ncv
+        self.rows_split = np.cumsum([n_p * nx, ns, n_c * nu, n_c * nu, ns, ns, ns])
+        self.m = int(self.rows_split[-1])
+
+    def a_entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        nx, nu, ncv, n_p = self.nx, self.nu, self.ncv, self.n_p
+        sx, su, sy, aug = self.sx, self.su, self.sy, self.aug
+        a_s = aug.A[:nx, :nx] * sx / sx[:, None]
+        b_s = aug.B[:nx] * su / sx[:, None]
+        c_s = aug.C[self.cv, :nx] * sx / sy[:, None]
+        d_s = aug.D[self.cv] * su / sy[:, None]
+        e = _Entries()
+        r_out, r_bnd, r_rate, r_lo, r_hi, r_s = self.rows_split[:-1]
+        for k in range(1, n_p + 1):
+            rx, ry = (k - 1) * nx, r_out + (k - 1) * ncv
+            wcol = self.iw + min(k - 1, self.n_c - 1) * nu
+            e.diag(rx, (k - 1) * nx, np.ones(nx))
+            if k > 1:
+                e.block(rx, (k - 2) * nx, -a_s)
+            e.block(rx, wcol, -b_s)
+            e.diag(ry, self.ie + (k - 1) * ncv, np.ones(ncv))
+            e.block(ry, (k - 1) * nx, -c_s)
+            e.block(ry, wcol, -d_s)
+        nw, ns = self.n_c * nu, n_p * ncv
+        e.diag(r_bnd, self.iw, np.ones(nw))
+        e.diag(r_rate, self.iw, np.ones(nw))
+        e.diag(r_rate + nu, self.iw, -np.ones(nw - nu))
+        for r0, sign in ((r_lo, 1.0), (r_hi, -1.0)):
+            e.diag(r0, self.ie, np.ones(ns))
+            e.diag(r0, self.it, np.full(ns, sign))
+        e.diag(r_s, self.it, np.ones(ns))
+        return e.arrays()
+
+    def p_entries(self, s: MPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        nu = self.nu
+        wy, wu, m = self.w
+        m_next = np.concatenate([m[nu:], np.zeros(nu)])
+        e = _Entries()
+        e.diag(self.ie, self.ie, 2.0 * wy)
+        e.diag(self.iw, self.iw, 2.0 * (m + m_next + wu))
+        e.diag(self.iw, self.iw + nu, -2.0 * m[nu:])
+        quad = max(2.0 * SOFT_QUADRATIC * float(s.soft_limit_weight), 1e-12)
+        e.diag(self.it, self.it, np.full(self.n_p * self.ncv, quad))
+        return e.arrays()
+
+    def vectors(self, s: MPCSettings, z: np.ndarray, u_dev: np.ndarray, y_ref: np.ndarray,
+                u_ref: np.ndarray, box_dev, soft_dev) -> tuple:
+        """``q, l, u`` and the cost constant for the current data (deviations).
+
+        ``y_ref`` (Np x ncv) and ``u_ref`` (Np x nu) are the per-step targets, ``box_dev``
+        the MV limits per move (Nc x nu each), ``soft_dev`` the soft CV limits.
+        """
+        nx, nu, n_p, n_c, aug = self.nx, self.nu, self.n_p, self.n_c, self.aug
+        pred = self.pred
+        self.free = pred.phi @ z + pred.g1 @ u_dev + pred.f
+        p = z[nx:]
+        drift = aug.offset[:nx] + aug.A[:nx, nx:] @ p
+        dyn = np.tile(drift / self.sx, n_p)
+        dyn[:nx] += aug.A[:nx, :nx] @ z[:nx] / self.sx
+        out = np.tile(aug.C[self.cv, nx:] @ p / self.sy, n_p)
+        eta_ref = (y_ref / self.sy).ravel()
+        a, b, wy, wu, m = self._target_terms(s, u_dev, u_ref)
+        q_w = -2.0 * wu * b
+        q_w[:nu] -= 2.0 * m[:nu] * a
+        q_s = np.full(n_p * self.ncv, float(s.soft_limit_weight))
+        q = np.concatenate([np.zeros(n_p * nx), -2.0 * wy * eta_ref, q_w, q_s])
+        const = eta_ref @ (wy * eta_ref) + b @ (wu * b) + a @ (m[:nu] * a)
+        rate = self.rate
+        first = np.concatenate([a, np.zeros((n_c - 1) * nu)])
+        inf = np.full(n_p * self.ncv, np.inf)
+        low = np.concatenate([dyn, out, (box_dev[0] / self.su).ravel(), first - rate,
+                              np.tile(soft_dev[0] / self.sy, n_p), -inf, 0.0 * q_s])
+        up = np.concatenate([dyn, out, (box_dev[1] / self.su).ravel(), first + rate, inf,
+                             np.tile(soft_dev[1] / self.sy, n_p), inf])
+        return q, low, up, float(const)
+
+    def decode(self, sol: np.ndarray, u_dev: np.ndarray) -> np.ndarray:
+        """The deviation input plan (Nc x nu) of a solution."""
+        return sol[self.iw:self.it].reshape(self.n_c, self.nu) * self.su
+
+
+class CondensedQP(_StepQP):
+    """States eliminated: variables are the scaled moves ``v_j = (u_j - u_j-1) / su``.
+
+    Used while no CV has a finite soft limit (no slacks): rows are MV limits and rates
+    only, nearly a box, which ADMM solves in a few tens of iterations.
+    """
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        self.n = self.n_c * self.nu
+        self.m = 2 * self.n
+
+    def a_entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        e = _Entries()
+        e.block(0, 0, self.cum)
+        e.diag(self.n, 0, np.ones(self.n))
+        return e.arrays()
+
+    def p_entries(self, s: MPCSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        wy, wu, m = self.w
+        g, cum = self.pred.g, self.cum
+        h = g.T @ (wy[:, None] * g) + np.diag(m) + cum.T @ (wu[:, None] * cum)
+        e = _Entries()
+        e.block(0, 0, 2.0 * h, upper_full=True)
+        return e.arrays()
+
+    def vectors(self, s: MPCSettings, z: np.ndarray, u_dev: np.ndarray, y_ref: np.ndarray,
+                u_ref: np.ndarray, box_dev, soft_dev) -> tuple:
+        """As :meth:`SparseQP.vectors` (``soft_dev`` unused: no finite soft limit)."""
+        del soft_dev
+        pred = self.pred
+        self.free = pred.phi @ z + pred.g1 @ u_dev + pred.f
+        free = self.free - y_ref.ravel() * self.inv_sy
+        q = self.gw @ free
+        const = free @ (self.w[0] * free)
+        if self.has_wu:
+            a, b, _, wu, _ = self._target_terms(s, u_dev, u_ref)
+            hold = np.tile(a, self.n_c) - b
+            q += 2.0 * self.cum.T @ (wu * hold)
+            const += hold @ (wu * hold)
+        low = np.concatenate([((box_dev[0] - u_dev) / self.su).ravel(), -self.rate])
+        up = np.concatenate([((box_dev[1] - u_dev) / self.su).ravel(), self.rate])
+        return q, low, up, float(const)
+
+    def decode(self, sol: np.ndarray, u_dev: np.ndarray) -> np.ndarray:
+        return u_dev + np.cumsum(sol.reshape(self.n_c, self.nu) * self.su, axis=0)
+
+
+@dataclass
+class _Solved:
+    """A solved QP: projected plan (Nc x nu) and CV prediction (Np x ncv), model units."""
+
+    plan: np.ndarray
+    y_pred: np.ndarray
+    status: str
+    objective: float
+    iterations: int
+    solve_time: float
+
+
+class LinearMPC:
+    """Offset-free linear MPC (OSQP) of ``model``; see the module docstring.
+
+    Args:
+        model: the process model.
+        settings: resolved settings (:func:`chem_apc.control.config.resolve_settings`).
+        operating_point: (x0, u0, d0) of the linearisation; default the nominal point.
+
+    Raises:
+        ConfigError: for an estimator that cannot work on this model (detectability).
+    """
+
+    def __init__(self, model: ProcessModel, settings: MPCSettings,
+                 operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                 ) -> None:
+        self.model = model
+        self.settings = settings
+        lin = linear_deviation_model(model, settings.sample_time, operating_point)
+        self.x0, self.u0, self.d0, self.y0 = lin["x0"], lin["u0"], lin["d0"], lin["y0"]
+        kind = "none" if settings.estimator == "none" else None
+        self.aug = build_augmented_model(lin, model, settings.estimated_disturbances, kind)
+        self.estimator = build_estimator(
+            settings.estimator, self.aug, settings.process_noise, settings.disturbance_noise,
+            settings.measurement_noise, settings.bias_filter, model.state_names)
+        self.cv = np.asarray(settings.cv_index, int)
+        self.ycv0 = self.y0[self.cv]
+        self._c_cv, self._d_cv = self.aug.C[self.cv], self.aug.D[self.cv]
+        self.su = np.array([v.scale for v in model.inputs])
+        self.sy = np.array([model.outputs[i].scale for i in self.cv])
+        sx = np.array([v.scale for v in model.states])
+        self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
+        self.pred = condense(self.aug, self.cv, self.np_, self.nc, self.su, self.sy)
+        self.target = SteadyStateTarget(self.aug, self.cv, sx, self.su, self.sy,
+                                        self._target_limits(settings), settings.max_iterations)
+        self.fallback = FallbackPolicy(settings.mv_lower, settings.mv_upper,
+                                       settings.max_consecutive_failures)
+        args = (self.aug, self.cv, self.pred, self.np_, self.nc, sx, self.su, self.sy)
+        self.qps = {"sparse": SparseQP(*args), "condensed": CondensedQP(*args)}
+        for qp in self.qps.values():
+            qp.setup(settings)
+        self._cache_settings()
+        self._initialized = False
+        self._u_ref = np.zeros(model.nu)
+        self._u_last = self.u0.copy()
+        self._last_iterations = 0
+
+    # ------------------------------------------------------------------ set-up
+    def _target_limits(self, s: MPCSettings) -> TargetLimits:
+        ycv0 = self.ycv0
+        return TargetLimits(s.mv_lower - self.u0, s.mv_upper - self.u0, s.cv_lower - ycv0,
+                            s.cv_upper - ycv0, np.asarray(s.cv_weights, float),
+                            float(s.soft_limit_weight))
+
+    def _cache_settings(self) -> None:
+        """Arrays derived from the tunable settings."""
+        s = self.settings
+        self._rate = np.asarray(s.mv_rate_limits, float)
+        self._reach = np.arange(1, self.nc + 1)[:, None] * self._rate
+        ycv0 = self.ycv0
+        self._soft_dev = (s.cv_lower - ycv0, s.cv_upper - ycv0)
+        self._soft = bool(np.any(np.isfinite(s.cv_lower)) or np.any(np.isfinite(s.cv_upper)))
+        self._tol_u = -np.tile(ACTIVE_TOL * self.su, 3)
+        self._tol_y = -np.tile(ACTIVE_TOL * self.sy, 2)
+        self._constraint_names = (
+            [f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names]
+            + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names])
+
+    # ------------------------------------------------------------------ public API
+    def initialize(self, y: np.ndarray, u: np.ndarray) -> None:
+        """Bumpless start from measured outputs ``y`` (all outputs) and current MVs ``u``.
+
+        The estimate reproduces ``y`` and is as close to a steady state at ``u`` as the
+        outputs allow; the plan is to hold ``u``.
+
+        Raises:
+            ConfigError: for a wrong length or non-finite values.
+        """
+        y, u = self._vec(y, self.model.ny, "y"), self._vec(u, self.model.nu, "u")
+        if not (np.isfinite(y).all() and np.isfinite(u).all()):
+            raise ConfigError("initialize() needs finite outputs and inputs")
+        self.estimator.initialize(y - self.y0, u - self.u0)
+        self.fallback.accept(np.tile(u, (self.nc, 1)))
+        self._u_ref = u - self.u0
+        self._u_last = u.copy()
+        self._reset_warm_start()
+        self._initialized = True
+
+    def update_settings(self, settings: MPCSettings) -> None:
+        """Apply tunable changes in place (OSQP ``Px`` values, limits, failure count).
+
+        Raises:
+            ConfigError: if a structural setting differs; build a new controller for that.
+        """
+        for name in STRUCTURAL:
+            if not np.array_equal(np.asarray(getattr(settings, name)),
+                                  np.asarray(getattr(self.settings, name))):
+                raise ConfigError(f"'{name}' is structural; build a new LinearMPC to change it")
+        self.settings = settings
+        for qp in self.qps.values():
+            qp.retune(settings)
+        self._cache_settings()
+        self.target.update_limits(self._target_limits(settings))
+        self.fallback.u_lower = np.asarray(settings.mv_lower, float)
+        self.fallback.u_upper = np.asarray(settings.mv_upper, float)
+        self.fallback.max_consecutive_failures = int(settings.max_consecutive_failures)
+
+    def step(self, y: np.ndarray, setpoints: np.ndarray, u_prev: np.ndarray,
+             setpoint_trajectory: np.ndarray | None = None) -> MPCResult:
+        """One control step; never raises on numerical trouble (see the module docstring).
+
+        Args:
+            y: measured outputs, all model outputs in ``model.outputs`` order.
+            setpoints: one per CV (``settings.cv_names``).
+            u_prev: the MVs applied over the last interval.
+            setpoint_trajectory: ``Np x ncv``; row ``k`` is the setpoint for prediction
+                step ``k + 1``. Used only when ``settings.setpoint_preview`` is True.
+
+        Raises:
+            ConfigError: for arrays of the wrong length (a wiring error, not a numerical one).
+        """
+        y = self._vec(y, self.model.ny, "y")
+        r = self._vec(setpoints, len(self.cv), "setpoints")
+        u_prev = self._vec(u_prev, self.model.nu, "u_prev")
+        if not np.isfinite(u_prev).all():
+            return self._not_solved(self._u_last, "non-finite u_prev; holding the last move")
+        if not np.isfinite(y).all():
+            if self._initialized:
+                self.estimator.predict(u_prev - self.u0)
+            return self._not_solved(u_prev, "non-finite measurement; holding u_prev")
+        if not self._initialized:
+            self.initialize(y, u_prev)
+        self.estimator.update(y - self.y0, u_prev - self.u0)
+        rows = self._reference_rows(setpoint_trajectory)
+        if not (np.isfinite(r).all() and (rows is None or np.isfinite(rows).all())):
+            return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
+        return self._solve(r, rows, u_prev)
+
+    # ------------------------------------------------------------------ the step
+    def _vec(self, value, n: int, what: str) -> np.ndarray:
+        arr = np.asarray(value, float).ravel()
+        if arr.size != n:
+            raise ConfigError(f"'{what}' needs {n} values, got {arr.size}")
+        return arr
+
+    def _reset_warm_start(self) -> None:
+        for qp in self.qps.values():
+            qp.reset_warm_start()
+
+    def _reference_rows(self, traj) -> np.ndarray | None:
+        """The previewed trajectory when preview is on and one is given, else None."""
+        if not (self.settings.setpoint_preview and traj is not None):
+            return None
+        rows = np.asarray(traj, float)
+        if rows.shape != (self.np_, len(self.cv)):
+            raise ConfigError(f"'setpoint_trajectory' must be {self.np_} x {len(self.cv)}, "
+                              f"got {rows.shape}")
+        return rows
+
+    def _targets(self, r: np.ndarray, rows: np.ndarray | None):
+        """Target of the current setpoint, and per-step targets (``Np x ncv``, ``Np x nu``).
+
+        ``rows`` (a previewed trajectory) gets one target per run of equal rows.
+        """
+        ycv0 = self.ycv0
+        p = self.estimator.z[self.aug.nx:]
+        current = self.target.compute(p, r - ycv0, self._u_ref)
+        if rows is None:
+            return current, [current], np.array([self.np_])
+        starts = np.flatnonzero(np.concatenate([[True], (rows[1:] != rows[:-1]).any(axis=1)]))
+        found = [current if (rows[i] == r).all()
+                 else self.target.compute(p, rows[i] - ycv0, self._u_ref) for i in starts]
+        return current, found, np.diff(np.append(starts, self.np_))
+
+    def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:
+        try:
+            current, found, runs = self._targets(r, rows)
+        except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
+            return self._fail(u_prev, f"target calculation raised {exc!r}", None)
+        bad = [t for t in [current, *found] if not t.ok]
+        if bad:
+            return self._fail(u_prev, bad[0].message, current)
+        box = self._box(u_prev)
+        data = (np.repeat([t.y for t in found], runs, axis=0),
+                np.repeat([t.u for t in found], runs, axis=0), box)
+        first = self._run_qp(self.qps["condensed"], u_prev, data)
+        if not isinstance(first, _Solved):
+            return self._fail(u_prev, first, current)
+        if self._soft and self._violation(first.y_pred) > ACTIVE_TOL:
+            second = self._run_qp(self.qps["sparse"], u_prev, data)
+            if not isinstance(second, _Solved):
+                return self._fail(u_prev, f"{second} (soft limits binding)", current)
+            second.iterations += first.iterations
+            second.solve_time += first.solve_time
+            first = second
+        return self._success(first, u_prev, box, current)
+
+    def _run_qp(self, qp: SparseQP | CondensedQP, u_prev: np.ndarray, data) -> _Solved | str:
+        """Update and solve one QP; the projected plan, or the reason it failed."""
+        y_ref, u_ref, box = data
+        u_dev = u_prev - self.u0
+        q, low, up, const = qp.vectors(self.settings, self.estimator.z, u_dev, y_ref, u_ref,
+                                       (box[0] - self.u0, box[1] - self.u0), self._soft_dev)
+        t0 = time.perf_counter()
+        try:
+            qp.solver.update(q=q, l=low, u=up)
+            res = qp.solver.solve(raise_error=False)
+        except (ValueError, RuntimeError) as exc:
+            return f"OSQP raised {exc!r}"
+        solve_time = time.perf_counter() - t0
+        sol = np.array(res.x, float)
+        status = str(res.info.status)
+        if status not in ("solved", "solved inaccurate") or not np.isfinite(sol).all():
+            self._last_iterations = int(res.info.iter)
+            return f"OSQP status '{status}'"
+        plan = self._project(qp.decode(sol, u_dev) + self.u0, u_prev, box)
+        y_scaled = qp.free + self.pred.g @ self._moves_scaled(plan, u_prev)
+        y_pred = y_scaled.reshape(self.np_, -1) * self.sy + self.ycv0
+        return _Solved(plan, y_pred, status, float(res.info.obj_val) + const,
+                       int(res.info.iter), solve_time)
+
+    def _project(self, plan: np.ndarray, u_prev: np.ndarray, box) -> np.ndarray:
+        """Plan projected, move by move, onto the hard MV limits and rates.
+
+        OSQP meets constraints to its tolerance only; the projection makes the hard
+        limits hold exactly (it moves the plan by at most that tolerance).
+        """
+        lo, hi = box
+        rate = self._rate
+        plan = np.clip(plan, lo[:len(plan)], hi[:len(plan)])
+        moves = self._moves(plan, u_prev)
+        if (np.abs(moves) <= rate).all():
+            return plan
+        out, last = np.empty_like(plan), u_prev
+        for j, row in enumerate(plan):
+            last = np.clip(row, np.maximum(lo[min(j, len(lo) - 1)], last - rate),
+                           np.minimum(hi[min(j, len(hi) - 1)], last + rate))
+            out[j] = last
+        return out
+
+    def _success(self, sol: _Solved, u_prev, box, current) -> MPCResult:
+        plan = sol.plan
+        y_pred = np.vstack([self._current_cv(u_prev), sol.y_pred])
+        self.fallback.accept(plan)
+        self._u_ref, self._u_last = current.u, plan[0].copy()
+        level, msg = DiagnosticLevel.OK, ""
+        if sol.status != "solved":
+            level, msg = DiagnosticLevel.WARN, f"OSQP: {sol.status}"
+        return MPCResult(
+            status=SolveStatus.OPTIMAL, u=plan[0].copy(), level=level, message=msg,
+            solver_status=sol.status, u_plan=plan, y_pred=y_pred, objective=sol.objective,
+            iterations=sol.iterations, solve_time_s=sol.solve_time, consecutive_failures=0,
+            active_constraints=self._active(plan, u_prev, box, sol.y_pred),
+            soft_violation=self._violation(sol.y_pred), **self._estimates(current))
+
+    @staticmethod
+    def _moves(plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """Moves of a plan (Nc x nu), the first relative to ``u_prev``."""
+        moves = plan.copy()
+        moves[1:] -= plan[:-1]
+        moves[0] -= u_prev
+        return moves
+
+    def _moves_scaled(self, plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        return (self._moves(plan, u_prev) / self.su).ravel()
+
+    def _current_cv(self, u_prev: np.ndarray) -> np.ndarray:
+        return self._c_cv @ self.estimator.z + self._d_cv @ (u_prev - self.u0) + self.ycv0
+
+    def _estimates(self, target) -> dict:
+        a, z = self.aug, self.estimator.z
+        p = z[a.nx:]
+        d_hat = self.d0[a.disturbance_index] + p if a.kind == "input" else p.copy()
+        out = {"x_hat": self.x0 + z[:a.nx], "d_hat": d_hat}
+        if target is not None:
+            out.update(y_target=target.y + self.ycv0, u_target=target.u + self.u0,
+                       target_reachable=bool(target.reachable))
+        return out
+
+    def _active(self, plan, u_prev, box, y_pred) -> list[str]:
+        """Names of the limits that the plan or the prediction touches."""
+        s = self.settings
+        moves = np.abs(self._moves(plan, u_prev))
+        gaps = np.hstack([plan - box[1], box[0] - plan, moves - self._rate]) >= self._tol_u
+        flags = gaps.any(axis=0).tolist()
+        if self._soft:
+            cv = np.hstack([y_pred - s.cv_upper, s.cv_lower - y_pred]) >= self._tol_y
+            flags += cv.any(axis=0).tolist()
+        return [name for name, on in zip(self._constraint_names, flags) if on]
+
+    def _violation(self, y_pred: np.ndarray) -> float:
+        """Largest predicted soft-limit violation, as a fraction of the CV's scale."""
+        s = self.settings
+        if not self._soft:
+            return 0.0
+        over = np.maximum(y_pred - s.cv_upper, s.cv_lower - y_pred) / self.sy
+        return float(max(over.max(initial=0.0), 0.0))
+
+    # ------------------------------------------------------------------ failure paths
+    def _fail(self, u_prev, reason: str, target) -> MPCResult:
+        u, status, level, msg = self.fallback.fallback(u_prev, reason)
+        iterations, self._last_iterations = self._last_iterations, 0
+        u = self._project(u[None, :], u_prev, self._box(u_prev))[0]
+        self._u_last = u.copy()
+        self._reset_warm_start()
+        return MPCResult(status=status, u=u, level=level, message=msg, solver_status=reason,
+                         iterations=iterations,
+                         y_pred=self._hold_prediction(u, u_prev), u_plan=np.tile(u, (self.nc, 1)),
+                         consecutive_failures=self.fallback.failures, **self._estimates(target))
+
+    def _box(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hard MV limits per move (``Nc x nu``, model units).
+
+        An MV found outside its limits (limits just tightened, or moved by hand) cannot
+        return in one move without breaking its rate limit: the limits are widened to
+        what the rate allows, so the plan returns at the rate limit and the QP stays
+        feasible.
+        """
+        s, reach = self.settings, self._reach
+        return np.minimum(s.mv_lower, u_prev + reach), np.maximum(s.mv_upper, u_prev - reach)
+
+    def _hold_prediction(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """CV prediction with ``u`` held over the horizon (model units)."""
+        pred, z = self.pred, self.estimator.z
+        y = pred.phi @ z + pred.g1 @ (u - self.u0) + pred.f
+        return np.vstack([self._current_cv(u_prev), y.reshape(self.np_, -1) * self.sy
+                          + self.ycv0])
+
+    def _not_solved(self, u_hold: np.ndarray, message: str) -> MPCResult:
+        u = np.asarray(u_hold, float).copy()
+        self._u_last = u.copy()
+        return MPCResult(status=SolveStatus.NOT_SOLVED, u=u, level=DiagnosticLevel.ERROR,
+                         message=message, solver_status="not solved",
+                         consecutive_failures=self.fallback.failures,
+                         **self._estimates(None))

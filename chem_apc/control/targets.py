@@ -1,0 +1,234 @@
+"""Steady-state target calculation for offset-free linear MPC.
+
+Given the disturbance estimate ``p``, find the steady state ``(x_s, u_s)`` of the
+augmented deviation model whose CVs equal the setpoints, with ``u_s`` inside the hard MV
+limits and the CVs inside their soft limits. When no such point exists the closest
+reachable one is taken: weighted least squares of ``(y_s - r) / scale`` with the CV
+weights, MV limits hard, soft CV limits with an exact (L1) penalty.
+
+Two paths, both built once:
+
+* exact: the equality system ``[I - A, -B; C_cv, D_cv] [x_s; u_s] = rhs`` solved by a
+  pre-computed weighted pseudo-inverse (closest to the previous target in scaled units);
+  taken when the system has full row rank and the solution is within every limit;
+* otherwise a small OSQP QP over scaled ``[x_s, u_s, e, s]`` (``e``: scaled CV error,
+  ``s``: scaled soft-limit violation), updated in place each call.
+
+The exact path makes a reachable target exact to rounding, which offset-free tracking
+to 1e-6 needs; the QP path is only as exact as OSQP's tolerances (polished).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from chem_apc.estimation.kalman import AugmentedModel
+
+REGULARISATION = 1e-6
+"""Weight of the scaled distance to the previous target (makes the QP strictly convex)."""
+SOFT_QUADRATIC = 0.1
+"""Quadratic soft-limit weight, as a fraction of the L1 weight (scaled violation)."""
+REACHED_TOL = 1e-6
+"""Largest scaled CV error still counted as 'setpoint reached'."""
+ACCEPTED = ("solved", "solved inaccurate")
+"""OSQP outcomes of the target QP that are used (polishing is off: OSQP 1.1 prints when it
+has nothing to polish, and the exact path covers the reachable case)."""
+
+
+@dataclass
+class TargetResult:
+    """A steady-state target in deviation variables (``ok`` False: QP failed)."""
+
+    x: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    reachable: bool
+    ok: bool = True
+    message: str = ""
+
+
+@dataclass
+class TargetLimits:
+    """Tunable data of the target problem, in deviation units.
+
+    Attributes:
+        u_lower, u_upper: hard MV limits (nu).
+        y_lower, y_upper: soft CV limits (ncv, may be infinite).
+        cv_weights: weight per CV on its scaled error.
+        soft_weight: L1 weight on the scaled soft-limit violation.
+    """
+
+    u_lower: np.ndarray
+    u_upper: np.ndarray
+    y_lower: np.ndarray
+    y_upper: np.ndarray
+    cv_weights: np.ndarray
+    soft_weight: float
+
+
+class SteadyStateTarget:
+    """Target calculator for the augmented model ``aug`` and the CVs ``cv_index``.
+
+    Args:
+        aug: augmented deviation model.
+        cv_index: output rows that are controlled.
+        x_scale, u_scale, y_scale: characteristic magnitudes (model units).
+        limits: the tunable data.
+        max_iterations: OSQP iteration limit.
+    """
+
+    def __init__(self, aug: AugmentedModel, cv_index: np.ndarray, x_scale: np.ndarray,
+                 u_scale: np.ndarray, y_scale: np.ndarray, limits: TargetLimits,
+                 max_iterations: int) -> None:
+        self.aug = aug
+        nx, nu = aug.nx, aug.nu
+        self.ncv = len(cv_index)
+        self.sx, self.su, self.sy = x_scale, u_scale, y_scale
+        self.a_xx, self.a_xp = aug.A[:nx, :nx], aug.A[:nx, nx:]
+        self.b_x = aug.B[:nx]
+        self.c_x, self.c_p = aug.C[cv_index, :nx], aug.C[cv_index, nx:]
+        self.d_cv = aug.D[cv_index]
+        self.c_off = aug.offset[:nx]
+        m = np.block([[np.eye(nx) - self.a_xx, -self.b_x], [self.c_x, self.d_cv]])
+        scale = np.concatenate([x_scale, u_scale])
+        ms = m * scale
+        self.full_rank = np.linalg.matrix_rank(ms) == nx + self.ncv
+        self._scale = scale
+        self._exact_maps(ms)
+        self.limits = limits
+        self._limit_vectors()
+        self._build_qp(max_iterations)
+        self.last = TargetResult(np.zeros(nx), np.zeros(nu), np.zeros(self.ncv), True)
+
+    # ------------------------------------------------------------------ QP
+    def _exact_maps(self, ms: np.ndarray) -> None:
+        """``[x; u; y] = W_ref ref + W_r r + W_p p + w_0`` of the exact path (pre-computed).
+
+        The exact target is ``z = S (zeta_ref + M_s^+ (b - M_s zeta_ref))`` with
+        ``zeta_ref = S^-1 ref`` and ``b = [A_xp p + c; r - C_p p]``: linear in
+        ``ref``, ``r`` and ``p``.
+        """
+        nx, nu, ncv = self._sizes()
+        scale, pinv = self._scale, np.linalg.pinv(ms)
+        k = scale[:, None] * pinv
+        n_ref = np.eye(nx + nu) - k @ (ms / scale)
+        out = np.vstack([np.eye(nx + nu), np.hstack([self.c_x, self.d_cv])])
+        nd = self.aug.nd
+        b_p = np.vstack([self.a_xp, -self.c_p]) if nd else np.zeros((nx + ncv, 0))
+        y_p = np.vstack([np.zeros((nx + nu, nd)), self.c_p])
+        self._w_ref = out @ n_ref
+        self._w_r = out @ k[:, nx:]
+        self._w_p = out @ k @ b_p + y_p
+        self._w_0 = out @ k[:, :nx] @ self.c_off
+
+    def _limit_vectors(self) -> None:
+        lim = self.limits
+        self._lo = np.concatenate([lim.u_lower - 1e-12 * self.su, lim.y_lower])
+        self._hi = np.concatenate([lim.u_upper + 1e-12 * self.su, lim.y_upper])
+
+    def _sizes(self) -> tuple[int, int, int]:
+        return self.aug.nx, self.aug.nu, self.ncv
+
+    def _hessian(self) -> sp.csc_matrix:
+        nx, nu, ncv = self._sizes()
+        w = self.limits.cv_weights
+        diag = np.concatenate([np.full(nx + nu, REGULARISATION), w,
+                               np.full(ncv, SOFT_QUADRATIC * self.limits.soft_weight)])
+        return sp.diags(2.0 * np.maximum(diag, 1e-12), format="csc")
+
+    def _build_qp(self, max_iterations: int) -> None:
+        nx, nu, ncv = self._sizes()
+        sx, su, sy = self.sx, self.su, self.sy
+        zero = np.zeros
+        steady = np.hstack([(np.eye(nx) - self.a_xx) * sx, -self.b_x * su, zero((nx, 2 * ncv))])
+        ycv = np.hstack([self.c_x * sx / sy[:, None], self.d_cv * su / sy[:, None]])
+        err = np.hstack([ycv, -np.eye(ncv), zero((ncv, ncv))])
+        bounds = np.hstack([zero((nu, nx)), np.eye(nu), zero((nu, 2 * ncv))])
+        soft_lo = np.hstack([ycv, zero((ncv, ncv)), np.eye(ncv)])
+        soft_hi = np.hstack([ycv, zero((ncv, ncv)), -np.eye(ncv)])
+        slack = np.hstack([zero((ncv, nx + nu + ncv)), np.eye(ncv)])
+        a = sp.csc_matrix(np.vstack([steady, err, bounds, soft_lo, soft_hi, slack]))
+        self._qp = osqp.OSQP()
+        n = nx + nu + 2 * ncv
+        lo, hi = self._bounds(np.zeros(self.aug.nd), np.zeros(ncv))
+        self._qp.setup(self._hessian(), np.zeros(n), a, lo, hi, verbose=False, eps_abs=1e-7,
+                       eps_rel=1e-7, polishing=False, max_iter=int(max_iterations),
+                       warm_starting=True)
+
+    def _bounds(self, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lim, sy, su = self.limits, self.sy, self.su
+        rhs_ss = (self.a_xp @ p + self.c_off) if p.size else self.c_off.copy()
+        y_p = self.c_p @ p if p.size else np.zeros(self.ncv)
+        err = (r - y_p) / sy
+        ncv = self.ncv
+        inf = np.full(ncv, np.inf)
+        lo = np.concatenate([rhs_ss, err, lim.u_lower / su, (lim.y_lower - y_p) / sy, -inf,
+                             np.zeros(ncv)])
+        hi = np.concatenate([rhs_ss, err, lim.u_upper / su, inf, (lim.y_upper - y_p) / sy, inf])
+        return lo, hi
+
+    def _linear_cost(self, ref: np.ndarray) -> np.ndarray:
+        ncv = self.ncv
+        return np.concatenate([-2.0 * REGULARISATION * ref, np.zeros(ncv),
+                               np.full(ncv, self.limits.soft_weight)])
+
+    # ------------------------------------------------------------------ public
+    def update_limits(self, limits: TargetLimits) -> None:
+        """New tunable data; the QP's Hessian is updated in place (same pattern)."""
+        self.limits = limits
+        self._limit_vectors()
+        self._qp.update(Px=self._hessian().data)
+
+    def compute(self, p: np.ndarray, r: np.ndarray, u_ref: np.ndarray) -> TargetResult:
+        """Target for disturbance estimate ``p`` and CV setpoints ``r`` (deviations).
+
+        ``u_ref`` (deviation) picks among equally good targets: the one nearest to it.
+        """
+        nx = self.aug.nx
+        ref = np.concatenate([self.last.x if self.last.ok else np.zeros(nx), u_ref])
+        exact = self._exact(p, r, ref)
+        if exact is not None:
+            self.last = exact
+            return exact
+        res = self._solve_qp(p, r, ref)
+        if res.ok:
+            self.last = res
+        return res
+
+    def _cv(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        y = self.c_x @ x + self.d_cv @ u
+        return y + self.c_p @ p if p.size else y
+
+    def _exact(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult | None:
+        if not self.full_rank:
+            return None
+        w = self._w_ref @ ref + self._w_r @ r + self._w_0
+        if p.size:
+            w += self._w_p @ p
+        nx = self.aug.nx
+        uy = w[nx:]
+        if not ((uy >= self._lo).all() and (uy <= self._hi).all()):
+            return None
+        nu = self.aug.nu
+        u = np.clip(w[nx:nx + nu], self.limits.u_lower, self.limits.u_upper)
+        return TargetResult(w[:nx], u, w[nx + nu:], True)
+
+    def _solve_qp(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult:
+        nx, nu, ncv = self._sizes()
+        lo, hi = self._bounds(p, r)
+        self._qp.update(q=self._linear_cost(ref / self._scale), l=lo, u=hi)
+        res = self._qp.solve(raise_error=False)
+        w = np.asarray(res.x, float)
+        if res.info.status not in ACCEPTED or not np.all(np.isfinite(w)):
+            return TargetResult(self.last.x, self.last.u, self.last.y, False, ok=False,
+                                message=f"target QP: OSQP status '{res.info.status}'")
+        x, u = w[:nx] * self.sx, w[nx:nx + nu] * self.su
+        u = np.clip(u, self.limits.u_lower, self.limits.u_upper)
+        y = self._cv(x, u, p)
+        weighted = self.limits.cv_weights > 0
+        reached = np.all(np.abs((y - r) / self.sy)[weighted] <= REACHED_TOL)
+        return TargetResult(x, u, y, bool(reached))
