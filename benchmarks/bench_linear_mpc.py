@@ -92,9 +92,14 @@ class ChapterDistillationMPC:
             return np.array(violations)
 
         nlc = NonlinearConstraint(delta_u_constraint, 0, np.inf)
-        result = minimize(lambda u: self.mpc_objective(u, x0, r, u_prev), u0_flat,
-                          method="SLSQP", bounds=bounds, constraints=[nlc],
-                          options={"ftol": 1e-4, "disp": False})
+        result = minimize(
+            lambda u: self.mpc_objective(u, x0, r, u_prev),
+            u0_flat,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=[nlc],
+            options={"ftol": 1e-4, "disp": False},
+        )
         return result.x.reshape(self.Nc, 2)
 
     def solve(self, x0, r, u_prev):
@@ -131,10 +136,13 @@ def build_linear_mpc() -> LinearMPC:
     scale_y = np.array([v.scale for v in model.outputs])
     scale_u = np.array([v.scale for v in model.inputs])
     values = {
-        "model": "distillation_column", "estimator": "none", "setpoint_preview": True,
-        "prediction_horizon": 10, "control_horizon": 5,
-        "cv_weights": (np.array([10.0, 8.0]) * scale_y ** 2).tolist(),
-        "move_weights": (np.array([1.0, 1.0]) * scale_u ** 2).tolist(),
+        "model": "distillation_column",
+        "estimator": "none",
+        "setpoint_preview": True,
+        "prediction_horizon": 10,
+        "control_horizon": 5,
+        "cv_weights": (np.array([10.0, 8.0]) * scale_y**2).tolist(),
+        "move_weights": (np.array([1.0, 1.0]) * scale_u**2).tolist(),
     }
     return LinearMPC(model, resolve_settings(model, values))
 
@@ -142,8 +150,14 @@ def build_linear_mpc() -> LinearMPC:
 def violation(plan: np.ndarray, u_prev: np.ndarray, chapter: ChapterDistillationMPC) -> float:
     """Largest violation of the MV limits and rate limits by a plan."""
     moves = np.abs(np.diff(np.vstack([u_prev, plan]), axis=0))
-    return float(max(np.max(plan - chapter.u_max), np.max(chapter.u_min - plan),
-                     np.max(moves - chapter.delta_u_max), 0.0))
+    return float(
+        max(
+            np.max(plan - chapter.u_max),
+            np.max(chapter.u_min - plan),
+            np.max(moves - chapter.delta_u_max),
+            0.0,
+        )
+    )
 
 
 def run() -> dict:
@@ -173,12 +187,23 @@ def run() -> dict:
                 results.append(res)
     rows = []
     for (x, r, u_prev), plan_c, res in zip(states, plans_c, results):
-        rows.append((chapter.mpc_objective(plan_c.ravel(), x, r, u_prev),
-                     chapter.mpc_objective(res.u_plan.ravel(), x, r, u_prev),
-                     violation(plan_c, u_prev, chapter), violation(res.u_plan, u_prev, chapter),
-                     float(np.abs(plan_c[0] - res.u).max())))
-    return {"chapter": np.array(t_chapter), "step": np.array(t_step), "qp": np.array(t_qp),
-            "iters": np.array(iters), "rows": np.array(rows), "n": len(states)}
+        rows.append(
+            (
+                chapter.mpc_objective(plan_c.ravel(), x, r, u_prev),
+                chapter.mpc_objective(res.u_plan.ravel(), x, r, u_prev),
+                violation(plan_c, u_prev, chapter),
+                violation(res.u_plan, u_prev, chapter),
+                float(np.abs(plan_c[0] - res.u).max()),
+            )
+        )
+    return {
+        "chapter": np.array(t_chapter),
+        "step": np.array(t_step),
+        "qp": np.array(t_qp),
+        "iters": np.array(iters),
+        "rows": np.array(rows),
+        "n": len(states),
+    }
 
 
 def soft_limit_iterations() -> list[tuple]:
@@ -186,12 +211,19 @@ def soft_limit_iterations() -> list[tuple]:
     out = []
     model = create_model("distillation_column")
     a, b = np.array(model.A), np.array(model.B)
-    cases = [("default weights (cv 1, soft 1e4)", {}),
-             ("cv weights 100, soft 1e4", {"cv_weights": [100.0, 100.0]}),
-             ("default weights, soft 100", {"soft_limit_weight": 100.0})]
+    cases = [
+        ("default weights (cv 1, soft 1e4)", {}),
+        ("cv weights 100, soft 1e4", {"cv_weights": [100.0, 100.0]}),
+        ("default weights, soft 100", {"soft_limit_weight": 100.0}),
+    ]
     for name, extra in cases:
-        values = {"model": "distillation_column", "estimator": "none", "setpoint_preview": True,
-                  "cv_upper": [-1.2, 0.9], **extra}
+        values = {
+            "model": "distillation_column",
+            "estimator": "none",
+            "setpoint_preview": True,
+            "cv_upper": [-1.2, 0.9],
+            **extra,
+        }
         mpc = LinearMPC(model, resolve_settings(model, values))
         rng = np.random.default_rng(SEED)
         x, u = np.zeros(2), np.zeros(2)

@@ -30,29 +30,52 @@ from chem_apc.sim import DisturbanceSchedule, PlantSimulator
 
 STEPS, NP, NC_CHAPTER, DT = 100, 20, 10, 0.5
 NOISE = (0.05, 0.5)
-CV_W = np.array([1.0, 78.125])         # of (C/20)^2, (T/250)^2 = the chapter's diag(10, 5)/4000
-DU_W = np.array([0.01, 0.25])          # of (dF/0.18)^2, (dQ/1e4)^2
+CV_W = np.array([1.0, 78.125])  # of (C/20)^2, (T/250)^2 = the chapter's diag(10, 5)/4000
+DU_W = np.array([0.01, 0.25])  # of (dF/0.18)^2, (dQ/1e4)^2
 X_SCALE, U_SCALE = np.array([20.0, 250.0]), np.array([0.18, 1.0e4])
 X0, U0, SETPOINT = np.array([2.0, 350.0]), np.array([0.1, 0.0]), np.array([5.0, 360.0])
-OUR_IPOPT = {"mu_strategy": "adaptive", "mu_init": 1e-3, "warm_start_init_point": "yes",
-             "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
-             "warm_start_slack_bound_push": 1e-9}     # as set in chem_apc/control/nmpc.py
+OUR_IPOPT = {
+    "mu_strategy": "adaptive",
+    "mu_init": 1e-3,
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+    "warm_start_slack_bound_push": 1e-9,
+}  # as set in chem_apc/control/nmpc.py
 
 
 def settings(model, nc: int):
-    return resolve_settings(model, {
-        "model": "nonlinear_cstr", "controller": "nonlinear", "prediction_horizon": NP,
-        "control_horizon": nc, "estimated_disturbances": ["C_in"],
-        "setpoints": SETPOINT.tolist(), "cv_weights": CV_W.tolist(),
-        "move_weights": DU_W.tolist(), "process_noise": list(NOISE),
-        "measurement_noise": list(NOISE), "disturbance_noise": [0.3]})
+    return resolve_settings(
+        model,
+        {
+            "model": "nonlinear_cstr",
+            "controller": "nonlinear",
+            "prediction_horizon": NP,
+            "control_horizon": nc,
+            "estimated_disturbances": ["C_in"],
+            "setpoints": SETPOINT.tolist(),
+            "cv_weights": CV_W.tolist(),
+            "move_weights": DU_W.tolist(),
+            "process_noise": list(NOISE),
+            "measurement_noise": list(NOISE),
+            "disturbance_noise": [0.3],
+        },
+    )
 
 
 def plant(model) -> PlantSimulator:
     schedule = DisturbanceSchedule.from_events(
-        [{"variable": "C_in", "time": 20.0, "kind": "step", "value": 12.0}])
-    return PlantSimulator(model, x0=X0, u0=U0, measurement_noise_std=NOISE,
-                          process_noise_std=NOISE, schedule=schedule, seed=0)
+        [{"variable": "C_in", "time": 20.0, "kind": "step", "value": 12.0}]
+    )
+    return PlantSimulator(
+        model,
+        x0=X0,
+        u0=U0,
+        measurement_noise_std=NOISE,
+        process_noise_std=NOISE,
+        schedule=schedule,
+        seed=0,
+    )
 
 
 # ---------------------------------------------------------------------- chem_apc
@@ -100,7 +123,7 @@ def build_dompc(model, ipopt_overrides: dict):
     x = ca.vertcat(mod.set_variable("_x", "C"), mod.set_variable("_x", "T"))
     u = ca.vertcat(mod.set_variable("_u", "F"), mod.set_variable("_u", "Q"))
     c_in = mod.set_variable("_tvp", "C_in")
-    for name in ("C_t", "T_t"):                # the targets, as time-varying parameters
+    for name in ("C_t", "T_t"):  # the targets, as time-varying parameters
         mod.set_variable("_tvp", name)
     rhs = model.f(x, u, ca.vertcat(c_in, model.nominal_disturbance()[1]))
     mod.set_rhs("C", rhs[0])
@@ -113,15 +136,18 @@ def build_dompc(model, ipopt_overrides: dict):
     st.collocation_deg, st.collocation_ni = 3, 1
     st.store_full_solution = False
     st.supress_ipopt_output()
-    st.nlpsol_opts.update({"ipopt.max_iter": 4000, **{f"ipopt.{k}": v
-                                                       for k, v in ipopt_overrides.items()}})
+    st.nlpsol_opts.update(
+        {"ipopt.max_iter": 4000, **{f"ipopt.{k}": v for k, v in ipopt_overrides.items()}}
+    )
     # after setup the objective must use the model's own symbols
     xs = ca.vertcat(mod.x["C"], mod.x["T"])
     yts = ca.vertcat(mod.tvp["C_t"], mod.tvp["T_t"])
-    stage = CV_W[0] * ((xs[0] - yts[0]) / X_SCALE[0]) ** 2 + CV_W[1] * (
-        (xs[1] - yts[1]) / X_SCALE[1]) ** 2
+    stage = (
+        CV_W[0] * ((xs[0] - yts[0]) / X_SCALE[0]) ** 2
+        + CV_W[1] * ((xs[1] - yts[1]) / X_SCALE[1]) ** 2
+    )
     mpc.set_objective(lterm=stage, mterm=stage)
-    mpc.set_rterm(F=DU_W[0], Q=DU_W[1])       # on u / scaling: the same scaled move weights
+    mpc.set_rterm(F=DU_W[0], Q=DU_W[1])  # on u / scaling: the same scaled move weights
     for i, name in enumerate(("F", "Q")):
         mpc.scaling["_u", name] = U_SCALE[i]
         mpc.bounds["lower", "_u", name] = model.inputs[i].lower
@@ -157,11 +183,18 @@ def run_dompc(model, ipopt_overrides: dict) -> dict:
     log = _log()
     for _ in range(STEPS):
         t0 = time.perf_counter()
-        ekf.step(y, u)                 # as NonlinearMPC.step after initialize()
+        ekf.step(y, u)  # as NonlinearMPC.step after initialize()
         cold = not target.has_guess
-        tg = target.solve(ekf.disturbances(), s.setpoints, s.cv_weights, s.mv_lower,
-                          s.mv_upper, u_ref=u, x_guess=ekf.x_hat if cold else None,
-                          u_guess=u if cold else None)
+        tg = target.solve(
+            ekf.disturbances(),
+            s.setpoints,
+            s.cv_weights,
+            s.mv_lower,
+            s.mv_upper,
+            u_ref=u,
+            x_guess=ekf.x_hat if cold else None,
+            u_guess=u if cold else None,
+        )
         yt = tg.y_cv if tg.success else s.setpoints
         current["p"] = np.array([ekf.disturbances()[0], *yt])
         u = np.asarray(mpc.make_step(ekf.x_hat), float).ravel()
@@ -169,8 +202,9 @@ def run_dompc(model, ipopt_overrides: dict) -> dict:
         log["solve_s"].append(timed.times[-1])
         stats = mpc.solver_stats
         log["iters"].append(int(stats["iter_count"]))
-        log["ok"].append(stats["return_status"] in ("Solve_Succeeded",
-                                                    "Solved_To_Acceptable_Level"))
+        log["ok"].append(
+            stats["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        )
         log["rate_active"].append(False)
         y = _advance(sim, u, log)
     return log
@@ -195,8 +229,15 @@ def closed_loop_cost(model, log: dict) -> float:
     tgt = SteadyStateTarget(model)
     ref = {}
     for c_in in (10.0, 12.0):
-        r = tgt.solve([c_in, 300.0], SETPOINT, CV_W, [0.02, -5000.0], [0.2, 5000.0],
-                      x_guess=SETPOINT, u_guess=[0.13, 0.0])
+        r = tgt.solve(
+            [c_in, 300.0],
+            SETPOINT,
+            CV_W,
+            [0.02, -5000.0],
+            [0.2, 5000.0],
+            x_guess=SETPOINT,
+            u_guess=[0.13, 0.0],
+        )
         ref[c_in] = r.x
     x, u, d = np.array(log["x"]), np.array(log["u"]), np.array(log["d"])
     targets = np.array([ref[12.0] if di[0] > 11.0 else ref[10.0] for di in d])
@@ -214,11 +255,14 @@ def chapter_controller_times(model, steps: int = 5) -> list[float]:
 
     p, c_in, t_in = model.p, 10.0, 300.0
 
-    def rhs(x, _t, u):                         # the chapter's balances, plain numpy
+    def rhs(x, _t, u):  # the chapter's balances, plain numpy
         r = p["k0"] * np.exp(-p["Ea"] / (p["R"] * x[1])) * x[0]
-        return [u[0] / p["V"] * (c_in - x[0]) - r,
-                u[0] / p["V"] * (t_in - x[1]) - p["dH"] * r / (p["rho"] * p["cp"])
-                + u[1] / (p["V"] * p["rho"] * p["cp"])]
+        return [
+            u[0] / p["V"] * (c_in - x[0]) - r,
+            u[0] / p["V"] * (t_in - x[1])
+            - p["dH"] * r / (p["rho"] * p["cp"])
+            + u[1] / (p["V"] * p["rho"] * p["cp"]),
+        ]
 
     def predict(x0, seq):
         traj, x = [], x0
@@ -230,15 +274,21 @@ def chapter_controller_times(model, steps: int = 5) -> list[float]:
     def cost(flat, x0):
         seq = flat.reshape(NC_CHAPTER, 2)
         err = predict(x0, seq) - SETPOINT
-        du = np.diff(seq, axis=0)              # the first move is not penalised in the text
+        du = np.diff(seq, axis=0)  # the first move is not penalised in the text
         return np.sum(err**2 @ np.diag([10.0, 5.0])) + np.sum(du**2 @ np.diag([100.0, 0.01]))
 
     bounds = [(0.02, 0.2), (-5000.0, 5000.0)] * NC_CHAPTER
     x, u, times = X0.copy(), U0.copy(), []
     for _ in range(steps):
         t0 = time.perf_counter()
-        res = minimize(cost, np.tile(u, NC_CHAPTER), args=(x,), method="L-BFGS-B",
-                       bounds=bounds, options={"ftol": 1e-3, "maxiter": 50})
+        res = minimize(
+            cost,
+            np.tile(u, NC_CHAPTER),
+            args=(x,),
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"ftol": 1e-3, "maxiter": 50},
+        )
         times.append(time.perf_counter() - t0)
         u = res.x[:2]
         x = odeint(rhs, x, [0.0, DT], args=(u,))[-1]
@@ -250,15 +300,29 @@ def summarize(name: str, logs: list[dict], cost: float) -> dict:
     solve = np.concatenate([lg["solve_s"] for lg in logs]) * 1e3
     step = np.concatenate([lg["step_s"] for lg in logs]) * 1e3
     x = np.array(logs[0]["x"])
-    return {"name": name, "med": np.median(solve), "p90": np.percentile(solve, 90),
-            "step_med": np.median(step), "iters": np.median(logs[0]["iters"]),
-            "fails": int(np.sum(~np.array(logs[0]["ok"]))), "cost": cost,
-            "t_max": x[:, 1].max(), "end": x[-20:].mean(axis=0),
-            "rate": int(np.sum(logs[0]["rate_active"]))}
+    return {
+        "name": name,
+        "med": np.median(solve),
+        "p90": np.percentile(solve, 90),
+        "step_med": np.median(step),
+        "iters": np.median(logs[0]["iters"]),
+        "fails": int(np.sum(~np.array(logs[0]["ok"]))),
+        "cost": cost,
+        "t_max": x[:, 1].max(),
+        "end": x[-20:].mean(axis=0),
+        "rate": int(np.sum(logs[0]["rate_active"])),
+    }
 
 
-def markdown(rows: list[dict], chapter: list[float], repeats: int, ratio_default: float,
-             ratio_same: float, cost_gap: float, du_max: np.ndarray) -> str:
+def markdown(
+    rows: list[dict],
+    chapter: list[float],
+    repeats: int,
+    ratio_default: float,
+    ratio_same: float,
+    cost_gap: float,
+    du_max: np.ndarray,
+) -> str:
     lines = [
         "## Nonlinear MPC: chem_apc against do-mpc (CSTR, chapter section 3.5)",
         "",
@@ -298,7 +362,8 @@ def markdown(rows: list[dict], chapter: list[float], repeats: int, ratio_default
         lines.append(
             f"| {r['name']} | {r['med']:.2f} | {r['p90']:.2f} | {r['step_med']:.2f} | "
             f"{r['iters']:.0f} | {r['fails']} | {r['cost']:.4f} | {r['t_max']:.2f} | "
-            f"{r['end'][0]:.3f}, {r['end'][1]:.2f} |")
+            f"{r['end'][0]:.3f}, {r['end'][1]:.2f} |"
+        )
     lines += [
         "",
         f"Speed-up of chem_apc (Nc=20) over do-mpc in median solve time: {ratio_default:.1f}x "
@@ -320,7 +385,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-write", action="store_true", help="print only")
     args = parser.parse_args()
-    warnings.filterwarnings("ignore")          # do-mpc warns about optional features
+    warnings.filterwarnings("ignore")  # do-mpc warns about optional features
     model = create_model("nonlinear_cstr")
     variants = {
         "chem_apc, Nc=20": lambda: run_ours(model, NP),
@@ -329,17 +394,25 @@ def main() -> None:
         "do-mpc, chem_apc's IPOPT options": lambda: run_dompc(model, OUR_IPOPT),
     }
     logs: dict[str, list[dict]] = {k: [] for k in variants}
-    for _ in range(args.repeats):              # interleaved, so drift hits all alike
+    for _ in range(args.repeats):  # interleaved, so drift hits all alike
         for name, run in variants.items():
             logs[name].append(run())
     rows = [summarize(n, lg, closed_loop_cost(model, lg[0])) for n, lg in logs.items()]
     chapter = chapter_controller_times(model)
     ours, dflt, same = rows[0], rows[2], rows[3]
     names = list(logs)
-    du_max = np.max(np.abs(np.array(logs[names[0]][0]["u"]) - np.array(logs[names[2]][0]["u"])),
-                    axis=0)
-    md = markdown(rows, chapter, args.repeats, dflt["med"] / ours["med"],
-                  same["med"] / ours["med"], 100 * (ours["cost"] / dflt["cost"] - 1), du_max)
+    du_max = np.max(
+        np.abs(np.array(logs[names[0]][0]["u"]) - np.array(logs[names[2]][0]["u"])), axis=0
+    )
+    md = markdown(
+        rows,
+        chapter,
+        args.repeats,
+        dflt["med"] / ours["med"],
+        same["med"] / ours["med"],
+        100 * (ours["cost"] / dflt["cost"] - 1),
+        du_max,
+    )
     print(md)
     if not args.no_write:
         write_section("nmpc", md)

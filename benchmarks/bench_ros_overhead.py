@@ -33,8 +33,11 @@ def _blocks(scenario: Path) -> tuple[dict, dict, str]:
     doc = yaml.safe_load(scenario.read_text())
     plant_key = next(k for k in doc if k.endswith("plant_sim_node"))
     mpc_key = next(k for k in doc if k.endswith("mpc_node"))
-    return (flatten(doc[plant_key]["ros__parameters"]),
-            flatten(doc[mpc_key]["ros__parameters"]), plant_key.rpartition("/")[0])
+    return (
+        flatten(doc[plant_key]["ros__parameters"]),
+        flatten(doc[mpc_key]["ros__parameters"]),
+        plant_key.rpartition("/")[0],
+    )
 
 
 def bare_rate(scenario: Path) -> float:
@@ -42,8 +45,10 @@ def bare_rate(scenario: Path) -> float:
     plant_values, mpc_values, _ = _blocks(scenario)
     _, values, model = plant_schema_for(plant_values)
     sim = simulator_from_config(model, values)
-    ctrl = controller_from_config(model, {k: v for k, v in mpc_values.items()
-                                          if k not in ("initial_move", "trigger", "enabled")})
+    ctrl = controller_from_config(
+        model,
+        {k: v for k, v in mpc_values.items() if k not in ("initial_move", "trigger", "enabled")},
+    )
     setpoints = ctrl.settings.setpoints
     y, u = sim.measure(), sim.u.copy()
     start = time.perf_counter()
@@ -67,9 +72,21 @@ def ros_rate(scenario: Path) -> float:
         path = Path(tmp) / scenario.name
         path.write_text(yaml.safe_dump(doc))
         out = Path(tmp) / "run"
-        subprocess.run([sys.executable, "-m", "chem_apc.ros.scenario_runner", str(path),
-                        "--out", str(out), "--storage", "none"], check=True, cwd=REPO,
-                       capture_output=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "chem_apc.ros.scenario_runner",
+                str(path),
+                "--out",
+                str(out),
+                "--storage",
+                "none",
+            ],
+            check=True,
+            cwd=REPO,
+            capture_output=True,
+        )
         log = next((out / "logs").glob("*plant_sim_node.log")).read_text().splitlines()
     first = next(line for line in log if "stepping from" in line)
     last = next(line for line in log if "duration reached" in line)
@@ -84,21 +101,28 @@ def main() -> None:
         bare, ros = bare_rate(scenario), ros_rate(scenario)
         rows.append(f"| {name} | {bare:.0f} | {ros:.0f} | {1e3 / ros - 1e3 / bare:.2f} |")
         print(rows[-1], flush=True)
-    write_section("ros_overhead", "\n".join([
-        "## ROS overhead: lockstep closed loop over ROS against the bare loop",
-        "",
-        f"`benchmarks/bench_ros_overhead.py`, {machine_line()}.",
-        "",
-        f"Method: {STEPS} closed-loop steps of each scenario YAML. Bare: PlantSimulator and "
-        "the controller called in one Python loop. ROS: the installed plant_sim_node "
-        "(lockstep), mpc_node and setpoint_node in separate processes via the scenario "
-        "runner, no bag; rate from the plant's first to last step (its log's wall-clock "
-        "stamps). Overhead per step = 1/ROS rate - 1/bare rate.",
-        "",
-        "| scenario | bare loop [steps/s] | over ROS, lockstep [steps/s] | overhead [ms/step] |",
-        "|---|---|---|---|",
-        *rows,
-    ]))
+    write_section(
+        "ros_overhead",
+        "\n".join(
+            [
+                "## ROS overhead: lockstep closed loop over ROS against the bare loop",
+                "",
+                f"`benchmarks/bench_ros_overhead.py`, {machine_line()}.",
+                "",
+                f"Method: {STEPS} closed-loop steps of each scenario YAML. "
+                "Bare: PlantSimulator and "
+                "the controller called in one Python loop. ROS: the installed plant_sim_node "
+                "(lockstep), mpc_node and setpoint_node in separate processes via the scenario "
+                "runner, no bag; rate from the plant's first to last step (its log's wall-clock "
+                "stamps). Overhead per step = 1/ROS rate - 1/bare rate.",
+                "",
+                "| scenario | bare loop [steps/s] | over ROS, lockstep [steps/s] "
+                "| overhead [ms/step] |",
+                "|---|---|---|---|",
+                *rows,
+            ]
+        ),
+    )
 
 
 if __name__ == "__main__":

@@ -27,8 +27,9 @@
     estimated_disturbances: [C_in]      # the controller estimates C_in from C and T
     measurement_noise: [0.05, 0.5]
     setpoints: [5.0, 360.0]
-    cv_weights: [10.0, 5.0]
-    move_weights: [1.0, 0.1]
+    cv_weights: [1.0, 78.125]           # = the chapter's raw-unit diag(10, 5) on C/20, T/250
+
+    move_weights: [0.01, 0.25]
     initial_move: [0.1, 0.0]
 
 /cstr/setpoint_node:

@@ -6,4 +6,5 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 scripts/setup.sh
 . scripts/env.sh
 ruff check .
+ruff format --check .
 python -m pytest test "$@"

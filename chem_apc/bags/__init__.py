@@ -19,7 +19,17 @@ from chem_apc.bags.writer import (
 )
 
 __all__ = [
-    "BagData", "BagError", "BagWriter", "DiagnosticRecord", "NamedSeries", "Prediction",
-    "TopicSummary", "array2d_msg", "clock_msg", "diagnostic_array_msg", "named_array_msg",
-    "read_bag", "topics",
+    "BagData",
+    "BagError",
+    "BagWriter",
+    "DiagnosticRecord",
+    "NamedSeries",
+    "Prediction",
+    "TopicSummary",
+    "array2d_msg",
+    "clock_msg",
+    "diagnostic_array_msg",
+    "named_array_msg",
+    "read_bag",
+    "topics",
 ]

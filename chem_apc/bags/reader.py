@@ -92,8 +92,9 @@ class NamedSeries:
         try:
             return self.values[:, self.names.index(name)]
         except ValueError:
-            raise BagError(f"variable {name!r} is not in this series; it has "
-                           f"{list(self.names)}") from None
+            raise BagError(
+                f"variable {name!r} is not in this series; it has {list(self.names)}"
+            ) from None
 
     def hold_at(self, t_s: np.ndarray) -> np.ndarray:
         """Zero-order hold: at each time in ``t_s`` (s) the last sample at or before it.
@@ -156,8 +157,10 @@ class BagData:
         try:
             return self.series[topic]
         except KeyError:
-            raise BagError(f"{self.path}: no named series on topic {topic!r}; the bag has "
-                           f"{sorted(self.series)}") from None
+            raise BagError(
+                f"{self.path}: no named series on topic {topic!r}; the bag has "
+                f"{sorted(self.series)}"
+            ) from None
 
     def get(self, topic: str) -> NamedSeries | None:
         return self.series.get(topic)
@@ -165,17 +168,21 @@ class BagData:
 
 # -- opening ---------------------------------------------------------------------------------
 
+
 @contextmanager
 def _open_reader(path: Path) -> Iterator[Reader]:
     if not path.exists():
-        raise BagError(f"{path}: no such bag; give a bag directory (with metadata.yaml) or "
-                       "a .mcap / .db3 file")
+        raise BagError(
+            f"{path}: no such bag; give a bag directory (with metadata.yaml) or a .mcap / .db3 file"
+        )
     try:
         reader = Reader(path)
         reader.open()
     except Exception as exc:  # rosbags raises many kinds on bad files
-        raise BagError(f"{path}: cannot open the bag, it is truncated, corrupt or not a "
-                       f"rosbag2 bag ({type(exc).__name__}: {exc})") from exc
+        raise BagError(
+            f"{path}: cannot open the bag, it is truncated, corrupt or not a "
+            f"rosbag2 bag ({type(exc).__name__}: {exc})"
+        ) from exc
     try:
         yield reader
     finally:
@@ -184,8 +191,10 @@ def _open_reader(path: Path) -> Iterator[Reader]:
 
 
 def _summaries(reader: Reader) -> dict[str, TopicSummary]:
-    return {name: TopicSummary(name, info.msgtype or "?", int(info.msgcount))
-            for name, info in sorted(reader.topics.items())}
+    return {
+        name: TopicSummary(name, info.msgtype or "?", int(info.msgcount))
+        for name, info in sorted(reader.topics.items())
+    }
 
 
 def topics(path: str | Path) -> list[TopicSummary]:
@@ -199,6 +208,7 @@ def topics(path: str | Path) -> list[TopicSummary]:
 
 # -- decoding --------------------------------------------------------------------------------
 
+
 def _parse_names(label: str) -> tuple[str, ...]:
     return tuple(n.strip() for n in label.split(",")) if label else ()
 
@@ -206,19 +216,23 @@ def _parse_names(label: str) -> tuple[str, ...]:
 def _decode_array(msg: Any) -> tuple[int, tuple[str, ...], np.ndarray] | str:
     """(ndim, names, values) of a Float64MultiArray, or why it is malformed."""
     dims = msg.layout.dim
-    data = np.asarray(msg.data, dtype=np.float64)[int(msg.layout.data_offset):]
+    data = np.asarray(msg.data, dtype=np.float64)[int(msg.layout.data_offset) :]
     if len(dims) == 1:
         names = _parse_names(dims[0].label)
         if not dims[0].size == len(names) == data.size:
-            return (f"layout says {dims[0].size} values named {list(names)} but the message "
-                    f"has {data.size}")
+            return (
+                f"layout says {dims[0].size} values named {list(names)} but the message "
+                f"has {data.size}"
+            )
         return 1, names, data.copy()
     if len(dims) == 2:
         rows, names = int(dims[0].size), _parse_names(dims[1].label)
         cols = int(dims[1].size)
         if cols != len(names) or data.size != rows * cols:
-            return (f"2-D layout {rows} x {cols} with names {list(names)} does not fit "
-                    f"{data.size} values")
+            return (
+                f"2-D layout {rows} x {cols} with names {list(names)} does not fit "
+                f"{data.size} values"
+            )
         return 2, names, data.reshape(rows, cols).copy()
     return f"{len(dims)}-D arrays are not read (1-D named series or 2-D predictions only)"
 
@@ -265,9 +279,11 @@ class _Collector:
         try:
             msg = typestore().deserialize_cdr(raw, msgtype)
         except Exception as exc:  # a stored message must decode
-            raise BagError(f"{self.data.path}: message on {topic!r} at {stamp} ns does not "
-                           f"decode as {msgtype}; the bag is corrupt "
-                           f"({type(exc).__name__}: {exc})") from exc
+            raise BagError(
+                f"{self.data.path}: message on {topic!r} at {stamp} ns does not "
+                f"decode as {msgtype}; the bag is corrupt "
+                f"({type(exc).__name__}: {exc})"
+            ) from exc
         if msgtype == FLOAT64_MULTI_ARRAY:
             self._add_array(topic, stamp, msg)
         elif msgtype == DIAGNOSTIC_ARRAY:
@@ -278,8 +294,11 @@ class _Collector:
 
     def _add_array(self, topic: str, stamp: int, msg: Any) -> None:
         decoded = _decode_array(msg)
-        reason = decoded if isinstance(decoded, str) else \
-            self.arrays.setdefault(topic, _ArrayTopic()).add(stamp, decoded)
+        reason = (
+            decoded
+            if isinstance(decoded, str)
+            else self.arrays.setdefault(topic, _ArrayTopic()).add(stamp, decoded)
+        )
         if reason is not None:
             self._problem(topic, stamp, reason)
 
@@ -289,7 +308,8 @@ class _Collector:
             level = level[0] if isinstance(level, (bytes, bytearray)) else int(level)
             values = {kv.key: kv.value for kv in status.values}
             self.data.diagnostics.append(
-                DiagnosticRecord(stamp * 1e-9, status.name, level, status.message, values))
+                DiagnosticRecord(stamp * 1e-9, status.name, level, status.message, values)
+            )
 
     def _problem(self, topic: str, stamp: int, reason: str) -> None:
         self.data.left_out[topic] = self.data.left_out.get(topic, 0) + 1
@@ -305,28 +325,35 @@ class _Collector:
                 values = np.vstack(arr.rows) if arr.names else np.zeros((len(t_ns), 0))
                 data.series[topic] = NamedSeries(t_ns * 1e-9, arr.names, values, t_ns)
             else:
-                data.predictions[topic] = [Prediction(s * 1e-9, v, arr.names)
-                                           for s, v in zip(arr.stamps, arr.rows)]
+                data.predictions[topic] = [
+                    Prediction(s * 1e-9, v, arr.names) for s, v in zip(arr.stamps, arr.rows)
+                ]
         if self.clock[0]:
             t_ns = np.asarray(self.clock[0], dtype=np.int64)
-            data.clock = NamedSeries(t_ns * 1e-9, ("clock",),
-                                     np.asarray(self.clock[1])[:, None], t_ns)
+            data.clock = NamedSeries(
+                t_ns * 1e-9, ("clock",), np.asarray(self.clock[1])[:, None], t_ns
+            )
         return data
 
 
-def _check_integrity(path: Path, reader: Reader, summaries: dict[str, TopicSummary],
-                     collector: _Collector) -> None:
+def _check_integrity(
+    path: Path, reader: Reader, summaries: dict[str, TopicSummary], collector: _Collector
+) -> None:
     for name, summary in summaries.items():
         got = collector.counts.get(name, 0)
         if got != summary.count:
-            raise BagError(f"{path}: the metadata lists {summary.count} messages on {name!r} "
-                           f"but the storage holds {got}; the bag is truncated or its files "
-                           "do not belong together")
+            raise BagError(
+                f"{path}: the metadata lists {summary.count} messages on {name!r} "
+                f"but the storage holds {got}; the bag is truncated or its files "
+                "do not belong together"
+            )
     custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
     expected = custom.get(DIGEST_KEY) if isinstance(custom, dict) else None
     if expected is not None and expected != f"{collector.digest:064x}":
-        raise BagError(f"{path}: message contents do not match the digest recorded in "
-                       "metadata.yaml; the storage file was changed or is corrupt")
+        raise BagError(
+            f"{path}: message contents do not match the digest recorded in "
+            "metadata.yaml; the storage file was changed or is corrupt"
+        )
 
 
 def read_bag(path: str | Path) -> BagData:
@@ -348,7 +375,9 @@ def read_bag(path: str | Path) -> BagData:
         except BagError:
             raise
         except Exception as exc:  # rosbags raises many kinds on bad files
-            raise BagError(f"{path}: reading messages failed, the bag is truncated or corrupt "
-                           f"({type(exc).__name__}: {exc})") from exc
+            raise BagError(
+                f"{path}: reading messages failed, the bag is truncated or corrupt "
+                f"({type(exc).__name__}: {exc})"
+            ) from exc
         _check_integrity(path, reader, summaries, collector)
     return collector.finish(summaries)

@@ -43,6 +43,7 @@ def topic_in(namespace: str, name: str) -> str:
 
 # -- KPIs ------------------------------------------------------------------------------------
 
+
 def _window(n: int, final_window: int | None) -> int:
     if final_window is None:
         return max(1, n // 10)
@@ -51,8 +52,9 @@ def _window(n: int, final_window: int | None) -> int:
     return min(int(final_window), n)
 
 
-def cv_kpis(measurements: NamedSeries, setpoints: NamedSeries,
-            final_window: int | None = None) -> dict[str, dict[str, float]]:
+def cv_kpis(
+    measurements: NamedSeries, setpoints: NamedSeries, final_window: int | None = None
+) -> dict[str, dict[str, float]]:
     """KPIs of every measured variable that has a setpoint (see the module docstring)."""
     held = setpoints.hold_at(measurements.t_s)
     out: dict[str, dict[str, float]] = {}
@@ -77,8 +79,9 @@ def cv_kpis(measurements: NamedSeries, setpoints: NamedSeries,
     return out
 
 
-def mv_kpis(mv: NamedSeries,
-            limits: Mapping[str, tuple[float, float]] | None = None) -> dict[str, dict[str, Any]]:
+def mv_kpis(
+    mv: NamedSeries, limits: Mapping[str, tuple[float, float]] | None = None
+) -> dict[str, dict[str, Any]]:
     """Per MV: max |move| per step, min and max value, and samples outside ``limits``."""
     limits = limits or {}
     moves = np.abs(np.diff(mv.values, axis=0)) if len(mv) > 1 else np.zeros((0, len(mv.names)))
@@ -109,8 +112,12 @@ def diagnostic_counts(data: BagData) -> dict[str, Any]:
     return {"by_level": by_level, "by_name": by_name}
 
 
-def compute_kpis(data: BagData, namespace: str = "/cstr", final_window: int | None = None,
-                 mv_limits: Mapping[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+def compute_kpis(
+    data: BagData,
+    namespace: str = "/cstr",
+    final_window: int | None = None,
+    mv_limits: Mapping[str, tuple[float, float]] | None = None,
+) -> dict[str, Any]:
     """All KPIs of one unit of a bag, as a JSON-ready dict.
 
     Raises:
@@ -119,8 +126,10 @@ def compute_kpis(data: BagData, namespace: str = "/cstr", final_window: int | No
     meas_topic = topic_in(namespace, "measurements")
     meas = data.get(meas_topic)
     if meas is None:
-        raise BagError(f"{data.path}: no named series {meas_topic!r}; the bag's series are "
-                       f"{sorted(data.series)}: check the namespace")
+        raise BagError(
+            f"{data.path}: no named series {meas_topic!r}; the bag's series are "
+            f"{sorted(data.series)}: check the namespace"
+        )
     sp = data.get(topic_in(namespace, "setpoints"))
     mv = data.get(topic_in(namespace, "mv"))
     return {
@@ -139,6 +148,7 @@ def compute_kpis(data: BagData, namespace: str = "/cstr", final_window: int | No
 
 # -- report ----------------------------------------------------------------------------------
 
+
 @dataclass
 class Report:
     """What :func:`write_report` wrote, and the KPIs."""
@@ -149,8 +159,13 @@ class Report:
     kpis: dict[str, Any]
 
 
-def _plot(data: BagData, namespace: str, title: str,
-          mv_limits: Mapping[str, tuple[float, float]], path: Path) -> None:
+def _plot(
+    data: BagData,
+    namespace: str,
+    title: str,
+    mv_limits: Mapping[str, tuple[float, float]],
+    path: Path,
+) -> None:
     meas = data[topic_in(namespace, "measurements")]
     sp = data.get(topic_in(namespace, "setpoints"))
     mv = data.get(topic_in(namespace, "mv"))
@@ -165,11 +180,10 @@ def _plot(data: BagData, namespace: str, title: str,
             t_sp, r = sp.t_s, sp.column(name)
             if len(meas) and meas.t_s[-1] > t_sp[-1]:  # hold the last setpoint to the end
                 t_sp, r = np.append(t_sp, meas.t_s[-1]), np.append(r, r[-1])
-            ax.step(t_sp, r, where="post", ls="--", color="k", lw=1.0,
-                    label=f"{name} setpoint")
+            ax.step(t_sp, r, where="post", ls="--", color="k", lw=1.0, label=f"{name} setpoint")
         ax.set_ylabel(name)
         ax.legend(loc="best", fontsize=7)
-    for ax, name in zip(axes[len(meas.names):], mv_names):
+    for ax, name in zip(axes[len(meas.names) :], mv_names):
         assert mv is not None
         ax.step(mv.t_s, mv.column(name), where="post", color="tab:green", lw=1.2, label=name)
         if name in mv_limits:
@@ -196,19 +210,28 @@ def _fmt(value: float) -> str:
 
 
 def _markdown(kpis: dict[str, Any], title: str, problems: list[str]) -> str:
-    intro = (f"Bag: `{kpis['bag']}`, namespace `{kpis['namespace']}`: {kpis['steps']} "
-             f"steps over {_fmt(kpis['duration_s'])} s of sim time.")
+    intro = (
+        f"Bag: `{kpis['bag']}`, namespace `{kpis['namespace']}`: {kpis['steps']} "
+        f"steps over {_fmt(kpis['duration_s'])} s of sim time."
+    )
     lines = [f"# {title or 'Run report'}", "", intro, "", f"![plot]({PNG_NAME})", ""]
     if kpis["cv"]:
-        lines += ["| CV | IAE (trapezoid) [unit s] | final mean error | steady-state std |",
-                  "|---|---|---|---|"]
-        lines += [f"| {n} | {_fmt(k['iae'])} | {_fmt(k['final_mean_error'])} | "
-                  f"{_fmt(k['steady_state_std'])} |" for n, k in kpis["cv"].items()]
+        lines += [
+            "| CV | IAE (trapezoid) [unit s] | final mean error | steady-state std |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {n} | {_fmt(k['iae'])} | {_fmt(k['final_mean_error'])} | "
+            f"{_fmt(k['steady_state_std'])} |"
+            for n, k in kpis["cv"].items()
+        ]
         lines.append("")
     if kpis["mv"]:
         lines += ["| MV | max abs move per step | min | max |", "|---|---|---|---|"]
-        lines += [f"| {n} | {_fmt(k['max_abs_move'])} | {_fmt(k['min'])} | {_fmt(k['max'])} |"
-                  for n, k in kpis["mv"].items()]
+        lines += [
+            f"| {n} | {_fmt(k['max_abs_move'])} | {_fmt(k['min'])} | {_fmt(k['max'])} |"
+            for n, k in kpis["mv"].items()
+        ]
         lines.append("")
     counts = ", ".join(f"{lvl} {n}" for lvl, n in kpis["diagnostics"]["by_level"].items())
     lines += [f"Diagnostics by level: {counts}.", ""]
@@ -218,9 +241,14 @@ def _markdown(kpis: dict[str, Any], title: str, problems: list[str]) -> str:
     return "\n".join(lines)
 
 
-def write_report(bag_path: str | Path, out_dir: str | Path, namespace: str = "/cstr",
-                 title: str = "", mv_limits: Mapping[str, tuple[float, float]] | None = None,
-                 final_window: int | None = None) -> Report:
+def write_report(
+    bag_path: str | Path,
+    out_dir: str | Path,
+    namespace: str = "/cstr",
+    title: str = "",
+    mv_limits: Mapping[str, tuple[float, float]] | None = None,
+    final_window: int | None = None,
+) -> Report:
     """Write ``report.png``, ``kpis.json`` and ``report.md`` for one unit of a bag.
 
     Args:
@@ -244,6 +272,7 @@ def write_report(bag_path: str | Path, out_dir: str | Path, namespace: str = "/c
 
 
 # -- regression comparison -------------------------------------------------------------------
+
 
 @dataclass
 class Comparison:
@@ -273,8 +302,15 @@ def _abs_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return diff
 
 
-def _compare_values(topic: str, names: tuple[str, ...], a: np.ndarray, b: np.ndarray,
-                    rtol: float, atol: float, result: Comparison) -> None:
+def _compare_values(
+    topic: str,
+    names: tuple[str, ...],
+    a: np.ndarray,
+    b: np.ndarray,
+    rtol: float,
+    atol: float,
+    result: Comparison,
+) -> None:
     """a, b: (..., len(names)) arrays of the same shape."""
     if not names:
         result.max_abs_diff[topic] = {}
@@ -284,13 +320,16 @@ def _compare_values(topic: str, names: tuple[str, ...], a: np.ndarray, b: np.nda
     result.max_abs_diff[topic] = {n: float(d) for n, d in zip(names, worst)}
     bad = ~np.isclose(a, b, rtol=rtol, atol=atol, equal_nan=True).reshape(-1, len(names))
     for j in np.flatnonzero(bad.any(axis=0)):
-        result.problems.append(f"{topic}: {names[j]} differs by up to {worst[j]:.6g} "
-                               f"(rtol {rtol:g}, atol {atol:g}) in {int(bad[:, j].sum())} "
-                               "samples")
+        result.problems.append(
+            f"{topic}: {names[j]} differs by up to {worst[j]:.6g} "
+            f"(rtol {rtol:g}, atol {atol:g}) in {int(bad[:, j].sum())} "
+            "samples"
+        )
 
 
-def _compare_series(topic: str, a: NamedSeries, b: NamedSeries, rtol: float, atol: float,
-                    result: Comparison) -> None:
+def _compare_series(
+    topic: str, a: NamedSeries, b: NamedSeries, rtol: float, atol: float, result: Comparison
+) -> None:
     if a.names != b.names:
         result.problems.append(f"{topic}: names {list(a.names)} vs {list(b.names)}")
     elif len(a) != len(b):
@@ -302,16 +341,19 @@ def _compare_series(topic: str, a: NamedSeries, b: NamedSeries, rtol: float, ato
         _compare_values(topic, a.names, a.values, b.values, rtol, atol, result)
 
 
-def _compare_predictions(topic: str, a: BagData, b: BagData, rtol: float, atol: float,
-                         result: Comparison) -> None:
+def _compare_predictions(
+    topic: str, a: BagData, b: BagData, rtol: float, atol: float, result: Comparison
+) -> None:
     pa, pb = a.predictions[topic], b.predictions[topic]
     if len(pa) != len(pb):
         result.problems.append(f"{topic}: {len(pa)} vs {len(pb)} predictions")
         return
     if not pa:
         return
-    same = all(x.names == y.names and x.values.shape == y.values.shape and x.t_s == y.t_s
-               for x, y in zip(pa, pb))
+    same = all(
+        x.names == y.names and x.values.shape == y.values.shape and x.t_s == y.t_s
+        for x, y in zip(pa, pb)
+    )
     if not same:
         result.problems.append(f"{topic}: prediction stamps, names or shapes differ")
         return
@@ -326,8 +368,13 @@ def _kind(data: BagData, topic: str) -> str:
     return "predictions" if topic in data.predictions else "other messages"
 
 
-def compare_bags(a: str | Path, b: str | Path, rtol: float = 1e-6, atol: float = 1e-9,
-                 ignore_topics: Iterable[str] = ()) -> Comparison:
+def compare_bags(
+    a: str | Path,
+    b: str | Path,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    ignore_topics: Iterable[str] = (),
+) -> Comparison:
     """Compare bag ``a`` with reference bag ``b`` for a regression test.
 
     Topics (name and type), message counts, names and stamps must be identical; values of
@@ -345,16 +392,21 @@ def compare_bags(a: str | Path, b: str | Path, rtol: float = 1e-6, atol: float =
         if sa is None or sb is None:
             result.problems.append(f"{topic}: only in {'b' if sa is None else 'a'}")
         elif sa.msgtype != sb.msgtype or sa.count != sb.count:
-            result.problems.append(f"{topic}: {sa.msgtype} x {sa.count} vs "
-                                   f"{sb.msgtype} x {sb.count}")
+            result.problems.append(
+                f"{topic}: {sa.msgtype} x {sa.count} vs {sb.msgtype} x {sb.count}"
+            )
         elif topic in da.series and topic in db.series:
             _compare_series(topic, da.series[topic], db.series[topic], rtol, atol, result)
         elif topic in da.predictions and topic in db.predictions:
             _compare_predictions(topic, da, db, rtol, atol, result)
         elif _kind(da, topic) != _kind(db, topic):
             result.problems.append(f"{topic}: {_kind(da, topic)} in a, {_kind(db, topic)} in b")
-    if da.clock is not None and db.clock is not None and not {"/clock"} & ignore \
-            and len(da.clock) == len(db.clock):
+    if (
+        da.clock is not None
+        and db.clock is not None
+        and not {"/clock"} & ignore
+        and len(da.clock) == len(db.clock)
+    ):
         _compare_series("/clock", da.clock, db.clock, rtol, atol, result)
     result.passed = not result.problems
     return result

@@ -56,12 +56,15 @@ class BagWriter:
             BagError: ``path`` exists already.
         """
         if storage not in STORAGES:
-            raise ConfigError(f"bag storage {storage!r} is not supported: use one of "
-                              f"{sorted(STORAGES)}")
+            raise ConfigError(
+                f"bag storage {storage!r} is not supported: use one of {sorted(STORAGES)}"
+            )
         self.path = Path(path)
         if self.path.exists():
-            raise BagError(f"{self.path}: a file or directory exists already; a bag is never "
-                           "overwritten: choose a new path or delete the old bag first")
+            raise BagError(
+                f"{self.path}: a file or directory exists already; a bag is never "
+                "overwritten: choose a new path or delete the old bag first"
+            )
         self.storage = storage
         self.counts: dict[str, int] = {}
         self.skipped = 0
@@ -98,8 +101,12 @@ class BagWriter:
     def __enter__(self) -> Self:
         return self.open()
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
     @property
@@ -120,12 +127,16 @@ class BagWriter:
         if topic in self._connections:
             known = self._connections[topic].msgtype
             if known != msgtype:
-                raise BagError(f"{self.path}: topic {topic!r} is recorded as {known}, "
-                               f"cannot add it again as {msgtype}")
+                raise BagError(
+                    f"{self.path}: topic {topic!r} is recorded as {known}, "
+                    f"cannot add it again as {msgtype}"
+                )
             return
         if msgtype not in typestore().fielddefs:
-            raise BagError(f"{self.path}: message type {msgtype!r} (topic {topic!r}) is not in "
-                           "the ROS 2 Jazzy typestore; spell it as 'pkg/msg/Name'")
+            raise BagError(
+                f"{self.path}: message type {msgtype!r} (topic {topic!r}) is not in "
+                "the ROS 2 Jazzy typestore; spell it as 'pkg/msg/Name'"
+            )
         self._connections[topic] = writer.add_connection(topic, msgtype, typestore=typestore())
         self.counts[topic] = 0
 
@@ -152,8 +163,10 @@ class BagWriter:
         except Exception as exc:  # noqa: BLE001 - any decoding failure means a bad message
             self.skipped += 1
             if len(self.errors) < MAX_KEPT_ERRORS:
-                self.errors.append(f"{topic} at {stamp} ns: {len(data)} bytes not a valid "
-                                   f"{connection.msgtype}: {type(exc).__name__}: {exc}")
+                self.errors.append(
+                    f"{topic} at {stamp} ns: {len(data)} bytes not a valid "
+                    f"{connection.msgtype}: {type(exc).__name__}: {exc}"
+                )
             return False
         self._write(topic, stamp, clean)
         return True
@@ -168,14 +181,18 @@ class BagWriter:
         stamp = _check_stamp(timestamp_ns, topic)
         msgtype = getattr(msg, "__msgtype__", None)
         if msgtype != connection.msgtype:
-            raise BagError(f"{self.path}: topic {topic!r} carries {connection.msgtype}, "
-                           f"got a {msgtype or type(msg).__name__}")
+            raise BagError(
+                f"{self.path}: topic {topic!r} carries {connection.msgtype}, "
+                f"got a {msgtype or type(msg).__name__}"
+            )
         try:
             data = bytes(typestore().serialize_cdr(msg, msgtype))
         except Exception as exc:  # report which message and why
-            raise BagError(f"{self.path}: cannot serialise the {msgtype} for {topic!r} at "
-                           f"{stamp} ns: {type(exc).__name__}: {exc}; build it with the "
-                           "helpers of chem_apc.bags.writer (float64 numpy arrays)") from exc
+            raise BagError(
+                f"{self.path}: cannot serialise the {msgtype} for {topic!r} at "
+                f"{stamp} ns: {type(exc).__name__}: {exc}; build it with the "
+                "helpers of chem_apc.bags.writer (float64 numpy arrays)"
+            ) from exc
         self._write(topic, stamp, data)
 
     def _write(self, topic: str, stamp: int, data: bytes) -> None:
@@ -193,19 +210,23 @@ class BagWriter:
         try:
             return self._connections[topic]
         except KeyError:
-            raise BagError(f"{self.path}: topic {topic!r} was not added; call "
-                           "add_topic(topic, msgtype) first") from None
+            raise BagError(
+                f"{self.path}: topic {topic!r} was not added; call add_topic(topic, msgtype) first"
+            ) from None
 
 
 def _check_stamp(timestamp_ns: int, topic: str) -> int:
     stamp = int(timestamp_ns)
     if stamp != timestamp_ns or not 0 <= stamp < 2**63:
-        raise BagError(f"{topic}: timestamp {timestamp_ns!r} must be an integer number of "
-                       "nanoseconds in [0, 2**63)")
+        raise BagError(
+            f"{topic}: timestamp {timestamp_ns!r} must be an integer number of "
+            "nanoseconds in [0, 2**63)"
+        )
     return stamp
 
 
 # -- message builders (typestore classes) ----------------------------------------------------
+
 
 def _cls(msgtype: str) -> Any:
     return typestore().types[msgtype]
@@ -215,8 +236,10 @@ def _names_label(names: Sequence[str]) -> str:
     names = [str(n) for n in names]
     bad = [n for n in names if "," in n or n != n.strip() or not n]
     if bad:
-        raise BagError(f"variable names {bad!r} cannot be joined into a label: names must be "
-                       "non-empty, without commas or surrounding spaces")
+        raise BagError(
+            f"variable names {bad!r} cannot be joined into a label: names must be "
+            "non-empty, without commas or surrounding spaces"
+        )
     return ",".join(names)
 
 
@@ -226,8 +249,9 @@ def _dim(label: str, size: int, stride: int) -> Any:
 
 def _multi_array(dims: list[Any], data: np.ndarray) -> Any:
     layout = _cls("std_msgs/msg/MultiArrayLayout")(dim=dims, data_offset=0)
-    return _cls(FLOAT64_MULTI_ARRAY)(layout=layout,
-                                     data=np.ascontiguousarray(data, dtype=np.float64).ravel())
+    return _cls(FLOAT64_MULTI_ARRAY)(
+        layout=layout, data=np.ascontiguousarray(data, dtype=np.float64).ravel()
+    )
 
 
 def named_array_msg(names: Sequence[str], values: Sequence[float] | np.ndarray) -> Any:
@@ -246,8 +270,10 @@ def array2d_msg(names: Sequence[str], values: np.ndarray, row_label: str = "step
     """
     matrix = np.asarray(values, dtype=np.float64)
     if matrix.ndim != 2 or matrix.shape[1] != len(names):
-        raise BagError(f"a 2-D array with {len(names)} columns {list(names)} was expected, "
-                       f"got shape {matrix.shape}")
+        raise BagError(
+            f"a 2-D array with {len(names)} columns {list(names)} was expected, "
+            f"got shape {matrix.shape}"
+        )
     rows, cols = matrix.shape
     dims = [_dim(row_label, rows, rows * cols), _dim(_names_label(names), cols, cols)]
     return _multi_array(dims, matrix)
@@ -279,26 +305,37 @@ def diagnostic_status_msg(status: Mapping[str, Any]) -> Any:
     """
     unknown = set(status) - {"name", "level", "message", "hardware_id", "values"}
     if unknown or "name" not in status:
-        raise BagError(f"a diagnostic status needs 'name' and may have level, message, "
-                       f"hardware_id, values; got keys {sorted(status)}")
+        raise BagError(
+            f"a diagnostic status needs 'name' and may have level, message, "
+            f"hardware_id, values; got keys {sorted(status)}"
+        )
     level = int(status.get("level", 0))
     if level not in (0, 1, 2, 3):
-        raise BagError(f"diagnostic level {level} of {status['name']!r} must be 0..3 "
-                       "(OK, WARN, ERROR, STALE)")
+        raise BagError(
+            f"diagnostic level {level} of {status['name']!r} must be 0..3 (OK, WARN, ERROR, STALE)"
+        )
     key_value = _cls("diagnostic_msgs/msg/KeyValue")
-    values = [key_value(key=str(k), value=_value_text(v))
-              for k, v in dict(status.get("values", {})).items()]
+    values = [
+        key_value(key=str(k), value=_value_text(v))
+        for k, v in dict(status.get("values", {})).items()
+    ]
     return _cls("diagnostic_msgs/msg/DiagnosticStatus")(
-        level=level, name=str(status["name"]), message=str(status.get("message", "")),
-        hardware_id=str(status.get("hardware_id", "")), values=values)
+        level=level,
+        name=str(status["name"]),
+        message=str(status.get("message", "")),
+        hardware_id=str(status.get("hardware_id", "")),
+        values=values,
+    )
 
 
-def diagnostic_array_msg(timestamp_ns: int, statuses: Iterable[Mapping[str, Any]],
-                         frame_id: str = "") -> Any:
+def diagnostic_array_msg(
+    timestamp_ns: int, statuses: Iterable[Mapping[str, Any]], frame_id: str = ""
+) -> Any:
     """diagnostic_msgs/DiagnosticArray stamped ``timestamp_ns`` from status dicts."""
     header = _cls("std_msgs/msg/Header")(stamp=time_msg(timestamp_ns), frame_id=frame_id)
-    return _cls(DIAGNOSTIC_ARRAY)(header=header,
-                                  status=[diagnostic_status_msg(s) for s in statuses])
+    return _cls(DIAGNOSTIC_ARRAY)(
+        header=header, status=[diagnostic_status_msg(s) for s in statuses]
+    )
 
 
 def serialize(msg: Any) -> bytes:

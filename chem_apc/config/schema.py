@@ -10,9 +10,10 @@ run-time change (returning the reason it is refused).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import yaml
 
@@ -119,8 +120,9 @@ def _coerce(spec: ParamSpec, value: Any) -> tuple[Any, str | None]:
 class Schema:
     """The parameters of one node, with optional cross-parameter checks."""
 
-    def __init__(self, node: str, specs: Sequence[ParamSpec],
-                 cross_checks: Sequence[CrossCheck] = ()) -> None:
+    def __init__(
+        self, node: str, specs: Sequence[ParamSpec], cross_checks: Sequence[CrossCheck] = ()
+    ) -> None:
         self.node = node
         self.specs = {s.name: s for s in specs}
         self.cross_checks = tuple(cross_checks)
@@ -134,12 +136,14 @@ class Schema:
         Keys that start with one of ``allow_prefixes`` are passed through unchecked
         (for groups whose names depend on the model, such as ``model_parameters.``).
         """
-        unknown = [k for k in values if k not in self.specs
-                   and not any(k.startswith(p) for p in allow_prefixes)]
+        unknown = [
+            k
+            for k in values
+            if k not in self.specs and not any(k.startswith(p) for p in allow_prefixes)
+        ]
         if unknown:
             raise ConfigError(
-                f"{self.node}: unknown parameter(s) {sorted(unknown)}; "
-                f"known: {sorted(self.specs)}"
+                f"{self.node}: unknown parameter(s) {sorted(unknown)}; known: {sorted(self.specs)}"
             )
         out: dict[str, Any] = {k: v for k, v in values.items() if k not in self.specs}
         for spec in self:

@@ -6,7 +6,8 @@ and returns an :class:`~chem_apc.control.result.MPCResult`.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from chem_apc.control.config import MPC_SCHEMA, MPCSettings, resolve_settings, update_settings
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
@@ -30,7 +31,14 @@ def controller_from_config(model: ProcessModel, values: Mapping[str, Any]):
 
 
 __all__ = [
-    "MPC_SCHEMA", "DiagnosticLevel", "FallbackPolicy", "MPCResult", "MPCSettings",
-    "SolveStatus", "build_controller", "controller_from_config", "resolve_settings",
+    "MPC_SCHEMA",
+    "DiagnosticLevel",
+    "FallbackPolicy",
+    "MPCResult",
+    "MPCSettings",
+    "SolveStatus",
+    "build_controller",
+    "controller_from_config",
+    "resolve_settings",
     "update_settings",
 ]

@@ -9,8 +9,9 @@ the others are validated and take effect at the next step.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -23,8 +24,10 @@ INF = math.inf
 
 def _horizons(values: Mapping[str, Any]) -> str | None:
     if values["control_horizon"] > values["prediction_horizon"]:
-        return (f"'control_horizon' ({values['control_horizon']}) must not exceed "
-                f"'prediction_horizon' ({values['prediction_horizon']})")
+        return (
+            f"'control_horizon' ({values['control_horizon']}) must not exceed "
+            f"'prediction_horizon' ({values['prediction_horizon']})"
+        )
     return None
 
 
@@ -34,72 +37,189 @@ def _ordered(lower: str, upper: str):
         if lo and hi and len(lo) == len(hi) and any(a > b for a, b in zip(lo, hi)):
             return f"'{lower}' {list(lo)} must not exceed '{upper}' {list(hi)}"
         return None
+
     return check
 
 
 MPC_SPECS = (
     ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
-    ParamSpec("model_module", "string", "", "a user's model module (.py path or dotted name)",
-              read_only=True),
-    ParamSpec("controller", "string", "linear", "'linear' (OSQP QP) or 'nonlinear' (CasADi/IPOPT)",
-              choices=("linear", "nonlinear"), read_only=True),
-    ParamSpec("sample_time", "double", 0.0, "control interval; 0 takes the model's",
-              "model time unit", lower=0.0, read_only=True),
-    ParamSpec("prediction_horizon", "integer", 10, "prediction horizon Np", "steps",
-              lower=1, upper=500, read_only=True),
-    ParamSpec("control_horizon", "integer", 5, "control horizon Nc (moves after Nc are held)",
-              "steps", lower=1, upper=500, read_only=True),
-    ParamSpec("cv_names", "string_array", (), "controlled outputs; empty: all model outputs",
-              read_only=True),
-    ParamSpec("estimated_disturbances", "string_array", (),
-              "model disturbances estimated as random walks for offset-free control; "
-              "empty: one output-bias disturbance per measured output", read_only=True),
-    ParamSpec("estimator", "string", "kalman",
-              "'kalman' (linear KF / EKF on the augmented model), 'bias' (filtered output bias) "
-              "or 'none' (states measured, no offset correction)",
-              choices=("kalman", "bias", "none"), read_only=True),
-    ParamSpec("process_noise", "double_array", (), "state noise std per state; empty: 1 % of scale",
-              "state units", lower=0.0, read_only=True),
-    ParamSpec("disturbance_noise", "double_array", (),
-              "random-walk std per estimated disturbance per step; empty: 1 % of scale",
-              lower=0.0, read_only=True),
-    ParamSpec("measurement_noise", "double_array", (),
-              "measurement noise std per output; empty: 1 % of scale", "output units",
-              lower=0.0, read_only=True),
-    ParamSpec("bias_filter", "double", 0.5, "filter factor of the 'bias' estimator (1: no filter)",
-              lower=0.0, upper=1.0, read_only=True),
-    ParamSpec("max_iterations", "integer", 4000, "solver iteration limit", lower=1,
-              read_only=True),
-    ParamSpec("setpoint_preview", "bool", False,
-              "use a known future setpoint trajectory when one is given (the core API only)",
-              read_only=True),
+    ParamSpec(
+        "model_module",
+        "string",
+        "",
+        "a user's model module (.py path or dotted name)",
+        read_only=True,
+    ),
+    ParamSpec(
+        "controller",
+        "string",
+        "linear",
+        "'linear' (OSQP QP) or 'nonlinear' (CasADi/IPOPT)",
+        choices=("linear", "nonlinear"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "sample_time",
+        "double",
+        0.0,
+        "control interval; 0 takes the model's",
+        "model time unit",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "prediction_horizon",
+        "integer",
+        10,
+        "prediction horizon Np",
+        "steps",
+        lower=1,
+        upper=500,
+        read_only=True,
+    ),
+    ParamSpec(
+        "control_horizon",
+        "integer",
+        5,
+        "control horizon Nc (moves after Nc are held)",
+        "steps",
+        lower=1,
+        upper=500,
+        read_only=True,
+    ),
+    ParamSpec(
+        "cv_names",
+        "string_array",
+        (),
+        "controlled outputs; empty: all model outputs",
+        read_only=True,
+    ),
+    ParamSpec(
+        "estimated_disturbances",
+        "string_array",
+        (),
+        "model disturbances estimated as random walks for offset-free control; "
+        "empty: one output-bias disturbance per measured output",
+        read_only=True,
+    ),
+    ParamSpec(
+        "estimator",
+        "string",
+        "kalman",
+        "'kalman' (linear KF / EKF on the augmented model), 'bias' (filtered output bias) "
+        "or 'none' (states measured, no offset correction)",
+        choices=("kalman", "bias", "none"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "process_noise",
+        "double_array",
+        (),
+        "state noise std per state; empty: 1 % of scale",
+        "state units",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "disturbance_noise",
+        "double_array",
+        (),
+        "random-walk std per estimated disturbance per step; empty: 1 % of scale",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "measurement_noise",
+        "double_array",
+        (),
+        "measurement noise std per output; empty: 1 % of scale",
+        "output units",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "bias_filter",
+        "double",
+        0.5,
+        "filter factor of the 'bias' estimator (1: no filter)",
+        lower=0.0,
+        upper=1.0,
+        read_only=True,
+    ),
+    ParamSpec("max_iterations", "integer", 4000, "solver iteration limit", lower=1, read_only=True),
+    ParamSpec(
+        "setpoint_preview",
+        "bool",
+        False,
+        "use a known future setpoint trajectory when one is given (the core API only)",
+        read_only=True,
+    ),
     # ---- tunable
-    ParamSpec("setpoints", "double_array", (), "CV targets; empty: the model's nominal outputs",
-              "output units"),
-    ParamSpec("cv_weights", "double_array", (), "tracking weight per CV (of CV/scale); empty: 1",
-              lower=0.0),
-    ParamSpec("move_weights", "double_array", (),
-              "move-suppression weight per MV (of move/scale), first move included; empty: 0.1",
-              lower=0.0),
-    ParamSpec("mv_weights", "double_array", (),
-              "weight per MV on its distance to the steady-state target; empty: 0", lower=0.0),
-    ParamSpec("mv_lower", "double_array", (), "hard MV lower limits; empty: model bounds",
-              "input units"),
-    ParamSpec("mv_upper", "double_array", (), "hard MV upper limits; empty: model bounds",
-              "input units"),
-    ParamSpec("mv_rate_limits", "double_array", (),
-              "largest move per control interval; empty: model rate limit x interval",
-              "input units per interval", lower=0.0),
+    ParamSpec(
+        "setpoints",
+        "double_array",
+        (),
+        "CV targets; empty: the model's nominal outputs",
+        "output units",
+    ),
+    ParamSpec(
+        "cv_weights",
+        "double_array",
+        (),
+        "tracking weight per CV (of CV/scale); empty: 1",
+        lower=0.0,
+    ),
+    ParamSpec(
+        "move_weights",
+        "double_array",
+        (),
+        "move-suppression weight per MV (of move/scale), first move included; empty: 0.1",
+        lower=0.0,
+    ),
+    ParamSpec(
+        "mv_weights",
+        "double_array",
+        (),
+        "weight per MV on its distance to the steady-state target; empty: 0",
+        lower=0.0,
+    ),
+    ParamSpec(
+        "mv_lower", "double_array", (), "hard MV lower limits; empty: model bounds", "input units"
+    ),
+    ParamSpec(
+        "mv_upper", "double_array", (), "hard MV upper limits; empty: model bounds", "input units"
+    ),
+    ParamSpec(
+        "mv_rate_limits",
+        "double_array",
+        (),
+        "largest move per control interval; empty: model rate limit x interval",
+        "input units per interval",
+        lower=0.0,
+    ),
     ParamSpec("cv_lower", "double_array", (), "soft CV lower limits; empty: none", "output units"),
     ParamSpec("cv_upper", "double_array", (), "soft CV upper limits; empty: none", "output units"),
-    ParamSpec("soft_limit_weight", "double", 1.0e4,
-              "exact-penalty weight on soft CV limit violation (of violation/scale)", lower=0.0),
-    ParamSpec("max_consecutive_failures", "integer", 3,
-              "failed solves in a row before the safe move is held with ERROR", lower=1),
+    ParamSpec(
+        "soft_limit_weight",
+        "double",
+        1.0e4,
+        "exact-penalty weight on soft CV limit violation (of violation/scale)",
+        lower=0.0,
+    ),
+    ParamSpec(
+        "max_consecutive_failures",
+        "integer",
+        3,
+        "failed solves in a row before the safe move is held with ERROR",
+        lower=1,
+    ),
 )
 
-MPC_SCHEMA = Schema("mpc", MPC_SPECS, (_horizons, _ordered("mv_lower", "mv_upper"),
-                                       _ordered("cv_lower", "cv_upper")))
+MPC_SCHEMA = Schema(
+    "mpc",
+    MPC_SPECS,
+    (_horizons, _ordered("mv_lower", "mv_upper"), _ordered("cv_lower", "cv_upper")),
+)
 
 
 @dataclass
@@ -161,8 +281,10 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
     v = MPC_SCHEMA.validate(values, allow_prefixes=("model_parameters.",))
     dt = v["sample_time"] or model.sample_time
     if not model.continuous and not np.isclose(dt, model.sample_time):
-        raise ConfigError(f"'sample_time' must be {model.sample_time} for the discrete model "
-                          f"'{model.name}' (or 0 to take it)")
+        raise ConfigError(
+            f"'sample_time' must be {model.sample_time} for the discrete model "
+            f"'{model.name}' (or 0 to take it)"
+        )
     cv_names = tuple(v["cv_names"]) or model.output_names
     cv_index = np.array([model.index("outputs", n) for n in cv_names], int)
     for n in v["estimated_disturbances"]:
@@ -172,19 +294,30 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
     u_lo, u_hi = model.bounds("inputs")
     rate = np.array([iv.rate_limit * dt for iv in model.inputs])
     s = MPCSettings(
-        controller=v["controller"], sample_time=dt,
-        prediction_horizon=v["prediction_horizon"], control_horizon=v["control_horizon"],
-        cv_names=cv_names, cv_index=cv_index,
-        estimated_disturbances=tuple(v["estimated_disturbances"]), estimator=v["estimator"],
-        process_noise=_array(v, "process_noise", model.nx,
-                             [0.01 * x.scale for x in model.states]),
+        controller=v["controller"],
+        sample_time=dt,
+        prediction_horizon=v["prediction_horizon"],
+        control_horizon=v["control_horizon"],
+        cv_names=cv_names,
+        cv_index=cv_index,
+        estimated_disturbances=tuple(v["estimated_disturbances"]),
+        estimator=v["estimator"],
+        process_noise=_array(v, "process_noise", model.nx, [0.01 * x.scale for x in model.states]),
         disturbance_noise=_array(
-            v, "disturbance_noise", len(v["estimated_disturbances"]) or model.ny,
-            [0.01 * model.disturbances[model.index("disturbances", n)].scale
-             for n in v["estimated_disturbances"]] or [0.01 * y.scale for y in model.outputs]),
-        measurement_noise=_array(v, "measurement_noise", model.ny,
-                                 [0.01 * y.scale for y in model.outputs]),
-        bias_filter=v["bias_filter"], max_iterations=v["max_iterations"],
+            v,
+            "disturbance_noise",
+            len(v["estimated_disturbances"]) or model.ny,
+            [
+                0.01 * model.disturbances[model.index("disturbances", n)].scale
+                for n in v["estimated_disturbances"]
+            ]
+            or [0.01 * y.scale for y in model.outputs],
+        ),
+        measurement_noise=_array(
+            v, "measurement_noise", model.ny, [0.01 * y.scale for y in model.outputs]
+        ),
+        bias_filter=v["bias_filter"],
+        max_iterations=v["max_iterations"],
         setpoint_preview=v["setpoint_preview"],
         setpoints=_array(v, "setpoints", ncv, [o.nominal for o in out_vars]),
         cv_weights=_array(v, "cv_weights", ncv, np.ones(ncv)),
@@ -208,15 +341,20 @@ def _check_physical(model: ProcessModel, s: MPCSettings) -> None:
         if s.mv_lower[i] < u_lo[i] or s.mv_upper[i] > u_hi[i]:
             raise ConfigError(
                 f"MV limits of '{iv.name}' [{s.mv_lower[i]:g}, {s.mv_upper[i]:g}] {iv.unit} "
-                f"must lie within its physical range [{u_lo[i]:g}, {u_hi[i]:g}]")
+                f"must lie within its physical range [{u_lo[i]:g}, {u_hi[i]:g}]"
+            )
         if s.mv_lower[i] > s.mv_upper[i]:
             raise ConfigError(f"'mv_lower' of '{iv.name}' exceeds 'mv_upper'")
         if not s.mv_rate_limits[i] > 0:
             raise ConfigError(f"'mv_rate_limits' of '{iv.name}' must be > 0")
 
 
-def update_settings(model: ProcessModel, settings: MPCSettings, current: Mapping[str, Any],
-                    changes: Mapping[str, Any]) -> MPCSettings:
+def update_settings(
+    model: ProcessModel,
+    settings: MPCSettings,
+    current: Mapping[str, Any],
+    changes: Mapping[str, Any],
+) -> MPCSettings:
     """A new :class:`MPCSettings` with run-time ``changes`` applied, or ConfigError."""
     reason = MPC_SCHEMA.change_reason(current, changes)
     if reason:
@@ -227,24 +365,48 @@ def update_settings(model: ProcessModel, settings: MPCSettings, current: Mapping
 
 
 MPC_NODE_SPECS = (
-    ParamSpec("enabled", "bool", True,
-              "operator switch: off publishes no moves; on starts from the current move"),
-    ParamSpec("trigger", "string", "measurement",
-              "'measurement' (solve on each measurement: lockstep) or 'timer' (every interval)",
-              choices=("measurement", "timer"), read_only=True),
-    ParamSpec("stale_after_intervals", "double", 3.0,
-              "timer trigger: a measurement older than this many intervals is stale",
-              "intervals", lower=0.5),
-    ParamSpec("initial_move", "double_array", (),
-              "move assumed before any MV readback arrives; empty: the model's nominal inputs"),
+    ParamSpec(
+        "enabled",
+        "bool",
+        True,
+        "operator switch: off publishes no moves; on starts from the current move",
+    ),
+    ParamSpec(
+        "trigger",
+        "string",
+        "measurement",
+        "'measurement' (solve on each measurement: lockstep) or 'timer' (every interval)",
+        choices=("measurement", "timer"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "stale_after_intervals",
+        "double",
+        3.0,
+        "timer trigger: a measurement older than this many intervals is stale",
+        "intervals",
+        lower=0.5,
+    ),
+    ParamSpec(
+        "initial_move",
+        "double_array",
+        (),
+        "move assumed before any MV readback arrives; empty: the model's nominal inputs",
+    ),
 )
 
 
 def mpc_node_schema(model: ProcessModel) -> Schema:
     """The full schema of mpc_node for ``model`` (controller, node, model constants)."""
     model_consts = tuple(
-        ParamSpec(f"model_parameters.{p.name}", "double", p.value,
-                  f"controller model constant: {p.description}", p.unit, read_only=True)
-        for p in model.parameters)
-    return Schema("mpc_node", MPC_SPECS + MPC_NODE_SPECS + model_consts,
-                  MPC_SCHEMA.cross_checks)
+        ParamSpec(
+            f"model_parameters.{p.name}",
+            "double",
+            p.value,
+            f"controller model constant: {p.description}",
+            p.unit,
+            read_only=True,
+        )
+        for p in model.parameters
+    )
+    return Schema("mpc_node", MPC_SPECS + MPC_NODE_SPECS + model_consts, MPC_SCHEMA.cross_checks)

@@ -67,15 +67,25 @@ from chem_apc.estimation.kalman import (
 )
 from chem_apc.models.base import ProcessModel
 
-STRUCTURAL = ("controller", "sample_time", "prediction_horizon", "control_horizon",
-              "cv_names", "estimated_disturbances", "estimator", "process_noise",
-              "disturbance_noise", "measurement_noise", "bias_filter", "max_iterations",
-              "setpoint_preview")
+STRUCTURAL = (
+    "controller",
+    "sample_time",
+    "prediction_horizon",
+    "control_horizon",
+    "cv_names",
+    "estimated_disturbances",
+    "estimator",
+    "process_noise",
+    "disturbance_noise",
+    "measurement_noise",
+    "bias_filter",
+    "max_iterations",
+    "setpoint_preview",
+)
 """Settings fixed at construction (they change the problem's size or the estimator)."""
 ACTIVE_TOL = 1e-5
 """A constraint is reported active within this fraction of the variable's scale."""
-OSQP_OPTIONS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, polishing=False,
-                    warm_starting=True)
+OSQP_OPTIONS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, polishing=False, warm_starting=True)
 """Polishing is off: OSQP 1.1 prints to stdout whenever it finds nothing to polish."""
 
 
@@ -93,8 +103,9 @@ class Condensed:
     g: np.ndarray
 
 
-def condense(aug: AugmentedModel, cv: np.ndarray, n_p: int, n_c: int, su: np.ndarray,
-             sy: np.ndarray) -> Condensed:
+def condense(
+    aug: AugmentedModel, cv: np.ndarray, n_p: int, n_c: int, su: np.ndarray, sy: np.ndarray
+) -> Condensed:
     """Build the condensed prediction (moves after ``n_c`` held)."""
     na, nu, ncv = aug.na, aug.nu, len(cv)
     c, b, d = aug.C[cv], aug.B, aug.D[cv]
@@ -111,9 +122,9 @@ def condense(aug: AugmentedModel, cv: np.ndarray, n_p: int, n_c: int, su: np.nda
         f[rows] = c @ drift
         for j in range(k):
             blk = min(j, n_c - 1)
-            gamma[rows, blk * nu:(blk + 1) * nu] += c @ powers[k - 1 - j] @ b
+            gamma[rows, blk * nu : (blk + 1) * nu] += c @ powers[k - 1 - j] @ b
         blk = min(k - 1, n_c - 1)
-        gamma[rows, blk * nu:(blk + 1) * nu] += d
+        gamma[rows, blk * nu : (blk + 1) * nu] += d
     g1 = gamma @ np.tile(np.eye(nu), (n_c, 1))
     cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(nu))
     g = gamma @ cum * np.tile(su, n_c)
@@ -158,8 +169,7 @@ class _Entries:
         self.vals.append(v)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return (np.concatenate(self.rows), np.concatenate(self.cols),
-                np.concatenate(self.vals))
+        return (np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals))
 
 
 class _StepQP:
@@ -174,8 +184,17 @@ class _StepQP:
     free: np.ndarray
     """Free response (inputs held at u_prev) of the scaled CVs at the last ``vectors``."""
 
-    def __init__(self, aug: AugmentedModel, cv: np.ndarray, pred: Condensed, n_p: int,
-                 n_c: int, sx: np.ndarray, su: np.ndarray, sy: np.ndarray) -> None:
+    def __init__(
+        self,
+        aug: AugmentedModel,
+        cv: np.ndarray,
+        pred: Condensed,
+        n_p: int,
+        n_c: int,
+        sx: np.ndarray,
+        su: np.ndarray,
+        sy: np.ndarray,
+    ) -> None:
         self.aug, self.cv, self.pred, self.n_p, self.n_c = aug, cv, pred, n_p, n_c
         self.sx, self.su, self.sy = sx, su, sy
         self.nx, self.nu, self.ncv = aug.nx, aug.nu, len(cv)
@@ -185,9 +204,11 @@ class _StepQP:
         """Tiled CV, MV-target and move weights (the last move counts Np - Nc + 1 times)."""
         counts = np.ones(self.n_c)
         counts[-1] = self.n_p - self.n_c + 1
-        return (np.tile(np.asarray(s.cv_weights, float), self.n_p),
-                np.kron(counts, np.asarray(s.mv_weights, float)),
-                np.tile(np.asarray(s.move_weights, float), self.n_c))
+        return (
+            np.tile(np.asarray(s.cv_weights, float), self.n_p),
+            np.kron(counts, np.asarray(s.mv_weights, float)),
+            np.tile(np.asarray(s.move_weights, float), self.n_c),
+        )
 
     def _cache(self, s: MPCSettings) -> None:
         self.w = self.weights(s)
@@ -202,9 +223,15 @@ class _StepQP:
         p, self._p_order = _csc(pr, pc, pv, (self.n, self.n))
         a, _ = _csc(*self.a_entries(), (self.m, self.n))
         self.solver = osqp.OSQP()
-        self.solver.setup(p, np.zeros(self.n), a, np.full(self.m, -np.inf),
-                          np.full(self.m, np.inf), max_iter=int(s.max_iterations),
-                          **OSQP_OPTIONS)
+        self.solver.setup(
+            p,
+            np.zeros(self.n),
+            a,
+            np.full(self.m, -np.inf),
+            np.full(self.m, np.inf),
+            max_iter=int(s.max_iterations),
+            **OSQP_OPTIONS,
+        )
 
     def retune(self, s: MPCSettings) -> None:
         """New weights: the values of ``P`` in place (same pattern)."""
@@ -218,7 +245,7 @@ class _StepQP:
         """Scaled ``a`` (u_prev), per-move MV targets ``b`` and the weights."""
         wy, wu, m = self.w
         b = u_ref / self.su
-        b = np.concatenate([b[:self.n_c - 1].ravel(), b[self.n_c - 1:].mean(axis=0)])
+        b = np.concatenate([b[: self.n_c - 1].ravel(), b[self.n_c - 1 :].mean(axis=0)])
         return u_dev / self.su, b, wy, wu, m
 
 
@@ -282,8 +309,16 @@ class SparseQP(_StepQP):
         e.diag(self.it, self.it, np.full(self.n_p * self.ncv, quad))
         return e.arrays()
 
-    def vectors(self, s: MPCSettings, z: np.ndarray, u_dev: np.ndarray, y_ref: np.ndarray,
-                u_ref: np.ndarray, box_dev, soft_dev) -> tuple:
+    def vectors(
+        self,
+        s: MPCSettings,
+        z: np.ndarray,
+        u_dev: np.ndarray,
+        y_ref: np.ndarray,
+        u_ref: np.ndarray,
+        box_dev,
+        soft_dev,
+    ) -> tuple:
         """``q, l, u`` and the cost constant for the current data (deviations).
 
         ``y_ref`` (Np x ncv) and ``u_ref`` (Np x nu) are the per-step targets, ``box_dev``
@@ -307,15 +342,33 @@ class SparseQP(_StepQP):
         rate = self.rate
         first = np.concatenate([a, np.zeros((n_c - 1) * nu)])
         inf = np.full(n_p * self.ncv, np.inf)
-        low = np.concatenate([dyn, out, (box_dev[0] / self.su).ravel(), first - rate,
-                              np.tile(soft_dev[0] / self.sy, n_p), -inf, 0.0 * q_s])
-        up = np.concatenate([dyn, out, (box_dev[1] / self.su).ravel(), first + rate, inf,
-                             np.tile(soft_dev[1] / self.sy, n_p), inf])
+        low = np.concatenate(
+            [
+                dyn,
+                out,
+                (box_dev[0] / self.su).ravel(),
+                first - rate,
+                np.tile(soft_dev[0] / self.sy, n_p),
+                -inf,
+                0.0 * q_s,
+            ]
+        )
+        up = np.concatenate(
+            [
+                dyn,
+                out,
+                (box_dev[1] / self.su).ravel(),
+                first + rate,
+                inf,
+                np.tile(soft_dev[1] / self.sy, n_p),
+                inf,
+            ]
+        )
         return q, low, up, float(const)
 
     def decode(self, sol: np.ndarray, u_dev: np.ndarray) -> np.ndarray:
         """The deviation input plan (Nc x nu) of a solution."""
-        return sol[self.iw:self.it].reshape(self.n_c, self.nu) * self.su
+        return sol[self.iw : self.it].reshape(self.n_c, self.nu) * self.su
 
 
 class CondensedQP(_StepQP):
@@ -344,8 +397,16 @@ class CondensedQP(_StepQP):
         e.block(0, 0, 2.0 * h, upper_full=True)
         return e.arrays()
 
-    def vectors(self, s: MPCSettings, z: np.ndarray, u_dev: np.ndarray, y_ref: np.ndarray,
-                u_ref: np.ndarray, box_dev, soft_dev) -> tuple:
+    def vectors(
+        self,
+        s: MPCSettings,
+        z: np.ndarray,
+        u_dev: np.ndarray,
+        y_ref: np.ndarray,
+        u_ref: np.ndarray,
+        box_dev,
+        soft_dev,
+    ) -> tuple:
         """As :meth:`SparseQP.vectors` (``soft_dev`` unused: no finite soft limit)."""
         del soft_dev
         pred = self.pred
@@ -390,9 +451,12 @@ class LinearMPC:
         ConfigError: for an estimator that cannot work on this model (detectability).
     """
 
-    def __init__(self, model: ProcessModel, settings: MPCSettings,
-                 operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-                 ) -> None:
+    def __init__(
+        self,
+        model: ProcessModel,
+        settings: MPCSettings,
+        operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         self.model = model
         self.settings = settings
         lin = linear_deviation_model(model, settings.sample_time, operating_point)
@@ -400,8 +464,14 @@ class LinearMPC:
         kind = "none" if settings.estimator == "none" else None
         self.aug = build_augmented_model(lin, model, settings.estimated_disturbances, kind)
         self.estimator = build_estimator(
-            settings.estimator, self.aug, settings.process_noise, settings.disturbance_noise,
-            settings.measurement_noise, settings.bias_filter, model.state_names)
+            settings.estimator,
+            self.aug,
+            settings.process_noise,
+            settings.disturbance_noise,
+            settings.measurement_noise,
+            settings.bias_filter,
+            model.state_names,
+        )
         self.cv = np.asarray(settings.cv_index, int)
         self.ycv0 = self.y0[self.cv]
         self._c_cv, self._d_cv = self.aug.C[self.cv], self.aug.D[self.cv]
@@ -410,10 +480,18 @@ class LinearMPC:
         sx = np.array([v.scale for v in model.states])
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
         self.pred = condense(self.aug, self.cv, self.np_, self.nc, self.su, self.sy)
-        self.target = SteadyStateTarget(self.aug, self.cv, sx, self.su, self.sy,
-                                        self._target_limits(settings), settings.max_iterations)
-        self.fallback = FallbackPolicy(settings.mv_lower, settings.mv_upper,
-                                       settings.max_consecutive_failures)
+        self.target = SteadyStateTarget(
+            self.aug,
+            self.cv,
+            sx,
+            self.su,
+            self.sy,
+            self._target_limits(settings),
+            settings.max_iterations,
+        )
+        self.fallback = FallbackPolicy(
+            settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
+        )
         args = (self.aug, self.cv, self.pred, self.np_, self.nc, sx, self.su, self.sy)
         self.qps = {"sparse": SparseQP(*args), "condensed": CondensedQP(*args)}
         for qp in self.qps.values():
@@ -427,9 +505,14 @@ class LinearMPC:
     # ------------------------------------------------------------------ set-up
     def _target_limits(self, s: MPCSettings) -> TargetLimits:
         ycv0 = self.ycv0
-        return TargetLimits(s.mv_lower - self.u0, s.mv_upper - self.u0, s.cv_lower - ycv0,
-                            s.cv_upper - ycv0, np.asarray(s.cv_weights, float),
-                            float(s.soft_limit_weight))
+        return TargetLimits(
+            s.mv_lower - self.u0,
+            s.mv_upper - self.u0,
+            s.cv_lower - ycv0,
+            s.cv_upper - ycv0,
+            np.asarray(s.cv_weights, float),
+            float(s.soft_limit_weight),
+        )
 
     def _cache_settings(self) -> None:
         """Arrays derived from the tunable settings."""
@@ -441,9 +524,9 @@ class LinearMPC:
         self._soft = bool(np.any(np.isfinite(s.cv_lower)) or np.any(np.isfinite(s.cv_upper)))
         self._tol_u = -np.tile(ACTIVE_TOL * self.su, 3)
         self._tol_y = -np.tile(ACTIVE_TOL * self.sy, 2)
-        self._constraint_names = (
-            [f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names]
-            + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names])
+        self._constraint_names = [
+            f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names
+        ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
 
     # ------------------------------------------------------------------ public API
     def initialize(self, y: np.ndarray, u: np.ndarray) -> None:
@@ -472,8 +555,9 @@ class LinearMPC:
             ConfigError: if a structural setting differs; build a new controller for that.
         """
         for name in STRUCTURAL:
-            if not np.array_equal(np.asarray(getattr(settings, name)),
-                                  np.asarray(getattr(self.settings, name))):
+            if not np.array_equal(
+                np.asarray(getattr(settings, name)), np.asarray(getattr(self.settings, name))
+            ):
                 raise ConfigError(f"'{name}' is structural; build a new LinearMPC to change it")
         self.settings = settings
         for qp in self.qps.values():
@@ -484,8 +568,13 @@ class LinearMPC:
         self.fallback.u_upper = np.asarray(settings.mv_upper, float)
         self.fallback.max_consecutive_failures = int(settings.max_consecutive_failures)
 
-    def step(self, y: np.ndarray, setpoints: np.ndarray, u_prev: np.ndarray,
-             setpoint_trajectory: np.ndarray | None = None) -> MPCResult:
+    def step(
+        self,
+        y: np.ndarray,
+        setpoints: np.ndarray,
+        u_prev: np.ndarray,
+        setpoint_trajectory: np.ndarray | None = None,
+    ) -> MPCResult:
         """One control step; never raises on numerical trouble (see the module docstring).
 
         Args:
@@ -532,8 +621,9 @@ class LinearMPC:
             return None
         rows = np.asarray(traj, float)
         if rows.shape != (self.np_, len(self.cv)):
-            raise ConfigError(f"'setpoint_trajectory' must be {self.np_} x {len(self.cv)}, "
-                              f"got {rows.shape}")
+            raise ConfigError(
+                f"'setpoint_trajectory' must be {self.np_} x {len(self.cv)}, got {rows.shape}"
+            )
         return rows
 
     def _targets(self, r: np.ndarray, rows: np.ndarray | None):
@@ -542,13 +632,15 @@ class LinearMPC:
         ``rows`` (a previewed trajectory) gets one target per run of equal rows.
         """
         ycv0 = self.ycv0
-        p = self.estimator.z[self.aug.nx:]
+        p = self.estimator.z[self.aug.nx :]
         current = self.target.compute(p, r - ycv0, self._u_ref)
         if rows is None:
             return current, [current], np.array([self.np_])
         starts = np.flatnonzero(np.concatenate([[True], (rows[1:] != rows[:-1]).any(axis=1)]))
-        found = [current if (rows[i] == r).all()
-                 else self.target.compute(p, rows[i] - ycv0, self._u_ref) for i in starts]
+        found = [
+            current if (rows[i] == r).all() else self.target.compute(p, rows[i] - ycv0, self._u_ref)
+            for i in starts
+        ]
         return current, found, np.diff(np.append(starts, self.np_))
 
     def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:
@@ -560,8 +652,11 @@ class LinearMPC:
         if bad:
             return self._fail(u_prev, bad[0].message, current)
         box = self._box(u_prev)
-        data = (np.repeat([t.y for t in found], runs, axis=0),
-                np.repeat([t.u for t in found], runs, axis=0), box)
+        data = (
+            np.repeat([t.y for t in found], runs, axis=0),
+            np.repeat([t.u for t in found], runs, axis=0),
+            box,
+        )
         first = self._run_qp(self.qps["condensed"], u_prev, data)
         if not isinstance(first, _Solved):
             return self._fail(u_prev, first, current)
@@ -578,8 +673,15 @@ class LinearMPC:
         """Update and solve one QP; the projected plan, or the reason it failed."""
         y_ref, u_ref, box = data
         u_dev = u_prev - self.u0
-        q, low, up, const = qp.vectors(self.settings, self.estimator.z, u_dev, y_ref, u_ref,
-                                       (box[0] - self.u0, box[1] - self.u0), self._soft_dev)
+        q, low, up, const = qp.vectors(
+            self.settings,
+            self.estimator.z,
+            u_dev,
+            y_ref,
+            u_ref,
+            (box[0] - self.u0, box[1] - self.u0),
+            self._soft_dev,
+        )
         t0 = time.perf_counter()
         try:
             qp.solver.update(q=q, l=low, u=up)
@@ -595,8 +697,9 @@ class LinearMPC:
         plan = self._project(qp.decode(sol, u_dev) + self.u0, u_prev, box)
         y_scaled = qp.free + self.pred.g @ self._moves_scaled(plan, u_prev)
         y_pred = y_scaled.reshape(self.np_, -1) * self.sy + self.ycv0
-        return _Solved(plan, y_pred, status, float(res.info.obj_val) + const,
-                       int(res.info.iter), solve_time)
+        return _Solved(
+            plan, y_pred, status, float(res.info.obj_val) + const, int(res.info.iter), solve_time
+        )
 
     def _project(self, plan: np.ndarray, u_prev: np.ndarray, box) -> np.ndarray:
         """Plan projected, move by move, onto the hard MV limits and rates.
@@ -606,14 +709,17 @@ class LinearMPC:
         """
         lo, hi = box
         rate = self._rate
-        plan = np.clip(plan, lo[:len(plan)], hi[:len(plan)])
+        plan = np.clip(plan, lo[: len(plan)], hi[: len(plan)])
         moves = self._moves(plan, u_prev)
         if (np.abs(moves) <= rate).all():
             return plan
         out, last = np.empty_like(plan), u_prev
         for j, row in enumerate(plan):
-            last = np.clip(row, np.maximum(lo[min(j, len(lo) - 1)], last - rate),
-                           np.minimum(hi[min(j, len(hi) - 1)], last + rate))
+            last = np.clip(
+                row,
+                np.maximum(lo[min(j, len(lo) - 1)], last - rate),
+                np.minimum(hi[min(j, len(hi) - 1)], last + rate),
+            )
             out[j] = last
         return out
 
@@ -626,11 +732,21 @@ class LinearMPC:
         if sol.status != "solved":
             level, msg = DiagnosticLevel.WARN, f"OSQP: {sol.status}"
         return MPCResult(
-            status=SolveStatus.OPTIMAL, u=plan[0].copy(), level=level, message=msg,
-            solver_status=sol.status, u_plan=plan, y_pred=y_pred, objective=sol.objective,
-            iterations=sol.iterations, solve_time_s=sol.solve_time, consecutive_failures=0,
+            status=SolveStatus.OPTIMAL,
+            u=plan[0].copy(),
+            level=level,
+            message=msg,
+            solver_status=sol.status,
+            u_plan=plan,
+            y_pred=y_pred,
+            objective=sol.objective,
+            iterations=sol.iterations,
+            solve_time_s=sol.solve_time,
+            consecutive_failures=0,
             active_constraints=self._active(plan, u_prev, box, sol.y_pred),
-            soft_violation=self._violation(sol.y_pred), **self._estimates(current))
+            soft_violation=self._violation(sol.y_pred),
+            **self._estimates(current),
+        )
 
     @staticmethod
     def _moves(plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
@@ -648,12 +764,15 @@ class LinearMPC:
 
     def _estimates(self, target) -> dict:
         a, z = self.aug, self.estimator.z
-        p = z[a.nx:]
+        p = z[a.nx :]
         d_hat = self.d0[a.disturbance_index] + p if a.kind == "input" else p.copy()
-        out = {"x_hat": self.x0 + z[:a.nx], "d_hat": d_hat}
+        out = {"x_hat": self.x0 + z[: a.nx], "d_hat": d_hat}
         if target is not None:
-            out.update(y_target=target.y + self.ycv0, u_target=target.u + self.u0,
-                       target_reachable=bool(target.reachable))
+            out.update(
+                y_target=target.y + self.ycv0,
+                u_target=target.u + self.u0,
+                target_reachable=bool(target.reachable),
+            )
         return out
 
     def _active(self, plan, u_prev, box, y_pred) -> list[str]:
@@ -682,10 +801,18 @@ class LinearMPC:
         u = self._project(u[None, :], u_prev, self._box(u_prev))[0]
         self._u_last = u.copy()
         self._reset_warm_start()
-        return MPCResult(status=status, u=u, level=level, message=msg, solver_status=reason,
-                         iterations=iterations,
-                         y_pred=self._hold_prediction(u, u_prev), u_plan=np.tile(u, (self.nc, 1)),
-                         consecutive_failures=self.fallback.failures, **self._estimates(target))
+        return MPCResult(
+            status=status,
+            u=u,
+            level=level,
+            message=msg,
+            solver_status=reason,
+            iterations=iterations,
+            y_pred=self._hold_prediction(u, u_prev),
+            u_plan=np.tile(u, (self.nc, 1)),
+            consecutive_failures=self.fallback.failures,
+            **self._estimates(target),
+        )
 
     def _box(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hard MV limits per move (``Nc x nu``, model units).
@@ -702,13 +829,17 @@ class LinearMPC:
         """CV prediction with ``u`` held over the horizon (model units)."""
         pred, z = self.pred, self.estimator.z
         y = pred.phi @ z + pred.g1 @ (u - self.u0) + pred.f
-        return np.vstack([self._current_cv(u_prev), y.reshape(self.np_, -1) * self.sy
-                          + self.ycv0])
+        return np.vstack([self._current_cv(u_prev), y.reshape(self.np_, -1) * self.sy + self.ycv0])
 
     def _not_solved(self, u_hold: np.ndarray, message: str) -> MPCResult:
         u = np.asarray(u_hold, float).copy()
         self._u_last = u.copy()
-        return MPCResult(status=SolveStatus.NOT_SOLVED, u=u, level=DiagnosticLevel.ERROR,
-                         message=message, solver_status="not solved",
-                         consecutive_failures=self.fallback.failures,
-                         **self._estimates(None))
+        return MPCResult(
+            status=SolveStatus.NOT_SOLVED,
+            u=u,
+            level=DiagnosticLevel.ERROR,
+            message=message,
+            solver_status="not solved",
+            consecutive_failures=self.fallback.failures,
+            **self._estimates(None),
+        )

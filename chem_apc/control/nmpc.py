@@ -42,9 +42,20 @@ from chem_apc.models.base import ProcessModel
 from chem_apc.models.discretize import rk4_step_function
 from chem_apc.optimization.steady_state import ACCEPTED, SteadyStateResult, SteadyStateTarget
 
-STRUCTURAL = ("sample_time", "prediction_horizon", "control_horizon", "cv_names",
-              "estimated_disturbances", "estimator", "process_noise", "disturbance_noise",
-              "measurement_noise", "bias_filter", "max_iterations", "setpoint_preview")
+STRUCTURAL = (
+    "sample_time",
+    "prediction_horizon",
+    "control_horizon",
+    "cv_names",
+    "estimated_disturbances",
+    "estimator",
+    "process_noise",
+    "disturbance_noise",
+    "measurement_noise",
+    "bias_filter",
+    "max_iterations",
+    "setpoint_preview",
+)
 ACTIVE_TOL = 1e-5
 """Distance to a limit, as a fraction of the variable's scale, counted as active."""
 
@@ -99,8 +110,14 @@ class NonlinearMPC:
         SolverError: if the NLP cannot be built.
     """
 
-    def __init__(self, model: ProcessModel, settings: MPCSettings, *, substeps: int = 2,
-                 ipopt_options: dict | None = None) -> None:
+    def __init__(
+        self,
+        model: ProcessModel,
+        settings: MPCSettings,
+        *,
+        substeps: int = 2,
+        ipopt_options: dict | None = None,
+    ) -> None:
         self.model = model
         self.substeps = int(substeps)
         self.ipopt_options = dict(ipopt_options or {})
@@ -116,13 +133,17 @@ class NonlinearMPC:
         self.x_lo, self.x_hi = model.bounds("states")
         self.y_lo, self.y_hi = (b[self.cv_index] for b in model.bounds("outputs"))
         # physical state bounds are soft limits too, unless the state is itself a CV
-        self.soft_states = [i for i, v in enumerate(model.states) if v.name not in
-                            settings.cv_names and np.isfinite([v.lower, v.upper]).any()]
+        self.soft_states = [
+            i
+            for i, v in enumerate(model.states)
+            if v.name not in settings.cv_names and np.isfinite([v.lower, v.upper]).any()
+        ]
         self.estimator = make_estimator(model, settings)
         self.target = SteadyStateTarget(model, self.cv_index)
         self.problem = self._build()
-        self.policy = FallbackPolicy(settings.mv_lower, settings.mv_upper,
-                                     settings.max_consecutive_failures)
+        self.policy = FallbackPolicy(
+            settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
+        )
         self._warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._u_last = np.clip(self.u_nom, settings.mv_lower, settings.mv_upper)
 
@@ -140,18 +161,39 @@ class NonlinearMPC:
         for key, n in sizes.items():
             arr = getattr(s, key)
             if np.asarray(arr).size != n:
-                raise ConfigError(f"'{key}' has {np.asarray(arr).size} values, the model needs "
-                                  f"{n}; resolve the settings against model '{m.name}'")
+                raise ConfigError(
+                    f"'{key}' has {np.asarray(arr).size} values, the model needs "
+                    f"{n}; resolve the settings against model '{m.name}'"
+                )
 
     def _build(self) -> _Problem:
         m, s, N, nc, ncv = self.model, self.settings, self.np_, self.nc, self.ncv
         nsx = len(self.soft_states)
         w = _Layout([("U", m.nu, nc), ("X", m.nx, N), ("Scv", ncv, N), ("Sx", nsx, N)])
-        p = _Layout([("x0", m.nx, 1), ("d", m.nd, 1), ("bias", m.ny, 1), ("u_prev", m.nu, 1),
-                     ("yref", ncv, N), ("uref", m.nu, N), ("wcv", ncv, 1), ("wdu", m.nu, 1),
-                     ("wu", m.nu, 1), ("rho", 1, 1)])
-        g = _Layout([("dyn", m.nx, N), ("rate", m.nu, nc), ("cv_lo", ncv, N),
-                     ("cv_hi", ncv, N), ("x_lo", nsx, N), ("x_hi", nsx, N)])
+        p = _Layout(
+            [
+                ("x0", m.nx, 1),
+                ("d", m.nd, 1),
+                ("bias", m.ny, 1),
+                ("u_prev", m.nu, 1),
+                ("yref", ncv, N),
+                ("uref", m.nu, N),
+                ("wcv", ncv, 1),
+                ("wdu", m.nu, 1),
+                ("wu", m.nu, 1),
+                ("rho", 1, 1),
+            ]
+        )
+        g = _Layout(
+            [
+                ("dyn", m.nx, N),
+                ("rate", m.nu, nc),
+                ("cv_lo", ncv, N),
+                ("cv_hi", ncv, N),
+                ("x_lo", nsx, N),
+                ("x_hi", nsx, N),
+            ]
+        )
         W = {n: ca.SX.sym(n, r, c) for n, r, c in w.blocks}
         P = {n: ca.SX.sym(n, r, c) for n, r, c in p.blocks}
         step = rk4_step_function(m, s.sample_time, self.substeps)
@@ -178,25 +220,38 @@ class NonlinearMPC:
             cost += ca.sum1(P["wdu"] * du**2)
         cost += P["rho"] * (ca.sum1(ca.vec(W["Scv"])) + ca.sum1(ca.vec(W["Sx"])))
         yk = ca.horzcat(*ys[1:]) / self.sy
-        gx = {"dyn": ca.horzcat(*dyn), "rate": ca.horzcat(*rate),
-              "cv_lo": yk + W["Scv"], "cv_hi": yk - W["Scv"],
-              "x_lo": W["X"][self.soft_states, :] + W["Sx"],
-              "x_hi": W["X"][self.soft_states, :] - W["Sx"]}
+        gx = {
+            "dyn": ca.horzcat(*dyn),
+            "rate": ca.horzcat(*rate),
+            "cv_lo": yk + W["Scv"],
+            "cv_hi": yk - W["Scv"],
+            "x_lo": W["X"][self.soft_states, :] + W["Sx"],
+            "x_hi": W["X"][self.soft_states, :] - W["Sx"],
+        }
         wv = ca.vertcat(*[ca.vec(W[n]) for n, _, _ in w.blocks])
         pv = ca.vertcat(*[ca.vec(P[n]) for n, _, _ in p.blocks])
         gv = ca.vertcat(*[ca.vec(gx[n]) for n, _, _ in g.blocks])
-        ipopt = {"print_level": 0, "sb": "yes", "max_iter": int(s.max_iterations),
-                 "honor_original_bounds": "yes", "warm_start_init_point": "yes",
-                 "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
-                 "warm_start_slack_bound_push": 1e-9, "mu_init": 1e-3,
-                 "mu_strategy": "adaptive"}
+        ipopt = {
+            "print_level": 0,
+            "sb": "yes",
+            "max_iter": int(s.max_iterations),
+            "honor_original_bounds": "yes",
+            "warm_start_init_point": "yes",
+            "warm_start_bound_push": 1e-9,
+            "warm_start_mult_bound_push": 1e-9,
+            "warm_start_slack_bound_push": 1e-9,
+            "mu_init": 1e-3,
+            "mu_strategy": "adaptive",
+        }
         ipopt.update(self.ipopt_options)
         opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False, "ipopt": ipopt}
         try:
             solver = ca.nlpsol("nmpc", "ipopt", {"x": wv, "p": pv, "f": cost, "g": gv}, opts)
         except RuntimeError as exc:
-            raise SolverError(f"cannot build the NMPC NLP for model '{m.name}': {exc}. Check "
-                              "the model's dynamics and the 'ipopt_options'.") from exc
+            raise SolverError(
+                f"cannot build the NMPC NLP for model '{m.name}': {exc}. Check "
+                "the model's dynamics and the 'ipopt_options'."
+            ) from exc
         outputs = ca.Function("nmpc_outputs", [wv, pv], [ca.horzcat(*ys).T])
         return _Problem(solver, w, g, p, outputs)
 
@@ -207,12 +262,18 @@ class NonlinearMPC:
         Raises:
             ConfigError: if a structural setting differs (build a new controller for that).
         """
-        changed = [k for k in STRUCTURAL
-                   if not np.array_equal(np.asarray(getattr(settings, k)),
-                                         np.asarray(getattr(self.settings, k)))]
+        changed = [
+            k
+            for k in STRUCTURAL
+            if not np.array_equal(
+                np.asarray(getattr(settings, k)), np.asarray(getattr(self.settings, k))
+            )
+        ]
         if changed or not np.array_equal(settings.cv_index, self.settings.cv_index):
-            raise ConfigError(f"settings {changed or ['cv_index']} are structural; build a new "
-                              "NonlinearMPC to change them")
+            raise ConfigError(
+                f"settings {changed or ['cv_index']} are structural; build a new "
+                "NonlinearMPC to change them"
+            )
         self._check(settings)
         self.settings = settings
         self.policy.u_lower = np.asarray(settings.mv_lower, float)
@@ -252,8 +313,13 @@ class NonlinearMPC:
         self._warm = None
         self.policy.accept(np.tile(self._u_last, (self.nc, 1)))
 
-    def step(self, y: np.ndarray, setpoints: np.ndarray, u_prev: np.ndarray,
-             setpoint_trajectory: np.ndarray | None = None) -> MPCResult:
+    def step(
+        self,
+        y: np.ndarray,
+        setpoints: np.ndarray,
+        u_prev: np.ndarray,
+        setpoint_trajectory: np.ndarray | None = None,
+    ) -> MPCResult:
         """One control step from measurement ``y`` (every model output, model order).
 
         ``u_prev`` is the move applied over the last interval. ``setpoint_trajectory``
@@ -267,7 +333,7 @@ class NonlinearMPC:
         u_prev = np.asarray(u_prev, float).ravel()
         refused = self._refusal(y, sp, u_prev)
         if u_prev.size != self.model.nu or not np.all(np.isfinite(u_prev)):
-            u_prev = self._u_last.copy()       # the move this controller last returned
+            u_prev = self._u_last.copy()  # the move this controller last returned
         self._estimate(y, u_prev)
         if refused is not None:
             return self._not_solved(refused, u_prev)
@@ -280,8 +346,10 @@ class NonlinearMPC:
         if y.size != m.ny:
             return f"measurement has {y.size} values, expected {m.ny} {list(m.output_names)}"
         if sp.size != self.ncv:
-            return (f"setpoints have {sp.size} values, expected {self.ncv} "
-                    f"{list(self.settings.cv_names)}")
+            return (
+                f"setpoints have {sp.size} values, expected {self.ncv} "
+                f"{list(self.settings.cv_names)}"
+            )
         if u_prev.size != m.nu or not np.all(np.isfinite(u_prev)):
             return f"previous move {u_prev.tolist()} is not {m.nu} finite values"
         bad = [n for n, v in zip(m.output_names, y) if not np.isfinite(v)]
@@ -306,19 +374,33 @@ class NonlinearMPC:
             self._warm = tuple(self._shift_warm(*self._warm))
         u = np.clip(u_prev, self.settings.mv_lower, self.settings.mv_upper)
         self._u_last = u
-        return MPCResult(SolveStatus.NOT_SOLVED, u, DiagnosticLevel.WARN,
-                         f"input refused ({reason}); holding the last move",
-                         x_hat=self.estimator.x_hat, d_hat=self.estimator.p_hat,
-                         consecutive_failures=self.policy.failures)
+        return MPCResult(
+            SolveStatus.NOT_SOLVED,
+            u,
+            DiagnosticLevel.WARN,
+            f"input refused ({reason}); holding the last move",
+            x_hat=self.estimator.x_hat,
+            d_hat=self.estimator.p_hat,
+            consecutive_failures=self.policy.failures,
+        )
 
     def _target(self, sp: np.ndarray, u_prev: np.ndarray) -> SteadyStateResult:
         s, est = self.settings, self.estimator
         cold = not self.target.has_guess
-        return self.target.solve(est.disturbances(), sp, s.cv_weights, s.mv_lower, s.mv_upper,
-                                 y_bias=est.output_bias(), u_ref=u_prev, cv_lower=s.cv_lower,
-                                 cv_upper=s.cv_upper, soft_limit_weight=s.soft_limit_weight,
-                                 x_guess=est.x_hat if cold else None,
-                                 u_guess=u_prev if cold else None)
+        return self.target.solve(
+            est.disturbances(),
+            sp,
+            s.cv_weights,
+            s.mv_lower,
+            s.mv_upper,
+            y_bias=est.output_bias(),
+            u_ref=u_prev,
+            cv_lower=s.cv_lower,
+            cv_upper=s.cv_upper,
+            soft_limit_weight=s.soft_limit_weight,
+            x_guess=est.x_hat if cold else None,
+            u_guess=u_prev if cold else None,
+        )
 
     def _targets(self, sp: np.ndarray, trajectory, u_prev: np.ndarray) -> dict:
         """Targets now and per prediction step: the steady state nearest each setpoint."""
@@ -327,15 +409,18 @@ class NonlinearMPC:
         if self.settings.setpoint_preview and trajectory is not None:
             traj = np.asarray(trajectory, float)
             if traj.size and traj.size % self.ncv == 0 and np.all(np.isfinite(traj)):
-                traj = traj.reshape(-1, self.ncv)   # rows beyond the last repeat it
+                traj = traj.reshape(-1, self.ncv)  # rows beyond the last repeat it
                 rows = [traj[min(k, len(traj) - 1)] for k in range(self.np_)]
         cache = {tuple(sp): now}
         for row in rows:
             if tuple(row) not in cache:
                 cache[tuple(row)] = self._target(row, u_prev)
         per_step = [self._usable(cache[tuple(r)], r, u_prev) for r in rows]
-        return {"now": now, "yref": np.array([t[0] for t in per_step]).T,
-                "uref": np.array([t[1] for t in per_step]).T}
+        return {
+            "now": now,
+            "yref": np.array([t[0] for t in per_step]).T,
+            "uref": np.array([t[1] for t in per_step]).T,
+        }
 
     def _usable(self, t: SteadyStateResult, sp: np.ndarray, u_prev: np.ndarray):
         """(y, u) to track: the target if it solved, else the raw setpoint and ``u_prev``."""
@@ -345,10 +430,18 @@ class NonlinearMPC:
 
     def _parameters(self, targets: dict, u_prev: np.ndarray) -> np.ndarray:
         s, est, p = self.settings, self.estimator, self.problem.p
-        values = {"x0": est.x_hat, "d": est.disturbances(), "bias": est.output_bias(),
-                  "u_prev": u_prev, "yref": targets["yref"], "uref": targets["uref"],
-                  "wcv": s.cv_weights, "wdu": s.move_weights, "wu": s.mv_weights,
-                  "rho": [s.soft_limit_weight]}
+        values = {
+            "x0": est.x_hat,
+            "d": est.disturbances(),
+            "bias": est.output_bias(),
+            "u_prev": u_prev,
+            "yref": targets["yref"],
+            "uref": targets["uref"],
+            "wcv": s.cv_weights,
+            "wdu": s.move_weights,
+            "wu": s.mv_weights,
+            "rho": [s.soft_limit_weight],
+        }
         out = np.zeros(p.size)
         for name, _, _ in p.blocks:
             out[p.slices[name]] = np.asarray(values[name], float).ravel(order="F")
@@ -373,64 +466,100 @@ class NonlinearMPC:
         solver = self.problem.solver
         start = time.perf_counter()
         try:
-            sol = solver(x0=w0, lam_x0=warm[1], lam_g0=warm[2], p=p, lbx=lbx, ubx=ubx,
-                         lbg=lbg, ubg=ubg)
+            sol = solver(
+                x0=w0, lam_x0=warm[1], lam_g0=warm[2], p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg
+            )
             stats = solver.stats()
             status = str(stats.get("return_status", "unknown"))
         except Exception as exc:  # CasADi raises on evaluation errors inside IPOPT
-            return self._fallback(f"solver exception: {exc}", "exception", u_prev, targets,
-                                  time.perf_counter() - start, 0)
+            return self._fallback(
+                f"solver exception: {exc}",
+                "exception",
+                u_prev,
+                targets,
+                time.perf_counter() - start,
+                0,
+            )
         elapsed = time.perf_counter() - start
         iterations = int(stats.get("iter_count", 0))
         wopt = np.asarray(sol["x"], float).ravel()
         if status not in ACCEPTED or not np.all(np.isfinite(wopt)):
             reason = status if status not in ACCEPTED else f"{status} with a non-finite result"
-            return self._fallback(f"IPOPT: {reason}", status, u_prev, targets, elapsed,
-                                  iterations)
-        self._warm = (wopt, np.asarray(sol["lam_x"], float).ravel(),
-                      np.asarray(sol["lam_g"], float).ravel())
-        return self._success(wopt, p, targets, status, float(sol["f"]), elapsed, iterations,
-                             u_prev)
+            return self._fallback(f"IPOPT: {reason}", status, u_prev, targets, elapsed, iterations)
+        self._warm = (
+            wopt,
+            np.asarray(sol["lam_x"], float).ravel(),
+            np.asarray(sol["lam_g"], float).ravel(),
+        )
+        return self._success(wopt, p, targets, status, float(sol["f"]), elapsed, iterations, u_prev)
 
     def _plan(self, wopt: np.ndarray) -> np.ndarray:
         zu = self.problem.w.get(wopt, "U")
         return (self.u_nom[:, None] + self.su[:, None] * zu).T
 
-    def _success(self, wopt, p, targets, status, objective, elapsed, iterations,
-                 u_prev) -> MPCResult:
+    def _success(
+        self, wopt, p, targets, status, objective, elapsed, iterations, u_prev
+    ) -> MPCResult:
         s = self.settings
         plan = np.clip(self._plan(wopt), s.mv_lower, s.mv_upper)
         self.policy.accept(plan)
         u = plan[0].copy()
         self._u_last = u
         y_pred = np.asarray(self.problem.outputs(wopt, p), float)
-        slacks = np.concatenate([wopt[self.problem.w.slices["Scv"]],
-                                 wopt[self.problem.w.slices["Sx"]]])
+        slacks = np.concatenate(
+            [wopt[self.problem.w.slices["Scv"]], wopt[self.problem.w.slices["Sx"]]]
+        )
         now = targets["now"]
         level, message = DiagnosticLevel.OK, "optimal"
         if not now.reachable:
             level = DiagnosticLevel.WARN
-            message = ("optimal; setpoint not reachable within the MV limits, tracking the best "
-                       "reachable steady state" if now.success
-                       else f"optimal; {now.message}, tracking the raw setpoint")
+            message = (
+                "optimal; setpoint not reachable within the MV limits, tracking the best "
+                "reachable steady state"
+                if now.success
+                else f"optimal; {now.message}, tracking the raw setpoint"
+            )
         return MPCResult(
-            SolveStatus.OPTIMAL, u, level, message, status, plan, y_pred,
-            objective, iterations, elapsed, self.estimator.x_hat, self.estimator.p_hat,
-            targets["yref"][:, 0].copy(), targets["uref"][:, 0].copy(), bool(now.reachable),
-            self._active(u, u_prev, y_pred), float(np.max(slacks, initial=0.0)),
-            self.policy.failures)
+            SolveStatus.OPTIMAL,
+            u,
+            level,
+            message,
+            status,
+            plan,
+            y_pred,
+            objective,
+            iterations,
+            elapsed,
+            self.estimator.x_hat,
+            self.estimator.p_hat,
+            targets["yref"][:, 0].copy(),
+            targets["uref"][:, 0].copy(),
+            bool(now.reachable),
+            self._active(u, u_prev, y_pred),
+            float(np.max(slacks, initial=0.0)),
+            self.policy.failures,
+        )
 
     def _fallback(self, reason, status, u_prev, targets, elapsed, iterations) -> MPCResult:
         u, state, level, message = self.policy.fallback(u_prev, reason)
         self._u_last = u
-        self._warm = None      # the guess may be what failed: start the next solve afresh
+        self._warm = None  # the guess may be what failed: start the next solve afresh
         now = targets["now"]
-        return MPCResult(state, u, level, message, status, iterations=iterations,
-                         solve_time_s=elapsed, x_hat=self.estimator.x_hat,
-                         d_hat=self.estimator.p_hat, y_target=targets["yref"][:, 0].copy(),
-                         u_target=targets["uref"][:, 0].copy(),
-                         target_reachable=bool(now.reachable),
-                         consecutive_failures=self.policy.failures)
+        return MPCResult(
+            state,
+            u,
+            level,
+            message,
+            status,
+            iterations=iterations,
+            solve_time_s=elapsed,
+            x_hat=self.estimator.x_hat,
+            d_hat=self.estimator.p_hat,
+            y_target=targets["yref"][:, 0].copy(),
+            u_target=targets["uref"][:, 0].copy(),
+            target_reachable=bool(now.reachable),
+            consecutive_failures=self.policy.failures,
+        )
 
     def _active(self, u: np.ndarray, u_prev: np.ndarray, y_pred: np.ndarray) -> list[str]:
         """Names of the limits active at the first move, and CV limits active in the plan."""

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-class SolveStatus(str, enum.Enum):
+class SolveStatus(enum.StrEnum):
     """Outcome of one controller step."""
 
     OPTIMAL = "optimal"
@@ -70,8 +70,13 @@ class FallbackPolicy:
     the safe move (the last applied move unless configured) is held with ERROR level.
     """
 
-    def __init__(self, u_lower: np.ndarray, u_upper: np.ndarray,
-                 max_consecutive_failures: int = 3, safe_move: np.ndarray | None = None):
+    def __init__(
+        self,
+        u_lower: np.ndarray,
+        u_upper: np.ndarray,
+        max_consecutive_failures: int = 3,
+        safe_move: np.ndarray | None = None,
+    ):
         self.u_lower = np.asarray(u_lower, float)
         self.u_upper = np.asarray(u_upper, float)
         self.max_consecutive_failures = int(max_consecutive_failures)
@@ -84,17 +89,26 @@ class FallbackPolicy:
         self._plan = np.array(u_plan, float)
         self.failures = 0
 
-    def fallback(self, u_last: np.ndarray, reason: str) -> tuple[np.ndarray, SolveStatus,
-                                                                  DiagnosticLevel, str]:
+    def fallback(
+        self, u_last: np.ndarray, reason: str
+    ) -> tuple[np.ndarray, SolveStatus, DiagnosticLevel, str]:
         """The move to apply after a failed solve, with status, level and message."""
         self.failures += 1
         self._plan = self._plan[1:]
         if self.failures < self.max_consecutive_failures and len(self._plan):
             u = np.clip(self._plan[0], self.u_lower, self.u_upper)
-            return (u, SolveStatus.FALLBACK_SHIFTED, DiagnosticLevel.WARN,
-                    f"solve failed ({reason}); applying the shifted previous plan "
-                    f"(failure {self.failures} of {self.max_consecutive_failures})")
+            return (
+                u,
+                SolveStatus.FALLBACK_SHIFTED,
+                DiagnosticLevel.WARN,
+                f"solve failed ({reason}); applying the shifted previous plan "
+                f"(failure {self.failures} of {self.max_consecutive_failures})",
+            )
         safe = self.safe_move if self.safe_move is not None else np.asarray(u_last, float)
         u = np.clip(safe, self.u_lower, self.u_upper)
-        return (u, SolveStatus.FALLBACK_HOLD, DiagnosticLevel.ERROR,
-                f"solve failed ({reason}) {self.failures} time(s) in a row; holding the safe move")
+        return (
+            u,
+            SolveStatus.FALLBACK_HOLD,
+            DiagnosticLevel.ERROR,
+            f"solve failed ({reason}) {self.failures} time(s) in a row; holding the safe move",
+        )

@@ -81,9 +81,16 @@ class SteadyStateTarget:
         max_iterations: OSQP iteration limit.
     """
 
-    def __init__(self, aug: AugmentedModel, cv_index: np.ndarray, x_scale: np.ndarray,
-                 u_scale: np.ndarray, y_scale: np.ndarray, limits: TargetLimits,
-                 max_iterations: int) -> None:
+    def __init__(
+        self,
+        aug: AugmentedModel,
+        cv_index: np.ndarray,
+        x_scale: np.ndarray,
+        u_scale: np.ndarray,
+        y_scale: np.ndarray,
+        limits: TargetLimits,
+        max_iterations: int,
+    ) -> None:
         self.aug = aug
         nx, nu = aug.nx, aug.nu
         self.ncv = len(cv_index)
@@ -136,8 +143,13 @@ class SteadyStateTarget:
     def _hessian(self) -> sp.csc_matrix:
         nx, nu, ncv = self._sizes()
         w = self.limits.cv_weights
-        diag = np.concatenate([np.full(nx + nu, REGULARISATION), w,
-                               np.full(ncv, SOFT_QUADRATIC * self.limits.soft_weight)])
+        diag = np.concatenate(
+            [
+                np.full(nx + nu, REGULARISATION),
+                w,
+                np.full(ncv, SOFT_QUADRATIC * self.limits.soft_weight),
+            ]
+        )
         return sp.diags(2.0 * np.maximum(diag, 1e-12), format="csc")
 
     def _build_qp(self, max_iterations: int) -> None:
@@ -155,9 +167,19 @@ class SteadyStateTarget:
         self._qp = osqp.OSQP()
         n = nx + nu + 2 * ncv
         lo, hi = self._bounds(np.zeros(self.aug.nd), np.zeros(ncv))
-        self._qp.setup(self._hessian(), np.zeros(n), a, lo, hi, verbose=False, eps_abs=1e-7,
-                       eps_rel=1e-7, polishing=False, max_iter=int(max_iterations),
-                       warm_starting=True)
+        self._qp.setup(
+            self._hessian(),
+            np.zeros(n),
+            a,
+            lo,
+            hi,
+            verbose=False,
+            eps_abs=1e-7,
+            eps_rel=1e-7,
+            polishing=False,
+            max_iter=int(max_iterations),
+            warm_starting=True,
+        )
 
     def _bounds(self, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lim, sy, su = self.limits, self.sy, self.su
@@ -166,15 +188,17 @@ class SteadyStateTarget:
         err = (r - y_p) / sy
         ncv = self.ncv
         inf = np.full(ncv, np.inf)
-        lo = np.concatenate([rhs_ss, err, lim.u_lower / su, (lim.y_lower - y_p) / sy, -inf,
-                             np.zeros(ncv)])
+        lo = np.concatenate(
+            [rhs_ss, err, lim.u_lower / su, (lim.y_lower - y_p) / sy, -inf, np.zeros(ncv)]
+        )
         hi = np.concatenate([rhs_ss, err, lim.u_upper / su, inf, (lim.y_upper - y_p) / sy, inf])
         return lo, hi
 
     def _linear_cost(self, ref: np.ndarray) -> np.ndarray:
         ncv = self.ncv
-        return np.concatenate([-2.0 * REGULARISATION * ref, np.zeros(ncv),
-                               np.full(ncv, self.limits.soft_weight)])
+        return np.concatenate(
+            [-2.0 * REGULARISATION * ref, np.zeros(ncv), np.full(ncv, self.limits.soft_weight)]
+        )
 
     # ------------------------------------------------------------------ public
     def update_limits(self, limits: TargetLimits) -> None:
@@ -214,8 +238,8 @@ class SteadyStateTarget:
         if not ((uy >= self._lo).all() and (uy <= self._hi).all()):
             return None
         nu = self.aug.nu
-        u = np.clip(w[nx:nx + nu], self.limits.u_lower, self.limits.u_upper)
-        return TargetResult(w[:nx], u, w[nx + nu:], True)
+        u = np.clip(w[nx : nx + nu], self.limits.u_lower, self.limits.u_upper)
+        return TargetResult(w[:nx], u, w[nx + nu :], True)
 
     def _solve_qp(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult:
         nx, nu, ncv = self._sizes()
@@ -224,9 +248,15 @@ class SteadyStateTarget:
         res = self._qp.solve(raise_error=False)
         w = np.asarray(res.x, float)
         if res.info.status not in ACCEPTED or not np.all(np.isfinite(w)):
-            return TargetResult(self.last.x, self.last.u, self.last.y, False, ok=False,
-                                message=f"target QP: OSQP status '{res.info.status}'")
-        x, u = w[:nx] * self.sx, w[nx:nx + nu] * self.su
+            return TargetResult(
+                self.last.x,
+                self.last.u,
+                self.last.y,
+                False,
+                ok=False,
+                message=f"target QP: OSQP status '{res.info.status}'",
+            )
+        x, u = w[:nx] * self.sx, w[nx : nx + nu] * self.su
         u = np.clip(u, self.limits.u_lower, self.limits.u_upper)
         y = self._cv(x, u, p)
         weighted = self.limits.cv_weights > 0

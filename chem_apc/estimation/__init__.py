@@ -19,7 +19,14 @@ from chem_apc.estimation.kalman import (
 )
 
 __all__ = [
-    "AugmentedModel", "LinearEstimator", "MeasuredStateEstimator", "OutputBiasEstimator",
-    "SteadyStateKalmanFilter", "build_augmented_model", "build_estimator",
-    "check_detectability", "linear_deviation_model", "steady_consistent_state",
+    "AugmentedModel",
+    "LinearEstimator",
+    "MeasuredStateEstimator",
+    "OutputBiasEstimator",
+    "SteadyStateKalmanFilter",
+    "build_augmented_model",
+    "build_estimator",
+    "check_detectability",
+    "linear_deviation_model",
+    "steady_consistent_state",
 ]

@@ -98,18 +98,32 @@ class ExtendedKalmanFilter:
         substeps: RK4 steps per interval.
     """
 
-    def __init__(self, model: ProcessModel, dt: float, estimated_disturbances: Sequence[str],
-                 process_noise, disturbance_noise, measurement_noise, substeps: int = 4) -> None:
+    def __init__(
+        self,
+        model: ProcessModel,
+        dt: float,
+        estimated_disturbances: Sequence[str],
+        process_noise,
+        disturbance_noise,
+        measurement_noise,
+        substeps: int = 4,
+    ) -> None:
         self.model = model
         self.dist = DisturbanceModel(model, estimated_disturbances)
         nx, nz = model.nx, model.nx + self.dist.n
         self.nz = nz
-        q = np.concatenate([_std(process_noise, nx, "process_noise"),
-                            _std(disturbance_noise, self.dist.n, "disturbance_noise")])
+        q = np.concatenate(
+            [
+                _std(process_noise, nx, "process_noise"),
+                _std(disturbance_noise, self.dist.n, "disturbance_noise"),
+            ]
+        )
         self.r_std = _std(measurement_noise, model.ny, "measurement_noise")
         if np.any(self.r_std <= 0):
-            raise ConfigError("measurement_noise must be > 0 for every output (the EKF divides "
-                              "by it); give a small value for a near-perfect sensor")
+            raise ConfigError(
+                "measurement_noise must be > 0 for every output (the EKF divides "
+                "by it); give a small value for a near-perfect sensor"
+            )
         self.Qn = np.diag(q**2)
         self.Rn = np.diag(self.r_std**2)
         self.x_lo, self.x_hi = model.bounds("states")
@@ -121,13 +135,19 @@ class ExtendedKalmanFilter:
     @classmethod
     def from_settings(cls, model: ProcessModel, settings) -> ExtendedKalmanFilter:
         """From a resolved :class:`chem_apc.control.config.MPCSettings`."""
-        return cls(model, settings.sample_time, settings.estimated_disturbances,
-                   settings.process_noise, settings.disturbance_noise, settings.measurement_noise)
+        return cls(
+            model,
+            settings.sample_time,
+            settings.estimated_disturbances,
+            settings.process_noise,
+            settings.disturbance_noise,
+            settings.measurement_noise,
+        )
 
     def _build(self, step: ca.Function) -> None:
         m = self.model
         z, u = ca.SX.sym("z", self.nz), ca.SX.sym("u", m.nu)
-        x, p = z[:m.nx], z[m.nx:]
+        x, p = z[: m.nx], z[m.nx :]
         d, bias = self.dist.symbolic(p)
         z_next = ca.vertcat(step(x, u, d), p)
         y = m.h(x, u, d) + bias
@@ -140,19 +160,19 @@ class ExtendedKalmanFilter:
         states_out = [m.output_names.index(m.state_names[i]) for i in measured]
         sx[measured] = self.r_std[states_out]
         q = np.sqrt(np.diag(self.Qn))
-        sp = np.maximum(10.0 * q[m.nx:], 1e-6)
+        sp = np.maximum(10.0 * q[m.nx :], 1e-6)
         return np.diag(np.concatenate([np.maximum(sx, 1e-9), sp]) ** 2)
 
     # ------------------------------------------------------------------ public
     @property
     def x_hat(self) -> np.ndarray:
         """Filtered state [state units]."""
-        return self.z[:self.model.nx].copy()
+        return self.z[: self.model.nx].copy()
 
     @property
     def p_hat(self) -> np.ndarray:
         """Filtered estimated disturbances (or output biases)."""
-        return self.z[self.model.nx:].copy()
+        return self.z[self.model.nx :].copy()
 
     def disturbances(self) -> np.ndarray:
         """Every model disturbance, estimated ones at their current estimate."""
@@ -172,8 +192,9 @@ class ExtendedKalmanFilter:
         m = self.model
         y = np.asarray(y, float).ravel()
         if y.size != m.ny:
-            raise ConfigError(f"initialize: y needs {m.ny} values {list(m.output_names)}, "
-                              f"got {y.size}")
+            raise ConfigError(
+                f"initialize: y needs {m.ny} values {list(m.output_names)}, got {y.size}"
+            )
         x = m.nominal_state()
         measured = []
         for i, name in enumerate(m.state_names):
@@ -240,8 +261,10 @@ class NonlinearMeasuredStateEstimator:
     def __init__(self, model: ProcessModel) -> None:
         missing = [n for n in model.state_names if n not in model.output_names]
         if missing:
-            raise ConfigError(f"estimator 'none' needs every state measured; states {missing} "
-                              "are not outputs of the model. Use estimator 'kalman'.")
+            raise ConfigError(
+                f"estimator 'none' needs every state measured; states {missing} "
+                "are not outputs of the model. Use estimator 'kalman'."
+            )
         self.model = model
         self.dist = DisturbanceModel(model, ())
         self._pos = [model.output_names.index(n) for n in model.state_names]
@@ -268,7 +291,7 @@ class NonlinearMeasuredStateEstimator:
         y = np.asarray(y, float).ravel()
         x = y[self._pos]
         ok = np.isfinite(x)
-        self.z[:self.model.nx][ok] = x[ok]
+        self.z[: self.model.nx][ok] = x[ok]
         return np.zeros(self.model.ny)
 
     def step(self, y, u_prev) -> np.ndarray:
@@ -282,8 +305,9 @@ class NonlinearOutputBiasEstimator:
     Same interface as :class:`ExtendedKalmanFilter`.
     """
 
-    def __init__(self, model: ProcessModel, dt: float, bias_filter: float,
-                 substeps: int = 4) -> None:
+    def __init__(
+        self, model: ProcessModel, dt: float, bias_filter: float, substeps: int = 4
+    ) -> None:
         self.model = model
         self.dist = DisturbanceModel(model, ())
         self.alpha = float(bias_filter)
@@ -312,17 +336,18 @@ class NonlinearOutputBiasEstimator:
 
     def predict(self, u) -> None:
         m = self.model
-        x = np.asarray(self._step(self.x_hat, np.asarray(u, float), m.nominal_disturbance()),
-                       float).ravel()
+        x = np.asarray(
+            self._step(self.x_hat, np.asarray(u, float), m.nominal_disturbance()), float
+        ).ravel()
         if np.all(np.isfinite(x)):
-            self.z[:m.nx] = np.clip(x, self.x_lo, self.x_hi)
+            self.z[: m.nx] = np.clip(x, self.x_lo, self.x_hi)
 
     def update(self, y, u) -> np.ndarray:
         m = self.model
         y_model = m.evaluate_outputs(self.x_hat, np.asarray(u, float), m.nominal_disturbance())
         innovation = np.asarray(y, float).ravel() - y_model - self.p_hat
         ok = np.isfinite(innovation)
-        self.z[m.nx:][ok] += self.alpha * innovation[ok]
+        self.z[m.nx :][ok] += self.alpha * innovation[ok]
         return innovation
 
     def step(self, y, u_prev) -> np.ndarray:

@@ -77,9 +77,11 @@ class AugmentedModel:
         return self.C.shape[0]
 
 
-def linear_deviation_model(model: ProcessModel, dt: float,
-                 operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-                 ) -> dict[str, np.ndarray]:
+def linear_deviation_model(
+    model: ProcessModel,
+    dt: float,
+    operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:
     """Discrete-time deviation model of ``model`` with period ``dt``.
 
     A :class:`LinearStateSpaceModel` gives its own matrices; any other model its
@@ -89,22 +91,38 @@ def linear_deviation_model(model: ProcessModel, dt: float,
     """
     if isinstance(model, LinearStateSpaceModel):
         m = model.matrices()
-        x0, u0, d0 = (model.nominal_state(), model.nominal_input(),
-                      model.nominal_disturbance()) if operating_point is None else (
-            np.asarray(v, float) for v in operating_point)
+        x0, u0, d0 = (
+            (model.nominal_state(), model.nominal_input(), model.nominal_disturbance())
+            if operating_point is None
+            else (np.asarray(v, float) for v in operating_point)
+        )
         f0 = m["A"] @ x0 + m["B"] @ u0 + m["Bd"] @ d0 - x0
-        return {**m, "D": np.zeros((model.ny, model.nu)), "Dd": np.zeros((model.ny, model.nd)),
-                "f0": f0, "x0": x0, "u0": u0, "d0": d0, "y0": m["C"] @ x0}
+        return {
+            **m,
+            "D": np.zeros((model.ny, model.nu)),
+            "Dd": np.zeros((model.ny, model.nd)),
+            "f0": f0,
+            "x0": x0,
+            "u0": u0,
+            "d0": d0,
+            "y0": m["C"] @ x0,
+        }
     if operating_point is None:
-        operating_point = (model.nominal_state(), model.nominal_input(),
-                           model.nominal_disturbance())
+        operating_point = (
+            model.nominal_state(),
+            model.nominal_input(),
+            model.nominal_disturbance(),
+        )
     x0, u0, d0 = (np.asarray(v, float) for v in operating_point)
     return discrete_linearization(model, x0, u0, d0, dt=dt)
 
 
-def build_augmented_model(lin: Mapping[str, np.ndarray], model: ProcessModel,
-                          estimated: Sequence[str] = (), kind: str | None = None
-                          ) -> AugmentedModel:
+def build_augmented_model(
+    lin: Mapping[str, np.ndarray],
+    model: ProcessModel,
+    estimated: Sequence[str] = (),
+    kind: str | None = None,
+) -> AugmentedModel:
     """Augment the deviation model ``lin`` (keys A, B, Bd, C, D, Dd, f0) with disturbances.
 
     Args:
@@ -150,7 +168,8 @@ def check_detectability(aug: AugmentedModel, state_names: Sequence[str]) -> None
         raise ConfigError(
             f"{aug.nd} disturbances {list(aug.disturbance_names)} cannot be estimated from "
             f"{aug.ny} measured outputs; estimate at most {aug.ny} "
-            "(set 'estimated_disturbances' to fewer names, or leave it empty for output bias)")
+            "(set 'estimated_disturbances' to fewer names, or leave it empty for output bias)"
+        )
     na = aug.na
     for lam in np.linalg.eigvals(aug.A):
         if abs(lam) < 1.0 - _UNIT_CIRCLE_TOL:
@@ -165,11 +184,13 @@ def check_detectability(aug: AugmentedModel, state_names: Sequence[str]) -> None
                 f"a steady state of {list(state_names)} through the outputs (rank "
                 "[I-A, -Bd; C, Dd] < nx + nd). Choose other 'estimated_disturbances' "
                 "(ones that move the outputs independently) or leave it empty to use one "
-                "output bias per output")
+                "output bias per output"
+            )
         raise ConfigError(
             f"the model is not detectable: the mode with eigenvalue {lam:.4g} (|.|>=1) is not "
             "seen by the outputs, so no estimator can track it. Measure more outputs or "
-            "stabilise that mode in a lower control layer")
+            "stabilise that mode in a lower control layer"
+        )
 
 
 class LinearEstimator:
@@ -229,8 +250,13 @@ class SteadyStateKalmanFilter(LinearEstimator):
         ConfigError: if the Riccati equation has no stabilising solution.
     """
 
-    def __init__(self, aug: AugmentedModel, process_std: np.ndarray,
-                 disturbance_std: np.ndarray, measurement_std: np.ndarray) -> None:
+    def __init__(
+        self,
+        aug: AugmentedModel,
+        process_std: np.ndarray,
+        disturbance_std: np.ndarray,
+        measurement_std: np.ndarray,
+    ) -> None:
         super().__init__(aug)
         process_std = np.asarray(process_std, float).reshape(aug.nx)
         disturbance_std = np.asarray(disturbance_std, float).reshape(aug.nd)
@@ -238,19 +264,22 @@ class SteadyStateKalmanFilter(LinearEstimator):
         if aug.nd and np.any(disturbance_std <= 0):
             raise ConfigError(
                 "'disturbance_noise' must be > 0 for every estimated disturbance, or the "
-                f"filter never moves them and offset-free control is lost; got {disturbance_std}")
+                f"filter never moves them and offset-free control is lost; got {disturbance_std}"
+            )
         if np.any(measurement_std <= 0):
             raise ConfigError(
-                f"'measurement_noise' must be > 0 for every output; got {measurement_std}")
+                f"'measurement_noise' must be > 0 for every output; got {measurement_std}"
+            )
         q = np.diag(np.concatenate([process_std, disturbance_std]) ** 2)
-        r = np.diag(measurement_std ** 2)
+        r = np.diag(measurement_std**2)
         try:
             p = sla.solve_discrete_are(aug.A.T, aug.C.T, q, r)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise ConfigError(
                 f"the Kalman filter's Riccati equation has no stabilising solution ({exc}); "
                 "make 'process_noise' positive for the model's unstable or integrating "
-                "states") from exc
+                "states"
+            ) from exc
         s = aug.C @ p @ aug.C.T + r
         self.covariance = p
         self.gain = np.linalg.solve(s, aug.C @ p).T
@@ -259,7 +288,8 @@ class SteadyStateKalmanFilter(LinearEstimator):
         if not radius < 1.0:
             raise ConfigError(
                 f"the steady-state Kalman filter is not stable (spectral radius {radius:.4g}); "
-                "check the noise figures and the detectability of the model")
+                "check the noise figures and the detectability of the model"
+            )
 
     def update(self, dy: np.ndarray, du_prev: np.ndarray) -> None:
         self.predict(du_prev)
@@ -275,16 +305,20 @@ class OutputBiasEstimator(LinearEstimator):
 
     def __init__(self, aug: AugmentedModel, alpha: float) -> None:
         if aug.kind != "output":
-            raise ConfigError("the 'bias' estimator estimates one output bias per output; "
-                              "leave 'estimated_disturbances' empty or use 'kalman'")
-        radius = max(abs(np.linalg.eigvals(aug.A[:aug.nx, :aug.nx])), default=0.0)
+            raise ConfigError(
+                "the 'bias' estimator estimates one output bias per output; "
+                "leave 'estimated_disturbances' empty or use 'kalman'"
+            )
+        radius = max(abs(np.linalg.eigvals(aug.A[: aug.nx, : aug.nx])), default=0.0)
         if radius >= 1.0:
             raise ConfigError(
                 f"the 'bias' estimator predicts the states open loop, but the model is not "
-                f"open-loop stable (spectral radius {radius:.4g}); use estimator 'kalman'")
+                f"open-loop stable (spectral radius {radius:.4g}); use estimator 'kalman'"
+            )
         if not 0.0 < alpha <= 1.0:
-            raise ConfigError(f"'bias_filter' must be in (0, 1] for the 'bias' estimator, "
-                              f"got {alpha}")
+            raise ConfigError(
+                f"'bias_filter' must be in (0, 1] for the 'bias' estimator, got {alpha}"
+            )
         super().__init__(aug)
         self.alpha = float(alpha)
 
@@ -299,12 +333,15 @@ class MeasuredStateEstimator(LinearEstimator):
 
     def __init__(self, aug: AugmentedModel) -> None:
         if aug.nd:
-            raise ConfigError("estimator 'none' estimates no disturbances; leave "
-                              "'estimated_disturbances' empty or use 'kalman'")
+            raise ConfigError(
+                "estimator 'none' estimates no disturbances; leave "
+                "'estimated_disturbances' empty or use 'kalman'"
+            )
         if np.linalg.matrix_rank(aug.C) < aug.nx:
             raise ConfigError(
                 f"estimator 'none' needs every state measured (rank C = {aug.nx}), but rank C "
-                f"= {np.linalg.matrix_rank(aug.C)}; use estimator 'kalman'")
+                f"= {np.linalg.matrix_rank(aug.C)}; use estimator 'kalman'"
+            )
         super().__init__(aug)
         self._pinv = np.linalg.pinv(aug.C)
 
@@ -315,9 +352,15 @@ class MeasuredStateEstimator(LinearEstimator):
         self.z = self._pinv @ (dy - self.aug.D @ du_prev)
 
 
-def build_estimator(kind: str, aug: AugmentedModel, process_std: np.ndarray,
-                    disturbance_std: np.ndarray, measurement_std: np.ndarray,
-                    bias_filter: float, state_names: Sequence[str]) -> LinearEstimator:
+def build_estimator(
+    kind: str,
+    aug: AugmentedModel,
+    process_std: np.ndarray,
+    disturbance_std: np.ndarray,
+    measurement_std: np.ndarray,
+    bias_filter: float,
+    state_names: Sequence[str],
+) -> LinearEstimator:
     """The estimator ``kind`` ('kalman', 'bias' or 'none') for ``aug``, checked."""
     if kind == "none":
         return MeasuredStateEstimator(aug)

@@ -9,9 +9,10 @@ expressions. Subclasses set the class attributes and implement :meth:`ProcessMod
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import ClassVar, Mapping, Sequence
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -99,7 +100,8 @@ class ProcessModel:
         for key, value in parameter_overrides.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ConfigError(
-                    f"model parameter '{key}' must be a number, got {value!r} ({type(value).__name__})"
+                    f"model parameter '{key}' must be a number, "
+                    f"got {value!r} ({type(value).__name__})"
                 )
             if not math.isfinite(float(value)):
                 raise ConfigError(f"model parameter '{key}' must be finite, got {value!r}")
@@ -166,7 +168,9 @@ class ProcessModel:
         """Position of variable ``name`` among ``kind`` ('states', 'inputs', ...)."""
         names = _names(getattr(self, kind))
         if name not in names:
-            raise ConfigError(f"model '{self.name}' has no {kind[:-1]} '{name}'; it has {list(names)}")
+            raise ConfigError(
+                f"model '{self.name}' has no {kind[:-1]} '{name}'; it has {list(names)}"
+            )
         return names.index(name)
 
     # ----------------------------------------------------------------- nominal point
@@ -205,8 +209,9 @@ class ProcessModel:
         """``f(x, u, d)``: dx/dt [state unit / time_unit] or x[k+1] for discrete models."""
         x, u, d = self.symbols
         rhs = self.dynamics(*self._as_dicts(x, u, d))
-        return ca.Function("f", [x, u, d], [ca.vertcat(*rhs) if self.nx else ca.SX(0, 1)],
-                           ["x", "u", "d"], ["rhs"])
+        return ca.Function(
+            "f", [x, u, d], [ca.vertcat(*rhs) if self.nx else ca.SX(0, 1)], ["x", "u", "d"], ["rhs"]
+        )
 
     @cached_property
     def h(self) -> ca.Function:
@@ -239,8 +244,14 @@ class ProcessModel:
         return ca.Function(
             "model_jacobians",
             [x, u, d],
-            [ca.jacobian(rhs, x), ca.jacobian(rhs, u), ca.jacobian(rhs, d),
-             ca.jacobian(y, x), ca.jacobian(y, u), ca.jacobian(y, d)],
+            [
+                ca.jacobian(rhs, x),
+                ca.jacobian(rhs, u),
+                ca.jacobian(rhs, d),
+                ca.jacobian(y, x),
+                ca.jacobian(y, u),
+                ca.jacobian(y, d),
+            ],
         )
 
     def linearize(self, x0, u0, d0) -> dict[str, np.ndarray]:
@@ -283,7 +294,11 @@ class LinearStateSpaceModel(ProcessModel):
         a = np.asarray(self.A, dtype=float).reshape(self.nx, self.nx)
         b = np.asarray(self.B, dtype=float).reshape(self.nx, self.nu)
         c = np.asarray(self.C, dtype=float).reshape(self.ny, self.nx)
-        bd = np.asarray(self.Bd, dtype=float).reshape(self.nx, self.nd) if self.nd else np.zeros((self.nx, 0))
+        bd = (
+            np.asarray(self.Bd, dtype=float).reshape(self.nx, self.nd)
+            if self.nd
+            else np.zeros((self.nx, 0))
+        )
         return {"A": a, "B": b, "Bd": bd, "C": c}
 
     def dynamics(self, x, u, d):
@@ -303,9 +318,7 @@ class LinearStateSpaceModel(ProcessModel):
         return [y[i] for i in range(self.ny)]
 
 
-def vector_from_mapping(
-    values: Mapping[str, float], names: Sequence[str], what: str
-) -> np.ndarray:
+def vector_from_mapping(values: Mapping[str, float], names: Sequence[str], what: str) -> np.ndarray:
     """Order a {name: value} mapping as a vector; refuse missing or unknown names."""
     missing = [n for n in names if n not in values]
     extra = [n for n in values if n not in names]

@@ -41,8 +41,15 @@ class BatchReactor(ProcessModel):
         Variable("C_C", "mol/L", 0.0, 10.0, 0.0, "by-product C"),
     )
     inputs = (
-        Variable("T", "K", 320.0, 380.0, 340.0, "reactor temperature (jacket loop setpoint)",
-                 rate_limit=2.0),
+        Variable(
+            "T",
+            "K",
+            320.0,
+            380.0,
+            340.0,
+            "reactor temperature (jacket loop setpoint)",
+            rate_limit=2.0,
+        ),
     )
     disturbances = ()
     outputs = (

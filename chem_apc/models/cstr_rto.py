@@ -72,8 +72,14 @@ class CSTRRTO(ProcessModel):
         Variable("selectivity", "-", 0.0, 1.0, _CB0 / (_CB0 + _CC0), "C_B / (C_B + C_C)"),
         Variable("product_rate", "kg/h", 0.0, math.inf, _F_NOM * _CB0, "B in the outflow"),
         Variable("byproduct_rate", "kg/h", 0.0, math.inf, _F_NOM * _CC0, "C in the outflow"),
-        Variable("heating_power", "kW", -math.inf, math.inf,
-                 _F_NOM * _RHO * 4.18 * (_T_NOM - 298.0) / 3600.0, "feed heating to T"),
+        Variable(
+            "heating_power",
+            "kW",
+            -math.inf,
+            math.inf,
+            _F_NOM * _RHO * 4.18 * (_T_NOM - 298.0) / 3600.0,
+            "feed heating to T",
+        ),
     )
     parameters = (
         Parameter("V", _V, "m3", "reactor volume"),

@@ -51,16 +51,25 @@ def discrete_linearization(
         nx, nu, nd = model.nx, model.nu, model.nd
         big = np.zeros((nx + nu + nd, nx + nu + nd))
         big[:nx, :nx] = lin["A"]
-        big[:nx, nx:nx + nu] = lin["B"]
-        big[:nx, nx + nu:] = lin["Bd"]
+        big[:nx, nx : nx + nu] = lin["B"]
+        big[:nx, nx + nu :] = lin["Bd"]
         phi = expm(big * dt)
-        a, b, bd = phi[:nx, :nx], phi[:nx, nx:nx + nu], phi[:nx, nx + nu:]
+        a, b, bd = phi[:nx, :nx], phi[:nx, nx : nx + nu], phi[:nx, nx + nu :]
         step = rk4_step_function(model, dt, substeps=20)
         f0 = np.asarray(step(x0, u0, d0), float).ravel() - x0
     else:
         a, b, bd = lin["A"], lin["B"], lin["Bd"]
         f0 = model.evaluate_rhs(x0, u0, d0) - x0
     return {
-        "A": a, "B": b, "Bd": bd, "C": lin["C"], "D": lin["D"], "Dd": lin["Dd"],
-        "x0": x0, "u0": u0, "d0": d0, "y0": model.evaluate_outputs(x0, u0, d0), "f0": f0,
+        "A": a,
+        "B": b,
+        "Bd": bd,
+        "C": lin["C"],
+        "D": lin["D"],
+        "Dd": lin["Dd"],
+        "x0": x0,
+        "u0": u0,
+        "d0": d0,
+        "y0": model.evaluate_outputs(x0, u0, d0),
+        "f0": f0,
     }

@@ -43,8 +43,9 @@ class MultiProductPlant(ProcessModel):
     description = "Steady-state plant: feed, temperature, pressure -> products A, B, C"
     states = ()
     inputs = (
-        Variable("feed_rate", "t/h", 40.0, 100.0, 60.0,
-                 "feed rate (turndown 0.4 to capacity 100 t/h)"),
+        Variable(
+            "feed_rate", "t/h", 40.0, 100.0, 60.0, "feed rate (turndown 0.4 to capacity 100 t/h)"
+        ),
         Variable("temperature", "K", 350.0, 450.0, 400.0, "reaction temperature"),
         Variable("pressure", "bar", 10.0, 40.0, 20.0, "reaction pressure"),
     )

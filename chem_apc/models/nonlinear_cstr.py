@@ -29,8 +29,15 @@ class NonlinearCSTR(ProcessModel):
     )
     inputs = (
         Variable("F", "m3/min", 0.02, 0.20, 0.131, "feed flow", rate_limit=0.2),
-        Variable("Q", "kJ/min", -5000.0, 5000.0, 105.0, "heating (+) or cooling (-) duty",
-                 rate_limit=20000.0),
+        Variable(
+            "Q",
+            "kJ/min",
+            -5000.0,
+            5000.0,
+            105.0,
+            "heating (+) or cooling (-) duty",
+            rate_limit=20000.0,
+        ),
     )
     disturbances = (
         Variable("C_in", "kmol/m3", 0.0, 30.0, 10.0, "inlet concentration"),

@@ -147,14 +147,21 @@ class ReactorColumn(ProcessModel):
     def measurement(self, x, u, d):
         y = self.reactor_yield(x["T_reactor"])
         purity = self.purity(x["reflux_ratio"])
-        return [x["T_reactor"], x["reflux_ratio"], y, purity, d["feed_rate"] * y * purity,
-                *self.utilities(x)]
+        return [
+            x["T_reactor"],
+            x["reflux_ratio"],
+            y,
+            purity,
+            d["feed_rate"] * y * purity,
+            *self.utilities(x),
+        ]
 
     def economics(self, x, u, d):
         """Profit rate [$/h]: product sold; feed, steam, power and reactor heat paid."""
         p = self.p
-        product = d["feed_rate"] * self.reactor_yield(x["T_reactor"]) * self.purity(
-            x["reflux_ratio"])
+        product = (
+            d["feed_rate"] * self.reactor_yield(x["T_reactor"]) * self.purity(x["reflux_ratio"])
+        )
         heat, steam, power = self.utilities(x)
         return (
             p["product_price"] * product

@@ -10,8 +10,8 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel

@@ -37,17 +37,20 @@ class RLCSTR(ProcessModel):
 
     name = "rl_cstr"
     description = "CSTR A -> products; feed flow and temperature hold the concentration"
-    states = (
-        Variable("C", "mol/L", 0.0, 20.0, _C_NOM, "reactant concentration in the tank"),
-    )
+    states = (Variable("C", "mol/L", 0.0, 20.0, _C_NOM, "reactant concentration in the tank"),)
     inputs = (
         Variable("F", "m3/min", 0.05, 0.15, _F_NOM, "feed flow"),
-        Variable("T", "K", 320.0, 380.0, _T_NOM, "reactor temperature (regulatory setpoint)",
-                 rate_limit=10.0),
+        Variable(
+            "T",
+            "K",
+            320.0,
+            380.0,
+            _T_NOM,
+            "reactor temperature (regulatory setpoint)",
+            rate_limit=10.0,
+        ),
     )
-    disturbances = (
-        Variable("C_in", "mol/L", 0.0, 20.0, _C_IN, "inlet concentration"),
-    )
+    disturbances = (Variable("C_in", "mol/L", 0.0, 20.0, _C_IN, "inlet concentration"),)
     outputs = (
         states[0],
         Variable("T_measured", "K", 320.0, 380.0, _T_NOM, "reactor temperature"),

@@ -76,15 +76,27 @@ class SteadyStateTarget:
         max_iterations: IPOPT iteration limit.
     """
 
-    def __init__(self, model: ProcessModel, cv_index=None, reachable_tol: float = 1e-4,
-                 regularization: float = 1e-6, max_iterations: int = 200) -> None:
+    def __init__(
+        self,
+        model: ProcessModel,
+        cv_index=None,
+        reachable_tol: float = 1e-4,
+        regularization: float = 1e-6,
+        max_iterations: int = 200,
+    ) -> None:
         self.model = model
-        self.cv_index = (np.arange(model.ny) if cv_index is None
-                         else np.asarray(cv_index, int).ravel())
-        if self.cv_index.size == 0 or np.any(self.cv_index < 0) or np.any(
-                self.cv_index >= model.ny):
-            raise ConfigError(f"cv_index {self.cv_index.tolist()} must pick among the "
-                              f"{model.ny} outputs of model '{model.name}'")
+        self.cv_index = (
+            np.arange(model.ny) if cv_index is None else np.asarray(cv_index, int).ravel()
+        )
+        if (
+            self.cv_index.size == 0
+            or np.any(self.cv_index < 0)
+            or np.any(self.cv_index >= model.ny)
+        ):
+            raise ConfigError(
+                f"cv_index {self.cv_index.tolist()} must pick among the "
+                f"{model.ny} outputs of model '{model.name}'"
+            )
         self.reachable_tol = float(reachable_tol)
         self.ncv = int(self.cv_index.size)
         self.x_nom, self.u_nom = model.nominal_state(), model.nominal_input()
@@ -99,8 +111,12 @@ class SteadyStateTarget:
         m, ncv = self.model, self.ncv
         zx, zu, s = ca.SX.sym("zx", m.nx), ca.SX.sym("zu", m.nu), ca.SX.sym("s", ncv)
         d, bias = ca.SX.sym("d", m.nd), ca.SX.sym("bias", m.ny)
-        ysp, w, u_ref, rho = (ca.SX.sym("ysp", ncv), ca.SX.sym("w", ncv),
-                              ca.SX.sym("u_ref", m.nu), ca.SX.sym("rho"))
+        ysp, w, u_ref, rho = (
+            ca.SX.sym("ysp", ncv),
+            ca.SX.sym("w", ncv),
+            ca.SX.sym("u_ref", m.nu),
+            ca.SX.sym("rho"),
+        )
         x = self.x_nom + self.sx * zx
         u = self.u_nom + self.su * zu
         rhs = m.f(x, u, d)
@@ -108,14 +124,25 @@ class SteadyStateTarget:
         y = (m.h(x, u, d) + bias)[self.cv_index.tolist()]
         ys = y / self.sy
         err = (y - ysp) / self.sy
-        cost = (ca.sum1(w * err**2) + eps * ca.sum1(((u - u_ref) / self.su) ** 2)
-                + rho * ca.sum1(s))
+        cost = ca.sum1(w * err**2) + eps * ca.sum1(((u - u_ref) / self.su) ** 2) + rho * ca.sum1(s)
         g = ca.vertcat(residual / self.sx, ys + s, ys - s)
-        nlp = {"x": ca.vertcat(zx, zu, s), "p": ca.vertcat(d, bias, ysp, w, u_ref, rho),
-               "f": cost, "g": g}
-        opts = {"print_time": False, "error_on_fail": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iterations),
-                          "tol": 1e-10, "acceptable_tol": 1e-7}}
+        nlp = {
+            "x": ca.vertcat(zx, zu, s),
+            "p": ca.vertcat(d, bias, ysp, w, u_ref, rho),
+            "f": cost,
+            "g": g,
+        }
+        opts = {
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt": {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": int(max_iterations),
+                "tol": 1e-10,
+                "acceptable_tol": 1e-7,
+            },
+        }
         self.solver = ca.nlpsol("steady_state_target", "ipopt", nlp, opts)
         self._y_all = ca.Function("y_all", [zx, zu, d, bias], [m.h(x, u, d) + bias])
 
@@ -125,9 +152,22 @@ class SteadyStateTarget:
         return self._guess is not None
 
     # ------------------------------------------------------------------ solve
-    def solve(self, d, setpoints, cv_weights, u_lower, u_upper, *, y_bias=None, u_ref=None,
-              cv_lower=None, cv_upper=None, soft_limit_weight: float = 1.0e4,
-              x_guess=None, u_guess=None) -> SteadyStateResult:
+    def solve(
+        self,
+        d,
+        setpoints,
+        cv_weights,
+        u_lower,
+        u_upper,
+        *,
+        y_bias=None,
+        u_ref=None,
+        cv_lower=None,
+        cv_upper=None,
+        soft_limit_weight: float = 1.0e4,
+        x_guess=None,
+        u_guess=None,
+    ) -> SteadyStateResult:
         """The steady-state target for disturbances ``d`` and CV ``setpoints``.
 
         Args:
@@ -146,11 +186,18 @@ class SteadyStateTarget:
         m, ncv = self.model, self.ncv
         ysp = np.asarray(setpoints, float).ravel()
         w0 = self._initial_guess(x_guess, u_guess)
-        u_ref = self.u_nom + self.su * w0[m.nx:m.nx + m.nu] if u_ref is None else u_ref
+        u_ref = self.u_nom + self.su * w0[m.nx : m.nx + m.nu] if u_ref is None else u_ref
         bias = np.zeros(m.ny) if y_bias is None else np.asarray(y_bias, float).ravel()
-        p = np.concatenate([np.asarray(d, float).ravel(), bias, ysp,
-                            np.asarray(cv_weights, float).ravel(),
-                            np.asarray(u_ref, float).ravel(), [float(soft_limit_weight)]])
+        p = np.concatenate(
+            [
+                np.asarray(d, float).ravel(),
+                bias,
+                ysp,
+                np.asarray(cv_weights, float).ravel(),
+                np.asarray(u_ref, float).ravel(),
+                [float(soft_limit_weight)],
+            ]
+        )
         lbx, ubx = self._variable_bounds(u_lower, u_upper)
         lo = np.full(ncv, -np.inf) if cv_lower is None else np.asarray(cv_lower, float)
         hi = np.full(ncv, np.inf) if cv_upper is None else np.asarray(cv_upper, float)
@@ -162,24 +209,23 @@ class SteadyStateTarget:
             sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             status = str(self.solver.stats().get("return_status", "unknown"))
         except Exception as exc:  # IPOPT/CasADi may raise on evaluation errors
-            return self._failed(w0, d, bias, ysp, f"exception: {exc}",
-                                time.perf_counter() - start)
+            return self._failed(w0, d, bias, ysp, f"exception: {exc}", time.perf_counter() - start)
         elapsed = time.perf_counter() - start
         w = np.asarray(sol["x"], float).ravel()
         if not np.all(np.isfinite(w)):
             return self._failed(w0, d, bias, ysp, f"{status} (non-finite result)", elapsed)
-        return self._result(w, d, bias, ysp, np.asarray(cv_weights, float), status,
-                            float(sol["f"]), elapsed)
+        return self._result(
+            w, d, bias, ysp, np.asarray(cv_weights, float), status, float(sol["f"]), elapsed
+        )
 
     def _initial_guess(self, x_guess, u_guess) -> np.ndarray:
         m = self.model
-        w0 = (self._guess.copy() if self._guess is not None
-              else np.zeros(m.nx + m.nu + self.ncv))
+        w0 = self._guess.copy() if self._guess is not None else np.zeros(m.nx + m.nu + self.ncv)
         if x_guess is not None:
-            w0[:m.nx] = (np.asarray(x_guess, float) - self.x_nom) / self.sx
+            w0[: m.nx] = (np.asarray(x_guess, float) - self.x_nom) / self.sx
         if u_guess is not None:
-            w0[m.nx:m.nx + m.nu] = (np.asarray(u_guess, float) - self.u_nom) / self.su
-        w0[m.nx + m.nu:] = 0.0
+            w0[m.nx : m.nx + m.nu] = (np.asarray(u_guess, float) - self.u_nom) / self.su
+        w0[m.nx + m.nu :] = 0.0
         return w0
 
     def _variable_bounds(self, u_lower, u_upper) -> tuple[np.ndarray, np.ndarray]:
@@ -192,7 +238,7 @@ class SteadyStateTarget:
 
     def _result(self, w, d, bias, ysp, weights, status, objective, elapsed) -> SteadyStateResult:
         m = self.model
-        zx, zu, s = w[:m.nx], w[m.nx:m.nx + m.nu], w[m.nx + m.nu:]
+        zx, zu, s = w[: m.nx], w[m.nx : m.nx + m.nu], w[m.nx + m.nu :]
         x, u = self.x_nom + self.sx * zx, self.u_nom + self.su * zu
         y = np.asarray(self._y_all(zx, zu, d, bias), float).ravel()
         y_cv = y[self.cv_index]
@@ -203,21 +249,48 @@ class SteadyStateTarget:
         iters = int(self.solver.stats().get("iter_count", 0))
         if success:
             self._guess = w.copy()
-        msg = "setpoint reachable" if reachable else (
-            "setpoint not reachable: best reachable steady state" if success
-            else f"steady-state target failed ({status})")
-        return SteadyStateResult(x, u, y, y_cv, reachable, success, status, objective, iters,
-                                 float(np.max(s, initial=0.0)), elapsed, msg, err * self.sy)
+        msg = (
+            "setpoint reachable"
+            if reachable
+            else (
+                "setpoint not reachable: best reachable steady state"
+                if success
+                else f"steady-state target failed ({status})"
+            )
+        )
+        return SteadyStateResult(
+            x,
+            u,
+            y,
+            y_cv,
+            reachable,
+            success,
+            status,
+            objective,
+            iters,
+            float(np.max(s, initial=0.0)),
+            elapsed,
+            msg,
+            err * self.sy,
+        )
 
     def _failed(self, w0, d, bias, ysp, status, elapsed) -> SteadyStateResult:
         m = self.model
-        zx, zu = w0[:m.nx], w0[m.nx:m.nx + m.nu]
+        zx, zu = w0[: m.nx], w0[m.nx : m.nx + m.nu]
         try:
             y = np.asarray(self._y_all(zx, zu, d, bias), float).ravel()
         except Exception:  # a non-finite parameter can make even the evaluation fail
             y = np.full(m.ny, np.nan)
         x, u = self.x_nom + self.sx * zx, self.u_nom + self.su * zu
-        return SteadyStateResult(x, u, y, y[self.cv_index], False, False, status,
-                                 solve_time_s=elapsed,
-                                 message=f"steady-state target failed ({status})",
-                                 cv_error=y[self.cv_index] - ysp)
+        return SteadyStateResult(
+            x,
+            u,
+            y,
+            y[self.cv_index],
+            False,
+            False,
+            status,
+            solve_time_s=elapsed,
+            message=f"steady-state target failed ({status})",
+            cv_error=y[self.cv_index] - ysp,
+        )

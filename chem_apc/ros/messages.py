@@ -7,7 +7,7 @@ carries; a receiver checks the names against its configuration.
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -20,14 +20,16 @@ from chem_apc.errors import MessageError
 def named_array(names: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
     """A 1-D named array message."""
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=",".join(names), size=len(names),
-                                          stride=len(names))]
+    msg.layout.dim = [
+        MultiArrayDimension(label=",".join(names), size=len(names), stride=len(names))
+    ]
     msg.data = [float(v) for v in values]
     return msg
 
 
-def matrix_array(matrix: np.ndarray, column_names: Sequence[str],
-                 row_label: str = "steps") -> Float64MultiArray:
+def matrix_array(
+    matrix: np.ndarray, column_names: Sequence[str], row_label: str = "steps"
+) -> Float64MultiArray:
     """A 2-D array message (rows x named columns), row-major."""
     matrix = np.atleast_2d(np.asarray(matrix, float))
     rows, cols = matrix.shape
@@ -58,18 +60,23 @@ def parse_named_array(msg: Float64MultiArray, expected: Sequence[str], topic: st
     if len(msg.layout.dim) != 1:
         raise MessageError(f"{topic}: expected a 1-D named array, got {len(msg.layout.dim)} dims")
     if msg.layout.dim[0].size != len(names) or len(msg.data) != len(names):
-        raise MessageError(f"{topic}: layout says {msg.layout.dim[0].size} values named "
-                           f"{list(names)} but the message has {len(msg.data)}")
+        raise MessageError(
+            f"{topic}: layout says {msg.layout.dim[0].size} values named "
+            f"{list(names)} but the message has {len(msg.data)}"
+        )
     if set(names) != set(expected) or len(names) != len(expected):
-        raise MessageError(f"{topic}: message carries {list(names)}, this node is configured "
-                           f"for {list(expected)}")
+        raise MessageError(
+            f"{topic}: message carries {list(names)}, this node is configured for {list(expected)}"
+        )
     values = dict(zip(names, msg.data))
     return np.array([values[n] for n in expected], float)
 
 
-def diagnostic_status(name: str, level: int, message: str, hardware_id: str,
-                      values: Mapping[str, object]) -> DiagnosticStatus:
+def diagnostic_status(
+    name: str, level: int, message: str, hardware_id: str, values: Mapping[str, object]
+) -> DiagnosticStatus:
     """One DiagnosticStatus; values are rendered with ``str`` (floats with 6 significant)."""
+
     def fmt(v: object) -> str:
         if isinstance(v, float):
             return f"{v:.6g}"
@@ -77,9 +84,13 @@ def diagnostic_status(name: str, level: int, message: str, hardware_id: str,
             return ",".join(f"{x:.6g}" for x in v.ravel())
         return str(v)
 
-    return DiagnosticStatus(level=bytes([int(level)]), name=name, message=message,
-                            hardware_id=hardware_id,
-                            values=[KeyValue(key=k, value=fmt(v)) for k, v in values.items()])
+    return DiagnosticStatus(
+        level=bytes([int(level)]),
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=fmt(v)) for k, v in values.items()],
+    )
 
 
 def diagnostic_array(stamp: Time, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:

@@ -15,6 +15,7 @@ from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.schema import Schema
 from chem_apc.control import build_controller
 from chem_apc.control.config import (
     MPC_NODE_SPECS,
@@ -24,7 +25,6 @@ from chem_apc.control.config import (
     resolve_settings,
 )
 from chem_apc.control.result import DiagnosticLevel, MPCResult, SolveStatus
-from chem_apc.config.schema import Schema
 from chem_apc.errors import MessageError
 from chem_apc.ros import qos
 from chem_apc.ros.messages import (
@@ -40,8 +40,11 @@ from chem_apc.sim.config import model_from_config
 
 
 def _controller_values(values: dict) -> dict:
-    return {k: v for k, v in values.items()
-            if k in MPC_SCHEMA.specs or k.startswith("model_parameters.")}
+    return {
+        k: v
+        for k, v in values.items()
+        if k in MPC_SCHEMA.specs or k.startswith("model_parameters.")
+    }
 
 
 class MPCNode(Node):
@@ -51,7 +54,8 @@ class MPCNode(Node):
         super().__init__("mpc_node")
         given = overrides_of(self)
         first = Schema("mpc_node", MPC_SPECS + MPC_NODE_SPECS).validate(
-            given, allow_prefixes=("model_parameters.",))
+            given, allow_prefixes=("model_parameters.",)
+        )
         self.model = model_from_config(first)
         schema = mpc_node_schema(self.model)
         values = schema.validate(given)
@@ -59,8 +63,11 @@ class MPCNode(Node):
         self.controller = build_controller(self.model, self.settings)
         self.guard = ParameterGuard(self, schema, values, self._on_change)
         self.setpoints = self.settings.setpoints.copy()
-        self.u_current = (np.array(values["initial_move"], float) if values["initial_move"]
-                          else self.model.nominal_input())
+        self.u_current = (
+            np.array(values["initial_move"], float)
+            if values["initial_move"]
+            else self.model.nominal_input()
+        )
         self.last_y: np.ndarray | None = None
         self.last_y_time: Time | None = None
         self.notes: list[str] = []
@@ -69,15 +76,17 @@ class MPCNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "setpoints", self._on_setpoints, qos.SETPOINTS)
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
-        self.create_subscription(Float64MultiArray, "measurements", self._on_measurement,
-                                 qos.MEASUREMENTS)
+        self.create_subscription(
+            Float64MultiArray, "measurements", self._on_measurement, qos.MEASUREMENTS
+        )
         if values["trigger"] == "timer":
             period = self.settings.sample_time * self.model.seconds_per_time_unit
             self.create_timer(period, self._on_timer)
         self.get_logger().info(
             f"{self.settings.controller} MPC of '{self.model.name}' ready: CVs "
             f"{list(self.settings.cv_names)}, MVs {list(self.model.input_names)}, "
-            f"Np={self.settings.prediction_horizon}, Nc={self.settings.control_horizon}")
+            f"Np={self.settings.prediction_horizon}, Nc={self.settings.control_horizon}"
+        )
 
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict) -> str | None:
@@ -120,8 +129,10 @@ class MPCNode(Node):
             return
         if not np.all(np.isfinite(y)):
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
-            self._hold(f"measurement of {bad} is not finite; holding the current move",
-                       DiagnosticLevel.WARN)
+            self._hold(
+                f"measurement of {bad} is not finite; holding the current move",
+                DiagnosticLevel.WARN,
+            )
             return
         self.last_y, self.last_y_time = y, self.get_clock().now()
         if self.guard.values["trigger"] == "measurement":
@@ -132,11 +143,17 @@ class MPCNode(Node):
             self._hold("no measurement received yet", DiagnosticLevel.WARN)
             return
         age_s = (self.get_clock().now() - self.last_y_time).nanoseconds * 1e-9
-        limit_s = (self.guard.values["stale_after_intervals"] * self.settings.sample_time
-                   * self.model.seconds_per_time_unit)
+        limit_s = (
+            self.guard.values["stale_after_intervals"]
+            * self.settings.sample_time
+            * self.model.seconds_per_time_unit
+        )
         if age_s > limit_s:
-            self._hold(f"measurement is stale ({age_s:.3g} s old, limit {limit_s:.3g} s); "
-                       "holding the current move", DiagnosticLevel.WARN)
+            self._hold(
+                f"measurement is stale ({age_s:.3g} s old, limit {limit_s:.3g} s); "
+                "holding the current move",
+                DiagnosticLevel.WARN,
+            )
             return
         self._control(self.last_y)
 
@@ -147,8 +164,9 @@ class MPCNode(Node):
 
     def _hold(self, reason: str, level: DiagnosticLevel) -> None:
         self._refuse(reason)
-        result = MPCResult(status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(),
-                           level=level, message=reason)
+        result = MPCResult(
+            status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), level=level, message=reason
+        )
         if self.guard.values["enabled"]:
             self.pub_mv.publish(named_array(self.model.input_names, result.u))
         self._publish_diagnostics(result)
@@ -158,8 +176,9 @@ class MPCNode(Node):
             # Off: keep the estimate on the plant and the previous move on the current MVs,
             # so the first step after switching on predicts from here: bumpless.
             self.controller.initialize(y, self.u_current)
-            self._publish_diagnostics(MPCResult(status=SolveStatus.NOT_SOLVED,
-                                                u=self.u_current.copy(), message="off"))
+            self._publish_diagnostics(
+                MPCResult(status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), message="off")
+            )
             return
         # The first step without initialize() starts its estimate from this measurement.
         result = self.controller.step(y, self.setpoints, self.u_current)
@@ -173,17 +192,25 @@ class MPCNode(Node):
         message = "; ".join([r.message] + self.notes if r.message else self.notes) or "ok"
         level = max(int(r.level), int(DiagnosticLevel.WARN) if self.notes else 0)
         values = {
-            "enabled": self.guard.values["enabled"], "status": r.status.value,
-            "solver_status": r.solver_status, "solve_time_ms": r.solve_time_s * 1e3,
-            "iterations": r.iterations, "objective": r.objective,
+            "enabled": self.guard.values["enabled"],
+            "status": r.status.value,
+            "solver_status": r.solver_status,
+            "solve_time_ms": r.solve_time_s * 1e3,
+            "iterations": r.iterations,
+            "objective": r.objective,
             "consecutive_failures": r.consecutive_failures,
             "active_constraints": ",".join(r.active_constraints),
-            "target_reachable": r.target_reachable, "soft_violation": r.soft_violation,
-            "u": r.u, "setpoints": self.setpoints, "y_target": r.y_target,
-            "u_target": r.u_target, "d_hat": r.d_hat,
+            "target_reachable": r.target_reachable,
+            "soft_violation": r.soft_violation,
+            "u": r.u,
+            "setpoints": self.setpoints,
+            "y_target": r.y_target,
+            "u_target": r.u_target,
+            "d_hat": r.d_hat,
         }
-        status = diagnostic_status(f"{self.get_fully_qualified_name()}: mpc", level, message,
-                                   self.model.name, values)
+        status = diagnostic_status(
+            f"{self.get_fully_qualified_name()}: mpc", level, message, self.model.name, values
+        )
         self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
         self.notes = []
 

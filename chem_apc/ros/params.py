@@ -9,7 +9,8 @@ plus a node-specific hook; a refusal returns its reason to ``ros2 param set``.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -41,20 +42,34 @@ ChangeHook = Callable[[Mapping[str, Any]], "str | None"]
 def overrides_of(node: Node) -> dict[str, Any]:
     """The values given to the node (params file, ``-p``), without ROS built-ins."""
     raw = getattr(node, "_parameter_overrides", {})
-    return {name: p.value for name, p in raw.items()
-            if not any(name.startswith(b) for b in ROS_BUILTIN_PREFIXES)}
+    return {
+        name: p.value
+        for name, p in raw.items()
+        if not any(name.startswith(b) for b in ROS_BUILTIN_PREFIXES)
+    }
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind].value,
-                            description=spec.full_description(), read_only=spec.read_only)
-    if spec.kind == "double" and spec.lower is not None and spec.upper is not None \
-            and math.isfinite(spec.lower) and math.isfinite(spec.upper):
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lower),
-                                                     to_value=float(spec.upper), step=0.0)]
+    d = ParameterDescriptor(
+        name=spec.name,
+        type=_TYPES[spec.kind].value,
+        description=spec.full_description(),
+        read_only=spec.read_only,
+    )
+    if (
+        spec.kind == "double"
+        and spec.lower is not None
+        and spec.upper is not None
+        and math.isfinite(spec.lower)
+        and math.isfinite(spec.upper)
+    ):
+        d.floating_point_range = [
+            FloatingPointRange(from_value=float(spec.lower), to_value=float(spec.upper), step=0.0)
+        ]
     if spec.kind == "integer" and spec.lower is not None and spec.upper is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.lower), to_value=int(spec.upper),
-                                        step=0)]
+        d.integer_range = [
+            IntegerRange(from_value=int(spec.lower), to_value=int(spec.upper), step=0)
+        ]
     if spec.choices:
         d.additional_constraints = f"one of {list(spec.choices)}"
     return d
@@ -69,8 +84,12 @@ def declare_schema(node: Node, schema: Schema, values: Mapping[str, Any]) -> Non
     for spec in schema:
         ptype = _TYPES[spec.kind]
         value = _to_ros(spec, values[spec.name])
-        node.declare_parameter(spec.name, Parameter(spec.name, ptype, value).value,
-                               _descriptor(spec), ignore_override=True)
+        node.declare_parameter(
+            spec.name,
+            Parameter(spec.name, ptype, value).value,
+            _descriptor(spec),
+            ignore_override=True,
+        )
 
 
 class ParameterGuard:
@@ -80,8 +99,9 @@ class ParameterGuard:
     (the guard stores the values after the hook accepted them).
     """
 
-    def __init__(self, node: Node, schema: Schema, values: Mapping[str, Any],
-                 hook: ChangeHook | None = None) -> None:
+    def __init__(
+        self, node: Node, schema: Schema, values: Mapping[str, Any], hook: ChangeHook | None = None
+    ) -> None:
         self.schema = schema
         self.values = dict(values)
         self.hook = hook

@@ -29,12 +29,13 @@ from chem_apc.ros.messages import (
     named_array,
     parse_named_array,
 )
-from chem_apc.ros.params import ParameterGuard, overrides_of
 from chem_apc.ros.node_main import run_node
+from chem_apc.ros.params import ParameterGuard, overrides_of
 from chem_apc.sim.config import plant_schema_for, simulator_from_config
 from chem_apc.sim.simulator import SimStep
 
 POLL_PERIOD_S = 0.002
+STARTUP_SETTLE_S = 0.3
 EXIT_PLANT_FAILED = 3
 
 
@@ -60,6 +61,7 @@ class PlantSimNode(Node):
         self.pending_notes: list[str] = []
         self.level = DiagnosticLevel.OK
         self.started = False
+        self.ready_since: float | None = None
         self.created_wall = time.monotonic()
         self.mv_received = 0
         self.timeouts = 0
@@ -73,7 +75,8 @@ class PlantSimNode(Node):
         self.create_timer(POLL_PERIOD_S, self._on_poll, clock=steady)
         self.get_logger().info(
             f"plant '{self.model.name}' ready: {values['mode']}, dt={self.sim.dt:g} "
-            f"{self.model.time_unit}, {self.steps_total} steps")
+            f"{self.model.time_unit}, {self.steps_total} steps"
+        )
 
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict) -> str | None:
@@ -113,8 +116,31 @@ class PlantSimNode(Node):
 
     # ------------------------------------------------------------------ loop
     def _controller_connected(self) -> bool:
-        return (self.pub_meas.get_subscription_count() > 0
-                and self.count_publishers(self.resolve_topic_name("mv")) > 0)
+        """A node that both subscribes to our measurements and publishes our mv."""
+        readers = {
+            (i.node_namespace, i.node_name)
+            for i in self.get_subscriptions_info_by_topic(self.pub_meas.topic_name)
+        }
+        writers = {
+            (i.node_namespace, i.node_name)
+            for i in self.get_publishers_info_by_topic(self.resolve_topic_name("mv"))
+        }
+        return bool(readers & writers)
+
+    def _ready_to_start(self, lockstep: bool) -> bool:
+        enough = self.pub_meas.get_subscription_count() >= self.guard.values["min_subscribers"]
+        return enough and (not lockstep or self._controller_connected())
+
+    def _start(self, lockstep: bool) -> None:
+        if lockstep and not self._controller_connected():
+            self._note(
+                "no controller connected at start; running with held inputs", DiagnosticLevel.WARN
+            )
+        if self.pub_meas.get_subscription_count() < self.guard.values["min_subscribers"]:
+            self._note("fewer subscribers than 'min_subscribers' at start", DiagnosticLevel.WARN)
+        self.started = True
+        self.get_logger().info(f"stepping from t=0 ({self.steps_total} steps)")
+        self._publish_step()
 
     def _on_poll(self) -> None:
         if self.finished:
@@ -122,20 +148,22 @@ class PlantSimNode(Node):
         now = time.monotonic()
         lockstep = self.guard.values["mode"] == "lockstep"
         if not self.started:
-            waited = now - self.created_wall
-            if not lockstep or self._controller_connected() \
-                    or waited >= self.guard.values["startup_timeout_s"]:
-                if lockstep and not self._controller_connected():
-                    self._note("no controller connected at start; running with held inputs",
-                               DiagnosticLevel.WARN)
-                self.started = True
-                self._publish_step()
+            if self._ready_to_start(lockstep):
+                # let the matched endpoints finish their handshake before the first sample
+                self.ready_since = self.ready_since or now
+                if now - self.ready_since >= STARTUP_SETTLE_S:
+                    self._start(lockstep)
+            elif now - self.created_wall >= self.guard.values["startup_timeout_s"]:
+                self._start(lockstep)
             return
         if lockstep:
             if now - self.awaiting_since >= self.guard.values["lockstep_timeout_s"]:
                 self.timeouts += 1
-                self._note(f"no answer within {self.guard.values['lockstep_timeout_s']:g} s; "
-                           "last input held", DiagnosticLevel.WARN)
+                self._note(
+                    f"no answer within {self.guard.values['lockstep_timeout_s']:g} s; "
+                    "last input held",
+                    DiagnosticLevel.WARN,
+                )
                 self._advance(self.sim.u)
         else:
             period = self.sim.dt * self.model.seconds_per_time_unit
@@ -173,15 +201,26 @@ class PlantSimNode(Node):
 
     def _publish_diagnostics(self, step: SimStep | None) -> None:
         message = "; ".join(self.pending_notes) if self.pending_notes else "running"
-        values = {"step": self.sim.k, "time": self.sim.t, "time_unit": self.model.time_unit,
-                  "mode": self.guard.values["mode"], "mv_received": self.mv_received,
-                  "lockstep_timeouts": self.timeouts,
-                  "u_applied": self.sim.u, "disturbances": self.sim.disturbances()}
+        values = {
+            "step": self.sim.k,
+            "time": self.sim.t,
+            "time_unit": self.model.time_unit,
+            "mode": self.guard.values["mode"],
+            "mv_received": self.mv_received,
+            "lockstep_timeouts": self.timeouts,
+            "u_applied": self.sim.u,
+            "disturbances": self.sim.disturbances(),
+        }
         if step is not None:
             values["clamped"] = ",".join(step.clamped)
             values["input_rejected"] = step.input_rejected
-        status = diagnostic_status(f"{self.get_fully_qualified_name()}: plant",
-                                   int(self.level), message, self.model.name, values)
+        status = diagnostic_status(
+            f"{self.get_fully_qualified_name()}: plant",
+            int(self.level),
+            message,
+            self.model.name,
+            values,
+        )
         stamp = _sim_time_msg(self.sim.t * self.model.seconds_per_time_unit)
         self.pub_diag.publish(diagnostic_array(stamp, [status]))
         self.pending_notes = []

@@ -7,8 +7,8 @@ step, and the recorder subscribes to ``/clock`` first.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -28,9 +28,11 @@ UNIT_TOPICS = {
     "mpc/prediction": (Float64MultiArray, qos.PREDICTION),
 }
 GLOBAL_TOPICS = {"/diagnostics": (DiagnosticArray, qos.DIAGNOSTICS)}
-MSGTYPES = {Float64MultiArray: "std_msgs/msg/Float64MultiArray",
-            DiagnosticArray: "diagnostic_msgs/msg/DiagnosticArray",
-            ClockMsg: "rosgraph_msgs/msg/Clock"}
+MSGTYPES = {
+    Float64MultiArray: "std_msgs/msg/Float64MultiArray",
+    DiagnosticArray: "diagnostic_msgs/msg/DiagnosticArray",
+    ClockMsg: "rosgraph_msgs/msg/Clock",
+}
 
 
 class BagRecorder(Node):
@@ -41,6 +43,7 @@ class BagRecorder(Node):
         self.writer = BagWriter(bag_path, storage)
         self.writer.open()
         self.stamp_ns = 0
+        self.subscriptions_by_topic: dict = {}
         self._subscribe("/clock", ClockMsg, qos.CLOCK, self._on_clock)
         topics = dict(GLOBAL_TOPICS)
         for ns in namespaces:
@@ -51,7 +54,12 @@ class BagRecorder(Node):
 
     def _subscribe(self, topic: str, msgtype, profile, callback) -> None:
         self.writer.add_topic(topic, MSGTYPES[msgtype])
-        self.create_subscription(msgtype, topic, callback, profile, raw=True)
+        sub = self.create_subscription(msgtype, topic, callback, profile, raw=True)
+        self.subscriptions_by_topic[topic] = sub
+
+    def matched_publishers(self, topic: str) -> int:
+        """How many publishers of ``topic`` the recorder is matched with."""
+        return self.subscriptions_by_topic[topic].get_publisher_count()
 
     def _on_clock(self, raw: bytes) -> None:
         try:
@@ -64,6 +72,7 @@ class BagRecorder(Node):
     def _writer_for(self, topic: str):
         def write(raw: bytes) -> None:
             self.writer.write_raw(topic, self.stamp_ns, raw)
+
         return write
 
     def close(self) -> None:

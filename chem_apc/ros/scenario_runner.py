@@ -31,6 +31,7 @@ from chem_apc.errors import ConfigError
 NODE_EXECUTABLES = ("plant_sim_node", "mpc_node", "setpoint_node")
 START_ORDER = {"setpoint_node": 0, "mpc_node": 1, "plant_sim_node": 2}
 STOP_GRACE_S = 15.0
+MATCH_TIMEOUT_S = 60.0
 
 
 @dataclass
@@ -70,17 +71,25 @@ def parse_scenario(path: Path) -> Scenario:
             settings = (block or {}).get("ros__parameters", {}) or {}
             continue
         if name not in NODE_EXECUTABLES:
-            raise ConfigError(f"scenario '{path}': '{key}' is not a chem_apc node; "
-                              f"nodes are {list(NODE_EXECUTABLES)}")
+            raise ConfigError(
+                f"scenario '{path}': '{key}' is not a chem_apc node; "
+                f"nodes are {list(NODE_EXECUTABLES)}"
+            )
         nodes.append(NodeSpec(name, namespace if namespace.startswith("/") else f"/{namespace}"))
     if not any(n.executable == "plant_sim_node" for n in nodes):
         raise ConfigError(f"scenario '{path}' has no plant_sim_node: nothing would end the run")
     unknown = set(settings) - {"timeout_s", "storage"}
     if unknown:
-        raise ConfigError(f"scenario_runner: unknown setting(s) {sorted(unknown)}; "
-                          "known: timeout_s, storage")
+        raise ConfigError(
+            f"scenario_runner: unknown setting(s) {sorted(unknown)}; known: timeout_s, storage"
+        )
     nodes.sort(key=lambda n: START_ORDER[n.executable])
     return Scenario(path, nodes, settings)
+
+
+def _measurement_readers(scenario: Scenario, namespace: str) -> int:
+    """How many of the scenario's nodes subscribe to ``<namespace>/measurements``."""
+    return sum(n.executable == "mpc_node" and n.namespace == namespace for n in scenario.nodes)
 
 
 def executable_path(name: str) -> Path:
@@ -90,8 +99,10 @@ def executable_path(name: str) -> Path:
     try:
         prefix = Path(get_package_prefix("chem_apc"))
     except PackageNotFoundError as exc:
-        raise ConfigError("package chem_apc is not installed: run 'colcon build' and "
-                          "'source install/setup.bash' (scripts/setup.sh does both)") from exc
+        raise ConfigError(
+            "package chem_apc is not installed: run 'colcon build' and "
+            "'source install/setup.bash' (scripts/setup.sh does both)"
+        ) from exc
     exe = prefix / "lib" / "chem_apc" / name
     if not exe.is_file():
         raise ConfigError(f"{exe} does not exist: rebuild with 'colcon build'")
@@ -101,16 +112,27 @@ def executable_path(name: str) -> Path:
 class NodeProcess:
     """One node of the scenario in its own process, with its log in ``log_dir``."""
 
-    def __init__(self, spec: NodeSpec, scenario: Path, log_dir: Path, env: dict) -> None:
+    def __init__(
+        self, spec: NodeSpec, scenario: Path, log_dir: Path, env: dict, min_subscribers: int = 0
+    ) -> None:
         self.spec = spec
         self.log_path = log_dir / f"{spec.label}.log"
         self._log = self.log_path.open("w")
-        cmd = [str(executable_path(spec.executable)), "--ros-args",
-               "-r", f"__ns:={spec.namespace}", "--params-file", str(scenario)]
+        cmd = [
+            str(executable_path(spec.executable)),
+            "--ros-args",
+            "-r",
+            f"__ns:={spec.namespace}",
+            "--params-file",
+            str(scenario),
+        ]
         if spec.executable != "plant_sim_node":
             cmd += ["-p", "use_sim_time:=true"]
-        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env,
-                                     stdin=subprocess.DEVNULL)
+        elif min_subscribers:
+            cmd += ["-p", f"min_subscribers:={min_subscribers}"]
+        self.proc = subprocess.Popen(
+            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL
+        )
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -159,6 +181,24 @@ def _stop_recorder(recorder, executor, thread) -> None:
     rclpy.try_shutdown()
 
 
+def _wait_until_recorded(recorder, scenario: Scenario, procs: list[NodeProcess]) -> None:
+    """Hold the plant back until the recorder is matched with the controllers' outputs,
+    so the bag misses nothing of the run (the plant itself waits for its readers)."""
+    topics = [f"{n.namespace.rstrip('/')}/mv" for n in scenario.nodes if n.executable == "mpc_node"]
+    topics += [
+        f"{n.namespace.rstrip('/')}/setpoints"
+        for n in scenario.nodes
+        if n.executable == "setpoint_node"
+    ]
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
+    while time.monotonic() < deadline:
+        missing = [t for t in topics if recorder.matched_publishers(t) < 1]
+        if not missing or any(p.proc.poll() is not None for p in procs):
+            return
+        time.sleep(0.05)
+    print(f"WARNING: the recorder is not matched with {missing}; recording anyway", flush=True)
+
+
 def _wait_for_plant(procs: list[NodeProcess], timeout_s: float) -> list[str]:
     """Wait for the plant(s) to exit; return the reasons of failure seen meanwhile."""
     deadline = time.monotonic() + timeout_s
@@ -166,18 +206,26 @@ def _wait_for_plant(procs: list[NodeProcess], timeout_s: float) -> list[str]:
     while time.monotonic() < deadline:
         if all(p.proc.poll() is not None for p in plants):
             return []
-        early = [p for p in procs if p.spec.executable != "plant_sim_node"
-                 and p.proc.poll() is not None]
+        early = [
+            p for p in procs if p.spec.executable != "plant_sim_node" and p.proc.poll() is not None
+        ]
         if early:
-            return [f"{p.spec.label} exited early with code {p.proc.returncode} "
-                    f"(see {p.log_path})" for p in early]
+            return [
+                f"{p.spec.label} exited early with code {p.proc.returncode} (see {p.log_path})"
+                for p in early
+            ]
         time.sleep(0.1)
     return [f"the plant did not finish within {timeout_s:g} s"]
 
 
-def run_scenario(path: Path, out_dir: Path, storage: str | None = None,
-                 timeout_s: float | None = None, domain: int | None = None,
-                 report: bool = True) -> int:
+def run_scenario(
+    path: Path,
+    out_dir: Path,
+    storage: str | None = None,
+    timeout_s: float | None = None,
+    domain: int | None = None,
+    report: bool = True,
+) -> int:
     """Run the scenario; return 0 if every node ended cleanly, 1 otherwise."""
     scenario = parse_scenario(path)
     storage = storage or scenario.settings.get("storage", "mcap")
@@ -188,14 +236,16 @@ def run_scenario(path: Path, out_dir: Path, storage: str | None = None,
     env = isolated_env(domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    print(f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, output {out_dir}",
-          flush=True)
+    print(f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, output {out_dir}", flush=True)
     recorder = _start_recorder(scenario, bag_path, storage) if storage != "none" else None
     procs: list[NodeProcess] = []
     failures: list[str] = []
     try:
         for spec in scenario.nodes:
-            procs.append(NodeProcess(spec, path.resolve(), out_dir / "logs", env))
+            if spec.executable == "plant_sim_node" and recorder is not None:
+                _wait_until_recorded(recorder[0], scenario, procs)
+            readers = _measurement_readers(scenario, spec.namespace) + (recorder is not None)
+            procs.append(NodeProcess(spec, path.resolve(), out_dir / "logs", env, readers))
         failures = _wait_for_plant(procs, timeout_s)
     finally:
         for p in reversed(procs):
@@ -215,9 +265,13 @@ def _write_reports(bag_path: Path, out_dir: Path, scenario: Scenario) -> None:
     from chem_apc.bags.report import write_report
 
     for ns in scenario.namespaces:
-        rep = write_report(bag_path, out_dir / f"report{ns.rstrip('/').replace('/', '_')}",
-                           namespace=ns, title=f"{scenario.path.stem} {ns}")
-        print(f"report for {ns}: {rep}", flush=True)
+        rep = write_report(
+            bag_path,
+            out_dir / f"report{ns.rstrip('/').replace('/', '_')}",
+            namespace=ns,
+            title=f"{scenario.path.stem} {ns}",
+        )
+        print(f"report for {ns}: {rep.markdown} ({rep.png.name})", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -231,8 +285,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = args.out or Path("runs") / args.scenario.stem
     try:
-        return run_scenario(args.scenario, out, args.storage, args.timeout, args.domain,
-                            not args.no_report)
+        return run_scenario(
+            args.scenario, out, args.storage, args.timeout, args.domain, not args.no_report
+        )
     except ConfigError as exc:
         print(f"[FATAL] {exc}", file=sys.stderr)
         return 2

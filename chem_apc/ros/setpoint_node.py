@@ -25,8 +25,9 @@ from chem_apc.ros.params import ParameterGuard, overrides_of
 def _schedule_lengths(values) -> str | None:
     n = len(values["schedule.variables"])
     if len(values["schedule.times"]) != n or len(values["schedule.values"]) != n:
-        return ("'schedule.variables', 'schedule.times' and 'schedule.values' must have the "
-                "same length")
+        return (
+            "'schedule.variables', 'schedule.times' and 'schedule.values' must have the same length"
+        )
     unknown = sorted(set(values["schedule.variables"]) - set(values["names"]))
     if unknown:
         return f"schedule names {unknown} are not in 'names' {list(values['names'])}"
@@ -37,19 +38,48 @@ def _schedule_lengths(values) -> str | None:
     return None
 
 
-SETPOINT_SCHEMA = Schema("setpoint_node", (
-    ParamSpec("names", "string_array", REQUIRED, "controlled variables, in message order",
-              read_only=True),
-    ParamSpec("setpoints", "double_array", REQUIRED, "current targets (settable at run time)"),
-    ParamSpec("time_unit_s", "double", 60.0, "seconds per schedule time unit", "s",
-              lower=1e-9, read_only=True),
-    ParamSpec("schedule.variables", "string_array", (), "variable of each scheduled change",
-              read_only=True),
-    ParamSpec("schedule.times", "double_array", (), "time of each change", "schedule unit",
-              lower=0.0, read_only=True),
-    ParamSpec("schedule.values", "double_array", (), "new value of each change",
-              read_only=True),
-), (_schedule_lengths,))
+SETPOINT_SCHEMA = Schema(
+    "setpoint_node",
+    (
+        ParamSpec(
+            "names",
+            "string_array",
+            REQUIRED,
+            "controlled variables, in message order",
+            read_only=True,
+        ),
+        ParamSpec("setpoints", "double_array", REQUIRED, "current targets (settable at run time)"),
+        ParamSpec(
+            "time_unit_s",
+            "double",
+            60.0,
+            "seconds per schedule time unit",
+            "s",
+            lower=1e-9,
+            read_only=True,
+        ),
+        ParamSpec(
+            "schedule.variables",
+            "string_array",
+            (),
+            "variable of each scheduled change",
+            read_only=True,
+        ),
+        ParamSpec(
+            "schedule.times",
+            "double_array",
+            (),
+            "time of each change",
+            "schedule unit",
+            lower=0.0,
+            read_only=True,
+        ),
+        ParamSpec(
+            "schedule.values", "double_array", (), "new value of each change", read_only=True
+        ),
+    ),
+    (_schedule_lengths,),
+)
 
 
 class SetpointNode(Node):
@@ -59,8 +89,9 @@ class SetpointNode(Node):
         self.guard = ParameterGuard(self, SETPOINT_SCHEMA, values, self._on_change)
         self.names = tuple(values["names"])
         self.current = np.array(values["setpoints"], float)
-        self.events = sorted(zip(values["schedule.times"], values["schedule.variables"],
-                                 values["schedule.values"]))
+        self.events = sorted(
+            zip(values["schedule.times"], values["schedule.variables"], values["schedule.values"])
+        )
         self.time_unit_s = values["time_unit_s"]
         self.pub = self.create_publisher(Float64MultiArray, "setpoints", qos.SETPOINTS)
         self.create_subscription(ClockMsg, "/clock", self._on_clock, qos.CLOCK)

@@ -8,7 +8,8 @@ Model-dependent groups are declared once the model is known:
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from chem_apc.config.schema import REQUIRED, ParamSpec, Schema
 from chem_apc.errors import ConfigError
@@ -20,44 +21,144 @@ MODEL_PREFIXES = ("model_parameters.", "disturbances.")
 
 PLANT_SPECS = (
     ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
-    ParamSpec("model_module", "string", "", "a user's model module (.py path or dotted name)",
-              read_only=True),
-    ParamSpec("mode", "string", "lockstep",
-              "'lockstep' (wait for the controller's answer to each step) or 'free_running'",
-              choices=("lockstep", "free_running"), read_only=True),
-    ParamSpec("real_time_factor", "double", 1.0,
-              "free-running speed: simulated seconds per wall-clock second", lower=1e-3,
-              upper=1e6),
-    ParamSpec("lockstep_timeout_s", "double", 5.0,
-              "wall-clock wait for the controller's answer before the last input is held",
-              "s", lower=1e-3, upper=3600.0),
-    ParamSpec("startup_timeout_s", "double", 30.0,
-              "lockstep: wall-clock wait for a controller to connect before starting", "s",
-              lower=0.0, upper=3600.0, read_only=True),
-    ParamSpec("duration", "double", 50.0, "simulated time after which the node exits 0",
-              "model time unit", lower=0.0, read_only=True),
-    ParamSpec("sample_time", "double", 0.0, "sample time; 0 takes the model's",
-              "model time unit", lower=0.0, read_only=True),
-    ParamSpec("initial_state", "double_array", (), "initial state; empty: the nominal point",
-              read_only=True),
-    ParamSpec("initial_input", "double_array", (), "MVs held until the first move arrives; "
-              "empty: nominal", read_only=True),
-    ParamSpec("measurement_noise_std", "double_array", (),
-              "std of additive measurement noise per output; empty: none", lower=0.0),
-    ParamSpec("process_noise_std", "double_array", (),
-              "std of additive state noise per state per step; empty: none", lower=0.0),
+    ParamSpec(
+        "model_module",
+        "string",
+        "",
+        "a user's model module (.py path or dotted name)",
+        read_only=True,
+    ),
+    ParamSpec(
+        "mode",
+        "string",
+        "lockstep",
+        "'lockstep' (wait for the controller's answer to each step) or 'free_running'",
+        choices=("lockstep", "free_running"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "real_time_factor",
+        "double",
+        1.0,
+        "free-running speed: simulated seconds per wall-clock second",
+        lower=1e-3,
+        upper=1e6,
+    ),
+    ParamSpec(
+        "lockstep_timeout_s",
+        "double",
+        5.0,
+        "wall-clock wait for the controller's answer before the last input is held",
+        "s",
+        lower=1e-3,
+        upper=3600.0,
+    ),
+    ParamSpec(
+        "startup_timeout_s",
+        "double",
+        30.0,
+        "wall-clock wait at start for the controller (lockstep) and 'min_subscribers'",
+        "s",
+        lower=0.0,
+        upper=3600.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "min_subscribers",
+        "integer",
+        0,
+        "start only when 'measurements' has this many subscribers (a recorder, a "
+        "monitor), or at the startup timeout",
+        lower=0,
+        upper=100,
+        read_only=True,
+    ),
+    ParamSpec(
+        "duration",
+        "double",
+        50.0,
+        "simulated time after which the node exits 0",
+        "model time unit",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "sample_time",
+        "double",
+        0.0,
+        "sample time; 0 takes the model's",
+        "model time unit",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "initial_state",
+        "double_array",
+        (),
+        "initial state; empty: the nominal point",
+        read_only=True,
+    ),
+    ParamSpec(
+        "initial_input",
+        "double_array",
+        (),
+        "MVs held until the first move arrives; empty: nominal",
+        read_only=True,
+    ),
+    ParamSpec(
+        "measurement_noise_std",
+        "double_array",
+        (),
+        "std of additive measurement noise per output; empty: none",
+        lower=0.0,
+    ),
+    ParamSpec(
+        "process_noise_std",
+        "double_array",
+        (),
+        "std of additive state noise per state per step; empty: none",
+        lower=0.0,
+    ),
     ParamSpec("seed", "integer", 0, "seed of the noise generator", read_only=True),
-    ParamSpec("disturbance_schedule.variables", "string_array", (),
-              "disturbance of each scheduled event", read_only=True),
-    ParamSpec("disturbance_schedule.times", "double_array", (), "start of each event",
-              "model time unit", lower=0.0, read_only=True),
-    ParamSpec("disturbance_schedule.kinds", "string_array", (),
-              "'step' or 'ramp' per event; empty: all steps", read_only=True),
-    ParamSpec("disturbance_schedule.values", "double_array", (), "value each event moves to",
-              read_only=True),
-    ParamSpec("disturbance_schedule.durations", "double_array", (),
-              "ramp duration per event (0 for steps)", "model time unit", lower=0.0,
-              read_only=True),
+    ParamSpec(
+        "disturbance_schedule.variables",
+        "string_array",
+        (),
+        "disturbance of each scheduled event",
+        read_only=True,
+    ),
+    ParamSpec(
+        "disturbance_schedule.times",
+        "double_array",
+        (),
+        "start of each event",
+        "model time unit",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "disturbance_schedule.kinds",
+        "string_array",
+        (),
+        "'step' or 'ramp' per event; empty: all steps",
+        read_only=True,
+    ),
+    ParamSpec(
+        "disturbance_schedule.values",
+        "double_array",
+        (),
+        "value each event moves to",
+        read_only=True,
+    ),
+    ParamSpec(
+        "disturbance_schedule.durations",
+        "double_array",
+        (),
+        "ramp duration per event (0 for steps)",
+        "model time unit",
+        lower=0.0,
+        read_only=True,
+    ),
 )
 
 PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)
@@ -65,20 +166,39 @@ PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)
 
 def model_specs(model: ProcessModel) -> list[ParamSpec]:
     """The model-dependent parameters of plant_sim_node (and of mpc_node's model)."""
-    specs = [ParamSpec(f"model_parameters.{p.name}", "double", p.value,
-                       f"model constant: {p.description}", p.unit, read_only=True)
-             for p in model.parameters]
-    specs += [ParamSpec(f"disturbances.{v.name}", "double", v.nominal,
-                        f"disturbance value (settable at run time): {v.description}", v.unit,
-                        lower=v.lower, upper=v.upper)
-              for v in model.disturbances]
+    specs = [
+        ParamSpec(
+            f"model_parameters.{p.name}",
+            "double",
+            p.value,
+            f"model constant: {p.description}",
+            p.unit,
+            read_only=True,
+        )
+        for p in model.parameters
+    ]
+    specs += [
+        ParamSpec(
+            f"disturbances.{v.name}",
+            "double",
+            v.nominal,
+            f"disturbance value (settable at run time): {v.description}",
+            v.unit,
+            lower=v.lower,
+            upper=v.upper,
+        )
+        for v in model.disturbances
+    ]
     return specs
 
 
 def model_from_config(values: Mapping[str, Any]) -> ProcessModel:
     """Build the model named in ``values`` with its ``model_parameters.*`` overrides."""
-    overrides = {k[len("model_parameters."):]: v for k, v in values.items()
-                 if k.startswith("model_parameters.")}
+    overrides = {
+        k[len("model_parameters.") :]: v
+        for k, v in values.items()
+        if k.startswith("model_parameters.")
+    }
     return create_model(values["model"], overrides, values.get("model_module", ""))
 
 
@@ -101,15 +221,24 @@ def _optional(values: Mapping[str, Any], key: str):
 def simulator_from_config(model: ProcessModel, values: Mapping[str, Any]) -> PlantSimulator:
     """A :class:`PlantSimulator` configured from validated plant_sim_node values."""
     schedule = DisturbanceSchedule.from_arrays(
-        values["disturbance_schedule.variables"], values["disturbance_schedule.times"],
-        values["disturbance_schedule.kinds"], values["disturbance_schedule.values"],
-        values["disturbance_schedule.durations"])
+        values["disturbance_schedule.variables"],
+        values["disturbance_schedule.times"],
+        values["disturbance_schedule.kinds"],
+        values["disturbance_schedule.values"],
+        values["disturbance_schedule.durations"],
+    )
     d0 = [values[f"disturbances.{n}"] for n in model.disturbance_names]
     try:
         return PlantSimulator(
-            model, x0=_optional(values, "initial_state"), u0=_optional(values, "initial_input"),
-            d0=d0, measurement_noise_std=_optional(values, "measurement_noise_std"),
-            process_noise_std=_optional(values, "process_noise_std"), schedule=schedule,
-            seed=values["seed"], dt=values["sample_time"] or None)
+            model,
+            x0=_optional(values, "initial_state"),
+            u0=_optional(values, "initial_input"),
+            d0=d0,
+            measurement_noise_std=_optional(values, "measurement_noise_std"),
+            process_noise_std=_optional(values, "process_noise_std"),
+            schedule=schedule,
+            seed=values["seed"],
+            dt=values["sample_time"] or None,
+        )
     except ConfigError as exc:
         raise ConfigError(f"plant_sim_node: {exc}") from exc

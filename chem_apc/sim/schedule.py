@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 from chem_apc.errors import ConfigError
 
@@ -48,19 +49,27 @@ class DisturbanceSchedule:
         self.events: list[DisturbanceEvent] = sorted(events, key=lambda e: e.time)
 
     @classmethod
-    def from_events(cls, events: Sequence[Mapping[str, Any]]) -> "DisturbanceSchedule":
+    def from_events(cls, events: Sequence[Mapping[str, Any]]) -> DisturbanceSchedule:
         """From dicts with keys variable, time, kind (default 'step'), value, duration."""
         parsed = []
         for i, e in enumerate(events):
             unknown = set(e) - {"variable", "time", "kind", "value", "duration"}
             missing = {"variable", "time", "value"} - set(e)
             if unknown or missing:
-                raise ConfigError(f"disturbance event {i}: unknown keys {sorted(unknown)}, "
-                                  f"missing keys {sorted(missing)}")
+                raise ConfigError(
+                    f"disturbance event {i}: unknown keys {sorted(unknown)}, "
+                    f"missing keys {sorted(missing)}"
+                )
             try:
-                parsed.append(DisturbanceEvent(str(e["variable"]), float(e["time"]),
-                                               str(e.get("kind", "step")), float(e["value"]),
-                                               float(e.get("duration", 0.0))))
+                parsed.append(
+                    DisturbanceEvent(
+                        str(e["variable"]),
+                        float(e["time"]),
+                        str(e.get("kind", "step")),
+                        float(e["value"]),
+                        float(e.get("duration", 0.0)),
+                    )
+                )
             except (TypeError, ValueError) as exc:
                 if isinstance(exc, ConfigError):
                     raise
@@ -68,9 +77,14 @@ class DisturbanceSchedule:
         return cls(parsed)
 
     @classmethod
-    def from_arrays(cls, variables: Sequence[str], times: Sequence[float],
-                    kinds: Sequence[str], values: Sequence[float],
-                    durations: Sequence[float]) -> "DisturbanceSchedule":
+    def from_arrays(
+        cls,
+        variables: Sequence[str],
+        times: Sequence[float],
+        kinds: Sequence[str],
+        values: Sequence[float],
+        durations: Sequence[float],
+    ) -> DisturbanceSchedule:
         """From parallel arrays (the ROS parameter form); ``kinds``/``durations`` may be empty."""
         n = len(variables)
         kinds = list(kinds) or ["step"] * n
@@ -79,15 +93,20 @@ class DisturbanceSchedule:
             raise ConfigError(
                 "disturbance_schedule: 'variables', 'times', 'values' (and 'kinds', "
                 f"'durations' if given) must have the same length; got {n}, {len(times)}, "
-                f"{len(values)}, {len(kinds)}, {len(durations)}")
-        return cls(DisturbanceEvent(v, float(t), k, float(x), float(dur))
-                   for v, t, k, x, dur in zip(variables, times, kinds, values, durations))
+                f"{len(values)}, {len(kinds)}, {len(durations)}"
+            )
+        return cls(
+            DisturbanceEvent(v, float(t), k, float(x), float(dur))
+            for v, t, k, x, dur in zip(variables, times, kinds, values, durations)
+        )
 
     def check_names(self, names: Sequence[str]) -> None:
         bad = sorted({e.variable for e in self.events} - set(names))
         if bad:
-            raise ConfigError(f"disturbance schedule names {bad}, which the model does not "
-                              f"have; its disturbances are {list(names)}")
+            raise ConfigError(
+                f"disturbance schedule names {bad}, which the model does not "
+                f"have; its disturbances are {list(names)}"
+            )
 
     def add(self, event: DisturbanceEvent) -> None:
         self.events.append(event)

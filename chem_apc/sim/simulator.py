@@ -8,8 +8,8 @@ non-finite MVs are refused (the last valid input is kept), each reported in the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -59,22 +59,38 @@ class PlantSimulator:
         rtol, atol: CVODES tolerances.
     """
 
-    def __init__(self, model: ProcessModel, x0=None, u0=None, d0=None,
-                 measurement_noise_std=None, process_noise_std=None,
-                 schedule: DisturbanceSchedule | None = None, seed: int = 0,
-                 dt: float | None = None, rtol: float = 1e-10, atol: float = 1e-10) -> None:
+    def __init__(
+        self,
+        model: ProcessModel,
+        x0=None,
+        u0=None,
+        d0=None,
+        measurement_noise_std=None,
+        process_noise_std=None,
+        schedule: DisturbanceSchedule | None = None,
+        seed: int = 0,
+        dt: float | None = None,
+        rtol: float = 1e-10,
+        atol: float = 1e-10,
+    ) -> None:
         self.model = model
         self.dt = float(dt if dt else model.sample_time)
         if not model.continuous and not np.isclose(self.dt, model.sample_time):
-            raise ConfigError(f"model '{model.name}' is discrete with period "
-                              f"{model.sample_time}; the simulator cannot use dt={self.dt}")
+            raise ConfigError(
+                f"model '{model.name}' is discrete with period "
+                f"{model.sample_time}; the simulator cannot use dt={self.dt}"
+            )
         self.x = _vector(x0, model.nx, model.nominal_state(), "initial_state (x0)")
         self.u = _vector(u0, model.nu, model.nominal_input(), "initial_input (u0)")
-        self.d_base = _vector(d0, model.nd, model.nominal_disturbance(), "initial disturbances (d0)")
-        self.measurement_noise_std = _vector(measurement_noise_std, model.ny,
-                                             np.zeros(model.ny), "measurement_noise_std")
-        self.process_noise_std = _vector(process_noise_std, model.nx, np.zeros(model.nx),
-                                         "process_noise_std")
+        self.d_base = _vector(
+            d0, model.nd, model.nominal_disturbance(), "initial disturbances (d0)"
+        )
+        self.measurement_noise_std = _vector(
+            measurement_noise_std, model.ny, np.zeros(model.ny), "measurement_noise_std"
+        )
+        self.process_noise_std = _vector(
+            process_noise_std, model.nx, np.zeros(model.nx), "process_noise_std"
+        )
         self.schedule = schedule or DisturbanceSchedule()
         self.schedule.check_names(model.disturbance_names)
         self.rng = np.random.default_rng(seed)
@@ -106,8 +122,12 @@ class PlantSimulator:
     def disturbances(self, t: float | None = None) -> np.ndarray:
         """Disturbance values at time ``t`` (default: now)."""
         t = self.t if t is None else t
-        return np.array([self.schedule.value(n, t, b)
-                         for n, b in zip(self.model.disturbance_names, self.d_base)])
+        return np.array(
+            [
+                self.schedule.value(n, t, b)
+                for n, b in zip(self.model.disturbance_names, self.d_base)
+            ]
+        )
 
     def set_disturbance(self, name: str, value: float) -> None:
         """Override disturbance ``name`` from now on (later scheduled events still apply)."""
@@ -122,8 +142,12 @@ class PlantSimulator:
     def _accept_input(self, u: Sequence[float]) -> tuple[np.ndarray, list[str], bool, list[str]]:
         arr = np.asarray(u, float).ravel()
         if arr.size != self.model.nu:
-            return self.u, [], True, [f"input has {arr.size} values, expected {self.model.nu}; "
-                                      "last valid input kept"]
+            return (
+                self.u,
+                [],
+                True,
+                [f"input has {arr.size} values, expected {self.model.nu}; last valid input kept"],
+            )
         if not np.all(np.isfinite(arr)):
             bad = [n for n, v in zip(self.model.input_names, arr) if not np.isfinite(v)]
             return self.u, [], True, [f"non-finite input for {bad}; last valid input kept"]
@@ -143,8 +167,10 @@ class PlantSimulator:
         try:
             x_next = self._advance(self.x, self.u, d)
         except RuntimeError as exc:
-            raise SolverError(f"integration failed at t={self.t:g} {self.model.time_unit}: "
-                              f"{exc}. Check the inputs and the model's stiffness.") from exc
+            raise SolverError(
+                f"integration failed at t={self.t:g} {self.model.time_unit}: "
+                f"{exc}. Check the inputs and the model's stiffness."
+            ) from exc
         if not np.all(np.isfinite(x_next)):
             raise SolverError(f"integration gave a non-finite state at t={self.t:g}")
         x_next = x_next + self.rng.normal(0.0, 1.0, self.model.nx) * self.process_noise_std
@@ -154,5 +180,14 @@ class PlantSimulator:
         out = [n for n, v, a, b in zip(self.model.state_names, self.x, lo, hi) if not a <= v <= b]
         if out:
             messages.append(f"states {out} outside their physical range")
-        return SimStep(self.k, self.t, self.x.copy(), self.measure(), self.u.copy(),
-                       d, clamped, rejected, messages)
+        return SimStep(
+            self.k,
+            self.t,
+            self.x.copy(),
+            self.measure(),
+            self.u.copy(),
+            d,
+            clamped,
+            rejected,
+            messages,
+        )

@@ -41,6 +41,7 @@ class HeatedTank(ProcessModel):
         p = self.p
         h = ca.fmax(x["h"], 1e-3)
         dh = (u["F"] - p["c_v"] * ca.sqrt(h)) / p["A"]
-        dT = (u["F"] * (d["T_in"] - x["T"]) / (p["A"] * h)
-              + 60.0 * u["P"] / (p["rho"] * p["cp"] * p["A"] * h))
+        dT = u["F"] * (d["T_in"] - x["T"]) / (p["A"] * h) + 60.0 * u["P"] / (
+            p["rho"] * p["cp"] * p["A"] * h
+        )
         return [dh, dT]

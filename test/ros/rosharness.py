@@ -7,8 +7,8 @@ import os
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import pytest
 
@@ -36,16 +36,27 @@ def executable(name: str) -> Path:
 class NodeProc:
     """A node in its own process; its output is kept for assertions."""
 
-    def __init__(self, name: str, params: Path | None, namespace: str = "/cstr",
-                 extra: list[str] = (), log_dir: Path | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        params: Path | None,
+        namespace: str = "/cstr",
+        extra: list[str] = (),
+        log_dir: Path | None = None,
+    ) -> None:
         cmd = [str(executable(name)), "--ros-args", "-r", f"__ns:={namespace}"]
         if params is not None:
             cmd += ["--params-file", str(params)]
         cmd += list(extra)
         self.log = (log_dir or Path("/tmp")) / f"{name}-{time.monotonic_ns()}.log"
         self._fh = self.log.open("w")
-        self.proc = subprocess.Popen(cmd, stdout=self._fh, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=dict(os.environ))
+        self.proc = subprocess.Popen(
+            cmd,
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=dict(os.environ),
+        )
 
     def output(self) -> str:
         self._fh.flush()

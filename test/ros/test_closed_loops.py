@@ -21,9 +21,21 @@ pytestmark = pytest.mark.ros
 def run(scenario: str, out) -> None:
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)  # the runner picks a domain of its own
-    proc = subprocess.run([sys.executable, "-m", "chem_apc.ros.scenario_runner",
-                           str(CONFIG / f"{scenario}.yaml"), "--out", str(out)],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "chem_apc.ros.scenario_runner",
+            str(CONFIG / f"{scenario}.yaml"),
+            "--out",
+            str(out),
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert (out / "bag").is_dir()
 
@@ -75,8 +87,9 @@ def test_cstr_reaches_unstable_setpoint_then_best_reachable_state(tmp_path):
     assert abs(np.mean(C[before]) - 5.0) < 0.1 and abs(np.mean(T[before]) - 360.0) < 0.5
     # independent best reachable steady state at Q = -5000 for the scenario's CV weights,
     # which weigh C/20 and T/250 (the model's ranges): the chapter's raw-unit Q = diag(10, 5)
-    w_c, w_t = yaml.safe_load((CONFIG / "cstr_nmpc.yaml").read_text())[
-        "/cstr/mpc_node"]["ros__parameters"]["cv_weights"]
+    w_c, w_t = yaml.safe_load((CONFIG / "cstr_nmpc.yaml").read_text())["/cstr/mpc_node"][
+        "ros__parameters"
+    ]["cv_weights"]
 
     def cost(T_ss):
         C_ss, _ = cstr_steady_state(T_ss, -5000.0)

@@ -61,10 +61,12 @@ class FakePlant:
 
     def __init__(self, probe, ns="/column"):
         self.probe = probe
-        self.meas = probe.node.create_publisher(Float64MultiArray, f"{ns}/measurements",
-                                                qos.MEASUREMENTS)
-        self.readback = probe.node.create_publisher(Float64MultiArray, f"{ns}/mv_applied",
-                                                    qos.MOVES)
+        self.meas = probe.node.create_publisher(
+            Float64MultiArray, f"{ns}/measurements", qos.MEASUREMENTS
+        )
+        self.readback = probe.node.create_publisher(
+            Float64MultiArray, f"{ns}/mv_applied", qos.MOVES
+        )
         self.mv = probe.subscribe(Float64MultiArray, f"{ns}/mv", qos.MOVES)
         self.diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
 
@@ -136,8 +138,9 @@ def test_nan_and_misnamed_measurements_hold_and_say_why(tmp_path, launch, probe)
     assert any("not finite" in s.message for s in plant.mpc_status())
     n = len(plant.mv)
     plant.meas.publish(named_array(("T_top", "pressure"), (0.1, 1.0)))
-    assert probe.spin_until(lambda: any("configured for" in s.message
-                                        for s in plant.mpc_status()), 10.0)
+    assert probe.spin_until(
+        lambda: any("configured for" in s.message for s in plant.mpc_status()), 10.0
+    )
     assert probe.spin_until(lambda: len(plant.mv) > n, 5.0)
     assert np.allclose(plant.mv[-1].data, u0)
     assert node.proc.poll() is None
@@ -145,8 +148,12 @@ def test_nan_and_misnamed_measurements_hold_and_say_why(tmp_path, launch, probe)
 
 
 def test_stale_measurement_is_not_solved_on(tmp_path, launch, probe):
-    node = launch("mpc_node", mpc_yaml(tmp_path, trigger="timer"), namespace="/column",
-                  extra=["-p", "use_sim_time:=true"])
+    node = launch(
+        "mpc_node",
+        mpc_yaml(tmp_path, trigger="timer"),
+        namespace="/column",
+        extra=["-p", "use_sim_time:=true"],
+    )
     from builtin_interfaces.msg import Time
     from rosgraph_msgs.msg import Clock
 
@@ -167,7 +174,9 @@ def test_stale_measurement_is_not_solved_on(tmp_path, launch, probe):
 
 
 def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, launch, probe):
-    scenario = write_yaml(tmp_path / "loop.yaml", """
+    scenario = write_yaml(
+        tmp_path / "loop.yaml",
+        """
 /column/plant_sim_node:
   ros__parameters:
     model: distillation_column
@@ -178,9 +187,12 @@ def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, laun
   ros__parameters:
     names: [T_top, T_bottom]
     setpoints: [0.0, 0.0]
-""" + MPC.format(trigger="measurement", enabled="true"))
-    sp_node = launch("setpoint_node", scenario, namespace="/column",
-                     extra=["-p", "use_sim_time:=true"])
+"""
+        + MPC.format(trigger="measurement", enabled="true"),
+    )
+    sp_node = launch(
+        "setpoint_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"]
+    )
     mpc = launch("mpc_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"])
     plant = launch("plant_sim_node", scenario, namespace="/column")
     mv = probe.subscribe(Float64MultiArray, "/column/mv", qos.MOVES)
@@ -191,14 +203,23 @@ def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, laun
     mpc.proc.kill()  # killed mid-run
     mpc.wait(10.0)
     probe.spin_for(1.0)  # the plant holds its last input meanwhile
-    assert any("no answer within" in s.message for m in diag for s in m.status
-               if s.name.endswith(": plant"))
-    restarted = launch("mpc_node", scenario, namespace="/column",
-                       extra=["-p", "use_sim_time:=true"])
+    assert any(
+        "no answer within" in s.message
+        for m in diag
+        for s in m.status
+        if s.name.endswith(": plant")
+    )
+    restarted = launch(
+        "mpc_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"]
+    )
     n = len(mv)
     assert probe.spin_until(lambda: len(mv) >= n + 5, 30.0), restarted.output()
-    status = [s for m in diag for s in m.status
-              if s.name.endswith(": mpc") and diag_values(s).get("status") == "optimal"]
+    status = [
+        s
+        for m in diag
+        for s in m.status
+        if s.name.endswith(": mpc") and diag_values(s).get("status") == "optimal"
+    ]
     assert diag_values(status[-1])["setpoints"] == "-1.5,1"  # from the latched topic
     assert names_of(mv[-1]) == INPUTS
     for proc in (restarted, plant, sp_node):

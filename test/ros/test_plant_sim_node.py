@@ -6,12 +6,12 @@ import math
 import signal
 
 import pytest
-from rosharness import diag_values, write_yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
+from rosharness import diag_values, write_yaml
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.ros import qos
@@ -36,8 +36,9 @@ PLANT = """
 
 
 def plant_yaml(tmp_path, mode="free_running", rtf=60.0, duration=1000.0, extra=""):
-    return write_yaml(tmp_path / "plant.yaml",
-                      PLANT.format(mode=mode, rtf=rtf, duration=duration) + extra)
+    return write_yaml(
+        tmp_path / "plant.yaml", PLANT.format(mode=mode, rtf=rtf, duration=duration) + extra
+    )
 
 
 def _set(probe, name: str, value, kind: int):
@@ -71,8 +72,7 @@ def test_parameters_accepted_and_refused_with_reason(tmp_path, launch, probe):
     plant = launch("plant_sim_node", plant_yaml(tmp_path))
     ok = _set(probe, "measurement_noise_std", [0.1, 1.0], ParameterType.PARAMETER_DOUBLE_ARRAY)
     assert ok.successful, ok.reason
-    neg = _set(probe, "measurement_noise_std", [-0.1, 1.0],
-               ParameterType.PARAMETER_DOUBLE_ARRAY)
+    neg = _set(probe, "measurement_noise_std", [-0.1, 1.0], ParameterType.PARAMETER_DOUBLE_ARRAY)
     assert not neg.successful and ">= 0" in neg.reason
     ro = _set(probe, "duration", 5.0, ParameterType.PARAMETER_DOUBLE)
     assert not ro.successful and "read-only" in ro.reason.lower()
@@ -81,9 +81,11 @@ def test_parameters_accepted_and_refused_with_reason(tmp_path, launch, probe):
     dist = _set(probe, "disturbances.C_in", 12.0, ParameterType.PARAMETER_DOUBLE)
     assert dist.successful, dist.reason
     diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-    assert probe.spin_until(lambda: any(
-        diag_values(s).get("disturbances", "").startswith("12")
-        for m in diags for s in m.status)), plant.output()
+    assert probe.spin_until(
+        lambda: any(
+            diag_values(s).get("disturbances", "").startswith("12") for m in diags for s in m.status
+        )
+    ), plant.output()
     assert plant.signal(signal.SIGTERM) == 0
 
 
@@ -94,14 +96,16 @@ def test_nan_input_is_refused_and_reported(tmp_path, launch, probe):
     pub = probe.node.create_publisher(Float64MultiArray, "/cstr/mv", qos.MOVES)
     assert probe.spin_until(lambda: len(meas) >= 1, 30.0), plant.output()
     pub.publish(named_array(("F", "Q"), (math.nan, 0.0)))
-    assert probe.spin_until(lambda: any("non-finite input" in s.message
-                                        for m in diags for s in m.status)), plant.output()
+    assert probe.spin_until(
+        lambda: any("non-finite input" in s.message for m in diags for s in m.status)
+    ), plant.output()
     bad = [s for m in diags for s in m.status if "non-finite input" in s.message][0]
     assert bad.level == bytes([1])
     assert diag_values(bad)["u_applied"] == "0.1,0"  # the last valid input was kept
     pub.publish(named_array(("Q", "X"), (0.0, 1.0)))
-    assert probe.spin_until(lambda: any("configured for" in s.message
-                                        for m in diags for s in m.status)), plant.output()
+    assert probe.spin_until(
+        lambda: any("configured for" in s.message for m in diags for s in m.status)
+    ), plant.output()
     assert plant.proc.poll() is None  # still alive
     assert plant.signal(signal.SIGINT) == 0
 
@@ -117,8 +121,9 @@ def test_lockstep_waits_then_holds_on_timeout(tmp_path, launch, probe):
         pub.publish(named_array(("F", "Q"), (0.12, 100.0 * k)))
         assert probe.spin_until(lambda n=n: len(meas) > n, 10.0)
     assert len(meas) == 6
-    assert probe.spin_until(lambda: any("no answer within" in s.message
-                                        for m in diags for s in m.status), 10.0)
+    assert probe.spin_until(
+        lambda: any("no answer within" in s.message for m in diags for s in m.status), 10.0
+    )
     assert plant.signal(signal.SIGINT) == 0
 
 
@@ -128,12 +133,18 @@ def test_stops_at_duration_with_exit_code_zero(tmp_path, launch, probe):
     assert "duration reached after 10 steps" in plant.output()
 
 
-@pytest.mark.parametrize("line, key", [
-    ("    bogus_key: 1.0\n", "bogus_key"),
-    ("    seed: fast\n", "seed"),
-    ("    disturbance_schedule.variables: [C_out]\n    disturbance_schedule.times: [1.0]\n"
-     "    disturbance_schedule.values: [1.0]\n", "C_out"),
-])
+@pytest.mark.parametrize(
+    "line, key",
+    [
+        ("    bogus_key: 1.0\n", "bogus_key"),
+        ("    seed: fast\n", "seed"),
+        (
+            "    disturbance_schedule.variables: [C_out]\n    disturbance_schedule.times: [1.0]\n"
+            "    disturbance_schedule.values: [1.0]\n",
+            "C_out",
+        ),
+    ],
+)
 def test_bad_yaml_names_the_key_and_exits_non_zero(tmp_path, launch, line, key):
     text = PLANT.format(mode="free_running", rtf=1.0, duration=1.0).replace("    seed: 3\n", "")
     plant = launch("plant_sim_node", write_yaml(tmp_path / "bad.yaml", text + line))

@@ -49,10 +49,15 @@ def _content(n: int = 12, seed: int = 0) -> dict:
 
 def _write(path: Path, content: dict, storage: str = "mcap") -> BagWriter:
     with BagWriter(path, storage=storage) as bag:
-        for topic, msgtype in [("/clock", CLOCK), ("/cstr/measurements", F64),
-                               ("/cstr/mv", F64), ("/cstr/setpoints", F64),
-                               ("/cstr/disturbances", F64), ("/cstr/mpc/prediction", F64),
-                               ("/diagnostics", DIAG)]:
+        for topic, msgtype in [
+            ("/clock", CLOCK),
+            ("/cstr/measurements", F64),
+            ("/cstr/mv", F64),
+            ("/cstr/setpoints", F64),
+            ("/cstr/disturbances", F64),
+            ("/cstr/mpc/prediction", F64),
+            ("/diagnostics", DIAG),
+        ]:
             bag.add_topic(topic, msgtype)
         for k, t in enumerate(content["stamps"]):
             bag.write_message("/clock", t, clock_msg(t))
@@ -62,8 +67,12 @@ def _write(path: Path, content: dict, storage: str = "mcap") -> BagWriter:
                 bag.write_message("/cstr/setpoints", t, named_array_msg(["T"], [350.0 + k]))
             bag.write_message("/cstr/disturbances", t, named_array_msg([], []))  # empty data
             bag.write_message("/cstr/mpc/prediction", t, array2d_msg(MEAS, content["pred"][k]))
-            status = {"name": "mpc_node", "level": content["levels"][k], "message": f"step {k}",
-                      "values": {"solve_time_s": 0.001 * k, "iterations": k}}
+            status = {
+                "name": "mpc_node",
+                "level": content["levels"][k],
+                "message": f"step {k}",
+                "values": {"solve_time_s": 0.001 * k, "iterations": k},
+            }
             bag.write_message("/diagnostics", t, diagnostic_array_msg(t, [status]))
     return bag
 
@@ -86,7 +95,8 @@ def _check_content(data, content: dict) -> None:
     assert all(np.array_equal(p.values, v) for p, v in zip(preds, content["pred"]))
     assert np.array_equal(data.clock.values[:, 0], stamps * 1e-9)
     assert [(d.name, d.level, d.message) for d in data.diagnostics] == [
-        ("mpc_node", lvl, f"step {k}") for k, lvl in enumerate(content["levels"])]
+        ("mpc_node", lvl, f"step {k}") for k, lvl in enumerate(content["levels"])
+    ]
     assert float(data.diagnostics[3].values["solve_time_s"]) == 0.003
     assert data.problems == [] and data.left_out == {}
 
@@ -130,12 +140,18 @@ def test_mcap_read_independently_with_mcap_ros2(tmp_path):
     stamps = content["stamps"]
     meas = seen["/cstr/measurements"]
     assert [t for t, _ in meas] == stamps
-    assert all(m.layout.dim[0].label == "T,C_A" and m.layout.dim[0].size == 2
-               and m.layout.dim[0].stride == 2 for _, m in meas)
+    assert all(
+        m.layout.dim[0].label == "T,C_A"
+        and m.layout.dim[0].size == 2
+        and m.layout.dim[0].stride == 2
+        for _, m in meas
+    )
     assert np.array_equal([list(m.data) for _, m in meas], content["y"])
     pred = seen["/cstr/mpc/prediction"][2][1]
     assert [(d.label, d.size, d.stride) for d in pred.layout.dim] == [
-        ("steps", 4, 8), ("T,C_A", 2, 2)]
+        ("steps", 4, 8),
+        ("T,C_A", 2, 2),
+    ]
     assert np.array_equal(np.reshape(pred.data, (4, 2)), content["pred"][2])
     assert [len(m.data) for _, m in seen["/cstr/disturbances"]] == [0] * len(stamps)
     clock = seen["/clock"][3][1].clock
@@ -192,8 +208,11 @@ def _same(a, b) -> bool:
 
 
 def test_write_raw_reserialises_dirty_padding(tmp_path):
-    msgs = [named_array_msg(["T"], [1.5]), named_array_msg(["T"], [2.5]),
-            diagnostic_array_msg(7, [{"name": "a", "level": 1, "values": {"k": "v"}}])]
+    msgs = [
+        named_array_msg(["T"], [1.5]),
+        named_array_msg(["T"], [2.5]),
+        diagnostic_array_msg(7, [{"name": "a", "level": 1, "values": {"k": "v"}}]),
+    ]
     pairs = [_dirty_padding(m) for m in msgs]
     assert all(clean != dirty for clean, dirty in pairs)  # padding exists and was dirtied
     for name, which in (("clean", 0), ("dirty", 1)):
@@ -205,16 +224,20 @@ def test_write_raw_reserialises_dirty_padding(tmp_path):
                 assert bag.write_raw(topic, 10 * k, pair[which])
     assert _tree_bytes(tmp_path / "clean" / "run") == _tree_bytes(tmp_path / "dirty" / "run")
     assert read_bag(tmp_path / "dirty" / "run")["/cstr/measurements"].column("T").tolist() == [
-        1.5, 2.5]
+        1.5,
+        2.5,
+    ]
 
 
 def test_write_raw_skips_and_counts_bad_bytes(tmp_path):
     good = [serialize(named_array_msg(MEAS, [300.0 + k, 0.1 * k])) for k in range(4)]
-    bad = [good[0][:-3],                                   # truncated
-           good[0][:4] + b"\xff\xff\xff\x7f" + good[0][8:],  # absurd sequence length
-           b"\x07\x07\x00\x00" + good[0][4:],              # unknown encapsulation
-           good[0] + b"\x00" * 8,                          # stray trailing bytes
-           b""]
+    bad = [
+        good[0][:-3],  # truncated
+        good[0][:4] + b"\xff\xff\xff\x7f" + good[0][8:],  # absurd sequence length
+        b"\x07\x07\x00\x00" + good[0][4:],  # unknown encapsulation
+        good[0] + b"\x00" * 8,  # stray trailing bytes
+        b"",
+    ]
     with BagWriter(tmp_path / "run") as bag:
         bag.add_topic("/cstr/measurements", F64)
         written = []
@@ -289,6 +312,7 @@ def test_bag_is_closed_when_the_block_raises(tmp_path):
 
 # -- corrupt and truncated bags ---------------------------------------------------------------
 
+
 def _small_bag(tmp_path: Path, storage: str = "mcap") -> Path:
     with BagWriter(tmp_path / "orig", storage=storage) as bag:
         bag.add_topic("/cstr/measurements", F64)
@@ -316,8 +340,9 @@ def _chop(n: int):
 def _garble(offset: int, length: int = 16):
     def edit(f: Path, m: Path) -> None:
         b = bytearray(f.read_bytes())
-        b[offset:offset + length] = bytes(x ^ 0xFF for x in b[offset:offset + length])
+        b[offset : offset + length] = bytes(x ^ 0xFF for x in b[offset : offset + length])
         f.write_bytes(bytes(b))
+
     return edit
 
 
@@ -326,10 +351,12 @@ def _edit_meta(old: str, new: str):
 
 
 DAMAGE = {
-    "chop_1": _chop(1), "chop_40": _chop(40), "chop_half": lambda f, m: f.write_bytes(
-        f.read_bytes()[: f.stat().st_size // 2]),
+    "chop_1": _chop(1),
+    "chop_40": _chop(40),
+    "chop_half": lambda f, m: f.write_bytes(f.read_bytes()[: f.stat().st_size // 2]),
     "empty_file": lambda f, m: f.write_bytes(b""),
-    "garble_header": _garble(0), "garble_profile": _garble(9, 8),
+    "garble_header": _garble(0),
+    "garble_profile": _garble(9, 8),
     "garble_last_value": lambda f, m: _garble(_last_value_offset(f), 1)(f, m),
     "no_metadata": lambda f, m: m.unlink(),
     "bad_yaml": lambda f, m: m.write_text("rosbag2_bagfile_information: [unclosed"),
@@ -405,6 +432,7 @@ def test_missing_bag_raises_bag_error(tmp_path):
 
 # -- KPIs and report -------------------------------------------------------------------------
 
+
 def _kpi_bag(path: Path, t_s, y, sp_t_s, sp, u, levels) -> Path:
     with BagWriter(path) as bag:
         for topic in ("/cstr/measurements", "/cstr/setpoints", "/cstr/mv"):
@@ -418,17 +446,33 @@ def _kpi_bag(path: Path, t_s, y, sp_t_s, sp, u, levels) -> Path:
             if k < len(u):
                 bag.write_message("/cstr/mv", ns, named_array_msg(["F"], [u[k]]))
             if k < len(levels):
-                bag.write_message("/diagnostics", ns, diagnostic_array_msg(
-                    ns, [{"name": "mpc", "level": levels[k]}]))
+                bag.write_message(
+                    "/diagnostics",
+                    ns,
+                    diagnostic_array_msg(ns, [{"name": "mpc", "level": levels[k]}]),
+                )
     return path
 
 
 def test_report_kpis_match_hand_computation(tmp_path):
     # t = 0..4 s, y = 0,0,1,2,2; setpoint 2 from t=0, 3 from t=2.5 (held between samples)
-    bag = _kpi_bag(tmp_path / "run", [0, 1, 2, 3, 4], [0, 0, 1, 2, 2], [0.0, 2.5], [2.0, 3.0],
-                   u=[1.0, 1.5, 0.7, 0.7, 0.9], levels=[0, 0, 1, 2])
-    report = write_report(bag, tmp_path / "out", namespace="/cstr", title="hand",
-                          mv_limits={"F": (0.8, 2.0)}, final_window=2)
+    bag = _kpi_bag(
+        tmp_path / "run",
+        [0, 1, 2, 3, 4],
+        [0, 0, 1, 2, 2],
+        [0.0, 2.5],
+        [2.0, 3.0],
+        u=[1.0, 1.5, 0.7, 0.7, 0.9],
+        levels=[0, 0, 1, 2],
+    )
+    report = write_report(
+        bag,
+        tmp_path / "out",
+        namespace="/cstr",
+        title="hand",
+        mv_limits={"F": (0.8, 2.0)},
+        final_window=2,
+    )
     cv = report.kpis["cv"]["T"]
     # |e| = 2, 2, 1, 1, 1; trapezoid: (2+2)/2 + (2+1)/2 + (1+1)/2 + (1+1)/2 = 5.5
     # (the left-rectangle rule would give 6.0)
@@ -437,12 +481,12 @@ def test_report_kpis_match_hand_computation(tmp_path):
     assert "C" not in report.kpis["cv"]  # no setpoint, no CV KPIs
     mv = report.kpis["mv"]["F"]
     assert mv["max_abs_move"] == pytest.approx(0.8) and mv["outside_limits"] == 2
-    assert report.kpis["diagnostics"]["by_level"] == {"OK": 2, "WARN": 1, "ERROR": 1,
-                                                      "STALE": 0}
+    assert report.kpis["diagnostics"]["by_level"] == {"OK": 2, "WARN": 1, "ERROR": 1, "STALE": 0}
     assert report.kpis["steps"] == 5 and report.kpis["iae_rule"] == "trapezoid"
     assert json.loads(report.kpis_json.read_text())["cv"]["T"]["iae"] == pytest.approx(5.5)
     assert report.png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     import matplotlib.image as mpimg
+
     height, width = mpimg.imread(report.png).shape[:2]
     assert (height, width) == (round(100 * (1.9 * 3 + 0.6)), 800)  # T, C and F subplots
     text = report.markdown.read_text()
@@ -471,6 +515,7 @@ def test_report_needs_the_namespace(tmp_path):
 
 
 # -- regression comparison --------------------------------------------------------------------
+
 
 def test_compare_bags_detects_changes(tmp_path):
     content = _content()
@@ -526,8 +571,9 @@ def test_records_and_reports_a_simulated_run(tmp_path):
             rows.append((ns * 1e-9, y[it] - r, u[iq]))
             step = sim.step(u)
             y, t_model = step.y, step.t
-    report = write_report(tmp_path / "loop", tmp_path / "out",
-                          mv_limits={"Q": (q_lo, q_hi)}, final_window=5)
+    report = write_report(
+        tmp_path / "loop", tmp_path / "out", mv_limits={"Q": (q_lo, q_hi)}, final_window=5
+    )
     t_s, e, q = (np.array(c) for c in zip(*rows))
     absolute = np.abs(e)
     hand_iae = float(np.sum(0.5 * (absolute[1:] + absolute[:-1]) * np.diff(t_s)))

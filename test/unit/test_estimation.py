@@ -44,8 +44,7 @@ def _toy(a, b, c, bd, n_dist=None):
         A, B, C, Bd = a.tolist(), b.tolist(), c.tolist(), bd.tolist()
 
     m = Toy()
-    lin = {**m.matrices(), "D": np.zeros((ny, nu)), "Dd": np.zeros((ny, nd)),
-           "f0": np.zeros(nx)}
+    lin = {**m.matrices(), "D": np.zeros((ny, nu)), "Dd": np.zeros((ny, nd)), "f0": np.zeros(nx)}
     return m, lin
 
 
@@ -93,7 +92,7 @@ def test_kalman_gain_matches_iterated_riccati_recursion():
     q_std, d_std, r_std = np.array([0.05, 0.05]), np.array([0.02, 0.03]), np.array([0.1, 0.1])
     kf = SteadyStateKalmanFilter(aug, q_std, d_std, r_std)
     q = np.diag(np.concatenate([q_std, d_std]) ** 2)
-    r = np.diag(r_std ** 2)
+    r = np.diag(r_std**2)
     p = np.eye(aug.na)
     for _ in range(5000):  # covariance recursion of the predictor form
         s = aug.C @ p @ aug.C.T + r
@@ -122,8 +121,9 @@ def test_steady_consistent_state_reproduces_a_plant_at_rest():
     a, b, bd = lin["A"], lin["B"], lin["Bd"]
     u, d = np.array([0.4, -1.0]), np.array([0.2, 0.1])
     x_ss = np.linalg.solve(np.eye(2) - a, b @ u + bd @ d)
-    z_in = steady_consistent_state(build_augmented_model(lin, m, ("load_top", "load_bottom")),
-                                   x_ss, u)
+    z_in = steady_consistent_state(
+        build_augmented_model(lin, m, ("load_top", "load_bottom")), x_ss, u
+    )
     np.testing.assert_allclose(z_in, np.concatenate([x_ss, d]), atol=1e-12)
     # output-bias model: states at the model's own steady state, bias takes the mismatch
     z_b = steady_consistent_state(build_augmented_model(lin, m, ()), x_ss, u)
@@ -157,10 +157,13 @@ def test_measured_state_estimator_needs_full_column_rank():
         MeasuredStateEstimator(build_augmented_model(lin, m, (), kind="none"))
 
 
-@pytest.mark.parametrize("dist_std, meas_std, match", [
-    ([0.0, 0.1], [0.1, 0.1], "disturbance_noise"),
-    ([0.1, 0.1], [0.0, 0.1], "measurement_noise"),
-])
+@pytest.mark.parametrize(
+    "dist_std, meas_std, match",
+    [
+        ([0.0, 0.1], [0.1, 0.1], "disturbance_noise"),
+        ([0.1, 0.1], [0.0, 0.1], "measurement_noise"),
+    ],
+)
 def test_kalman_refuses_zero_noise(dist_std, meas_std, match):
     m, lin = _column_lin()
     aug = build_augmented_model(lin, m, ("load_top", "load_bottom"))
@@ -171,5 +174,12 @@ def test_kalman_refuses_zero_noise(dist_std, meas_std, match):
 def test_build_estimator_unknown_kind():
     m, lin = _column_lin()
     with pytest.raises(ConfigError, match="unknown estimator"):
-        build_estimator("ekf", build_augmented_model(lin, m, ()), [0.1] * 2, [0.1] * 2,
-                        [0.1] * 2, 0.5, m.state_names)
+        build_estimator(
+            "ekf",
+            build_augmented_model(lin, m, ()),
+            [0.1] * 2,
+            [0.1] * 2,
+            [0.1] * 2,
+            0.5,
+            m.state_names,
+        )

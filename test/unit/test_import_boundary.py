@@ -28,14 +28,16 @@ print(len(names))
 
 
 def test_core_imports_without_ros():
-    out = subprocess.run([sys.executable, "-c", BLOCKER], cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", BLOCKER], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     assert int(out.stdout.strip().splitlines()[-1]) >= 20
 
 
 def test_blocker_really_blocks_ros_modules():
     code = BLOCKER.replace("import chem_apc\n", "import chem_apc.ros.messages\nimport chem_apc\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode != 0 and "blocked ROS import" in out.stderr

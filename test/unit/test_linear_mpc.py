@@ -66,10 +66,11 @@ def reference_step(mpc: LinearMPC, x: np.ndarray, u_prev: np.ndarray, res):
         return np.concatenate(out)
 
     y_free = simulate(np.zeros((n_c, 2)))
-    gain = np.column_stack([simulate(np.eye(2 * n_c)[i].reshape(n_c, 2)) - y_free
-                            for i in range(2 * n_c)])
+    gain = np.column_stack(
+        [simulate(np.eye(2 * n_c)[i].reshape(n_c, 2)) - y_free for i in range(2 * n_c)]
+    )
     nw, ns = 2 * n_c, 2 * n_p
-    m_s = gain * np.tile(su, n_c) / np.tile(sy, n_p)[:, None]     # scaled U -> scaled y
+    m_s = gain * np.tile(su, n_c) / np.tile(sy, n_p)[:, None]  # scaled U -> scaled y
     f = (y_free - np.tile(res.y_target, n_p)) / np.tile(sy, n_p)
     wy = np.tile(s.cv_weights, n_p)
     diff = np.eye(nw) - np.eye(nw, k=-2)
@@ -79,8 +80,7 @@ def reference_step(mpc: LinearMPC, x: np.ndarray, u_prev: np.ndarray, res):
     wu = np.kron(counts, s.mv_weights)
     b = np.tile(res.u_target / su, n_c)
     hess = np.zeros((nw + ns, nw + ns))
-    hess[:nw, :nw] = 2 * (m_s.T @ (wy[:, None] * m_s) + diff.T @ (wm[:, None] * diff)
-                          + np.diag(wu))
+    hess[:nw, :nw] = 2 * (m_s.T @ (wy[:, None] * m_s) + diff.T @ (wm[:, None] * diff) + np.diag(wu))
     grad = np.zeros(nw + ns)
     grad[:nw] = 2 * (m_s.T @ (wy * f) - diff.T @ (wm * a) - wu * b)
     rho = s.soft_limit_weight
@@ -93,18 +93,37 @@ def reference_step(mpc: LinearMPC, x: np.ndarray, u_prev: np.ndarray, res):
     y0s = y_free / np.tile(sy, n_p)
     y_hi = np.tile(s.cv_upper / sy, n_p) - y0s
     y_lo = y0s - np.tile(s.cv_lower / sy, n_p)
-    rows = [eye_u, -eye_u, d_u, -d_u, np.hstack([m_s, -np.eye(ns)]),
-            np.hstack([-m_s, -np.eye(ns)]), np.hstack([np.zeros((ns, nw)), -np.eye(ns)])]
-    rhs = [np.tile(s.mv_upper / su, n_c), -np.tile(s.mv_lower / su, n_c), rate + a, rate - a,
-           y_hi, y_lo, np.zeros(ns)]
+    rows = [
+        eye_u,
+        -eye_u,
+        d_u,
+        -d_u,
+        np.hstack([m_s, -np.eye(ns)]),
+        np.hstack([-m_s, -np.eye(ns)]),
+        np.hstack([np.zeros((ns, nw)), -np.eye(ns)]),
+    ]
+    rhs = [
+        np.tile(s.mv_upper / su, n_c),
+        -np.tile(s.mv_lower / su, n_c),
+        rate + a,
+        rate - a,
+        y_hi,
+        y_lo,
+        np.zeros(ns),
+    ]
     g, h = np.vstack(rows), np.concatenate(rhs)
     keep = np.isfinite(h)
     opts = clarabel.DefaultSettings()
     opts.verbose = False
     opts.tol_gap_abs = opts.tol_gap_rel = opts.tol_feas = 1e-10
-    sol = clarabel.DefaultSolver(sp.csc_matrix(np.triu(hess)), grad, sp.csc_matrix(g[keep]),
-                                 h[keep], [clarabel.NonnegativeConeT(int(keep.sum()))],
-                                 opts).solve()
+    sol = clarabel.DefaultSolver(
+        sp.csc_matrix(np.triu(hess)),
+        grad,
+        sp.csc_matrix(g[keep]),
+        h[keep],
+        [clarabel.NonnegativeConeT(int(keep.sum()))],
+        opts,
+    ).solve()
     assert str(sol.status) == "Solved"
     w = np.array(sol.x)
     return w[:nw].reshape(n_c, 2) * su, sol.obj_val + const
@@ -116,18 +135,24 @@ def random_instance(rng, soft: bool) -> tuple[dict, np.ndarray, np.ndarray, np.n
     n_c = int(rng.integers(1, 6))
     n_p = n_c if rng.random() < 0.2 else int(rng.integers(6, 15))
     values = {
-        "estimator": "none", "prediction_horizon": n_p, "control_horizon": n_c,
+        "estimator": "none",
+        "prediction_horizon": n_p,
+        "control_horizon": n_c,
         "cv_weights": rng.uniform(10.0, 1000.0, 2).tolist(),
         "move_weights": rng.uniform(0.1, 10.0, 2).tolist(),
         "mv_weights": (rng.uniform(0, 1, 2) * (rng.random() < 0.5)).tolist(),
-        "mv_lower": lo.tolist(), "mv_upper": hi.tolist(),
+        "mv_lower": lo.tolist(),
+        "mv_upper": hi.tolist(),
         "mv_rate_limits": rng.uniform(0.1, 0.6, 2).tolist(),
     }
     if soft:
-        values.update(cv_upper=[1.0, 2.0], cv_lower=[-2.0, -1.0],
-                      soft_limit_weight=float(100 * max(values["cv_weights"])))
+        values.update(
+            cv_upper=[1.0, 2.0],
+            cv_lower=[-2.0, -1.0],
+            soft_limit_weight=float(100 * max(values["cv_weights"])),
+        )
     u_prev = rng.uniform(lo, hi)
-    if rng.random() < 0.5:                      # start next to a limit, so it binds
+    if rng.random() < 0.5:  # start next to a limit, so it binds
         u_prev[0] = hi[0] - 0.05 if rng.random() < 0.5 else lo[0] + 0.05
     x = rng.uniform(-3, 3, 2)
     setpoints = rng.uniform(-4, 4, 2)
@@ -141,15 +166,17 @@ def test_qp_matches_clarabel_on_random_instances(soft):
     worst = [0.0, 0.0]
     for _ in range(24):
         values, x, u_prev, setpoints = random_instance(rng, soft)
-        mpc = column_mpc(max_iterations=50000, **values)   # accuracy, not speed, is tested
+        mpc = column_mpc(max_iterations=50000, **values)  # accuracy, not speed, is tested
         mpc.initialize(x, u_prev)
         res = mpc.step(x, setpoints, u_prev)
         assert res.status is SolveStatus.OPTIMAL, res.message
         plan, objective = reference_step(mpc, x, u_prev, res)
         s = mpc.settings
-        worst = [max(worst[0], np.abs((res.u - plan[0]) / [4.0, 10.0]).max()),
-                 max(worst[1], abs(res.objective - objective) / max(abs(objective), 1e-6))]
-        np.testing.assert_allclose(res.u, plan[0], atol=1e-4 * 4)    # 1e-4 of the scale
+        worst = [
+            max(worst[0], np.abs((res.u - plan[0]) / [4.0, 10.0]).max()),
+            max(worst[1], abs(res.objective - objective) / max(abs(objective), 1e-6)),
+        ]
+        np.testing.assert_allclose(res.u, plan[0], atol=1e-4 * 4)  # 1e-4 of the scale
         assert res.objective == pytest.approx(objective, rel=5e-4, abs=1e-8)
         violated = np.maximum(res.y_pred[1:] - s.cv_upper, s.cv_lower - res.y_pred[1:])
         binding += soft and bool(np.any(violated > 0))
@@ -163,18 +190,21 @@ def test_qp_matches_clarabel_on_random_instances(soft):
 # ---------------------------------------------------------------------- hard and soft limits
 def test_hard_limits_hold_in_closed_loop_with_noise():
     lo, hi, rate = np.array([-1.0, -3.0]), np.array([1.0, 3.0]), np.array([0.2, 0.5])
-    mpc = column_mpc(mv_lower=lo.tolist(), mv_upper=hi.tolist(), mv_rate_limits=rate.tolist(),
-                     **CHAPTER_WEIGHTS)
+    mpc = column_mpc(
+        mv_lower=lo.tolist(), mv_upper=hi.tolist(), mv_rate_limits=rate.tolist(), **CHAPTER_WEIGHTS
+    )
     sim = PlantSimulator(COLUMN, process_noise_std=0.1, seed=3)
     steps = np.random.default_rng(4).uniform(-8, 8, (15, 2))
     u0 = np.array([0.9, -2.9])
     _, us, results = closed_loop(mpc, sim, lambda k: steps[k // 10], 150, u0=u0)
     moves = np.diff(np.vstack([u0, us]), axis=0)
     assert np.all(us >= lo) and np.all(us <= hi)
-    assert np.all(np.abs(moves) <= rate * (1 + 1e-12))   # the move is projected
+    assert np.all(np.abs(moves) <= rate * (1 + 1e-12))  # the move is projected
     assert any("reflux_flow:rate" in r.active_constraints for r in results)
-    assert any("reflux_ratio:upper" in r.active_constraints
-               or "reflux_ratio:lower" in r.active_constraints for r in results)
+    assert any(
+        "reflux_ratio:upper" in r.active_constraints or "reflux_ratio:lower" in r.active_constraints
+        for r in results
+    )
     for r in results:
         assert np.all(np.abs(np.diff(r.u_plan, axis=0)) <= rate + 1e-12)
 
@@ -199,10 +229,11 @@ def test_mv_outside_tightened_limits_returns_at_rate_limit():
 def test_soft_limit_met_when_reachable():
     free = column_mpc(estimator="none", **CHAPTER_WEIGHTS)
     ys_free, _, _ = closed_loop(free, PlantSimulator(COLUMN), lambda k: np.array([1.0, 0.0]), 40)
-    assert ys_free[:, 0].max() > 1.01                        # this tuning overshoots
+    assert ys_free[:, 0].max() > 1.01  # this tuning overshoots
     limited = column_mpc(estimator="none", cv_upper=[1.0, 20.0], **CHAPTER_WEIGHTS)
-    ys, _, results = closed_loop(limited, PlantSimulator(COLUMN), lambda k: np.array([1.0, 0.0]),
-                                 40)
+    ys, _, results = closed_loop(
+        limited, PlantSimulator(COLUMN), lambda k: np.array([1.0, 0.0]), 40
+    )
     # within the solver tolerance (2e-5 of the 40 K scale), against 0.018 K unlimited
     assert ys[:, 0].max() <= 1.0 + 2e-5 * 40.0
     assert abs(ys[-1, 0] - 1.0) < 1e-6
@@ -213,8 +244,13 @@ def test_soft_limit_violation_is_minimal_when_forced():
     # T_top starts at 3 K, limit 1 K, setpoint 2 K beyond it: the rate limits force a
     # violation for some steps, and the setpoint pulls the other way.
     rate = np.array([0.1, 0.2])
-    mpc = column_mpc(estimator="none", cv_upper=[1.0, 20.0], cv_weights=[100.0, 100.0],
-                     mv_rate_limits=rate.tolist(), max_iterations=20000)
+    mpc = column_mpc(
+        estimator="none",
+        cv_upper=[1.0, 20.0],
+        cv_weights=[100.0, 100.0],
+        mv_rate_limits=rate.tolist(),
+        max_iterations=20000,
+    )
     x = np.array([3.0, 0.0])
     u_prev = np.zeros(2)
     mpc.initialize(x, u_prev)
@@ -238,8 +274,13 @@ def test_soft_limit_violation_is_minimal_when_forced():
     nw = 2 * n_c
     diff = np.eye(nw) - np.eye(nw, k=-2)
     cost = np.concatenate([np.zeros(nw), np.ones(n_p)])
-    a_ub = np.vstack([np.hstack([gain, -np.eye(n_p)]), np.hstack([diff, np.zeros((nw, n_p))]),
-                      np.hstack([-diff, np.zeros((nw, n_p))])])
+    a_ub = np.vstack(
+        [
+            np.hstack([gain, -np.eye(n_p)]),
+            np.hstack([diff, np.zeros((nw, n_p))]),
+            np.hstack([-diff, np.zeros((nw, n_p))]),
+        ]
+    )
     b_ub = np.concatenate([1.0 - np.array(free), np.tile(rate, n_c), np.tile(rate, n_c)])
     bounds = [(-2, 2), (-5, 5)] * n_c + [(0, None)] * n_p
     lp = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
@@ -249,19 +290,25 @@ def test_soft_limit_violation_is_minimal_when_forced():
 
 
 # ---------------------------------------------------------------------- offset-free
-@pytest.mark.parametrize("estimator, disturbances", [
-    ("kalman", []), ("kalman", ["load_top", "load_bottom"]), ("bias", [])])
+@pytest.mark.parametrize(
+    "estimator, disturbances",
+    [("kalman", []), ("kalman", ["load_top", "load_bottom"]), ("bias", [])],
+)
 def test_offset_free_under_unmeasured_load(estimator, disturbances):
-    mpc = column_mpc(estimator=estimator, estimated_disturbances=disturbances,
-                     process_noise=[0.05, 0.05], disturbance_noise=[0.5, 0.5],
-                     measurement_noise=[0.05, 0.05])
+    mpc = column_mpc(
+        estimator=estimator,
+        estimated_disturbances=disturbances,
+        process_noise=[0.05, 0.05],
+        disturbance_noise=[0.5, 0.5],
+        measurement_noise=[0.05, 0.05],
+    )
     sim = PlantSimulator(COLUMN)
     sim.set_disturbance("load_top", 0.5)
     target = np.array([-1.0, 0.5])
     ys, _, results = closed_loop(mpc, sim, lambda k: target, 400)
     assert np.abs(ys[-1] - target).max() < 1e-6
     assert all(r.status is SolveStatus.OPTIMAL for r in results)
-    if disturbances:                                  # the estimate is the plant's load
+    if disturbances:  # the estimate is the plant's load
         np.testing.assert_allclose(results[-1].d_hat, [0.5, 0.0], atol=1e-6)
 
 
@@ -278,8 +325,12 @@ class PerturbedColumn(LinearStateSpaceModel):
 
 @pytest.mark.parametrize("disturbances", [[], ["load_top", "load_bottom"]])
 def test_offset_free_under_plant_model_mismatch(disturbances):
-    mpc = column_mpc(estimated_disturbances=disturbances, process_noise=[0.05, 0.05],
-                     disturbance_noise=[0.5, 0.5], measurement_noise=[0.05, 0.05])
+    mpc = column_mpc(
+        estimated_disturbances=disturbances,
+        process_noise=[0.05, 0.05],
+        disturbance_noise=[0.5, 0.5],
+        measurement_noise=[0.05, 0.05],
+    )
     sim = PlantSimulator(PerturbedColumn())
     sim.set_disturbance("load_bottom", -0.3)
     target = np.array([-1.0, 0.5])
@@ -293,18 +344,25 @@ def test_unreachable_setpoint_settles_at_least_squares_target():
     mpc = column_mpc(cv_weights=weights.tolist())
     setpoint = np.array([15.0, -15.0])
     ys, us, results = closed_loop(mpc, PlantSimulator(COLUMN), lambda k: setpoint, 150)
-    gain = np.linalg.solve(np.eye(2) - A_COL, B_COL)         # steady-state gain
+    gain = np.linalg.solve(np.eye(2) - A_COL, B_COL)  # steady-state gain
     cost = lambda u: np.sum(weights * ((gain @ u - setpoint) / 40.0) ** 2)  # noqa: E731
-    best = minimize(cost, np.zeros(2), method="L-BFGS-B", bounds=[(-2, 2), (-5, 5)],
-                    options={"ftol": 1e-15, "gtol": 1e-12})
+    best = minimize(
+        cost,
+        np.zeros(2),
+        method="L-BFGS-B",
+        bounds=[(-2, 2), (-5, 5)],
+        options={"ftol": 1e-15, "gtol": 1e-12},
+    )
     y_best = gain @ best.x
     last = results[-1]
     assert not last.target_reachable
     np.testing.assert_allclose(last.y_target, y_best, atol=1e-4)
     np.testing.assert_allclose(last.u_target, best.x, atol=1e-4)
     np.testing.assert_allclose(ys[-1], y_best, atol=1e-4)
-    assert "reflux_ratio:upper" in last.active_constraints or \
-        "reflux_flow:lower" in last.active_constraints
+    assert (
+        "reflux_ratio:upper" in last.active_constraints
+        or "reflux_flow:lower" in last.active_constraints
+    )
 
 
 def test_reachable_target_is_exact():
@@ -328,12 +386,20 @@ def test_iteration_limit_gives_fallbacks_never_an_exception():
         statuses.append(res.status)
         levels.append(res.level)
         assert res.consecutive_failures == k + 1
-        np.testing.assert_allclose(res.u, u)       # the initial plan holds u
+        np.testing.assert_allclose(res.u, u)  # the initial plan holds u
         assert "maximum iterations" in res.solver_status
-    assert statuses == [SolveStatus.FALLBACK_SHIFTED, SolveStatus.FALLBACK_SHIFTED,
-                        SolveStatus.FALLBACK_HOLD, SolveStatus.FALLBACK_HOLD]
-    assert levels == [DiagnosticLevel.WARN, DiagnosticLevel.WARN, DiagnosticLevel.ERROR,
-                      DiagnosticLevel.ERROR]
+    assert statuses == [
+        SolveStatus.FALLBACK_SHIFTED,
+        SolveStatus.FALLBACK_SHIFTED,
+        SolveStatus.FALLBACK_HOLD,
+        SolveStatus.FALLBACK_HOLD,
+    ]
+    assert levels == [
+        DiagnosticLevel.WARN,
+        DiagnosticLevel.WARN,
+        DiagnosticLevel.ERROR,
+        DiagnosticLevel.ERROR,
+    ]
 
 
 def test_failing_osqp_instance_shifts_the_last_good_plan():
@@ -343,13 +409,16 @@ def test_failing_osqp_instance_shifts_the_last_good_plan():
     good = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), u)
     assert good.status is SolveStatus.OPTIMAL
     for qp in mpc.qps.values():
-        qp.solver.update_settings(max_iter=1)         # the live OSQP instances now fail
+        qp.solver.update_settings(max_iter=1)  # the live OSQP instances now fail
     u = good.u
     res1 = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), u)
     res2 = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), res1.u)
     res3 = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), res2.u)
     assert (res1.status, res2.status, res3.status) == (
-        SolveStatus.FALLBACK_SHIFTED, SolveStatus.FALLBACK_SHIFTED, SolveStatus.FALLBACK_HOLD)
+        SolveStatus.FALLBACK_SHIFTED,
+        SolveStatus.FALLBACK_SHIFTED,
+        SolveStatus.FALLBACK_HOLD,
+    )
     np.testing.assert_allclose(res1.u, good.u_plan[1])
     np.testing.assert_allclose(res2.u, good.u_plan[2])
     np.testing.assert_allclose(res3.u, res2.u)
@@ -379,39 +448,51 @@ def chapter_setpoint(k: int) -> np.ndarray:
 
 
 def test_chapter_scenario_with_process_noise():
-    values = dict(process_noise=[0.05, 0.05], disturbance_noise=[0.01, 0.01],
-                  measurement_noise=[0.01, 0.01], **CHAPTER_WEIGHTS)
+    values = dict(
+        process_noise=[0.05, 0.05],
+        disturbance_noise=[0.01, 0.01],
+        measurement_noise=[0.01, 0.01],
+        **CHAPTER_WEIGHTS,
+    )
     mpc = column_mpc(**values)
     sim = PlantSimulator(COLUMN, process_noise_std=0.05, seed=2024)
     ys, us, results = closed_loop(mpc, sim, chapter_setpoint, 50)
     r = np.array([chapter_setpoint(k + 1) for k in range(50)])
     error = np.abs(ys[-10:] - r[-10:]).mean(axis=0)
-    assert np.all(error < 0.1), error                 # within twice the noise std (0.05)
+    assert np.all(error < 0.1), error  # within twice the noise std (0.05)
     moves = np.abs(np.diff(np.vstack([np.zeros(2), us]), axis=0))
     assert np.all(moves <= [0.5, 1.0])
     assert any("reflux_ratio:rate" in r_.active_constraints for r_ in results)
     quiet, _, _ = closed_loop(column_mpc(**values), PlantSimulator(COLUMN), chapter_setpoint, 50)
-    assert np.abs(quiet[-1] - r[-1]).max() < 1e-4      # without noise the error vanishes
+    assert np.abs(quiet[-1] - r[-1]).max() < 1e-4  # without noise the error vanishes
 
 
 def test_cstr_linearisation_stabilises_unstable_point():
     cstr = create_model("nonlinear_cstr")
-    settings = resolve_settings(cstr, {
-        "model": "nonlinear_cstr", "cv_weights": [10.0, 100.0],
-        "estimated_disturbances": ["C_in", "T_in"], "process_noise": [0.01, 0.1],
-        "measurement_noise": [0.01, 0.1], "disturbance_noise": [0.05, 0.5]})
+    settings = resolve_settings(
+        cstr,
+        {
+            "model": "nonlinear_cstr",
+            "cv_weights": [10.0, 100.0],
+            "estimated_disturbances": ["C_in", "T_in"],
+            "process_noise": [0.01, 0.1],
+            "measurement_noise": [0.01, 0.1],
+            "disturbance_noise": [0.05, 0.5],
+        },
+    )
     mpc = LinearMPC(cstr, settings)
-    assert max(abs(np.linalg.eigvals(mpc.aug.A[:2, :2]))) > 1.0   # open-loop unstable
+    assert max(abs(np.linalg.eigvals(mpc.aug.A[:2, :2]))) > 1.0  # open-loop unstable
     start = (5.2, 363.0)
-    ys, _, results = closed_loop(mpc, PlantSimulator(cstr, x0=start), lambda k: [5.0, 360.0],
-                                 120, u0=cstr.nominal_input())
+    ys, _, results = closed_loop(
+        mpc, PlantSimulator(cstr, x0=start), lambda k: [5.0, 360.0], 120, u0=cstr.nominal_input()
+    )
     assert all(r.status is SolveStatus.OPTIMAL for r in results)
     assert np.abs(ys[:, 1] - 360.0).max() < 10.0
     assert abs(ys[-1, 0] - 5.0) < 1e-3 and abs(ys[-1, 1] - 360.0) < 1e-2
     open_loop = PlantSimulator(cstr, x0=start)
     for _ in range(120):
         x = open_loop.step(cstr.nominal_input()).x
-    assert abs(x[1] - 360.0) > 40.0                    # without control it runs away
+    assert abs(x[1] - 360.0) > 40.0  # without control it runs away
 
 
 # ---------------------------------------------------------------------- API behaviour
@@ -420,13 +501,20 @@ def test_update_settings_in_place_and_structural_refused():
     solvers = {k: id(q.solver) for k, q in mpc.qps.items()}
     mpc.initialize(np.zeros(2), np.zeros(2))
     soft = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), np.zeros(2))
-    heavy = resolve_settings(COLUMN, {"model": "distillation_column", "move_weights": [50., 50.]})
+    heavy = resolve_settings(COLUMN, {"model": "distillation_column", "move_weights": [50.0, 50.0]})
     mpc.update_settings(heavy)
     mpc.initialize(np.zeros(2), np.zeros(2))
     slow = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), np.zeros(2))
     assert np.abs(slow.u).sum() < np.abs(soft.u).sum()
-    limited = resolve_settings(COLUMN, {"model": "distillation_column", "cv_upper": [-1.0, 5.],
-                                        "move_weights": [50., 50.], "cv_weights": [100., 100.]})
+    limited = resolve_settings(
+        COLUMN,
+        {
+            "model": "distillation_column",
+            "cv_upper": [-1.0, 5.0],
+            "move_weights": [50.0, 50.0],
+            "cv_weights": [100.0, 100.0],
+        },
+    )
     mpc.update_settings(limited)
     capped = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), np.zeros(2))
     assert capped.status is SolveStatus.OPTIMAL and capped.y_target[0] == pytest.approx(-1.5)
@@ -449,7 +537,7 @@ def test_bumpless_start_holds_the_current_move():
     sim = PlantSimulator(COLUMN, u0=[0.4, -1.0])
     sim.set_disturbance("load_top", 0.2)
     for _ in range(200):
-        y = sim.step([0.4, -1.0]).y                   # the plant at rest, with a load
+        y = sim.step([0.4, -1.0]).y  # the plant at rest, with a load
     mpc = column_mpc()
     mpc.initialize(y, np.array([0.4, -1.0]))
     res = mpc.step(y, y, np.array([0.4, -1.0]))

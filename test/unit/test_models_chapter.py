@@ -21,8 +21,14 @@ from chem_apc.models import create_model
 from chem_apc.models.discretize import discrete_linearization, rk4_step_function
 
 R_GAS = 8.314
-NEW_MODELS = ("cstr_rto", "multiproduct", "batch_reactor", "rl_cstr", "yield_energy",
-              "reactor_column")
+NEW_MODELS = (
+    "cstr_rto",
+    "multiproduct",
+    "batch_reactor",
+    "rl_cstr",
+    "yield_energy",
+    "reactor_column",
+)
 
 
 # ============================================================================ helpers
@@ -48,16 +54,20 @@ def _ipopt_steady_optimum(model, d, w0) -> tuple[np.ndarray, np.ndarray, float]:
         lbg.append(lo)
         ubg.append(hi)
     profit = model.profit(xs, us, ds)
-    scale = max(abs(float(model.profit(w0[:model.nx], w0[model.nx:], d))), 1.0)
+    scale = max(abs(float(model.profit(w0[: model.nx], w0[model.nx :], d))), 1.0)
     nlp = {"x": ca.vertcat(xs, us), "p": ds, "f": -profit / scale, "g": ca.vertcat(*g)}
-    solver = ca.nlpsol("rto", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": 0,
-                                             "ipopt.tol": 1e-10, "ipopt.sb": "yes"})
+    solver = ca.nlpsol(
+        "rto",
+        "ipopt",
+        nlp,
+        {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": 1e-10, "ipopt.sb": "yes"},
+    )
     lbx = np.concatenate([model.bounds("states")[0], model.bounds("inputs")[0]])
     ubx = np.concatenate([model.bounds("states")[1], model.bounds("inputs")[1]])
     sol = solver(x0=w0, p=d, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     assert solver.stats()["success"], solver.stats()["return_status"]
     w = np.asarray(sol["x"], float).ravel()
-    return w[:model.nx], w[model.nx:], -float(sol["f"]) * scale
+    return w[: model.nx], w[model.nx :], -float(sol["f"]) * scale
 
 
 def _argmax(values: np.ndarray) -> tuple[int, ...]:
@@ -132,8 +142,7 @@ def test_cstr_rto_optimum_is_on_the_conversion_constraint_near_36k():
     model = create_model("cstr_rto")
     d = model.nominal_disturbance()
     u0 = np.array([350.0, 2.0])
-    x, u, profit = _ipopt_steady_optimum(model, d, np.concatenate([model.steady_state(u0, d),
-                                                                   u0]))
+    x, u, profit = _ipopt_steady_optimum(model, d, np.concatenate([model.steady_state(u0, d), u0]))
     assert u[0] == pytest.approx(380.0, abs=1e-3)
     assert u[1] == pytest.approx(f_grid, abs=2e-3)
     assert profit == pytest.approx(p_grid, rel=1e-4)
@@ -162,8 +171,7 @@ def test_cstr_rto_feed_price_moves_the_flow():
     model = create_model("cstr_rto", {"feed_price": 60.0})
     d = model.nominal_disturbance()
     u0 = np.array([370.0, 3.0])
-    _, u, profit = _ipopt_steady_optimum(model, d, np.concatenate([model.steady_state(u0, d),
-                                                                   u0]))
+    _, u, profit = _ipopt_steady_optimum(model, d, np.concatenate([model.steady_state(u0, d), u0]))
     assert u[1] == pytest.approx(f60, abs=5e-3) and profit == pytest.approx(p60, rel=1e-4)
 
 
@@ -241,10 +249,14 @@ def test_batch_best_product_at_constant_temperature_is_about_2p2():
     peaks = {}
     for T in np.linspace(320.0, 380.0, 13):
         k1, k2 = _batch_k(T)
-        sol = solve_ivp(lambda t, c, k1=k1, k2=k2: [-k1 * c[0], k1 * c[0] - k2 * c[1],
-                                                    k2 * c[1]],
-                        (0.0, 120.0), [10.0, 0.0, 0.0], rtol=1e-10, atol=1e-12,
-                        dense_output=True)
+        sol = solve_ivp(
+            lambda t, c, k1=k1, k2=k2: [-k1 * c[0], k1 * c[0] - k2 * c[1], k2 * c[1]],
+            (0.0, 120.0),
+            [10.0, 0.0, 0.0],
+            rtol=1e-10,
+            atol=1e-12,
+            dense_output=True,
+        )
         peaks[T] = sol.sol(np.linspace(0.0, 120.0, 2401))[1].max()
     assert max(peaks.values()) == pytest.approx(2.2095, abs=1e-3)
     assert max(peaks, key=peaks.get) == 380.0
@@ -314,13 +326,21 @@ def test_rl_cstr_steady_state_and_limits():
 
 # ============================================================================ 3.8 yield/energy
 def _chapter_yield_score(T, P, W):
-    return (0.5 + 0.4 / (1.0 + np.exp(-(T - 380.0) / 10.0))
-            + 0.2 * np.log(P / 10.0) / np.log(5.0) + 0.15 * np.sqrt(W / 50.0))
+    return (
+        0.5
+        + 0.4 / (1.0 + np.exp(-(T - 380.0) / 10.0))
+        + 0.2 * np.log(P / 10.0) / np.log(5.0)
+        + 0.15 * np.sqrt(W / 50.0)
+    )
 
 
 def _yield_energy_grid():
-    axes = [np.linspace(350, 420, 36), np.linspace(10, 50, 21), np.linspace(1, 5, 9),
-            np.linspace(50, 200, 31)]
+    axes = [
+        np.linspace(350, 420, 36),
+        np.linspace(10, 50, 21),
+        np.linspace(1, 5, 9),
+        np.linspace(50, 200, 31),
+    ]
     mesh = np.meshgrid(*axes, indexing="ij")
     return axes, np.vstack([m.ravel() for m in mesh])
 
@@ -368,8 +388,13 @@ def _reactor_column_numpy(T, R, chapter=False, feed=10.0):
     else:
         purity = 0.99 - 0.09 * np.exp(-(0.075 / 0.09) * (R - 2.0))
     heat = 50.0 + 0.5 * (T - 350.0) ** 2
-    profit = (120.0 * feed * yld * purity - 50.0 * feed - 25.0 * (2.0 + 0.8 * R)
-              - 0.1 * (30.0 + 5.0 * R) - (0.0 if chapter else 0.1 * heat))
+    profit = (
+        120.0 * feed * yld * purity
+        - 50.0 * feed
+        - 25.0 * (2.0 + 0.8 * R)
+        - 0.1 * (30.0 + 5.0 * R)
+        - (0.0 if chapter else 0.1 * heat)
+    )
     return profit, purity
 
 
@@ -411,8 +436,9 @@ def test_reactor_column_rto_optimum_is_interior_with_heat_costed():
     assert p_grid == pytest.approx(218.6, abs=0.2)
     model = create_model("reactor_column")
     d = model.nominal_disturbance()
-    x, u, best = _ipopt_steady_optimum(model, d, np.concatenate([model.nominal_state(),
-                                                                 model.nominal_input()]))
+    x, u, best = _ipopt_steady_optimum(
+        model, d, np.concatenate([model.nominal_state(), model.nominal_input()])
+    )
     assert x[0] == pytest.approx(t_grid, abs=0.02) and x[1] == pytest.approx(r_grid, abs=2e-3)
     assert best == pytest.approx(p_grid, abs=1e-3) and best >= p_grid - 1e-9
     assert model.evaluate_outputs(x, u, d)[3] > 0.955  # purity constraint not active

@@ -19,8 +19,14 @@ C_IN, T_IN, F, Q = 10.0, 300.0, 0.131, 105.0
 V, RHO, CP, DH, K0, EA, R = 1.0, 1000.0, 4.18, -50000.0, 1.0e10, 75000.0, 8.314
 
 CHAPTER_MODELS = {
-    "nonlinear_cstr", "distillation_column", "cstr_rto", "multiproduct", "batch_reactor",
-    "rl_cstr", "yield_energy", "reactor_column",
+    "nonlinear_cstr",
+    "distillation_column",
+    "cstr_rto",
+    "multiproduct",
+    "batch_reactor",
+    "rl_cstr",
+    "yield_energy",
+    "reactor_column",
 }
 
 
@@ -89,7 +95,14 @@ def test_cstr_middle_steady_state_is_open_loop_unstable_and_the_others_stable(cs
 def test_cstr_keeps_the_chapter_constants_and_limits(cstr):
     p = cstr.p
     assert (p["V"], p["rho"], p["cp"], p["dH"], p["k0"], p["Ea"], p["R"]) == (
-        V, RHO, CP, DH, K0, EA, R)
+        V,
+        RHO,
+        CP,
+        DH,
+        K0,
+        EA,
+        R,
+    )
     assert tuple(cstr.bounds("inputs")[0]) == (0.02, -5000.0)
     assert tuple(cstr.bounds("inputs")[1]) == (0.20, 5000.0)
     assert cstr.sample_time == 0.5 and cstr.time_unit == "min"
@@ -106,8 +119,9 @@ def test_distillation_column_holds_the_chapter_matrices_exactly():
     np.testing.assert_array_equal(lin["B"], m["B"])
     x = np.array([1.5, -0.7])
     u = np.array([0.3, -1.2])
-    np.testing.assert_allclose(model.evaluate_rhs(x, u, [0, 0]), m["A"] @ x + m["B"] @ u,
-                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        model.evaluate_rhs(x, u, [0, 0]), m["A"] @ x + m["B"] @ u, rtol=0, atol=1e-15
+    )
     lo, hi = model.bounds("inputs")
     assert list(lo) == [-2.0, -5.0] and list(hi) == [2.0, 5.0]
     assert [v.rate_limit for v in model.inputs] == [0.5, 1.0]
@@ -125,8 +139,7 @@ def test_parameter_override_changes_the_dynamics():
     assert bigger.p["V"] == 2.0 and base.p["V"] == 1.0
     x, u, d = [5.0, 300.0], [0.1, 0.0], [10.0, 300.0]
     # at 300 K the reaction is negligible next to dilution, which halves with V doubled
-    assert bigger.evaluate_rhs(x, u, d)[0] == pytest.approx(
-        0.05 * 5.0 - _k(300.0) * 5.0, rel=1e-12)
+    assert bigger.evaluate_rhs(x, u, d)[0] == pytest.approx(0.05 * 5.0 - _k(300.0) * 5.0, rel=1e-12)
     assert base.evaluate_rhs(x, u, d)[0] == pytest.approx(0.1 * 5.0 - _k(300.0) * 5.0, rel=1e-12)
 
 

@@ -18,16 +18,23 @@ from chem_apc.errors import ConfigError
 from chem_apc.models import create_model
 from chem_apc.sim import DisturbanceSchedule, PlantSimulator
 
-NOISE = (0.05, 0.5)                    # the chapter's noise std of C [kmol/m3] and T [K]
-CV_WEIGHTS = [1.0, 78.125]             # of (C/20)^2, (T/250)^2: the chapter's raw diag(10, 5)/4000
-MOVE_WEIGHTS = [0.01, 0.25]            # of (dF/0.18)^2, (dQ/1e4)^2
+NOISE = (0.05, 0.5)  # the chapter's noise std of C [kmol/m3] and T [K]
+CV_WEIGHTS = [1.0, 78.125]  # of (C/20)^2, (T/250)^2: the chapter's raw diag(10, 5)/4000
+MOVE_WEIGHTS = [0.01, 0.25]  # of (dF/0.18)^2, (dQ/1e4)^2
 BASE = {
-    "model": "nonlinear_cstr", "controller": "nonlinear", "prediction_horizon": 20,
-    "control_horizon": 10, "estimated_disturbances": ["C_in"], "setpoints": [5.0, 360.0],
-    "cv_weights": CV_WEIGHTS, "move_weights": MOVE_WEIGHTS, "process_noise": list(NOISE),
-    "measurement_noise": list(NOISE), "disturbance_noise": [0.3],
+    "model": "nonlinear_cstr",
+    "controller": "nonlinear",
+    "prediction_horizon": 20,
+    "control_horizon": 10,
+    "estimated_disturbances": ["C_in"],
+    "setpoints": [5.0, 360.0],
+    "cv_weights": CV_WEIGHTS,
+    "move_weights": MOVE_WEIGHTS,
+    "process_noise": list(NOISE),
+    "measurement_noise": list(NOISE),
+    "disturbance_noise": [0.3],
 }
-DIST_STEP = 40                         # dt = 0.5 min: C_in 10 -> 12 at t = 20 min
+DIST_STEP = 40  # dt = 0.5 min: C_in 10 -> 12 at t = 20 min
 
 
 def best_reachable(c_in: float) -> tuple[float, float]:
@@ -44,8 +51,7 @@ def best_reachable(c_in: float) -> tuple[float, float]:
     def cost(T):
         return CV_WEIGHTS[0] * ((c_at(T) - 5.0) / 20) ** 2 + CV_WEIGHTS[1] * ((T - 360) / 250) ** 2
 
-    T = minimize_scalar(cost, bounds=(355.0, 365.0), method="bounded",
-                        options={"xatol": 1e-9}).x
+    T = minimize_scalar(cost, bounds=(355.0, 365.0), method="bounded", options={"xatol": 1e-9}).x
     return c_at(T), T
 
 
@@ -62,9 +68,17 @@ def run_loop(model, s, steps, dist_time, meas_std, proc_std, seed):
     """Closed loop from C=2, T=350, u=(0.1, 0); C_in 10 -> 12 at ``dist_time`` [min]."""
     mpc = NonlinearMPC(model, s)
     schedule = DisturbanceSchedule.from_events(
-        [{"variable": "C_in", "time": dist_time, "kind": "step", "value": 12.0}])
-    sim = PlantSimulator(model, x0=[2.0, 350.0], u0=[0.1, 0.0], measurement_noise_std=meas_std,
-                         process_noise_std=proc_std, schedule=schedule, seed=seed)
+        [{"variable": "C_in", "time": dist_time, "kind": "step", "value": 12.0}]
+    )
+    sim = PlantSimulator(
+        model,
+        x0=[2.0, 350.0],
+        u0=[0.1, 0.0],
+        measurement_noise_std=meas_std,
+        process_noise_std=proc_std,
+        schedule=schedule,
+        seed=seed,
+    )
     u = np.array([0.1, 0.0])
     y = sim.measure()
     mpc.initialize(y, u)
@@ -77,8 +91,14 @@ def run_loop(model, s, steps, dist_time, meas_std, proc_std, seed):
         xs.append(step.x)
         us.append(u)
         results.append(r)
-    return {"x": np.array(xs), "u": np.array(us), "results": results, "settings": s,
-            "mpc": mpc, "d_hat": np.array([r.d_hat[0] for r in results])}
+    return {
+        "x": np.array(xs),
+        "u": np.array(us),
+        "results": results,
+        "settings": s,
+        "mpc": mpc,
+        "d_hat": np.array([r.d_hat[0] for r in results]),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -98,10 +118,10 @@ def quiet_loop(model):
 
 def test_quiet_loop_reaches_the_unstable_setpoint_then_the_best_reachable(quiet_loop):
     x, d_hat = quiet_loop["x"], quiet_loop["d_hat"]
-    pre = x[70:81]                                   # 35 to 40 min
+    pre = x[70:81]  # 35 to 40 min
     assert np.all(np.abs(pre.mean(axis=0) - [5.0, 360.0]) < [0.05, 0.1])
     c_best, t_best = best_reachable(12.0)
-    post = x[-40:]                                   # the last 20 min
+    post = x[-40:]  # the last 20 min
     assert np.all(np.abs(post.mean(axis=0) - [c_best, t_best]) < [0.04, 0.1])
     assert abs(d_hat[-40:].mean() - 12.0) < 0.05 and abs(d_hat[60:80].mean() - 10.0) < 0.05
     assert x[:, 1].max() < 362.0
@@ -112,15 +132,15 @@ def test_quiet_loop_reaches_the_unstable_setpoint_then_the_best_reachable(quiet_
 
 def test_reaches_the_unstable_setpoint(closed_loop):
     x = closed_loop["x"]
-    assert abs(x[20:41, 1].mean() - 360.0) < 0.5    # T from 10 to 20 min
-    assert abs(x[34:41, 0].mean() - 5.0) < 0.4       # C still settling at 17 to 20 min
+    assert abs(x[20:41, 1].mean() - 360.0) < 0.5  # T from 10 to 20 min
+    assert abs(x[34:41, 0].mean() - 5.0) < 0.4  # C still settling at 17 to 20 min
 
 
 def test_settles_at_the_best_reachable_steady_state(closed_loop):
     c_best, t_best = best_reachable(12.0)
     assert c_best == pytest.approx(6.29, abs=0.01)
-    x = closed_loop["x"][-40:]                       # the last 20 minutes
-    assert abs(x[:, 0].mean() - c_best) < 0.35       # the setpoint C = 5 is 1.29 away
+    x = closed_loop["x"][-40:]  # the last 20 minutes
+    assert abs(x[:, 0].mean() - c_best) < 0.35  # the setpoint C = 5 is 1.29 away
     assert abs(x[:, 1].mean() - t_best) < 0.6
     late = closed_loop["results"][-40:]
     assert not any(r.target_reachable for r in late)
@@ -129,7 +149,7 @@ def test_settles_at_the_best_reachable_steady_state(closed_loop):
 
 
 def test_no_runaway_and_ekf_finds_the_inlet_concentration(closed_loop):
-    assert closed_loop["x"][:, 1].max() < 370.0      # the chapter's controller reached 421-447 K
+    assert closed_loop["x"][:, 1].max() < 370.0  # the chapter's controller reached 421-447 K
     d_hat = closed_loop["d_hat"]
     assert abs(d_hat[-40:].mean() - 12.0) < 0.3
     assert abs(d_hat[20:DIST_STEP].mean() - 10.0) < 0.4
@@ -151,12 +171,14 @@ def test_result_is_filled(closed_loop):
     assert r.y_pred.shape == (s.prediction_horizon + 1, 2)
     np.testing.assert_allclose(r.y_pred[0], r.x_hat)  # row 0: the current estimate
     assert r.x_hat.shape == (2,) and r.d_hat.shape == (1,)
-    assert r.u_target.shape == (2,) and r.solver_status in ("Solve_Succeeded",
-                                                             "Solved_To_Acceptable_Level")
+    assert r.u_target.shape == (2,) and r.solver_status in (
+        "Solve_Succeeded",
+        "Solved_To_Acceptable_Level",
+    )
     assert r.iterations > 0 and r.solve_time_s > 0 and np.isfinite(r.objective)
     assert r.soft_violation < 1e-6
     names = {n for res in closed_loop["results"] for n in res.active_constraints}
-    assert {"Q:upper", "Q:lower"} <= names       # heat-up at +5000, then cooling at -5000
+    assert {"Q:upper", "Q:lower"} <= names  # heat-up at +5000, then cooling at -5000
     assert mpc.solver is closed_loop["mpc"].problem.solver
 
 
@@ -177,7 +199,8 @@ def test_iteration_limit_falls_back_then_holds(model):
     mpc.initialize(np.array([2.0, 350.0]), u0)
     got = [mpc.step(np.array([2.0, 350.0]), s.setpoints, u0) for _ in range(4)]
     assert [r.status for r in got] == [SolveStatus.FALLBACK_SHIFTED] * 2 + [
-        SolveStatus.FALLBACK_HOLD] * 2
+        SolveStatus.FALLBACK_HOLD
+    ] * 2
     assert [r.level for r in got] == [DiagnosticLevel.WARN] * 2 + [DiagnosticLevel.ERROR] * 2
     assert [r.consecutive_failures for r in got] == [1, 2, 3, 4]
     assert all(r.solver_status == "Maximum_Iterations_Exceeded" for r in got)
@@ -235,7 +258,7 @@ def test_update_settings_changes_weights_without_rebuild(model):
 
 
 def test_soft_limit_violation_is_reported(model):
-    s = settings(model, cv_upper=[20.0, 352.0])   # 8 K below T: not reachable in one step
+    s = settings(model, cv_upper=[20.0, 352.0])  # 8 K below T: not reachable in one step
     mpc = NonlinearMPC(model, s)
     y, u = np.array([5.0, 360.0]), np.array([0.131, 105.0])
     mpc.initialize(y, u)
@@ -258,14 +281,21 @@ def test_setpoint_preview_moves_before_the_step(model):
         r = mpc.step(y, s.setpoints, u, setpoint_trajectory=traj)
         moves[preview] = r.u[1] - u[1]
         assert r.status is SolveStatus.OPTIMAL
-    assert abs(moves[False]) < 1.0        # at steady state: nothing to do without preview
-    assert moves[True] > 100.0            # heats ahead of the step at 5 min
+    assert abs(moves[False]) < 1.0  # at steady state: nothing to do without preview
+    assert moves[True] > 100.0  # heats ahead of the step at 5 min
 
 
 def test_discrete_model_with_output_bias_is_offset_free():
     model = create_model("distillation_column")
-    s = resolve_settings(model, {"model": "distillation_column", "controller": "nonlinear",
-                                 "setpoints": [1.0, -1.0], "measurement_noise": [0.01, 0.01]})
+    s = resolve_settings(
+        model,
+        {
+            "model": "distillation_column",
+            "controller": "nonlinear",
+            "setpoints": [1.0, -1.0],
+            "measurement_noise": [0.01, 0.01],
+        },
+    )
     mpc = NonlinearMPC(model, s)
     sim = PlantSimulator(model, d0=[0.3, -0.2], measurement_noise_std=0.01, seed=1)
     u = np.zeros(2)
@@ -282,7 +312,7 @@ def test_other_estimators_run(model, estimator):
     s = settings(model, estimator=estimator)
     mpc = NonlinearMPC(model, s)
     y, u = np.array([5.0, 360.0]), np.array([0.131, 104.8])
-    r = mpc.step(y, s.setpoints, u)             # no initialize: the first step starts from y
+    r = mpc.step(y, s.setpoints, u)  # no initialize: the first step starts from y
     assert r.status is SolveStatus.OPTIMAL and r.target_reachable
     np.testing.assert_allclose(r.x_hat, y)
-    assert abs(r.u[1] - u[1]) < 20.0            # at the steady state: (almost) nothing to do
+    assert abs(r.u[1] - u[1]) < 20.0  # at the steady state: (almost) nothing to do

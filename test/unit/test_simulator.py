@@ -25,7 +25,8 @@ def cstr_rhs(t, s, F, Q, C_in):
 def test_cstr_matches_solve_ivp_reference_through_a_disturbance_step():
     model = create_model("nonlinear_cstr")
     schedule = DisturbanceSchedule.from_events(
-        [{"variable": "C_in", "time": 20.0, "kind": "step", "value": 12.0}])
+        [{"variable": "C_in", "time": 20.0, "kind": "step", "value": 12.0}]
+    )
     sim = PlantSimulator(model, x0=[2.0, 350.0], schedule=schedule)
     rng = np.random.default_rng(0)
     moves = np.column_stack([rng.uniform(0.05, 0.2, 100), rng.uniform(-3000, 3000, 100)])
@@ -33,8 +34,15 @@ def test_cstr_matches_solve_ivp_reference_through_a_disturbance_step():
     worst = 0.0
     for k, u in enumerate(moves):
         c_in = 12.0 if k * 0.5 >= 20.0 else 10.0
-        sol = solve_ivp(cstr_rhs, (0.0, 0.5), ref, method="Radau", rtol=1e-10, atol=1e-10,
-                        args=(u[0], u[1], c_in))
+        sol = solve_ivp(
+            cstr_rhs,
+            (0.0, 0.5),
+            ref,
+            method="Radau",
+            rtol=1e-10,
+            atol=1e-10,
+            args=(u[0], u[1], c_in),
+        )
         ref = sol.y[:, -1]
         step = sim.step(u)
         worst = max(worst, float(np.max(np.abs(step.x - ref) / np.maximum(1.0, np.abs(ref)))))
@@ -89,6 +97,9 @@ def test_ramp_and_override():
 
 def test_schedule_with_unknown_variable_is_refused():
     with pytest.raises(ConfigError, match="C_out"):
-        PlantSimulator(create_model("nonlinear_cstr"),
-                       schedule=DisturbanceSchedule.from_events(
-                           [{"variable": "C_out", "time": 1.0, "value": 1.0}]))
+        PlantSimulator(
+            create_model("nonlinear_cstr"),
+            schedule=DisturbanceSchedule.from_events(
+                [{"variable": "C_out", "time": 1.0, "value": 1.0}]
+            ),
+        )

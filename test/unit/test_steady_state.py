@@ -12,8 +12,8 @@ from chem_apc.optimization import SteadyStateTarget
 # The CSTR's constants (chem_apc/models/nonlinear_cstr.py), written again on purpose.
 V, RHO, CP, DH, K0, EA, RG, T_IN = 1.0, 1000.0, 4.18, -50000.0, 1.0e10, 75000.0, 8.314, 300.0
 F_LIM, Q_LIM = (0.02, 0.20), (-5000.0, 5000.0)
-SCALE = np.array([20.0, 250.0])            # C, T ranges: the model's Variable.scale
-WEIGHTS = np.array([1.0, 78.125])          # = the chapter's raw diag(10, 5) / 4000
+SCALE = np.array([20.0, 250.0])  # C, T ranges: the model's Variable.scale
+WEIGHTS = np.array([1.0, 78.125])  # = the chapter's raw diag(10, 5) / 4000
 SETPOINT = np.array([5.0, 360.0])
 
 
@@ -29,8 +29,10 @@ def inputs_for(C, T, c_in):
 
 
 def cost(C, T):
-    return WEIGHTS[0] * ((C - SETPOINT[0]) / SCALE[0]) ** 2 + WEIGHTS[1] * (
-        (T - SETPOINT[1]) / SCALE[1]) ** 2
+    return (
+        WEIGHTS[0] * ((C - SETPOINT[0]) / SCALE[0]) ** 2
+        + WEIGHTS[1] * ((T - SETPOINT[1]) / SCALE[1]) ** 2
+    )
 
 
 def grid_best(c_in):
@@ -49,11 +51,16 @@ def boundary_best(c_in, q=Q_LIM[0]):
     Q(C) at fixed T has two roots; the grid shows the optimum on the high-conversion branch
     (C between 5 and 9 kmol/m3), so the bracket is taken there.
     """
+
     def c_on_boundary(T):
         return brentq(lambda C: inputs_for(C, T, c_in)[1] - q, 5.0, 9.0, xtol=1e-13)
 
-    res = minimize_scalar(lambda T: cost(c_on_boundary(T), T), bounds=(355.0, 365.0),
-                          method="bounded", options={"xatol": 1e-10})
+    res = minimize_scalar(
+        lambda T: cost(c_on_boundary(T), T),
+        bounds=(355.0, 365.0),
+        method="bounded",
+        options={"xatol": 1e-10},
+    )
     return c_on_boundary(res.x), res.x
 
 
@@ -63,8 +70,16 @@ def target():
 
 
 def solve(target, c_in, q_lim=Q_LIM, **kw):
-    return target.solve([c_in, T_IN], SETPOINT, WEIGHTS, [F_LIM[0], q_lim[0]],
-                        [F_LIM[1], q_lim[1]], x_guess=[5.0, 360.0], u_guess=[0.13, 0.0], **kw)
+    return target.solve(
+        [c_in, T_IN],
+        SETPOINT,
+        WEIGHTS,
+        [F_LIM[0], q_lim[0]],
+        [F_LIM[1], q_lim[1]],
+        x_guess=[5.0, 360.0],
+        u_guess=[0.13, 0.0],
+        **kw,
+    )
 
 
 def test_setpoint_needs_q_outside_the_limit_after_the_disturbance():
