@@ -29,7 +29,7 @@
     setpoints: [5.0, 360.0]
     cv_weights: [1.0, 78.125]           # = the chapter's raw-unit diag(10, 5) on C/20, T/250
 
-    move_weights: [0.01, 0.25]
+    move_weights: [0.1, 0.25]
     initial_move: [0.1, 0.0]
 
 /cstr/setpoint_node:

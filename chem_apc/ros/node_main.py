@@ -34,6 +34,12 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         code = EXIT_CONFIG_ERROR
     except (KeyboardInterrupt, ExternalShutdownException):
         code = int(getattr(node, "exit_code", 0)) if node is not None else 0
+    except RuntimeError:
+        # A signal can shut the context down between rclpy.ok() and the executor's wait
+        # (RCLError: "the given context is not valid"): that is a clean shutdown too.
+        if rclpy.ok():
+            raise
+        code = int(getattr(node, "exit_code", 0)) if node is not None else 0
     finally:
         if node is not None:
             close = getattr(node, "close", None)

@@ -84,12 +84,12 @@ def declare_schema(node: Node, schema: Schema, values: Mapping[str, Any]) -> Non
     for spec in schema:
         ptype = _TYPES[spec.kind]
         value = _to_ros(spec, values[spec.name])
-        node.declare_parameter(
-            spec.name,
-            Parameter(spec.name, ptype, value).value,
-            _descriptor(spec),
-            ignore_override=True,
-        )
+        if value == []:
+            # rclpy infers BYTE_ARRAY from an empty list: declare the type, then the value
+            node.declare_parameter(spec.name, ptype, _descriptor(spec), ignore_override=True)
+            node.set_parameters([Parameter(spec.name, ptype, value)])
+        else:
+            node.declare_parameter(spec.name, value, _descriptor(spec), ignore_override=True)
 
 
 class ParameterGuard:

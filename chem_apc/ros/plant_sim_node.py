@@ -128,7 +128,11 @@ class PlantSimNode(Node):
         return bool(readers & writers)
 
     def _ready_to_start(self, lockstep: bool) -> bool:
-        enough = self.pub_meas.get_subscription_count() >= self.guard.values["min_subscribers"]
+        wanted = self.guard.values["min_subscribers"]
+        enough = (
+            self.pub_meas.get_subscription_count() >= wanted
+            and self.pub_clock.get_subscription_count() >= wanted
+        )
         return enough and (not lockstep or self._controller_connected())
 
     def _start(self, lockstep: bool) -> None:

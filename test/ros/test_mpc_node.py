@@ -107,7 +107,9 @@ def test_parameters_accepted_and_refused(tmp_path, launch, probe):
     horizon = set_param(probe, "/column/mpc_node", "prediction_horizon", 20)
     assert not horizon.successful and "read-only" in horizon.reason.lower()
     u = plant.send([0.0, 0.0], [0.0, 0.0])
-    assert u[0] >= 1.0 - 1e-6  # the accepted lower limit is in force at the next step
+    # the raised lower limit is in force at the next step: reflux_ratio climbs toward it at
+    # its rate limit (0.5 per interval) from the current 0
+    assert u[0] == pytest.approx(0.5, abs=1e-6)
     assert node.signal(signal.SIGINT) == 0
 
 
@@ -135,7 +137,9 @@ def test_nan_and_misnamed_measurements_hold_and_say_why(tmp_path, launch, probe)
     u0 = plant.send([0.5, 0.5], [0.0, 0.0])
     held = plant.send([math.nan, 0.5])
     assert np.allclose(held, u0)
-    assert any("not finite" in s.message for s in plant.mpc_status())
+    assert probe.spin_until(
+        lambda: any("not finite" in s.message for s in plant.mpc_status()), 10.0
+    )
     n = len(plant.mv)
     plant.meas.publish(named_array(("T_top", "pressure"), (0.1, 1.0)))
     assert probe.spin_until(
@@ -162,8 +166,10 @@ def test_stale_measurement_is_not_solved_on(tmp_path, launch, probe):
     plant.connect()
     for k in range(3):  # fresh measurements each minute of sim time
         clock.publish(Clock(clock=Time(sec=60 * k)))
-        plant.send([0.2, 0.1], wait_mv=False)
+        probe.spin_for(0.1)
+        plant.meas.publish(named_array(OUTPUTS, [0.2, 0.1]))
         probe.spin_for(0.2)
+    assert len(plant.mv) >= 1  # the timer solved on the fresh measurements
     for k in range(3, 9):  # the clock runs on, the measurements stop
         clock.publish(Clock(clock=Time(sec=60 * k)))
         probe.spin_for(0.2)
