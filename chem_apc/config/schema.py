@@ -222,3 +222,16 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
         else:
             out[name] = value
     return out
+
+
+MODEL_SELECTION_SPECS = (
+    ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
+    ParamSpec(
+        "model_module",
+        "string",
+        "",
+        "a user's model module (.py path or dotted name)",
+        read_only=True,
+    ),
+)
+"""Which model a node runs: shared by plant_sim_node and mpc_node."""

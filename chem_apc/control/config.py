@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from chem_apc.config.schema import REQUIRED, ParamSpec, Schema
+from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 
@@ -42,14 +42,7 @@ def _ordered(lower: str, upper: str):
 
 
 MPC_SPECS = (
-    ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
-    ParamSpec(
-        "model_module",
-        "string",
-        "",
-        "a user's model module (.py path or dotted name)",
-        read_only=True,
-    ),
+    *MODEL_SELECTION_SPECS,
     ParamSpec(
         "controller",
         "string",
@@ -260,6 +253,7 @@ class MPCSettings:
 
 
 def _field_names() -> set[str]:
+    """Names of the :class:`MPCSettings` fields."""
     return {f.name for f in fields(MPCSettings)}
 
 
@@ -410,3 +404,10 @@ def mpc_node_schema(model: ProcessModel) -> Schema:
         for p in model.parameters
     )
     return Schema("mpc_node", MPC_SPECS + MPC_NODE_SPECS + model_consts, MPC_SCHEMA.cross_checks)
+
+
+STRUCTURAL_SETTINGS = tuple(
+    spec.name for spec in MPC_SPECS if spec.read_only and spec.name in _field_names()
+)
+"""Settings fixed when a controller is built (problem size, estimator): a controller's
+``update_settings`` refuses a change of any of them."""

@@ -56,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from chem_apc.control.config import MPCSettings
+from chem_apc.control.config import STRUCTURAL_SETTINGS, MPCSettings
 from chem_apc.control.qp import CondensedQP, SparseQP, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.control.targets import SteadyStateTarget, TargetLimits
@@ -68,22 +68,6 @@ from chem_apc.estimation.kalman import (
 )
 from chem_apc.models.base import ProcessModel
 
-STRUCTURAL = (
-    "controller",
-    "sample_time",
-    "prediction_horizon",
-    "control_horizon",
-    "cv_names",
-    "estimated_disturbances",
-    "estimator",
-    "process_noise",
-    "disturbance_noise",
-    "measurement_noise",
-    "bias_filter",
-    "max_iterations",
-    "setpoint_preview",
-)
-"""Settings fixed at construction (they change the problem's size or the estimator)."""
 ACTIVE_TOL = 1e-5
 """A constraint is reported active within this fraction of the variable's scale."""
 
@@ -215,7 +199,7 @@ class LinearMPC:
         Raises:
             ConfigError: if a structural setting differs; build a new controller for that.
         """
-        for name in STRUCTURAL:
+        for name in STRUCTURAL_SETTINGS:
             if not np.array_equal(
                 np.asarray(getattr(settings, name)), np.asarray(getattr(self.settings, name))
             ):

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from chem_apc.control.config import MPCSettings
+from chem_apc.control.config import STRUCTURAL_SETTINGS, MPCSettings
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.errors import ConfigError, SolverError
 from chem_apc.estimation.ekf import make_estimator
@@ -42,20 +42,6 @@ from chem_apc.models.base import ProcessModel
 from chem_apc.models.discretize import rk4_step_function
 from chem_apc.optimization.steady_state import ACCEPTED, SteadyStateResult, SteadyStateTarget
 
-STRUCTURAL = (
-    "sample_time",
-    "prediction_horizon",
-    "control_horizon",
-    "cv_names",
-    "estimated_disturbances",
-    "estimator",
-    "process_noise",
-    "disturbance_noise",
-    "measurement_noise",
-    "bias_filter",
-    "max_iterations",
-    "setpoint_preview",
-)
 ACTIVE_TOL = 1e-5
 """Distance to a limit, as a fraction of the variable's scale, counted as active."""
 
@@ -264,7 +250,7 @@ class NonlinearMPC:
         """
         changed = [
             k
-            for k in STRUCTURAL
+            for k in STRUCTURAL_SETTINGS
             if not np.array_equal(
                 np.asarray(getattr(settings, k)), np.asarray(getattr(self.settings, k))
             )

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from chem_apc.config.schema import REQUIRED, ParamSpec, Schema
+from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
 from chem_apc.errors import ConfigError
 from chem_apc.models import ProcessModel, create_model
 from chem_apc.sim.schedule import DisturbanceSchedule
@@ -20,14 +20,7 @@ from chem_apc.sim.simulator import PlantSimulator
 MODEL_PREFIXES = ("model_parameters.", "disturbances.")
 
 PLANT_SPECS = (
-    ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
-    ParamSpec(
-        "model_module",
-        "string",
-        "",
-        "a user's model module (.py path or dotted name)",
-        read_only=True,
-    ),
+    *MODEL_SELECTION_SPECS,
     ParamSpec(
         "mode",
         "string",
