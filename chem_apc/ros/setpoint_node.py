@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
@@ -108,6 +109,16 @@ class SetpointNode(Node):
             self._publish()
         return None
 
+    def _show_in_parameter(self) -> None:
+        """Keep the 'setpoints' parameter equal to what is published (no second publish)."""
+        values = [float(v) for v in self.current]
+        self.guard.values["setpoints"] = tuple(values)
+        hook, self.guard.hook = self.guard.hook, None
+        try:
+            self.set_parameters([Parameter("setpoints", Parameter.Type.DOUBLE_ARRAY, values)])
+        finally:
+            self.guard.hook = hook
+
     def _on_clock(self, msg: ClockMsg) -> None:
         t = (msg.clock.sec + msg.clock.nanosec * 1e-9) / self.time_unit_s
         changed = False
@@ -117,6 +128,7 @@ class SetpointNode(Node):
             changed = True
         if changed:
             self._publish()
+            self._show_in_parameter()
 
 
 def main(args: list[str] | None = None) -> int:
