@@ -19,6 +19,7 @@
     process_noise: [0.05, 0.05]
     measurement_noise: [0.01, 0.01]
     setpoints: [0.0, 0.0]
+    wait_for_setpoints: true            # act only on the setpoint_node's current targets
     cv_weights: [10.0, 8.0]
     move_weights: [1.0, 1.0]
 

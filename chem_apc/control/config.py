@@ -382,6 +382,14 @@ MPC_NODE_SPECS = (
         lower=0.5,
     ),
     ParamSpec(
+        "wait_for_setpoints",
+        "bool",
+        False,
+        "hold the current move until the first message on 'setpoints' arrives (a restarted "
+        "controller then never acts on the YAML's targets)",
+        read_only=True,
+    ),
+    ParamSpec(
         "initial_move",
         "double_array",
         (),

@@ -63,6 +63,7 @@ class MPCNode(Node):
         self.controller = build_controller(self.model, self.settings)
         self.guard = ParameterGuard(self, schema, values, self._on_change)
         self.setpoints = self.settings.setpoints.copy()
+        self.setpoints_received = False
         self.u_current = (
             np.array(values["initial_move"], float)
             if values["initial_move"]
@@ -111,6 +112,7 @@ class MPCNode(Node):
             self._refuse(f"setpoints {sp.tolist()} are not finite; keeping {self.setpoints}")
             return
         self.setpoints = sp
+        self.setpoints_received = True
 
     def _on_readback(self, msg: Float64MultiArray) -> None:
         try:
@@ -133,6 +135,9 @@ class MPCNode(Node):
                 f"measurement of {bad} is not finite; holding the current move",
                 DiagnosticLevel.WARN,
             )
+            return
+        if self.guard.values["wait_for_setpoints"] and not self.setpoints_received:
+            self._hold("waiting for the first message on 'setpoints'", DiagnosticLevel.WARN)
             return
         self.last_y, self.last_y_time = y, self.get_clock().now()
         if self.guard.values["trigger"] == "measurement":

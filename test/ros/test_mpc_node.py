@@ -194,7 +194,8 @@ def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, laun
     names: [T_top, T_bottom]
     setpoints: [0.0, 0.0]
 """
-        + MPC.format(trigger="measurement", enabled="true"),
+        + MPC.format(trigger="measurement", enabled="true")
+        + "    wait_for_setpoints: true\n",
     )
     sp_node = launch(
         "setpoint_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"]
@@ -208,25 +209,33 @@ def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, laun
     probe.spin_for(1.0)
     mpc.proc.kill()  # killed mid-run
     mpc.wait(10.0)
-    probe.spin_for(1.0)  # the plant holds its last input meanwhile
-    assert any(
-        "no answer within" in s.message
-        for m in diag
-        for s in m.status
-        if s.name.endswith(": plant")
-    )
+    k = len(diag)
+    assert probe.spin_until(  # the plant holds its last input meanwhile, and says so
+        lambda: any(
+            "no answer within" in s.message
+            for m in diag[k:]
+            for s in m.status
+            if s.name.endswith(": plant")
+        ),
+        15.0,
+    ), plant.output()
     restarted = launch(
         "mpc_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"]
     )
-    n = len(mv)
-    assert probe.spin_until(lambda: len(mv) >= n + 5, 30.0), restarted.output()
-    status = [
-        s
-        for m in diag
-        for s in m.status
-        if s.name.endswith(": mpc") and diag_values(s).get("status") == "optimal"
-    ]
-    assert diag_values(status[-1])["setpoints"] == "-1.5,1"  # from the latched topic
+    k = len(diag)
+
+    def solved():
+        return [
+            diag_values(s)
+            for m in diag[k:]
+            for s in m.status
+            if s.name.endswith(": mpc") and diag_values(s).get("status") == "optimal"
+        ]
+
+    assert probe.spin_until(lambda: len(solved()) >= 5, 30.0), restarted.output()
+    # every solve of the restarted controller used the latched current setpoint, none the
+    # YAML's [0, 0]: it held the move until the setpoint arrived
+    assert all(v["setpoints"] == "-1.5,1" for v in solved())
     assert names_of(mv[-1]) == INPUTS
     for proc in (restarted, plant, sp_node):
-        assert proc.signal(signal.SIGINT) == 0
+        assert proc.signal(signal.SIGINT) == 0, proc.output()
