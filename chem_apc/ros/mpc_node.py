@@ -186,7 +186,12 @@ class MPCNode(Node):
             )
             return
         # The first step without initialize() starts its estimate from this measurement.
-        result = self.controller.step(y, self.setpoints, self.u_current)
+        try:
+            result = self.controller.step(y, self.setpoints, self.u_current)
+        except Exception as exc:  # noqa: BLE001 - a controller bug must not stop the unit
+            self.get_logger().error(f"controller step raised {exc!r}; holding the move")
+            self._hold(f"controller step raised {exc!r}", DiagnosticLevel.ERROR)
+            return
         self.u_current = np.asarray(result.u, float).copy()
         self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
         if result.y_pred.size:

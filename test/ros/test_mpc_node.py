@@ -239,3 +239,23 @@ def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, laun
     assert names_of(mv[-1]) == INPUTS
     for proc in (restarted, plant, sp_node):
         assert proc.signal(signal.SIGINT) == 0, proc.output()
+
+
+def test_failed_solves_fall_back_then_hold_with_error(tmp_path, launch, probe):
+    node = launch(
+        "mpc_node", mpc_yaml(tmp_path, extra="    max_iterations: 1\n"), namespace="/column"
+    )
+    plant = FakePlant(probe)
+    plant.connect()
+    plant.send([0.0, 0.0], [0.0, 0.0])
+    for _ in range(4):  # the setpoint step cannot be solved in one OSQP iteration
+        plant.send([0.0, 0.0])
+    assert set_param(probe, "/column/mpc_node", "setpoints", [-1.5, 1.0]).successful
+    for _ in range(4):
+        plant.send([0.0, 0.0])
+    assert probe.spin_until(lambda: len(plant.mpc_status()) >= 9, 10.0)
+    statuses = [(diag_values(s)["status"], s.level) for s in plant.mpc_status()]
+    assert ("fallback_shifted", bytes([1])) in statuses
+    assert ("fallback_hold", bytes([2])) in statuses
+    assert node.proc.poll() is None  # never an exception out of the node
+    assert node.signal(signal.SIGINT) == 0

@@ -1,0 +1,61 @@
+"""The scenario runner fails loudly when a node fails, and records what a plant-only run
+publishes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+from rosharness import CONFIG, REPO, write_yaml
+
+from chem_apc.bags.reader import read_bag
+
+pytestmark = pytest.mark.ros
+
+
+def run(scenario, out):
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "chem_apc.ros.scenario_runner",
+            str(scenario),
+            "--out",
+            str(out),
+            "--timeout",
+            "120",
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_a_failing_node_fails_the_run_and_is_named(tmp_path):
+    text = (
+        (CONFIG / "distillation_mpc.yaml")
+        .read_text()
+        .replace("    controller: linear\n", "    controller: linear\n    bogus_key: 1.0\n")
+    )
+    proc = run(write_yaml(tmp_path / "bad.yaml", text), tmp_path / "out")
+    assert proc.returncode == 1
+    assert "column_mpc_node exited early with code 2" in proc.stderr
+    log = (tmp_path / "out" / "logs" / "column_mpc_node.log").read_text()
+    assert "unknown parameter(s) ['bogus_key']" in log
+
+
+def test_open_loop_scenario_is_recorded_with_plot(tmp_path):
+    proc = run(CONFIG / "cstr_open_loop.yaml", tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    data = read_bag(tmp_path / "bag")
+    meas = data["/cstr/measurements"]
+    assert len(meas) == 101 and meas.t_s[-1] == pytest.approx(3000.0)
+    assert (tmp_path / "report_cstr" / "report.png").stat().st_size > 10_000
+    c_in = [r.values["disturbances"] for r in data.diagnostics if r.name.endswith(": plant")]
+    assert c_in[0].startswith("10,") and c_in[-1].startswith("12,")
