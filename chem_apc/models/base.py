@@ -112,9 +112,12 @@ class ProcessModel:
     def dynamics(self, x: dict, u: dict, d: dict) -> Sequence:
         """Return dx/dt (continuous) or x[k+1] (discrete) in the order of ``states``.
 
-        ``x``, ``u``, ``d`` map variable names to CasADi scalars.
+        ``x``, ``u``, ``d`` map variable names to CasADi scalars. A steady-state-only
+        model (no states) needs no dynamics.
         """
-        raise NotImplementedError
+        if not self.states:
+            return []
+        raise NotImplementedError(f"model '{self.name}' must implement dynamics()")
 
     def measurement(self, x: dict, u: dict, d: dict) -> Sequence:
         """Return the outputs in the order of ``outputs``; default: the states."""

@@ -80,9 +80,6 @@ class MultiProductPlant(ProcessModel):
     seconds_per_time_unit = 3600.0
     sample_time = 1.0
 
-    def dynamics(self, x, u, d):
-        return []
-
     def base_yields(self, T, P):
         """The chapter's unnormalised yields (a, b, c) [-]."""
         p = self.p

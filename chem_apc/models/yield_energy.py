@@ -73,9 +73,6 @@ class YieldEnergyReactor(ProcessModel):
     seconds_per_time_unit = 3600.0
     sample_time = 1.0
 
-    def dynamics(self, x, u, d):
-        return []
-
     def yield_score(self, u):
         """The chapter's unbounded yield score g [-]."""
         p = self.p
