@@ -2,7 +2,9 @@
 
 Publishes ``measurements`` (named Float64MultiArray), ``mv_applied`` (the MVs in force
 after clamping: the readback a real plant's valves give), ``/clock`` (sim time) and
-``/diagnostics``; subscribes to ``mv``. In lockstep mode it publishes step k, waits for the
+``/diagnostics``; subscribes to ``mv``. With a ``setpoint_schedule`` (a scenario's
+operator steps) it also publishes ``setpoints`` (latched), just before the measurement of
+the step where they change. In lockstep mode it publishes step k, waits for the
 controller's answer (a wall-clock timeout holds the last input and says so) and then
 advances, so a closed loop gives the same result on a slow or a fast machine. In
 free-running mode it advances at ``real_time_factor`` with the latest input.
@@ -31,7 +33,7 @@ from chem_apc.ros.messages import (
 )
 from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
-from chem_apc.sim.config import plant_schema_for, simulator_from_config
+from chem_apc.sim.config import SetpointSchedule, plant_schema_for, simulator_from_config
 from chem_apc.sim.simulator import SimStep
 
 POLL_PERIOD_S = 0.002
@@ -68,6 +70,12 @@ class PlantSimNode(Node):
 
         self.pub_meas = self.create_publisher(Float64MultiArray, "measurements", qos.MEASUREMENTS)
         self.pub_readback = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
+        self.setpoint_schedule = SetpointSchedule.from_config(values)
+        self.setpoints_sent: list[float] | None = None
+        if self.setpoint_schedule is not None:
+            self.pub_setpoints = self.create_publisher(
+                Float64MultiArray, "setpoints", qos.SETPOINTS
+            )
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
@@ -129,10 +137,10 @@ class PlantSimNode(Node):
 
     def _ready_to_start(self, lockstep: bool) -> bool:
         wanted = self.guard.values["min_subscribers"]
-        enough = (
-            self.pub_meas.get_subscription_count() >= wanted
-            and self.pub_clock.get_subscription_count() >= wanted
-        )
+        publishers = [self.pub_meas, self.pub_clock]
+        if self.setpoint_schedule is not None:
+            publishers.append(self.pub_setpoints)
+        enough = all(p.get_subscription_count() >= wanted for p in publishers)
         return enough and (not lockstep or self._controller_connected())
 
     def _start(self, lockstep: bool) -> None:
@@ -194,6 +202,7 @@ class PlantSimNode(Node):
         t_s = self.sim.t * self.model.seconds_per_time_unit
         self.pub_clock.publish(ClockMsg(clock=_sim_time_msg(t_s)))
         y = step.y if step is not None else self.sim.measure()
+        self._publish_setpoints()
         self.pub_readback.publish(named_array(self.model.input_names, self.sim.u))
         self.pub_meas.publish(named_array(self.model.output_names, y))
         self._publish_diagnostics(step)
@@ -202,6 +211,15 @@ class PlantSimNode(Node):
             self.finished = True
             return
         self.awaiting_since = time.monotonic()
+
+    def _publish_setpoints(self) -> None:
+        """The scenario's setpoints, when they change (before this step's measurement)."""
+        if self.setpoint_schedule is None:
+            return
+        current = self.setpoint_schedule.at(self.sim.t)
+        if current != self.setpoints_sent:
+            self.pub_setpoints.publish(named_array(self.setpoint_schedule.names, current))
+            self.setpoints_sent = current
 
     def _publish_diagnostics(self, step: SimStep | None) -> None:
         message = "; ".join(self.pending_notes) if self.pending_notes else "running"

@@ -1,10 +1,12 @@
 """QoS profiles, named by what they carry."""
 
+import copy
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 MEASUREMENTS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=10,
+    depth=100,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
@@ -36,3 +38,14 @@ CLOCK = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 """/clock: reliable publisher; rclpy's time source subscribes best-effort, which matches."""
+
+RECORDING_DEPTH = 10000
+
+
+def for_recording(profile: QoSProfile) -> QoSProfile:
+    """``profile`` with a deep reader history: a recorder that falls behind for a moment
+    (a loaded machine, a fast lockstep run) loses nothing from its reader cache."""
+    deep = copy.copy(profile)
+    deep.history = HistoryPolicy.KEEP_LAST
+    deep.depth = RECORDING_DEPTH
+    return deep

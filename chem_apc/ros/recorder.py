@@ -62,7 +62,9 @@ class BagRecorder(Node):
 
     def _subscribe(self, topic: str, msgtype, profile, callback) -> None:
         self.writer.add_topic(topic, MSGTYPES[msgtype])
-        sub = self.create_subscription(msgtype, topic, callback, profile, raw=True)
+        sub = self.create_subscription(
+            msgtype, topic, callback, qos.for_recording(profile), raw=True
+        )
         self.subscriptions_by_topic[topic] = sub
 
     def matched_publishers(self, topic: str) -> int:

@@ -152,6 +152,36 @@ PLANT_SPECS = (
         lower=0.0,
         read_only=True,
     ),
+    ParamSpec(
+        "setpoint_schedule.names",
+        "string_array",
+        (),
+        "the operator's scenario: CV names of the 'setpoints' the plant publishes; "
+        "empty: the plant publishes none",
+        read_only=True,
+    ),
+    ParamSpec(
+        "setpoint_schedule.initial", "double_array", (), "setpoints from t = 0", read_only=True
+    ),
+    ParamSpec(
+        "setpoint_schedule.variables",
+        "string_array",
+        (),
+        "CV of each setpoint step",
+        read_only=True,
+    ),
+    ParamSpec(
+        "setpoint_schedule.times",
+        "double_array",
+        (),
+        "time of each setpoint step",
+        "model time unit",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
+        "setpoint_schedule.values", "double_array", (), "new setpoint of each step", read_only=True
+    ),
 )
 
 PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)
@@ -235,3 +265,41 @@ def simulator_from_config(model: ProcessModel, values: Mapping[str, Any]) -> Pla
         )
     except ConfigError as exc:
         raise ConfigError(f"plant_sim_node: {exc}") from exc
+
+
+class SetpointSchedule:
+    """The setpoint steps of a scenario, played by the plant in step with its time.
+
+    The plant publishes the setpoints in force at step k just before step k's
+    measurement, so a lockstep controller solves step k with them, and never earlier.
+    """
+
+    def __init__(self, names, initial, variables, times, values) -> None:
+        self.names = tuple(names)
+        if len(initial) != len(self.names):
+            raise ConfigError(
+                "plant_sim_node: 'setpoint_schedule.initial' needs one value per name in "
+                f"'setpoint_schedule.names' {list(self.names)}, got {len(initial)}"
+            )
+        self.initial = [float(v) for v in initial]
+        self.events = DisturbanceSchedule.from_arrays(variables, times, [], values, [])
+        try:
+            self.events.check_names(self.names)
+        except ConfigError as exc:
+            raise ConfigError(f"plant_sim_node: setpoint_schedule: {exc}") from exc
+
+    @classmethod
+    def from_config(cls, values: Mapping[str, Any]) -> SetpointSchedule | None:
+        """The schedule of validated plant_sim_node values, or None if it has none."""
+        if not values["setpoint_schedule.names"]:
+            return None
+        return cls(
+            *(
+                values[f"setpoint_schedule.{k}"]
+                for k in ("names", "initial", "variables", "times", "values")
+            )
+        )
+
+    def at(self, t: float) -> list[float]:
+        """Setpoints in force at time ``t`` [model time unit]."""
+        return [self.events.value(n, t, v) for n, v in zip(self.names, self.initial)]

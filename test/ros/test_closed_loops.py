@@ -48,9 +48,17 @@ def test_distillation_tracks_steps_without_preview_and_within_rate_limits(tmp_pa
     top, bottom = meas.column("T_top"), meas.column("T_bottom")
     assert len(meas) == 51 and len(mv) == 51  # the answer to the last step is recorded too
     assert np.array_equal(mv.t_s, meas.t_s)  # each move stamped with its step
-    # no preview: nothing moves ahead of the top step at 10 min beyond the noise
+    # no preview: nothing moves ahead of the top step at 10 min beyond the noise, and the
+    # controller acts at the step the setpoint changes (it is published with that step)
     before = (t_min >= 5) & (t_min < 10)
     assert np.max(np.abs(top[before])) < 0.25
+    mv_min = mv.t_s / 60.0
+    ratio = mv.column("reflux_ratio")
+    assert np.max(np.abs(np.diff(ratio[(mv_min >= 5) & (mv_min < 10)]))) < 0.1
+    jump = ratio[mv_min == 10.0][0] - ratio[mv_min == 9.0][0]
+    assert jump < -0.2  # a large first move toward the new top setpoint, at 10 min
+    sp = data["/column/setpoints"]
+    assert sp.t_s.tolist() == [0.0, 600.0, 1800.0]
     moves = np.diff(np.vstack([np.zeros(2), mv.values]), axis=0)  # from the initial 0
     assert np.all(np.abs(moves) <= np.array([0.5, 1.0]) + 1e-6)  # hard rate limits
     assert np.all(np.abs(mv.values) <= np.array([2.0, 5.0]) + 1e-9)

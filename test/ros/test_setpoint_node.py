@@ -1,13 +1,13 @@
-"""setpoint_node: latched targets, a schedule on sim time, run-time changes."""
+"""setpoint_node: latched targets and run-time changes."""
 
 from __future__ import annotations
 
 import signal
 
 import pytest
-from builtin_interfaces.msg import Time
-from rcl_interfaces.srv import GetParameters
-from rosgraph_msgs.msg import Clock
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rosharness import write_yaml
 from std_msgs.msg import Float64MultiArray
 
@@ -21,38 +21,39 @@ YAML = """
   ros__parameters:
     names: [C, T]
     setpoints: [5.0, 360.0]
-    schedule:
-      variables: [T]
-      times: [10.0]
-      values: [355.0]
 """
 
 
-def test_schedule_latching_and_parameter(tmp_path, launch, probe):
-    node = launch(
-        "setpoint_node",
-        write_yaml(tmp_path / "sp.yaml", YAML),
-        namespace="/unit",
-        extra=["-p", "use_sim_time:=true"],
-    )
-    clock = probe.node.create_publisher(Clock, "/clock", qos.CLOCK)
+def test_latched_targets_and_run_time_change(tmp_path, launch, probe):
+    node = launch("setpoint_node", write_yaml(tmp_path / "sp.yaml", YAML), namespace="/unit")
     early = probe.subscribe(Float64MultiArray, "/unit/setpoints", qos.SETPOINTS)
     assert probe.spin_until(lambda: len(early) >= 1, 30.0), node.output()
     assert names_of(early[0]) == ("C", "T") and list(early[0].data) == [5.0, 360.0]
-    for minute in (5, 9):  # before the scheduled time nothing changes
-        clock.publish(Clock(clock=Time(sec=60 * minute)))
-        probe.spin_for(0.3)
-    assert len(early) == 1
-    clock.publish(Clock(clock=Time(sec=600)))
+    client = probe.node.create_client(SetParameters, "/unit/setpoint_node/set_parameters")
+    assert client.wait_for_service(timeout_sec=10.0)
+    value = ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[5.0, 355.0]
+    )
+    bad = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[5.0])
+    for pv, ok in ((bad, False), (value, True)):
+        req = SetParameters.Request(parameters=[ParameterMsg(name="setpoints", value=pv)])
+        result = probe.call(client.call_async(req)).results[0]
+        assert result.successful is ok, result.reason
+    assert (
+        "one value per name"
+        in probe.call(
+            client.call_async(
+                SetParameters.Request(parameters=[ParameterMsg(name="setpoints", value=bad)])
+            )
+        )
+        .results[0]
+        .reason
+    )
     assert probe.spin_until(lambda: len(early) >= 2, 10.0)
     assert list(early[-1].data) == [5.0, 355.0]
     # a late subscriber (a restarted controller) gets the current targets at once
     late = []
     probe.node.create_subscription(Float64MultiArray, "/unit/setpoints", late.append, qos.SETPOINTS)
     assert probe.spin_until(lambda: len(late) >= 1, 10.0)
-    assert list(late[0].data) == [5.0, 355.0]
-    client = probe.node.create_client(GetParameters, "/unit/setpoint_node/get_parameters")
-    assert client.wait_for_service(timeout_sec=10.0)
-    reply = probe.call(client.call_async(GetParameters.Request(names=["setpoints"])))
-    assert list(reply.values[0].double_array_value) == [5.0, 355.0]
+    assert len(late) == 1 and list(late[0].data) == [5.0, 355.0]
     assert node.signal(signal.SIGINT) == 0
