@@ -18,6 +18,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
@@ -38,6 +39,7 @@ from chem_apc.sim.simulator import SimStep
 
 POLL_PERIOD_S = 0.002
 STARTUP_SETTLE_S = 0.3
+FINAL_DELIVERY_TIMEOUT_S = 5.0
 EXIT_PLANT_FAILED = 3
 
 
@@ -137,7 +139,7 @@ class PlantSimNode(Node):
 
     def _ready_to_start(self, lockstep: bool) -> bool:
         wanted = self.guard.values["min_subscribers"]
-        publishers = [self.pub_meas, self.pub_clock]
+        publishers = [self.pub_meas]
         if self.setpoint_schedule is not None:
             publishers.append(self.pub_setpoints)
         enough = all(p.get_subscription_count() >= wanted for p in publishers)
@@ -208,9 +210,15 @@ class PlantSimNode(Node):
         self._publish_diagnostics(step)
         if self.sim.k >= self.steps_total:
             self.get_logger().info(f"duration reached after {self.sim.k} steps")
+            self._wait_until_delivered()
             self.finished = True
             return
         self.awaiting_since = time.monotonic()
+
+    def _wait_until_delivered(self) -> None:
+        """Before exiting, let every reader acknowledge the last step (reliable QoS)."""
+        for pub in (self.pub_clock, self.pub_meas, self.pub_readback, self.pub_diag):
+            pub.wait_for_all_acked(Duration(seconds=FINAL_DELIVERY_TIMEOUT_S))
 
     def _publish_setpoints(self) -> None:
         """The scenario's setpoints, when they change (before this step's measurement)."""

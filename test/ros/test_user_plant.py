@@ -23,7 +23,12 @@ def test_user_plant_runs_in_plant_sim_node(tmp_path, launch, probe, monkeypatch)
         shutil.copy(REPO / "examples" / "user_plant" / name, folder / name)
     monkeypatch.chdir(folder)  # model_module is given relative to the working directory
     meas = probe.subscribe(Float64MultiArray, "/tank/measurements", qos.MEASUREMENTS)
-    plant = launch("plant_sim_node", folder / "heated_tank.yaml", namespace="/tank")
+    plant = launch(
+        "plant_sim_node",
+        folder / "heated_tank.yaml",
+        namespace="/tank",
+        extra=["-p", "min_subscribers:=1"],
+    )  # wait for this test's probe
     assert probe.spin_until(lambda: len(meas) >= 3, 30.0), plant.output()
     assert plant.wait(60.0) == 0, plant.output()
     assert names_of(meas[-1]) == ("h", "T")
