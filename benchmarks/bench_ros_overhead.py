@@ -22,6 +22,7 @@ import yaml
 from benchmarks.report import machine_line, write_section
 from chem_apc.config.schema import flatten
 from chem_apc.control import controller_from_config
+from chem_apc.control.config import controller_values
 from chem_apc.sim.config import plant_schema_for, simulator_from_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def bare_rate(scenario: Path) -> float:
     sim = simulator_from_config(model, values)
     ctrl = controller_from_config(
         model,
-        {k: v for k, v in mpc_values.items() if k not in ("initial_move", "trigger", "enabled")},
+        controller_values(mpc_values),
     )
     setpoints = ctrl.settings.setpoints
     y, u = sim.measure(), sim.u.copy()

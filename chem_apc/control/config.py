@@ -398,6 +398,15 @@ MPC_NODE_SPECS = (
 )
 
 
+def controller_values(values: Mapping[str, Any]) -> dict:
+    """The controller's share of mpc_node parameters (node-only ones left out)."""
+    return {
+        k: v
+        for k, v in values.items()
+        if k in MPC_SCHEMA.specs or k.startswith("model_parameters.")
+    }
+
+
 def mpc_node_schema(model: ProcessModel) -> Schema:
     """The full schema of mpc_node for ``model`` (controller, node, model constants)."""
     model_consts = tuple(

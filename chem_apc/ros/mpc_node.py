@@ -19,8 +19,8 @@ from chem_apc.config.schema import Schema
 from chem_apc.control import build_controller
 from chem_apc.control.config import (
     MPC_NODE_SPECS,
-    MPC_SCHEMA,
     MPC_SPECS,
+    controller_values,
     mpc_node_schema,
     resolve_settings,
 )
@@ -39,14 +39,6 @@ from chem_apc.ros.params import ParameterGuard, overrides_of
 from chem_apc.sim.config import model_from_config
 
 
-def _controller_values(values: dict) -> dict:
-    return {
-        k: v
-        for k, v in values.items()
-        if k in MPC_SCHEMA.specs or k.startswith("model_parameters.")
-    }
-
-
 class MPCNode(Node):
     """See the module docstring."""
 
@@ -59,7 +51,7 @@ class MPCNode(Node):
         self.model = model_from_config(first)
         schema = mpc_node_schema(self.model)
         values = schema.validate(given)
-        self.settings = resolve_settings(self.model, _controller_values(values))
+        self.settings = resolve_settings(self.model, controller_values(values))
         self.controller = build_controller(self.model, self.settings)
         self.guard = ParameterGuard(self, schema, values, self._on_change)
         self.setpoints = self.settings.setpoints.copy()
@@ -91,9 +83,9 @@ class MPCNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict) -> str | None:
-        tunable = _controller_values(changes)
+        tunable = controller_values(changes)
         if tunable:
-            merged = _controller_values({**self.guard.values, **changes})
+            merged = controller_values({**self.guard.values, **changes})
             new = resolve_settings(self.model, merged)
             self.controller.update_settings(new)
             self.settings = new
