@@ -248,9 +248,6 @@ class MPCSettings:
     soft_limit_weight: float
     max_consecutive_failures: int
 
-    def tunable_names(self) -> list[str]:
-        return [s.name for s in MPC_SPECS if not s.read_only and s.name in _field_names()]
-
 
 def _field_names() -> set[str]:
     """Names of the :class:`MPCSettings` fields."""
