@@ -3,7 +3,13 @@
 No solver and no ROS here.
 """
 
-from chem_apc.models.base import LinearStateSpaceModel, Parameter, ProcessModel, Variable
+from chem_apc.models.base import (
+    LinearStateSpaceModel,
+    Objective,
+    Parameter,
+    ProcessModel,
+    Variable,
+)
 from chem_apc.models.registry import (
     available_models,
     create_model,
@@ -14,6 +20,7 @@ from chem_apc.models.registry import (
 
 __all__ = [
     "LinearStateSpaceModel",
+    "Objective",
     "Parameter",
     "ProcessModel",
     "Variable",

@@ -59,6 +59,27 @@ class Parameter:
     description: str = ""
 
 
+@dataclass(frozen=True)
+class Objective:
+    """A named objective that a study or an RTO can pick by name.
+
+    Attributes:
+        name: identifier (for example ``"productivity"``).
+        unit: engineering unit of its value.
+        sense: ``"max"`` or ``"min"``.
+        description: one line for humans.
+    """
+
+    name: str
+    unit: str
+    sense: str
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.sense not in ("max", "min"):
+            raise ConfigError(f"objective '{self.name}': sense must be 'max' or 'min'")
+
+
 def _names(variables: Sequence[Variable]) -> tuple[str, ...]:
     return tuple(v.name for v in variables)
 
@@ -84,6 +105,7 @@ class ProcessModel:
     disturbances: ClassVar[tuple[Variable, ...]] = ()
     outputs: ClassVar[tuple[Variable, ...]] = ()
     parameters: ClassVar[tuple[Parameter, ...]] = ()
+    objectives: ClassVar[tuple[Objective, ...]] = ()
     time_unit: ClassVar[str] = "min"
     seconds_per_time_unit: ClassVar[float] = 60.0
     sample_time: ClassVar[float] = 1.0
@@ -126,6 +148,14 @@ class ProcessModel:
     def economics(self, x: dict, u: dict, d: dict):
         """Return the profit rate as a CasADi expression, or ``None`` if not defined."""
         return None
+
+    def objective_expressions(self, x: dict, u: dict, d: dict) -> dict:
+        """The declared ``objectives`` as CasADi expressions ``{name: expr}``.
+
+        A model that declares ``objectives`` returns one expression for each, in their
+        units; none by default.
+        """
+        return {}
 
     def steady_state_constraints(self, x: dict, u: dict, d: dict) -> dict:
         """Operating constraints of the steady state: ``{name: (expr, lower, upper)}``.
@@ -231,6 +261,33 @@ class ProcessModel:
         if expr is None:
             return None
         return ca.Function("profit", [x, u, d], [expr], ["x", "u", "d"], ["profit"])
+
+    @cached_property
+    def objective_function(self) -> ca.Function | None:
+        """``objectives(x, u, d)`` -> one output per declared objective, or ``None``."""
+        if not self.objectives:
+            return None
+        x, u, d = self.symbols
+        exprs = self.objective_expressions(*self._as_dicts(x, u, d))
+        names = [o.name for o in self.objectives]
+        if sorted(exprs) != sorted(names):
+            raise ConfigError(
+                f"model '{self.name}': objective_expressions() must return exactly "
+                f"{names}, got {sorted(exprs)}"
+            )
+        return ca.Function(
+            "objectives", [x, u, d], [exprs[n] for n in names], ["x", "u", "d"], names
+        )
+
+    def objective(self, name: str) -> Objective:
+        """The declared objective ``name``; a ConfigError lists the declared ones."""
+        for o in self.objectives:
+            if o.name == name:
+                return o
+        raise ConfigError(
+            f"model '{self.name}' declares no objective '{name}'; "
+            f"it declares {[o.name for o in self.objectives]}"
+        )
 
     def evaluate_rhs(self, x, u, d) -> np.ndarray:
         """Numeric ``f(x, u, d)`` as a flat array."""

@@ -164,9 +164,9 @@ class MPCNode(Node):
         result = MPCResult(
             status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), level=level, message=reason
         )
+        self._publish_diagnostics(result)
         if self.guard.values["enabled"]:
             self.pub_mv.publish(named_array(self.model.input_names, result.u))
-        self._publish_diagnostics(result)
 
     def _control(self, y: np.ndarray) -> None:
         if not self.guard.values["enabled"]:
@@ -185,10 +185,13 @@ class MPCNode(Node):
             self._hold(f"controller step raised {exc!r}", DiagnosticLevel.ERROR)
             return
         self.u_current = np.asarray(result.u, float).copy()
-        self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
+        # The move goes last: in lockstep the plant advances (and publishes the next
+        # /clock) as soon as it has the move, so whatever is published after it would be
+        # stamped with the next step's time.
         if result.y_pred.size:
             self.pub_pred.publish(matrix_array(result.y_pred, self.settings.cv_names))
         self._publish_diagnostics(result)
+        self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
 
     def _publish_diagnostics(self, r: MPCResult) -> None:
         message = "; ".join([r.message] + self.notes if r.message else self.notes) or "ok"
