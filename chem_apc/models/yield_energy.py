@@ -16,7 +16,11 @@ score in the box) and 0.98 at the upper corner. Productivity F y [m3/h]; energy 
 chapter's feed heating F rho cp (T - 300) / 3600 plus compression 10 F (P/10)^1.2 [kW].
 
 Catalyst is not free here: ``catalyst_price`` [$/kg] amortised over ``catalyst_life`` [h]
-enters the operating cost and the profit. Energy alone does not depend on W, so on a
+enters the operating cost and the profit.
+
+Declared objectives (:attr:`objectives`), for Pareto studies and an RTO that picks one by
+name: productivity [m3/h] and yield fraction [-] to maximise, energy [kW] and operating
+cost [$/h] to minimise. Energy alone does not depend on W, so on a
 productivity-energy front W stays at its 200 kg bound; on a productivity-cost front, or in
 the profit, it is a real trade-off (profit optimum near 124 kg with the defaults).
 """
@@ -27,7 +31,7 @@ import math
 
 import casadi as ca
 
-from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.base import Objective, Parameter, ProcessModel, Variable
 from chem_apc.models.registry import register_model
 
 
@@ -69,6 +73,12 @@ class YieldEnergyReactor(ProcessModel):
         Parameter("catalyst_price", 200.0, "$/kg", "catalyst purchase price"),
         Parameter("catalyst_life", 2000.0, "h", "operating hours a charge lasts"),
     )
+    objectives = (
+        Objective("productivity", "m3/h", "max", "product flow F * yield_fraction"),
+        Objective("yield_fraction", "-", "max", "product per feed (saturating)"),
+        Objective("energy", "kW", "min", "feed heating + compression power"),
+        Objective("operating_cost", "$/h", "min", "energy bought + amortised catalyst"),
+    )
     time_unit = "h"
     seconds_per_time_unit = 3600.0
     sample_time = 1.0
@@ -98,22 +108,30 @@ class YieldEnergyReactor(ProcessModel):
         """Amortised catalyst cost [$/h]."""
         return u["catalyst"] * self.p["catalyst_price"] / self.p["catalyst_life"]
 
+    def operating_cost(self, u):
+        """Energy bought plus amortised catalyst [$/h]."""
+        heating, compression = self.powers(u)
+        return self.p["energy_price"] * (heating + compression) + self.catalyst_cost(u)
+
     def measurement(self, x, u, d):
         y = self.yield_fraction(u)
         heating, compression = self.powers(u)
-        energy = heating + compression
-        cost = self.p["energy_price"] * energy + self.catalyst_cost(u)
-        return [y, u["F"] * y, energy, heating, compression, cost]
+        return [y, u["F"] * y, heating + compression, heating, compression, self.operating_cost(u)]
+
+    def objective_expressions(self, x, u, d) -> dict:
+        """Productivity [m3/h], yield fraction [-], energy [kW], operating cost [$/h]."""
+        y = self.yield_fraction(u)
+        heating, compression = self.powers(u)
+        return {
+            "productivity": u["F"] * y,
+            "yield_fraction": y,
+            "energy": heating + compression,
+            "operating_cost": self.operating_cost(u),
+        }
 
     def economics(self, x, u, d):
         """Profit rate [$/h]: product value less energy and amortised catalyst."""
-        p = self.p
-        heating, compression = self.powers(u)
-        return (
-            p["product_value"] * u["F"] * self.yield_fraction(u)
-            - p["energy_price"] * (heating + compression)
-            - self.catalyst_cost(u)
-        )
+        return self.p["product_value"] * u["F"] * self.yield_fraction(u) - self.operating_cost(u)
 
     def steady_state_constraints(self, x, u, d) -> dict[str, tuple[object, float, float]]:
         """None beyond the input bounds."""
