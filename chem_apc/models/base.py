@@ -17,7 +17,7 @@ from typing import ClassVar
 import casadi as ca
 import numpy as np
 
-from chem_apc.errors import ConfigError
+from chem_apc.errors import ConfigError, SolverError
 
 
 @dataclass(frozen=True)
@@ -224,6 +224,171 @@ class ProcessModel:
             np.array([v.upper for v in variables], dtype=float),
         )
 
+    # ----------------------------------------------------------------- parameters
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of the parameter vector ``p``, in the order of ``parameters``."""
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def n_parameters(self) -> int:
+        return len(self.parameters)
+
+    def parameter_vector(self, overrides: Mapping[str, float] | None = None) -> np.ndarray:
+        """The model's parameter values as the vector ``p`` (``overrides`` by name on top)."""
+        values = dict(self.p)
+        for key, value in dict(overrides or {}).items():
+            if key not in values:
+                raise ConfigError(
+                    f"model '{self.name}' has no parameter '{key}'; "
+                    f"known parameters: {sorted(values)}"
+                )
+            value = float(value)
+            if not math.isfinite(value):
+                raise ConfigError(f"model parameter '{key}' must be finite, got {value!r}")
+            values[key] = value
+        return np.array([values[n] for n in self.parameter_names], dtype=float)
+
+    def _symbolic_parameters(self, p_sym: ca.SX):
+        """Context in which ``self.p`` holds the symbols of ``p_sym`` (restored after)."""
+        model = self
+
+        class _Swap:
+            def __enter__(self_inner):
+                self_inner.saved = model.p
+                model.p = {n: p_sym[i] for i, n in enumerate(model.parameter_names)}
+
+            def __exit__(self_inner, *exc):
+                model.p = self_inner.saved
+                return False
+
+        return _Swap()
+
+    @cached_property
+    def _parametric(self) -> dict:
+        """Every model expression as a CasADi function of (x, u, d, p), built once.
+
+        The model's methods are evaluated with ``self.p`` bound to symbolic parameters.
+        A model whose expressions cannot take symbolic parameters (a ``math.*`` call or a
+        ``float()`` on a parameter) is built with its numeric values instead;
+        :attr:`parametric` is then ``False`` and :attr:`parametric_error` says why.
+        """
+        x, u, d = self.symbols
+        p = ca.SX.sym("p", self.n_parameters)
+        numeric = self._expressions(x, u, d)
+        try:
+            with self._symbolic_parameters(p):
+                exprs = self._expressions(x, u, d)
+            error = self._compare_builds(numeric, exprs, (x, u, d, p))
+        except Exception as exc:  # a user's model may call float() on a parameter
+            error = repr(exc)
+        if error:
+            exprs = numeric
+            error = (
+                f"model '{self.name}' cannot take its parameters as symbols ({error}); "
+                "use casadi functions (ca.exp, ca.log, ...) instead of math.* or float() "
+                "on self.p[...] inside dynamics/measurement/economics"
+            )
+        return {"symbols": (x, u, d, p), "exprs": exprs, "error": error}
+
+    def _compare_builds(self, numeric: dict, symbolic: dict, syms) -> str:
+        """'' when both builds agree at the nominal point; else what differs.
+
+        ``math.log`` of a CasADi symbol silently gives NaN, so a symbolic build is only
+        trusted when it reproduces the numeric one.
+        """
+        keys = [k for k in ("rhs", "y", "profit", "g", "g_lo", "g_hi") if numeric[k] is not None]
+        keys += [f"objective:{k}" for k in numeric["objectives"]]
+
+        def pick(e, k):
+            return ca.SX(e["objectives"][k.split(":", 1)[1]]) if ":" in k else e[k]
+
+        point = [self.nominal_state(), self.nominal_input(), self.nominal_disturbance()]
+        pv = self.parameter_vector()
+        for k in keys:
+            if symbolic.get(k.split(":")[0]) is None and ":" not in k:
+                return f"{k} missing"
+            a = np.asarray(ca.Function("a", list(syms[:3]), [pick(numeric, k)])(*point), float)
+            b = np.asarray(ca.Function("b", list(syms), [pick(symbolic, k)])(*point, pv), float)
+            same = np.isclose(a, b, rtol=1e-9, atol=1e-12, equal_nan=True)
+            if a.shape != b.shape or not np.all(same):
+                return f"'{k}' differs: {a.ravel().tolist()} vs {b.ravel().tolist()}"
+        return ""
+
+    def _expressions(self, x, u, d) -> dict:
+        xs, us, ds = self._as_dicts(x, u, d)
+        rhs = self.dynamics(xs, us, ds)
+        y = self.measurement(xs, us, ds)
+        profit = self.economics(xs, us, ds)
+        cons = self.steady_state_constraints(xs, us, ds)
+        objectives = self.objective_expressions(xs, us, ds) if self.objectives else {}
+        return {
+            "rhs": ca.vertcat(*rhs) if self.nx else ca.SX(0, 1),
+            "y": ca.vertcat(*y) if self.ny else ca.SX(0, 1),
+            "profit": None if profit is None else ca.SX(profit),
+            "constraint_names": tuple(cons),
+            "g": ca.vertcat(*[ca.SX(c[0]) for c in cons.values()]) if cons else ca.SX(0, 1),
+            "g_lo": ca.vertcat(*[ca.SX(c[1]) for c in cons.values()]) if cons else ca.SX(0, 1),
+            "g_hi": ca.vertcat(*[ca.SX(c[2]) for c in cons.values()]) if cons else ca.SX(0, 1),
+            "objectives": objectives,
+        }
+
+    @property
+    def parametric(self) -> bool:
+        """Whether ``f_p``, ``h_p``, ... really depend on the parameter vector."""
+        return not self._parametric["error"]
+
+    @property
+    def parametric_error(self) -> str:
+        """Why the model is not parametric ('' when it is)."""
+        return self._parametric["error"]
+
+    def _function_p(self, name: str, outputs: list, out_names: list[str]) -> ca.Function:
+        x, u, d, p = self._parametric["symbols"]
+        return ca.Function(name, [x, u, d, p], outputs, ["x", "u", "d", "p"], out_names)
+
+    @cached_property
+    def f_p(self) -> ca.Function:
+        """``f_p(x, u, d, p)``: the dynamics as a function of the parameter vector too."""
+        return self._function_p("f_p", [self._parametric["exprs"]["rhs"]], ["rhs"])
+
+    @cached_property
+    def h_p(self) -> ca.Function:
+        """``h_p(x, u, d, p)``: the outputs as a function of the parameter vector too."""
+        return self._function_p("h_p", [self._parametric["exprs"]["y"]], ["y"])
+
+    @cached_property
+    def profit_p(self) -> ca.Function | None:
+        """``profit_p(x, u, d, p)`` [economics unit], or ``None`` without economics."""
+        expr = self._parametric["exprs"]["profit"]
+        return None if expr is None else self._function_p("profit_p", [expr], ["profit"])
+
+    @property
+    def constraint_names(self) -> tuple[str, ...]:
+        """Names of :meth:`steady_state_constraints`, in the order of ``constraints_p``."""
+        return self._parametric["exprs"]["constraint_names"]
+
+    @cached_property
+    def constraints_p(self) -> ca.Function:
+        """``constraints_p(x, u, d, p) -> (g, g_lower, g_upper)``: the steady-state
+        operating constraints and their limits (limits may depend on ``p``)."""
+        e = self._parametric["exprs"]
+        return self._function_p("constraints_p", [e["g"], e["g_lo"], e["g_hi"]], ["g", "lo", "hi"])
+
+    @cached_property
+    def objective_function_p(self) -> ca.Function | None:
+        """``objectives_p(x, u, d, p)`` -> one output per declared objective, or ``None``."""
+        if not self.objectives:
+            return None
+        exprs = self._parametric["exprs"]["objectives"]
+        names = [o.name for o in self.objectives]
+        if sorted(exprs) != sorted(names):
+            raise ConfigError(
+                f"model '{self.name}': objective_expressions() must return exactly "
+                f"{names}, got {sorted(exprs)}"
+            )
+        return self._function_p("objectives_p", [ca.SX(exprs[n]) for n in names], names)
+
     # ----------------------------------------------------------------- CasADi
     @cached_property
     def symbols(self) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -237,47 +402,34 @@ class ProcessModel:
             {n: d[i] for i, n in enumerate(self.disturbance_names)},
         )
 
+    def _bind_values(self, fp: ca.Function, name: str) -> ca.Function:
+        """``fp(x, u, d, p)`` with ``p`` fixed at the model's values: ``F(x, u, d)``."""
+        x, u, d = self.symbols
+        outs = fp(x, u, d, self.parameter_vector())
+        outs = list(outs) if isinstance(outs, (tuple, list)) else [outs]
+        return ca.Function(name, [x, u, d], outs, ["x", "u", "d"], fp.name_out())
+
     @cached_property
     def f(self) -> ca.Function:
-        """``f(x, u, d)``: dx/dt [state unit / time_unit] or x[k+1] for discrete models."""
-        x, u, d = self.symbols
-        rhs = self.dynamics(*self._as_dicts(x, u, d))
-        return ca.Function(
-            "f", [x, u, d], [ca.vertcat(*rhs) if self.nx else ca.SX(0, 1)], ["x", "u", "d"], ["rhs"]
-        )
+        """``f(x, u, d)``: dx/dt [state unit / time_unit] or x[k+1] for discrete models,
+        with the model's parameter values (``f_p`` takes them as an argument)."""
+        return self._bind_values(self.f_p, "f")
 
     @cached_property
     def h(self) -> ca.Function:
         """``h(x, u, d)``: the outputs in the order of ``outputs``."""
-        x, u, d = self.symbols
-        y = self.measurement(*self._as_dicts(x, u, d))
-        return ca.Function("h", [x, u, d], [ca.vertcat(*y)], ["x", "u", "d"], ["y"])
+        return self._bind_values(self.h_p, "h")
 
     @cached_property
     def profit(self) -> ca.Function | None:
         """``profit(x, u, d)`` when the model has economics, else ``None``."""
-        x, u, d = self.symbols
-        expr = self.economics(*self._as_dicts(x, u, d))
-        if expr is None:
-            return None
-        return ca.Function("profit", [x, u, d], [expr], ["x", "u", "d"], ["profit"])
+        return None if self.profit_p is None else self._bind_values(self.profit_p, "profit")
 
     @cached_property
     def objective_function(self) -> ca.Function | None:
         """``objectives(x, u, d)`` -> one output per declared objective, or ``None``."""
-        if not self.objectives:
-            return None
-        x, u, d = self.symbols
-        exprs = self.objective_expressions(*self._as_dicts(x, u, d))
-        names = [o.name for o in self.objectives]
-        if sorted(exprs) != sorted(names):
-            raise ConfigError(
-                f"model '{self.name}': objective_expressions() must return exactly "
-                f"{names}, got {sorted(exprs)}"
-            )
-        return ca.Function(
-            "objectives", [x, u, d], [exprs[n] for n in names], ["x", "u", "d"], names
-        )
+        fp = self.objective_function_p
+        return None if fp is None else self._bind_values(fp, "objectives")
 
     def objective(self, name: str) -> Objective:
         """The declared objective ``name``; a ConfigError lists the declared ones."""
@@ -288,6 +440,68 @@ class ProcessModel:
             f"model '{self.name}' declares no objective '{name}'; "
             f"it declares {[o.name for o in self.objectives]}"
         )
+
+    def set_parameters(self, **values: float) -> None:
+        """Change parameter values in place (adaptation, new prices).
+
+        The parametric functions (``f_p``, ...) stay as they are; the value-bound ones
+        (``f``, ``h``, ``profit``, ...) are rebuilt on next use. Objects that already hold
+        ``model.f`` keep the old values: NLPs should take ``p`` as a parameter instead.
+        """
+        vector = self.parameter_vector(values)
+        self.p = dict(zip(self.parameter_names, (float(v) for v in vector)))
+        for key in ("f", "h", "profit", "objective_function", "_jacobians", "_steady_state_nlp"):
+            self.__dict__.pop(key, None)
+
+    # ----------------------------------------------------------------- steady state
+    @cached_property
+    def _steady_state_nlp(self) -> ca.Function:
+        x, u, d, p = self._parametric["symbols"]
+        x_ref = ca.SX.sym("x_ref", self.nx)
+        scale = np.array([v.scale for v in self.states], float)
+        rhs = self.f_p(x, u, d, p)
+        residual = rhs if self.continuous else rhs - x
+        nlp = {
+            "x": x,
+            "p": ca.vertcat(u, d, p, x_ref),
+            "f": 1e-8 * ca.sumsqr((x - x_ref) / scale),
+            "g": residual / scale,
+        }
+        opts = {
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 500},
+        }
+        return ca.nlpsol(f"{self.name}_steady_state", "ipopt", nlp, opts)
+
+    def solve_steady_state(self, u, d=None, parameters=None, x_guess=None) -> np.ndarray:
+        """The steady state x [state units] with ``f(x, u, d, p) = 0`` (``x+ = x``).
+
+        A generic numerical solve (IPOPT, within the state bounds, starting from
+        ``x_guess`` or the nominal state, picking the root nearest the guess when there
+        are several). Raises :class:`chem_apc.errors.SolverError` when none is found.
+        ``parameters`` is ``{name: value}`` on top of the model's values.
+        """
+        if not self.nx:
+            return np.zeros(0)
+        d = self.nominal_disturbance() if d is None else np.asarray(d, float).ravel()
+        x0 = self.nominal_state() if x_guess is None else np.asarray(x_guess, float).ravel()
+        lbx, ubx = self.bounds("states")
+        pv = np.concatenate(
+            [np.asarray(u, float).ravel(), d, self.parameter_vector(parameters), x0]
+        )
+        solver = self._steady_state_nlp
+        sol = solver(x0=np.clip(x0, lbx, ubx), p=pv, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        status = str(solver.stats().get("return_status", "unknown"))
+        x = np.asarray(sol["x"], float).ravel()
+        if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level") or not np.all(
+            np.isfinite(x)
+        ):
+            raise SolverError(
+                f"model '{self.name}': no steady state found for u={np.asarray(u).tolist()}, "
+                f"d={d.tolist()} ({status}); give a better x_guess or check the inputs"
+            )
+        return x
 
     def evaluate_rhs(self, x, u, d) -> np.ndarray:
         """Numeric ``f(x, u, d)`` as a flat array."""

@@ -104,7 +104,7 @@ class ReactorColumn(ProcessModel):
     def dynamics(self, x, u, d):
         """x[k+1] in absolute units (K, -)."""
         a, b = self.matrices()["A"], self.matrices()["B"]
-        x_op = self._operating_point()
+        x_op = (self.p["T_op"], self.p["R_op"])  # symbols when p is symbolic
         dx = [x["T_reactor"] - x_op[0], x["reflux_ratio"] - x_op[1]]
         uv = [u["jacket_offset"], u["reflux_offset"]]
         nxt = []
