@@ -40,6 +40,9 @@ class ParamSpec:
         lower, upper: inclusive numeric range (applied to every element of an array).
         choices: the allowed values of a string parameter.
         read_only: structural parameters that are fixed once the node runs.
+        allow_infinite: accept ``inf``/``-inf`` (for limits where infinite means "none");
+            otherwise a non-finite double is refused.
+        unique: the elements of an array must not repeat (variable names).
     """
 
     name: str
@@ -51,6 +54,8 @@ class ParamSpec:
     upper: float | None = None
     choices: tuple[str, ...] | None = None
     read_only: bool = False
+    allow_infinite: bool = False
+    unique: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -74,9 +79,13 @@ class ParamSpec:
     def _range_reason(self, value: Any) -> str | None:
         items = value if self.kind.endswith("_array") else [value]
         if self.kind in ("double", "double_array"):
-            bad = [v for v in items if math.isnan(v)]
-            if bad:
+            if any(math.isnan(v) for v in items):
                 return f"'{self.name}' must not be NaN"
+            if not self.allow_infinite and any(math.isinf(v) for v in items):
+                return f"'{self.name}' must be finite, got {value!r}"
+        if self.unique and len(set(items)) != len(items):
+            repeated = sorted({v for v in items if items.count(v) > 1})
+            return f"'{self.name}' must not repeat names, got {repeated} more than once"
         if self.choices is not None and any(v not in self.choices for v in items):
             return f"'{self.name}' must be one of {list(self.choices)}, got {value!r}"
         if self.lower is not None and any(v < self.lower for v in items):
@@ -104,6 +113,10 @@ def _coerce(spec: ParamSpec, value: Any) -> tuple[Any, str | None]:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return value, wrong
         return float(value), None
+    if value is None:
+        # rcl reads an explicit `[]` in a params file as "not set": the documented
+        # "empty = default" value.
+        return (), None
     if not isinstance(value, (list, tuple)):
         return value, wrong
     element = kind[: -len("_array")]

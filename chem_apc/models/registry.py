@@ -47,7 +47,7 @@ def load_model_module(module: str) -> None:
         sys.modules[name] = mod
         try:
             spec.loader.exec_module(mod)
-        except Exception as exc:  # a user's module may raise anything
+        except (Exception, SystemExit) as exc:  # a user's module may raise, or exit
             raise ConfigError(f"model_module '{module}' failed to import: {exc!r}") from exc
         return
     try:

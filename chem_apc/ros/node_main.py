@@ -2,36 +2,78 @@
 
 from __future__ import annotations
 
+import os
+import re
 import sys
 from collections.abc import Callable
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from chem_apc.errors import ConfigError
 
 EXIT_CONFIG_ERROR = 2
+TRACEBACK_ENV = "CHEM_APC_TRACEBACK"
+"""Set to 1 to print the traceback of a start-up error as well as its one-line message."""
+
+
+def _fatal(text: str) -> int:
+    print(f"[FATAL] {text}", file=sys.stderr, flush=True)
+    return EXIT_CONFIG_ERROR
+
+
+def _rcl_reason(exc: BaseException) -> str:
+    """rcl's message without its C source locations (``, at /project/src/...``)."""
+    return re.sub(r",? at /\S+:\d+", "", str(exc)).strip()
+
+
+def _build(factory: Callable[[], Node]) -> Node | int:
+    """The node, or the exit code of a start-up error (one message, no traceback)."""
+    try:
+        return factory()
+    except ConfigError as exc:
+        return _fatal(f"configuration error: {exc}")
+    except SystemExit as exc:
+        return _fatal(f"start-up error: code run at start-up exited with {exc.code!r}")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        raise
+    except Exception as exc:  # noqa: BLE001 - every start-up error is one line, exit 2
+        if os.environ.get(TRACEBACK_ENV) == "1":
+            import traceback
+
+            traceback.print_exc()
+        return _fatal(
+            f"start-up error: {type(exc).__name__}: {exc} (set {TRACEBACK_ENV}=1 for the traceback)"
+        )
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Init, build the node, spin until it is finished or shut down, clean up.
 
     A node may set ``self.finished = True`` to end with exit code 0 (the plant at the end
-    of its run); ``self.exit_code`` overrides the code. A configuration error is logged
-    and gives exit code 2. SIGINT and SIGTERM end with exit code 0.
+    of its run); ``self.exit_code`` overrides the code. Every start-up error (a params file
+    that rcl cannot parse, a configuration error, a user module that fails or exits on
+    import) prints one ``[FATAL]`` line and gives exit code 2. SIGINT and SIGTERM end with
+    exit code 0.
     """
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except RCLError as exc:
+        return _fatal(f"configuration error: {_rcl_reason(exc)}")
     node = None
     code = 0
     try:
-        node = factory()
+        built = _build(factory)
+        if isinstance(built, int):
+            return built
+        node = built
         while rclpy.ok() and not getattr(node, "finished", False):
             rclpy.spin_once(node, timeout_sec=0.1)
         code = int(getattr(node, "exit_code", 0))
     except ConfigError as exc:
-        print(f"[FATAL] configuration error: {exc}", file=sys.stderr, flush=True)
-        code = EXIT_CONFIG_ERROR
+        code = _fatal(f"configuration error: {exc}")
     except (KeyboardInterrupt, ExternalShutdownException):
         code = int(getattr(node, "exit_code", 0)) if node is not None else 0
     except RuntimeError:
