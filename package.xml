@@ -19,9 +19,17 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- From PyPI (no rosdep keys on every platform): casadi, osqp, rosbags; see requirements.txt -->
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- Runtime dependencies without a rosdep key that resolves on every Jazzy platform,
+       installed from PyPI with the pins of requirements.txt / constraints.txt (README,
+       "On a full ROS 2 Jazzy install"): casadi (IPOPT bundled), osqp, daqp, rosbags, mcap,
+       mcap-ros2-support, torch (CPU), gymnasium, rich, pymoo, and for training only
+       stable-baselines3; ray only for studies on a cluster. -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- Test-only, from PyPI: clarabel (the tests' independent QP solver), do-mpc
+       (benchmark peer), pytest-timeout. -->
 
   <export>
     <build_type>ament_python</build_type>
