@@ -1,5 +1,20 @@
-"""Steady-state optimisation on the process models (IPOPT through CasADi)."""
+"""Steady-state optimisation on the process models (IPOPT through CasADi): steady-state
+targets for the controllers, economic optimisation (RTO), steady-state detection and
+adaptation of the model to the plant."""
 
+from chem_apc.optimization.economic import (
+    EconomicOptimizer,
+    EconomicResult,
+    EconomicStatus,
+    Modifiers,
+)
 from chem_apc.optimization.steady_state import SteadyStateResult, SteadyStateTarget
 
-__all__ = ["SteadyStateResult", "SteadyStateTarget"]
+__all__ = [
+    "EconomicOptimizer",
+    "EconomicResult",
+    "EconomicStatus",
+    "Modifiers",
+    "SteadyStateResult",
+    "SteadyStateTarget",
+]
