@@ -248,6 +248,7 @@ def write_report(
     title: str = "",
     mv_limits: Mapping[str, tuple[float, float]] | None = None,
     final_window: int | None = None,
+    scenario: str | Path | None = None,
 ) -> Report:
     """Write ``report.png``, ``kpis.json`` and ``report.md`` for one unit of a bag.
 

@@ -16,6 +16,7 @@ from types import TracebackType
 from typing import Any, Self
 
 import numpy as np
+from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from chem_apc.bags.reader import (
@@ -31,6 +32,8 @@ from chem_apc.errors import ConfigError
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 BAG_VERSION = 9
+ROS_DISTRO = "jazzy"
+"""Written as ``ros_distro`` in metadata.yaml (rosbags itself writes 'rosbags')."""
 MAX_KEPT_ERRORS = 1000
 """Error texts kept by a writer; ``skipped`` still counts every skipped message."""
 
@@ -92,11 +95,14 @@ class BagWriter:
         if writer is None:
             return
         writer.set_custom_data(DIGEST_KEY, f"{self._digest:064x}")
+        _report_ros_distro(writer)
         try:
             writer.close()
         except BaseException:
             writer.abort()
             raise
+        meta = self.path / "metadata.yaml"
+        meta.write_text(_with_ros_distro(meta.read_text()))
 
     def __enter__(self) -> Self:
         return self.open()
@@ -115,10 +121,13 @@ class BagWriter:
 
     # -- topics and messages ----------------------------------------------------------------
 
-    def add_topic(self, topic: str, msgtype: str) -> None:
+    def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> None:
         """Register ``topic`` with ROS type ``msgtype`` (e.g. 'std_msgs/msg/Float64MultiArray').
 
-        Adding the same topic with the same type again is a no-op.
+        ``offered_qos``: the QoS profiles its publishers offered (rosbags ``Qos`` tuples),
+        written to metadata.yaml in rosbag2's storage-version-9 format, so that
+        ``ros2 bag play`` replays a latched topic latched. Adding the same topic with the
+        same type again is a no-op (use :meth:`set_offered_qos` to update the profiles).
 
         Raises:
             BagError: the bag is not open, the topic has another type, or the type is unknown.
@@ -137,8 +146,21 @@ class BagWriter:
                 f"{self.path}: message type {msgtype!r} (topic {topic!r}) is not in "
                 "the ROS 2 Jazzy typestore; spell it as 'pkg/msg/Name'"
             )
-        self._connections[topic] = writer.add_connection(topic, msgtype, typestore=typestore())
+        self._connections[topic] = writer.add_connection(
+            topic, msgtype, typestore=typestore(), offered_qos_profiles=list(offered_qos)
+        )
         self.counts[topic] = 0
+
+    def set_offered_qos(self, topic: str, offered_qos: Sequence[Qos]) -> None:
+        """Replace the QoS profiles recorded for ``topic`` (written at close)."""
+        profiles = self._connection(topic).ext.offered_qos_profiles
+        profiles[:] = list(offered_qos)
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A ``custom_data`` entry of metadata.yaml (e.g. how the run ended)."""
+        if key == DIGEST_KEY:
+            raise BagError(f"{key!r} is the writer's own digest entry")
+        self._open_writer().set_custom_data(key, str(value))
 
     def msgtype(self, topic: str) -> str:
         """The ROS type ``topic`` was added with."""
@@ -213,6 +235,29 @@ class BagWriter:
             raise BagError(
                 f"{self.path}: topic {topic!r} was not added; call add_topic(topic, msgtype) first"
             ) from None
+
+
+def _with_ros_distro(metadata_text: str) -> str:
+    return metadata_text.replace("ros_distro: rosbags", f"ros_distro: {ROS_DISTRO}")
+
+
+class _DistroStorage:
+    """Wraps a rosbags storage writer so the metadata copy it embeds (MCAP's 'rosbag2'
+    metadata record) names the ROS distro too."""
+
+    def __init__(self, storage: Any) -> None:
+        self._storage = storage
+
+    def close(self, version: int, metadata: str) -> None:
+        self._storage.close(version, _with_ros_distro(metadata))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._storage, name)
+
+
+def _report_ros_distro(writer: Writer) -> None:
+    if writer.storage is not None:
+        writer.storage = _DistroStorage(writer.storage)  # type: ignore[assignment]
 
 
 def _check_stamp(timestamp_ns: int, topic: str) -> int:

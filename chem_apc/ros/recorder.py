@@ -1,83 +1,243 @@
 """A bag recorder node (rosbag2 has no wheels here): raw subscriptions into a rosbags bag.
 
+What it records: every topic under each unit namespace it is given (``/cstr/...``, found
+by discovery, whatever its type, as long as someone publishes it), plus ``/diagnostics``
+and ``/clock``. A topic is subscribed with its publishers' reliability and durability (a
+latched topic is read latched) and a deep history; the profiles its publishers offered go
+into metadata.yaml, so ``ros2 bag play`` replays latched topics latched.
+
+``measurements`` is subscribed last: only once every other topic of the node publishing it
+is subscribed. The plant waits for its measurement readers before its first step, so the
+recorder is reading all of the plant's topics when step 0 goes out.
+
 Stamps are sim time, and do not depend on the order in which the executor hands over
 messages that arrived together: each message gets the sim time of the last ``/clock`` the
 plant published *before it* (by the DDS source timestamps, one host clock). A measurement
 of step k and the controller's answer to it both carry step k's time. A message is
-written once a later ``/clock`` has arrived (or at close), in source-time order.
+written once a later ``/clock`` has arrived (or at close), in source-time order, by the
+bag's own writer thread (sqlite3 objects must stay in the thread that made them).
 """
 
 from __future__ import annotations
 
 import bisect
+import importlib
+import itertools
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64MultiArray
 
-from chem_apc.bags.writer import BagWriter
+from chem_apc.bags.reader import typestore
+from chem_apc.bags.writer_thread import BagWriterThread
 from chem_apc.ros import qos
 
-UNIT_TOPICS = {
-    "measurements": (Float64MultiArray, qos.MEASUREMENTS),
-    "mv": (Float64MultiArray, qos.MOVES),
-    "mv_applied": (Float64MultiArray, qos.MOVES),
-    "setpoints": (Float64MultiArray, qos.SETPOINTS),
-    "disturbances": (Float64MultiArray, qos.MEASUREMENTS),
-    "mpc/prediction": (Float64MultiArray, qos.PREDICTION),
-}
-MSGTYPES = {
-    Float64MultiArray: "std_msgs/msg/Float64MultiArray",
-    DiagnosticArray: "diagnostic_msgs/msg/DiagnosticArray",
-    ClockMsg: "rosgraph_msgs/msg/Clock",
-}
+GLOBAL_TOPICS = ("/diagnostics", "/clock")
+DISCOVERY_PERIOD_S = 0.05
+QOS_REFRESH_PERIOD_S = 0.5
+MEASUREMENTS_SETTLE_S = 0.2
+"""How long the other topics of the measurements' publisher must have been subscribed."""
+RUN_STATUS_KEY = "chem_apc.run_status"
+"""custom_data key: 'complete' or why the run was cut short (set by the runner)."""
 
 
 def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
+def message_class(msgtype: str):
+    """The rclpy message class of 'pkg/msg/Name'."""
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def _qos_time(duration) -> QosTime:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return QosTime(sec=sec, nsec=nsec)
+
+
+def rosbags_qos(profile: QoSProfile) -> Qos:
+    """An rclpy QoS profile as rosbags' ``Qos`` (what metadata.yaml's v9 format holds)."""
+    return Qos(
+        history=QosHistory[profile.history.name],
+        depth=int(profile.depth),
+        reliability=QosReliability[profile.reliability.name],
+        durability=QosDurability[profile.durability.name],
+        deadline=_qos_time(profile.deadline),
+        lifespan=_qos_time(profile.lifespan),
+        liveliness=QosLiveliness[profile.liveliness.name],
+        liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def reader_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
+    """A recording reader compatible with every offered profile: best effort if any writer
+    is, transient-local only if all are, and a deep history (see ``qos.for_recording``)."""
+    best_effort = any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in offered)
+    latched = bool(offered) and all(
+        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=qos.RECORDING_DEPTH,
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
 class BagRecorder(Node):
-    """Records the topics of the given unit namespaces, ``/diagnostics`` and ``/clock``."""
+    """Records the topics of the given unit namespaces, ``/diagnostics`` and ``/clock``.
+
+    Attributes:
+        received: messages received per topic (what the bag must hold at close).
+        notes: topics that could not be recorded, and why.
+    """
 
     def __init__(self, bag_path: Path, namespaces: Sequence[str], storage: str = "mcap") -> None:
         super().__init__("scenario_recorder")
-        self.writer = BagWriter(bag_path, storage)
-        self.writer.open()
+        self.writer = BagWriterThread(bag_path, storage)
+        self.prefixes = tuple(ns.rstrip("/") + "/" for ns in namespaces)
         self.clock_source_ns: list[int] = []  # wall time the plant published each /clock
         self.clock_sim_ns: list[int] = []
-        self.pending: list[tuple[int, str, bytes]] = []  # (source time, topic, raw)
+        self.pending: list[tuple[int, int, str, bytes]] = []  # (source time, seq, topic, raw)
         self.subscriptions_by_topic: dict = {}
-        topics = {"/diagnostics": (DiagnosticArray, qos.DIAGNOSTICS)}
-        for ns in namespaces:
-            prefix = ns.rstrip("/")
-            topics.update({f"{prefix}/{name}": spec for name, spec in UNIT_TOPICS.items()})
-        for topic, (msgtype, profile) in topics.items():
-            self._subscribe(topic, msgtype, profile, self._queue_for(topic))
-        self._subscribe("/clock", ClockMsg, qos.CLOCK, self._on_clock)
+        self.subscribed_at: dict[str, float] = {}
+        self.offered: dict[str, list[Qos]] = {}
+        self.received: dict[str, int] = {}
+        self.notes: list[str] = []
+        self._seq = itertools.count()
+        self._refused: set[str] = set()
+        self._last_qos_refresh = 0.0
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
 
-    def _subscribe(self, topic: str, msgtype, profile, callback) -> None:
-        self.writer.add_topic(topic, MSGTYPES[msgtype])
-        sub = self.create_subscription(
-            msgtype, topic, callback, qos.for_recording(profile), raw=True
+    # -- discovery ---------------------------------------------------------------------------
+
+    def wanted(self, topic: str) -> bool:
+        """Whether ``topic`` is one the recorder records."""
+        return topic in GLOBAL_TOPICS or topic.startswith(self.prefixes)
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subscriptions_by_topic or topic in self._refused:
+                continue
+            if not self.wanted(topic):
+                continue
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue  # nobody publishes it (yet): nothing to record
+            if not self._recordable(topic, types):
+                continue
+            if topic.endswith("/measurements") and not self._publisher_covered(topic):
+                continue
+            self._subscribe(topic, types[0], offered)
+        now = time.monotonic()
+        if now - self._last_qos_refresh >= QOS_REFRESH_PERIOD_S:
+            self._last_qos_refresh = now
+            self._refresh_offered_qos()
+
+    def _recordable(self, topic: str, types: list[str]) -> bool:
+        reason = None
+        if len(types) != 1:
+            reason = f"{topic} has several types {types}; not recorded"
+        elif types[0] not in typestore().fielddefs:
+            reason = f"{topic}: type {types[0]} is not in the Jazzy typestore; not recorded"
+        if reason is not None:
+            self._refused.add(topic)
+            self.notes.append(reason)
+            self.get_logger().warn(reason)
+        return reason is None
+
+    def _publisher_covered(self, topic: str) -> bool:
+        """Every other wanted topic of the nodes publishing ``topic`` is subscribed, for a
+        moment, so the node's first sample of each is recorded."""
+        now = time.monotonic()
+        for info in self.get_publishers_info_by_topic(topic):
+            published = self._published_by(info.node_name, info.node_namespace)
+            if published is None:
+                return False
+            for other in published:
+                if other == topic or not self.wanted(other) or other in self._refused:
+                    continue
+                since = self.subscribed_at.get(other)
+                if since is None or now - since < MEASUREMENTS_SETTLE_S:
+                    return False
+        return True
+
+    def _published_by(self, node_name: str, namespace: str) -> list[str] | None:
+        """Topics the node publishes, or None while the graph does not know the node yet."""
+        if not namespace.startswith("/"):
+            return None
+        try:
+            published = self.get_publisher_names_and_types_by_node(node_name, namespace)
+        except Exception:  # noqa: BLE001 - rcl raises while the node is half discovered
+            return None
+        return [topic for topic, _ in published] or None
+
+    def _subscribe(self, topic: str, msgtype: str, offered: list[QoSProfile]) -> None:
+        self.writer.add_topic(topic, msgtype, [rosbags_qos(p) for p in offered])
+        self.offered[topic] = [rosbags_qos(p) for p in offered]
+        self.received[topic] = 0
+        callback = self._on_clock if topic == "/clock" else self._queue_for(topic)
+        self.subscriptions_by_topic[topic] = self.create_subscription(
+            message_class(msgtype), topic, callback, reader_qos(offered), raw=True
         )
-        self.subscriptions_by_topic[topic] = sub
+        self.subscribed_at[topic] = time.monotonic()
+
+    def _refresh_offered_qos(self) -> None:
+        """Keep every profile offered on each recorded topic (publishers may come later)."""
+        for topic, known in self.offered.items():
+            for info in self.get_publishers_info_by_topic(topic):
+                profile = rosbags_qos(info.qos_profile)
+                if profile not in known:
+                    known.append(profile)
+                    self.writer.set_offered_qos(topic, list(known))
 
     def matched_publishers(self, topic: str) -> int:
-        """How many publishers of ``topic`` the recorder is matched with."""
-        return self.subscriptions_by_topic[topic].get_publisher_count()
+        """How many publishers of ``topic`` the recorder is matched with (0 if unsubscribed)."""
+        sub = self.subscriptions_by_topic.get(topic)
+        return sub.get_publisher_count() if sub is not None else 0
+
+    def unrecorded_topics(self, node_name: str, namespace: str) -> list[str]:
+        """Wanted topics the node publishes that the recorder is not matched with yet
+        (``measurements`` excepted: the plant waits for its readers itself)."""
+        published = self._published_by(node_name, namespace)
+        if published is None:
+            return [f"{namespace.rstrip('/')}/{node_name} (not discovered yet)"]
+        return [
+            topic
+            for topic in published
+            if self.wanted(topic)
+            and topic not in self._refused
+            and not topic.endswith("/measurements")
+            and self.matched_publishers(topic) < 1
+        ]
+
+    # -- messages ----------------------------------------------------------------------------
 
     def _queue_for(self, topic: str):
         def queue(raw: bytes, info: dict) -> None:
-            self.pending.append((int(info["source_timestamp"]), topic, raw))
+            self.received[topic] += 1
+            self.pending.append((int(info["source_timestamp"]), next(self._seq), topic, raw))
 
         return queue
 
     def _on_clock(self, raw: bytes, info: dict) -> None:
+        self.received["/clock"] += 1
         source = int(info["source_timestamp"])
         try:
             sim = _ns(deserialize_message(raw, ClockMsg).clock)
@@ -86,7 +246,7 @@ class BagRecorder(Node):
         index = bisect.bisect_right(self.clock_source_ns, source)
         self.clock_source_ns.insert(index, source)
         self.clock_sim_ns.insert(index, sim)
-        self.pending.append((source, "/clock", raw))
+        self.pending.append((source, next(self._seq), "/clock", raw))
         self._flush(before_ns=self.clock_source_ns[-1])
 
     def _sim_time_at(self, source_ns: int) -> int:
@@ -94,15 +254,23 @@ class BagRecorder(Node):
         return self.clock_sim_ns[i] if i >= 0 else 0
 
     def _flush(self, before_ns: int | None = None) -> None:
-        self.pending.sort(key=lambda item: item[0])
+        self.pending.sort(key=lambda item: item[:2])
         n = len(self.pending)
         if before_ns is not None:
             n = bisect.bisect_left([item[0] for item in self.pending], before_ns)
-        for source, topic, raw in self.pending[:n]:
-            self.writer.write_raw(topic, self._sim_time_at(source), raw)
+        for source, _, topic, raw in self.pending[:n]:
+            self.writer.write_raw(topic, self._sim_time_at(source), bytes(raw))
         del self.pending[:n]
 
-    def close(self) -> None:
-        if self.writer.is_open:
-            self._flush()
-            self.writer.close()
+    def close(self, run_status: str = "complete") -> None:
+        """Write what is pending and close the bag with its metadata.
+
+        Raises:
+            BagError: recording failed somewhere; the message says why.
+        """
+        if not self.writer.is_open:
+            return
+        self._refresh_offered_qos()
+        self._flush()
+        self.writer.set_custom_data(RUN_STATUS_KEY, run_status)
+        self.writer.close()

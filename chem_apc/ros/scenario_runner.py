@@ -9,13 +9,23 @@ records the units' topics into a bag (sim-time stamps), waits until the plant fi
 stops the other nodes with SIGINT, writes a plot and KPIs, and exits non-zero if any node
 failed. An optional ``scenario_runner: {ros__parameters: {...}}`` block holds runner
 settings (``timeout_s``, ``storage``).
+
+SIGINT and SIGTERM to the runner cut the run short the same orderly way: the plant is
+stopped, the controllers may answer its last step, the other nodes are stopped, the bag is
+closed with its metadata (``custom_data`` ``chem_apc.run_status`` says why it ended), the
+report is written and marked, and the runner exits 128 + the signal number. Every node is
+started with ``PR_SET_PDEATHSIG`` = SIGTERM (Linux), so a runner killed with SIGKILL
+leaves no node behind; its MCAP bag lacks metadata.yaml and is rebuilt with
+``chem_apc_bag recover``. Exit codes: see ``EXIT_CODES``.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -28,10 +38,38 @@ import yaml
 
 from chem_apc.errors import ConfigError
 
-NODE_EXECUTABLES = ("plant_sim_node", "mpc_node", "setpoint_node")
-START_ORDER = {"setpoint_node": 0, "mpc_node": 1, "plant_sim_node": 2}
+NODE_ROLES = {
+    "setpoint_node": "targets",
+    "rto_node": "targets",
+    "mpc_node": "controller",
+    "rl_policy_node": "controller",
+    "plant_sim_node": "plant",
+}
+"""The chem_apc nodes a scenario may name, by role; started targets, controllers, plant."""
+NODE_EXECUTABLES = tuple(NODE_ROLES)
+START_ORDER = {"targets": 0, "controller": 1, "plant": 2}
 STOP_GRACE_S = 15.0
 MATCH_TIMEOUT_S = 60.0
+LAST_ANSWER_TIMEOUT_S = 3.0
+"""After a cut-short plant stops, how long the controllers may take to answer its last step."""
+
+EXIT_OK = 0
+EXIT_NODE_FAILED = 1
+EXIT_CONFIG_ERROR = 2
+EXIT_RECORDING_INCOMPLETE = 3
+EXIT_TIMEOUT = 4
+EXIT_SIGNAL_BASE = 128
+EXIT_CODES = {
+    EXIT_OK: "the plant finished, every node ended cleanly, the bag holds every message",
+    EXIT_NODE_FAILED: "a node failed or exited early (its log in <out>/logs says why)",
+    EXIT_CONFIG_ERROR: "the scenario or a command-line option is invalid",
+    EXIT_RECORDING_INCOMPLETE: "the recording lost or missed messages (the message says which)",
+    EXIT_TIMEOUT: "cut short: the plant did not finish within the wall-clock timeout",
+    EXIT_SIGNAL_BASE + signal.SIGINT: "cut short by SIGINT (Ctrl-C)",
+    EXIT_SIGNAL_BASE + signal.SIGTERM: "cut short by SIGTERM",
+}
+PR_SET_PDEATHSIG = 1
+_DURATION_REACHED = re.compile(r"duration reached after (\d+) steps")
 
 
 @dataclass
@@ -83,13 +121,16 @@ def parse_scenario(path: Path) -> Scenario:
         raise ConfigError(
             f"scenario_runner: unknown setting(s) {sorted(unknown)}; known: timeout_s, storage"
         )
-    nodes.sort(key=lambda n: START_ORDER[n.executable])
+    nodes.sort(key=lambda n: START_ORDER[NODE_ROLES[n.executable]])
     return Scenario(path, nodes, settings)
 
 
 def _measurement_readers(scenario: Scenario, namespace: str) -> int:
     """How many of the scenario's nodes subscribe to ``<namespace>/measurements``."""
-    return sum(n.executable == "mpc_node" and n.namespace == namespace for n in scenario.nodes)
+    return sum(
+        NODE_ROLES[n.executable] == "controller" and n.namespace == namespace
+        for n in scenario.nodes
+    )
 
 
 def executable_path(name: str) -> Path:
@@ -109,8 +150,36 @@ def executable_path(name: str) -> Path:
     return exe
 
 
+def _libc_prctl():
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # not Linux: no parent-death signal
+        return None
+
+
+_PRCTL = _libc_prctl()
+
+
+def _die_with_parent(parent_pid: int):
+    """A ``preexec_fn``: the child gets SIGTERM when the runner dies, even by SIGKILL
+    (``prctl(PR_SET_PDEATHSIG)``, kept across exec); if the runner died before that call,
+    the child exits at once. Built in the parent, so the child only makes system calls."""
+
+    def preexec() -> None:
+        if _PRCTL is not None:
+            _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+    return preexec
+
+
 class NodeProcess:
-    """One node of the scenario in its own process, with its log in ``log_dir``."""
+    """One node of the scenario in its own process, with its log in ``log_dir``.
+
+    The node is in a process group of its own (a Ctrl-C in the terminal reaches only the
+    runner, which stops the nodes in order) and dies with the runner (PR_SET_PDEATHSIG).
+    """
 
     def __init__(
         self, spec: NodeSpec, scenario: Path, log_dir: Path, env: dict, min_subscribers: int = 0
@@ -131,8 +200,29 @@ class NodeProcess:
         elif min_subscribers:
             cmd += ["-p", f"min_subscribers:={min_subscribers}"]
         self.proc = subprocess.Popen(
-            cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL
+            cmd,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            process_group=0,
+            preexec_fn=_die_with_parent(os.getpid()),
         )
+
+    @property
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def wait_exit(self, timeout_s: float) -> bool:
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return False
+        return True
+
+    def interrupt(self) -> None:
+        if self.running:
+            self.proc.send_signal(signal.SIGINT)
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -156,66 +246,212 @@ def isolated_env(domain: int | None) -> dict:
     return env
 
 
-def _start_recorder(scenario: Scenario, bag_path: Path, storage: str):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+class Recording:
+    """The runner's recorder node, spun in a thread; rclpy installs no signal handlers,
+    so a signal to the runner never shuts the recording down under it."""
 
-    from chem_apc.ros.recorder import BagRecorder
+    def __init__(self, scenario: Scenario, bag_path: Path, storage: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=[])
-    recorder = BagRecorder(bag_path, scenario.namespaces, storage)
-    executor = SingleThreadedExecutor()
-    executor.add_node(recorder)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    return recorder, executor, thread
+        from chem_apc.ros.recorder import BagRecorder
+
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        self.path = bag_path
+        self.node = BagRecorder(bag_path, scenario.namespaces, storage)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.failure: str | None = None
+        self.thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception as exc:  # noqa: BLE001 - reported by the runner
+            self.failure = f"the recorder stopped: {type(exc).__name__}: {exc}"
+
+    def count(self, topic: str) -> int:
+        return self.node.received.get(topic, 0)
+
+    def close(self, run_status: str) -> list[str]:
+        """Stop spinning, close the bag; return what went wrong with the recording."""
+        import rclpy
+
+        from chem_apc.bags.reader import BagError
+
+        problems = [self.failure] if self.failure else []
+        self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=5.0)
+        received = dict(self.node.received)
+        try:
+            self.node.close(run_status)
+        except BagError as exc:
+            problems.append(str(exc))
+        written = self.node.writer.writer.counts
+        lost = {t: (n, written.get(t, 0)) for t, n in received.items() if written.get(t, 0) != n}
+        problems += [f"{t}: {n} messages received but {w} written" for t, (n, w) in lost.items()]
+        if self.node.writer.writer.skipped:
+            problems += self.node.writer.writer.errors[:5]
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+        return problems
 
 
-def _stop_recorder(recorder, executor, thread) -> None:
-    import rclpy
+class StopRequest:
+    """SIGINT and SIGTERM handled alike: the first one asks for an orderly stop."""
 
-    executor.shutdown(timeout_sec=2.0)
-    thread.join(timeout=5.0)
-    recorder.close()
-    recorder.destroy_node()
-    rclpy.try_shutdown()
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.event = threading.Event()
+        self._previous = {}
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum: int, _frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+            print(
+                f"{signal.Signals(signum).name} received: stopping the run "
+                "(plant, last answers, other nodes, bag, report)",
+                file=sys.stderr,
+                flush=True,
+            )
+        self.event.set()
+
+    @property
+    def reason(self) -> str | None:
+        if self.signum is None:
+            return None
+        return f"cut short by {signal.Signals(self.signum).name}"
 
 
-def _wait_until_recorded(recorder, scenario: Scenario, procs: list[NodeProcess]) -> None:
-    """Hold the plant back until the recorder is matched with the controllers' outputs,
-    so the bag misses nothing of the run (the plant itself waits for its readers)."""
-    topics = [f"{n.namespace.rstrip('/')}/mv" for n in scenario.nodes if n.executable == "mpc_node"]
-    topics += [
-        f"{n.namespace.rstrip('/')}/setpoints"
-        for n in scenario.nodes
-        if n.executable == "setpoint_node"
-    ]
+def _wait_until_recorded(recording: Recording, procs: list[NodeProcess], stop: StopRequest) -> None:
+    """Hold the plant back until the recorder is matched with every topic the nodes
+    started so far publish, so the bag misses nothing of the run (the plant itself waits
+    for its readers, the recorder among them)."""
     deadline = time.monotonic() + MATCH_TIMEOUT_S
-    while time.monotonic() < deadline:
-        missing = [t for t in topics if recorder.matched_publishers(t) < 1]
-        if not missing or any(p.proc.poll() is not None for p in procs):
+    missing: list[str] = []
+    while time.monotonic() < deadline and not stop.event.is_set():
+        missing = [
+            topic
+            for p in procs
+            for topic in recording.node.unrecorded_topics(p.spec.executable, p.spec.namespace)
+        ]
+        if not missing or any(not p.running for p in procs):
             return
         time.sleep(0.05)
-    print(f"WARNING: the recorder is not matched with {missing}; recording anyway", flush=True)
+    if missing:
+        print(f"WARNING: the recorder is not matched with {missing}; recording anyway", flush=True)
 
 
-def _wait_for_plant(procs: list[NodeProcess], timeout_s: float) -> list[str]:
+def _wait_for_plant(procs: list[NodeProcess], timeout_s: float, stop: StopRequest) -> list[str]:
     """Wait for the plant(s) to exit; return the reasons of failure seen meanwhile."""
     deadline = time.monotonic() + timeout_s
     plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
-    while time.monotonic() < deadline:
-        if all(p.proc.poll() is not None for p in plants):
+    while time.monotonic() < deadline and not stop.event.is_set():
+        if all(not p.running for p in plants):
             return []
-        early = [
-            p for p in procs if p.spec.executable != "plant_sim_node" and p.proc.poll() is not None
-        ]
+        early = [p for p in procs if p.spec.executable != "plant_sim_node" and not p.running]
         if early:
             return [
                 f"{p.spec.label} exited early with code {p.proc.returncode} (see {p.log_path})"
                 for p in early
             ]
-        time.sleep(0.1)
-    return [f"the plant did not finish within {timeout_s:g} s"]
+        stop.event.wait(0.1)
+    return []
+
+
+def _answered(recording: Recording | None, scenario: Scenario) -> bool:
+    """Every controller has answered the last measurement it was sent."""
+    if recording is None:
+        return True
+    for n in scenario.nodes:
+        if NODE_ROLES[n.executable] != "controller":
+            continue
+        prefix = n.namespace.rstrip("/")
+        if recording.count(f"{prefix}/mv") < recording.count(f"{prefix}/measurements"):
+            return False
+    return True
+
+
+def _stop_nodes(
+    procs: list[NodeProcess], scenario: Scenario, recording: Recording | None, cut_short: bool
+) -> list[str]:
+    """Plant first; then (when cut short) the controllers' last answers; then the rest."""
+    failures = []
+    plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+    for p in plants:
+        p.interrupt()
+    for p in plants:
+        if not p.wait_exit(STOP_GRACE_S):
+            p.proc.kill()
+    if cut_short:
+        deadline = time.monotonic() + LAST_ANSWER_TIMEOUT_S
+        while time.monotonic() < deadline and not _answered(recording, scenario):
+            time.sleep(0.05)
+    for p in reversed(procs):
+        code = p.stop()
+        if code != 0 and not (cut_short and p.spec.executable == "plant_sim_node" and code < 0):
+            failures.append(f"{p.spec.label} exited with code {code} (see {p.log_path})")
+    return failures
+
+
+def _plant_steps(procs: list[NodeProcess]) -> dict[str, int]:
+    """Per plant namespace, the steps its log says it ran to the end (absent if it did not)."""
+    steps = {}
+    for p in procs:
+        if p.spec.executable != "plant_sim_node" or not p.log_path.exists():
+            continue
+        found = _DURATION_REACHED.findall(p.log_path.read_text(errors="replace"))
+        if found:
+            steps[p.spec.namespace] = int(found[-1])
+    return steps
+
+
+def _missed_steps(recording: Recording, procs: list[NodeProcess]) -> list[str]:
+    """A plant that ran to the end published steps + 1 measurements: all must be in the bag."""
+    problems = []
+    for ns, steps in _plant_steps(procs).items():
+        topic = f"{ns.rstrip('/')}/measurements"
+        got = recording.count(topic)
+        if got != steps + 1:
+            problems.append(
+                f"{topic}: the plant published {steps + 1} measurements, "
+                f"the recorder received {got}: the recording stopped early or lost messages"
+            )
+    return problems
+
+
+@dataclass
+class Outcome:
+    """Why a run ended, and its exit code."""
+
+    failures: list[str] = field(default_factory=list)
+    recording: list[str] = field(default_factory=list)
+    cut_short: str | None = None
+    code: int = EXIT_OK
+
+    def decide(self, stop: StopRequest, timed_out: bool) -> None:
+        if stop.signum is not None:
+            self.code = EXIT_SIGNAL_BASE + stop.signum
+        elif timed_out:
+            self.code = EXIT_TIMEOUT
+        elif self.failures:
+            self.code = EXIT_NODE_FAILED
+        elif self.recording:
+            self.code = EXIT_RECORDING_INCOMPLETE
+
+    @property
+    def run_status(self) -> str:
+        return self.cut_short or ("complete" if not self.failures else "failed")
 
 
 def run_scenario(
@@ -226,7 +462,7 @@ def run_scenario(
     domain: int | None = None,
     report: bool = True,
 ) -> int:
-    """Run the scenario; return 0 if every node ended cleanly, 1 otherwise."""
+    """Run the scenario; return an exit code of ``EXIT_CODES`` (0: complete and clean)."""
     scenario = parse_scenario(path)
     storage = storage or scenario.settings.get("storage", "mcap")
     timeout_s = float(timeout_s or scenario.settings.get("timeout_s", 600.0))
@@ -237,45 +473,92 @@ def run_scenario(
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     print(f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, output {out_dir}", flush=True)
-    recorder = _start_recorder(scenario, bag_path, storage) if storage != "none" else None
+    stop = StopRequest()
+    stop.install()
+    try:
+        outcome = _run(scenario, path, out_dir, bag_path, storage, timeout_s, env, stop)
+    finally:
+        stop.restore()
+    for text in outcome.failures + outcome.recording:
+        print(f"FAILED: {text}", file=sys.stderr, flush=True)
+    if outcome.cut_short:
+        print(f"CUT SHORT: {outcome.cut_short}", file=sys.stderr, flush=True)
+    if storage != "none" and report and bag_path.exists():
+        _write_reports(bag_path, out_dir, scenario)
+    print(f"exit code {outcome.code}: {EXIT_CODES.get(outcome.code, '')}", flush=True)
+    return outcome.code
+
+
+def _run(
+    scenario: Scenario,
+    path: Path,
+    out_dir: Path,
+    bag_path: Path,
+    storage: str,
+    timeout_s: float,
+    env: dict,
+    stop: StopRequest,
+) -> Outcome:
+    recording = Recording(scenario, bag_path, storage) if storage != "none" else None
     procs: list[NodeProcess] = []
-    failures: list[str] = []
+    outcome = Outcome()
+    timed_out = False
     try:
         for spec in scenario.nodes:
-            if spec.executable == "plant_sim_node" and recorder is not None:
-                _wait_until_recorded(recorder[0], scenario, procs)
-            readers = _measurement_readers(scenario, spec.namespace) + (recorder is not None)
+            if stop.event.is_set():
+                break
+            if spec.executable == "plant_sim_node" and recording is not None:
+                _wait_until_recorded(recording, procs, stop)
+            readers = _measurement_readers(scenario, spec.namespace) + (recording is not None)
             procs.append(NodeProcess(spec, path.resolve(), out_dir / "logs", env, readers))
-        failures = _wait_for_plant(procs, timeout_s)
+        started = time.monotonic()
+        if not stop.event.is_set():
+            outcome.failures = _wait_for_plant(procs, timeout_s, stop)
+        plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+        timed_out = (
+            not stop.event.is_set()
+            and any(p.running for p in plants)
+            and time.monotonic() - started >= timeout_s
+        )
+        if stop.reason:
+            outcome.cut_short = stop.reason
+        elif timed_out:
+            outcome.cut_short = f"cut short: the plant did not finish within {timeout_s:g} s"
     finally:
-        for p in reversed(procs):
-            code = p.stop()
-            if code != 0:
-                failures.append(f"{p.spec.label} exited with code {code} (see {p.log_path})")
-        if recorder is not None:
-            _stop_recorder(*recorder)
-    for text in failures:
-        print(f"FAILED: {text}", file=sys.stderr, flush=True)
-    if recorder is not None and report:
-        _write_reports(bag_path, out_dir, scenario)
-    return 1 if failures else 0
+        cut = outcome.cut_short is not None or bool(outcome.failures)
+        outcome.failures += _stop_nodes(procs, scenario, recording, cut)
+        if recording is not None:
+            if not outcome.cut_short and not outcome.failures:
+                outcome.recording += _missed_steps(recording, procs)
+            outcome.recording += recording.close(outcome.run_status)
+    outcome.decide(stop, timed_out)
+    return outcome
 
 
 def _write_reports(bag_path: Path, out_dir: Path, scenario: Scenario) -> None:
+    from chem_apc.bags.reader import BagError
     from chem_apc.bags.report import write_report
 
     for ns in scenario.namespaces:
-        rep = write_report(
-            bag_path,
-            out_dir / f"report{ns.rstrip('/').replace('/', '_')}",
-            namespace=ns,
-            title=f"{scenario.path.stem} {ns}",
-        )
+        try:
+            rep = write_report(
+                bag_path,
+                out_dir / f"report{ns.rstrip('/').replace('/', '_')}",
+                namespace=ns,
+                title=f"{scenario.path.stem} {ns}",
+                scenario=scenario.path,
+            )
+        except BagError as exc:
+            print(f"FAILED: no report for {ns}: {exc}", file=sys.stderr, flush=True)
+            continue
         print(f"report for {ns}: {rep.markdown} ({rep.png.name})", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="exit codes: " + "; ".join(f"{c} {t}" for c, t in EXIT_CODES.items()),
+    )
     parser.add_argument("scenario", type=Path, help="scenario YAML (config/<scenario>.yaml)")
     parser.add_argument("--out", type=Path, default=None, help="output folder (runs/<name>)")
     parser.add_argument("--storage", choices=("mcap", "sqlite3", "none"), default=None)
@@ -290,7 +573,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ConfigError as exc:
         print(f"[FATAL] {exc}", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG_ERROR
 
 
 if __name__ == "__main__":
