@@ -47,8 +47,16 @@ MPC_SPECS = (
         "controller",
         "string",
         "linear",
-        "'linear' (OSQP QP) or 'nonlinear' (CasADi/IPOPT)",
-        choices=("linear", "nonlinear"),
+        "registered controller: 'linear' (OSQP QP), 'nonlinear' (CasADi/IPOPT) or one "
+        "that 'controller_module' registers",
+        read_only=True,
+    ),
+    ParamSpec(
+        "controller_module",
+        "string",
+        "",
+        "a user's controller module (.py path or dotted name) that calls "
+        "chem_apc.control.register_controller",
         read_only=True,
     ),
     ParamSpec(
@@ -223,6 +231,7 @@ class MPCSettings:
     """
 
     controller: str
+    controller_module: str
     sample_time: float
     prediction_horizon: int
     control_horizon: int
@@ -270,6 +279,9 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         ConfigError: naming the parameter, for any bad value.
     """
     v = MPC_SCHEMA.validate(values, allow_prefixes=("model_parameters.",))
+    from chem_apc.control.registry import controller_factory
+
+    controller_factory(v["controller"], v["controller_module"])  # ConfigError if unknown
     dt = v["sample_time"] or model.sample_time
     if not model.continuous and not np.isclose(dt, model.sample_time):
         raise ConfigError(
@@ -286,6 +298,7 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
     rate = np.array([iv.rate_limit * dt for iv in model.inputs])
     s = MPCSettings(
         controller=v["controller"],
+        controller_module=v["controller_module"],
         sample_time=dt,
         prediction_horizon=v["prediction_horizon"],
         control_horizon=v["control_horizon"],

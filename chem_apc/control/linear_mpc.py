@@ -56,16 +56,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from chem_apc.control.config import STRUCTURAL_SETTINGS, MPCSettings
+from chem_apc.control.config import MPCSettings
+from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.qp import CondensedQP, SparseQP, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.control.targets import SteadyStateTarget, TargetLimits
 from chem_apc.errors import ConfigError
-from chem_apc.estimation.kalman import (
-    build_augmented_model,
-    build_estimator,
-    linear_deviation_model,
-)
+from chem_apc.estimation.factory import linear_estimator
+from chem_apc.estimation.kalman import LinearEstimator, linear_deviation_model
 from chem_apc.models.base import ProcessModel
 
 ACTIVE_TOL = 1e-5
@@ -84,16 +82,57 @@ class _Solved:
     solve_time: float
 
 
-class LinearMPC:
+def linear_parts(
+    model: ProcessModel,
+    settings: MPCSettings,
+    operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[LinearEstimator, SteadyStateTarget]:
+    """The estimator and steady-state target of a :class:`LinearMPC`, from the settings.
+
+    Both work on the augmented deviation model at ``operating_point`` (default nominal),
+    which the estimator carries as ``estimator.aug``.
+
+    Raises:
+        ConfigError: for an estimator that cannot work on this model (detectability).
+    """
+    lin = linear_deviation_model(model, settings.sample_time, operating_point)
+    estimator = linear_estimator(model, settings, lin)
+    aug, cv = estimator.aug, np.asarray(settings.cv_index, int)
+    scales = (
+        np.array([v.scale for v in model.states]),
+        np.array([v.scale for v in model.inputs]),
+        np.array([model.outputs[i].scale for i in cv]),
+    )
+    limits = target_limits(settings, lin["u0"], lin["y0"][cv])
+    return estimator, SteadyStateTarget(aug, cv, *scales, limits, settings.max_iterations)
+
+
+def target_limits(s: MPCSettings, u0: np.ndarray, ycv0: np.ndarray) -> TargetLimits:
+    """The tunable data of the linear target problem, in deviations from ``u0``, ``ycv0``."""
+    return TargetLimits(
+        s.mv_lower - u0,
+        s.mv_upper - u0,
+        s.cv_lower - ycv0,
+        s.cv_upper - ycv0,
+        np.asarray(s.cv_weights, float),
+        float(s.soft_limit_weight),
+    )
+
+
+class LinearMPC(PredictiveController):
     """Offset-free linear MPC (OSQP) of ``model``; see the module docstring.
 
     Args:
         model: the process model.
         settings: resolved settings (:func:`chem_apc.control.config.resolve_settings`).
         operating_point: (x0, u0, d0) of the linearisation; default the nominal point.
+        estimator, target: injected (:func:`linear_parts` builds both from the settings;
+            left out, they are built that way here). The estimator's ``aug`` must be the
+            linearisation at ``operating_point``.
 
     Raises:
-        ConfigError: for an estimator that cannot work on this model (detectability).
+        ConfigError: for an estimator that cannot work on this model (detectability), or
+            injected parts that do not fit the model.
     """
 
     def __init__(
@@ -101,22 +140,22 @@ class LinearMPC:
         model: ProcessModel,
         settings: MPCSettings,
         operating_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        *,
+        estimator: LinearEstimator | None = None,
+        target: SteadyStateTarget | None = None,
     ) -> None:
-        self.model = model
-        self.settings = settings
+        super().__init__(model, settings)
         lin = linear_deviation_model(model, settings.sample_time, operating_point)
         self.x0, self.u0, self.d0, self.y0 = lin["x0"], lin["u0"], lin["d0"], lin["y0"]
-        kind = "none" if settings.estimator == "none" else None
-        self.aug = build_augmented_model(lin, model, settings.estimated_disturbances, kind)
-        self.estimator = build_estimator(
-            settings.estimator,
-            self.aug,
-            settings.process_noise,
-            settings.disturbance_noise,
-            settings.measurement_noise,
-            settings.bias_filter,
-            model.state_names,
-        )
+        if estimator is None or target is None:
+            built = linear_parts(model, settings, operating_point)
+            estimator, target = estimator or built[0], target or built[1]
+        self.estimator, self.target, self.aug = estimator, target, estimator.aug
+        if (self.aug.nu, self.aug.ny, self.aug.nx) != (model.nu, model.ny, model.nx):
+            raise ConfigError(
+                f"the injected estimator's model ({self.aug.nx} states, {self.aug.nu} inputs, "
+                f"{self.aug.ny} outputs) does not fit model '{model.name}'"
+            )
         self.cv = np.asarray(settings.cv_index, int)
         self.ycv0 = self.y0[self.cv]
         self._c_cv, self._d_cv = self.aug.C[self.cv], self.aug.D[self.cv]
@@ -125,15 +164,6 @@ class LinearMPC:
         sx = np.array([v.scale for v in model.states])
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
         self.pred = condense(self.aug, self.cv, self.np_, self.nc, self.su, self.sy)
-        self.target = SteadyStateTarget(
-            self.aug,
-            self.cv,
-            sx,
-            self.su,
-            self.sy,
-            self._target_limits(settings),
-            settings.max_iterations,
-        )
         self.fallback = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
@@ -142,22 +172,13 @@ class LinearMPC:
         for qp in self.qps.values():
             qp.setup(settings)
         self._cache_settings()
-        self._initialized = False
         self._u_ref = np.zeros(model.nu)
         self._u_last = self.u0.copy()
         self._last_iterations = 0
 
     # ------------------------------------------------------------------ set-up
     def _target_limits(self, s: MPCSettings) -> TargetLimits:
-        ycv0 = self.ycv0
-        return TargetLimits(
-            s.mv_lower - self.u0,
-            s.mv_upper - self.u0,
-            s.cv_lower - ycv0,
-            s.cv_upper - ycv0,
-            np.asarray(s.cv_weights, float),
-            float(s.soft_limit_weight),
-        )
+        return target_limits(s, self.u0, self.ycv0)
 
     def _cache_settings(self) -> None:
         """Arrays derived from the tunable settings."""
@@ -173,37 +194,18 @@ class LinearMPC:
             f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names
         ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
 
-    # ------------------------------------------------------------------ public API
-    def initialize(self, y: np.ndarray, u: np.ndarray) -> None:
-        """Bumpless start from measured outputs ``y`` (all outputs) and current MVs ``u``.
-
-        The estimate reproduces ``y`` and is as close to a steady state at ``u`` as the
-        outputs allow; the plan is to hold ``u``.
-
-        Raises:
-            ConfigError: for a wrong length or non-finite values.
-        """
-        y, u = self._vec(y, self.model.ny, "y"), self._vec(u, self.model.nu, "u")
-        if not (np.isfinite(y).all() and np.isfinite(u).all()):
-            raise ConfigError("initialize() needs finite outputs and inputs")
+    # ------------------------------------------------------------------ hooks of the base
+    def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
+        """The estimate reproduces ``y`` and is as close to a steady state at ``u`` as the
+        outputs allow; the plan is to hold ``u``."""
         self.estimator.initialize(y - self.y0, u - self.u0)
         self.fallback.accept(np.tile(u, (self.nc, 1)))
         self._u_ref = u - self.u0
         self._u_last = u.copy()
         self._reset_warm_start()
-        self._initialized = True
 
-    def update_settings(self, settings: MPCSettings) -> None:
-        """Apply tunable changes in place (OSQP ``Px`` values, limits, failure count).
-
-        Raises:
-            ConfigError: if a structural setting differs; build a new controller for that.
-        """
-        for name in STRUCTURAL_SETTINGS:
-            if not np.array_equal(
-                np.asarray(getattr(settings, name)), np.asarray(getattr(self.settings, name))
-            ):
-                raise ConfigError(f"'{name}' is structural; build a new LinearMPC to change it")
+    def _apply_settings(self, settings: MPCSettings) -> None:
+        """Tunable changes in place (OSQP ``Px`` values, limits, failure count)."""
         self.settings = settings
         for qp in self.qps.values():
             qp.retune(settings)
@@ -213,49 +215,19 @@ class LinearMPC:
         self.fallback.u_upper = np.asarray(settings.mv_upper, float)
         self.fallback.max_consecutive_failures = int(settings.max_consecutive_failures)
 
-    def step(
-        self,
-        y: np.ndarray,
-        setpoints: np.ndarray,
-        u_prev: np.ndarray,
-        setpoint_trajectory: np.ndarray | None = None,
-    ) -> MPCResult:
-        """One control step; never raises on numerical trouble (see the module docstring).
-
-        Args:
-            y: measured outputs, all model outputs in ``model.outputs`` order.
-            setpoints: one per CV (``settings.cv_names``).
-            u_prev: the MVs applied over the last interval.
-            setpoint_trajectory: ``Np x ncv``; row ``k`` is the setpoint for prediction
-                step ``k + 1``. Used only when ``settings.setpoint_preview`` is True.
-
-        Raises:
-            ConfigError: for arrays of the wrong length (a wiring error, not a numerical one).
-        """
-        y = self._vec(y, self.model.ny, "y")
-        r = self._vec(setpoints, len(self.cv), "setpoints")
-        u_prev = self._vec(u_prev, self.model.nu, "u_prev")
-        if not np.isfinite(u_prev).all():
-            return self._not_solved(self._u_last, "non-finite u_prev; holding the last move")
+    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
         if not np.isfinite(y).all():
-            if self._initialized:
-                self.estimator.predict(u_prev - self.u0)
-            return self._not_solved(u_prev, "non-finite measurement; holding u_prev")
-        if not self._initialized:
-            self.initialize(y, u_prev)
-        self.estimator.update(y - self.y0, u_prev - self.u0)
-        rows = self._reference_rows(setpoint_trajectory)
-        if not (np.isfinite(r).all() and (rows is None or np.isfinite(rows).all())):
+            self.estimator.predict(u_prev - self.u0)
+        elif fresh:
+            self.estimator.update(y - self.y0, u_prev - self.u0)
+
+    def _solve_step(self, r, u_prev, trajectory, mv_targets) -> MPCResult:
+        rows = self._reference_rows(trajectory)
+        if rows is not None and not np.isfinite(rows).all():
             return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
         return self._solve(r, rows, u_prev)
 
     # ------------------------------------------------------------------ the step
-    def _vec(self, value, n: int, what: str) -> np.ndarray:
-        arr = np.asarray(value, float).ravel()
-        if arr.size != n:
-            raise ConfigError(f"'{what}' needs {n} values, got {arr.size}")
-        return arr
-
     def _reset_warm_start(self) -> None:
         for qp in self.qps.values():
             qp.reset_warm_start()
@@ -290,7 +262,8 @@ class LinearMPC:
 
     def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:
         try:
-            current, found, runs = self._targets(r, rows)
+            with self._timed("target"):
+                current, found, runs = self._targets(r, rows)
         except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
             return self._fail(u_prev, f"target calculation raised {exc!r}", None)
         bad = [t for t in [current, *found] if not t.ok]
@@ -302,11 +275,13 @@ class LinearMPC:
             np.repeat([t.u for t in found], runs, axis=0),
             box,
         )
-        first = self._run_qp(self.qps["condensed"], u_prev, data)
+        with self._timed("optimisation"):
+            first = self._run_qp(self.qps["condensed"], u_prev, data)
         if not isinstance(first, _Solved):
             return self._fail(u_prev, first, current)
         if self._soft and self._violation(first.y_pred) > ACTIVE_TOL:
-            second = self._run_qp(self.qps["sparse"], u_prev, data)
+            with self._timed("optimisation"):
+                second = self._run_qp(self.qps["sparse"], u_prev, data)
             if not isinstance(second, _Solved):
                 return self._fail(u_prev, f"{second} (soft limits binding)", current)
             second.iterations += first.iterations
@@ -482,7 +457,7 @@ class LinearMPC:
         return MPCResult(
             status=SolveStatus.NOT_SOLVED,
             u=u,
-            level=DiagnosticLevel.ERROR,
+            level=DiagnosticLevel.WARN,
             message=message,
             solver_status="not solved",
             consecutive_failures=self.fallback.failures,

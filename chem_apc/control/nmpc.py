@@ -34,10 +34,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from chem_apc.control.config import STRUCTURAL_SETTINGS, MPCSettings
+from chem_apc.control.config import MPCSettings
+from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.errors import ConfigError, SolverError
-from chem_apc.estimation.ekf import make_estimator
+from chem_apc.estimation.ekf import Estimator
+from chem_apc.estimation.factory import nonlinear_estimator
 from chem_apc.models.base import ProcessModel
 from chem_apc.models.discretize import rk4_step_function
 from chem_apc.optimization.steady_state import ACCEPTED, SteadyStateResult, SteadyStateTarget
@@ -81,7 +83,17 @@ class _Problem:
     outputs: ca.Function
 
 
-class NonlinearMPC:
+def nonlinear_parts(
+    model: ProcessModel, settings: MPCSettings
+) -> tuple[Estimator, SteadyStateTarget]:
+    """The estimator (EKF, bias or measured states) and the IPOPT steady-state target of a
+    :class:`NonlinearMPC`, from the settings."""
+    return nonlinear_estimator(model, settings), SteadyStateTarget(
+        model, np.asarray(settings.cv_index, int)
+    )
+
+
+class NonlinearMPC(PredictiveController):
     """Nonlinear MPC with an EKF and a steady-state target (see the module docstring).
 
     Args:
@@ -90,6 +102,8 @@ class NonlinearMPC:
         substeps: RK4 steps per control interval in the prediction (2 keeps the CSTR's
             one-interval error below 2e-4 K; raise it for stiffer models).
         ipopt_options: IPOPT options that override the defaults set here.
+        estimator, target: injected (:func:`nonlinear_parts` builds both from the
+            settings; left out, they are built that way here).
 
     Raises:
         ConfigError: if the settings do not fit the model.
@@ -103,11 +117,12 @@ class NonlinearMPC:
         *,
         substeps: int = 2,
         ipopt_options: dict | None = None,
+        estimator: Estimator | None = None,
+        target: SteadyStateTarget | None = None,
     ) -> None:
-        self.model = model
+        super().__init__(model, settings)
         self.substeps = int(substeps)
         self.ipopt_options = dict(ipopt_options or {})
-        self.settings = settings
         self._check(settings)
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
         self.cv_index = np.asarray(settings.cv_index, int)
@@ -124,8 +139,10 @@ class NonlinearMPC:
             for i, v in enumerate(model.states)
             if v.name not in settings.cv_names and np.isfinite([v.lower, v.upper]).any()
         ]
-        self.estimator = make_estimator(model, settings)
-        self.target = SteadyStateTarget(model, self.cv_index)
+        if estimator is None or target is None:
+            built = nonlinear_parts(model, settings)
+            estimator, target = estimator or built[0], target or built[1]
+        self.estimator, self.target = estimator, target
         self.problem = self._build()
         self.policy = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
@@ -242,25 +259,9 @@ class NonlinearMPC:
         return _Problem(solver, w, g, p, outputs)
 
     # ------------------------------------------------------------------ settings
-    def update_settings(self, settings: MPCSettings) -> None:
-        """Take new tunables (weights, MV limits, rates, setpoints, soft limits); no rebuild.
-
-        Raises:
-            ConfigError: if a structural setting differs (build a new controller for that).
-        """
-        changed = [
-            k
-            for k in STRUCTURAL_SETTINGS
-            if not np.array_equal(
-                np.asarray(getattr(settings, k)), np.asarray(getattr(self.settings, k))
-            )
-        ]
-        if changed or not np.array_equal(settings.cv_index, self.settings.cv_index):
-            raise ConfigError(
-                f"settings {changed or ['cv_index']} are structural; build a new "
-                "NonlinearMPC to change them"
-            )
-        self._check(settings)
+    def _apply_settings(self, settings: MPCSettings) -> None:
+        """New tunables (weights, MV limits, rates, soft limits) into the bound vectors
+        and parameters of the next solve; the NLP is never rebuilt."""
         self.settings = settings
         self.policy.u_lower = np.asarray(settings.mv_lower, float)
         self.policy.u_upper = np.asarray(settings.mv_upper, float)
@@ -286,85 +287,36 @@ class NonlinearMPC:
         ubg[g.slices["x_hi"]] = np.tile((self.x_hi - self.x_nom)[soft] / self.sx[soft], N)
         return lbx, ubx, lbg, ubg
 
-    # ------------------------------------------------------------------ public
-    def initialize(self, y: np.ndarray, u: np.ndarray) -> None:
-        """Bumpless start from measured outputs ``y`` (every model output) and the move ``u``.
-
-        The estimate starts from ``y`` (unmeasured states nominal); the next :meth:`step`
-        takes its measurement as the next sample, one interval later (as the linear MPC
-        does). The NLP's initial guess holds ``u``.
-        """
-        self.estimator.initialize(np.asarray(y, float), np.asarray(u, float))
-        self._u_last = np.asarray(u, float).copy()
+    # ------------------------------------------------------------------ hooks of the base
+    def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
+        """The estimate starts from ``y`` (unmeasured states nominal) and is corrected by it
+        once; the NLP's initial guess holds ``u``."""
+        self.estimator.initialize(y, u)
+        self.estimator.update(y, u)
+        self._u_last = u.copy()
         self._warm = None
         self.policy.accept(np.tile(self._u_last, (self.nc, 1)))
 
-    def step(
-        self,
-        y: np.ndarray,
-        setpoints: np.ndarray,
-        u_prev: np.ndarray,
-        setpoint_trajectory: np.ndarray | None = None,
-    ) -> MPCResult:
-        """One control step from measurement ``y`` (every model output, model order).
+    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
+        if fresh:  # non-finite entries of y are skipped by the update
+            self.estimator.step(y, u_prev)
 
-        ``u_prev`` is the move applied over the last interval. ``setpoint_trajectory``
-        (rows: steps 1..Np, columns: CVs; the last row repeats) is used only with
-        ``settings.setpoint_preview``; each distinct row gets its own steady-state target.
-        Without a prior :meth:`initialize` the first call starts the estimate from ``y``.
-        Never raises on numerical trouble; see :class:`SolveStatus` for the outcomes.
-        """
-        y = np.asarray(y, float).ravel()
-        sp = np.asarray(setpoints, float).ravel()
-        u_prev = np.asarray(u_prev, float).ravel()
-        refused = self._refusal(y, sp, u_prev)
-        if u_prev.size != self.model.nu or not np.all(np.isfinite(u_prev)):
-            u_prev = self._u_last.copy()  # the move this controller last returned
-        self._estimate(y, u_prev)
-        if refused is not None:
-            return self._not_solved(refused, u_prev)
-        targets = self._targets(sp, setpoint_trajectory, u_prev)
-        return self._solve(targets, u_prev)
+    def _solve_step(self, sp, u_prev, trajectory, mv_targets) -> MPCResult:
+        with self._timed("target"):
+            targets = self._targets(sp, trajectory, u_prev)
+        with self._timed("optimisation"):
+            return self._solve(targets, u_prev)
 
-    # ------------------------------------------------------------------ steps
-    def _refusal(self, y: np.ndarray, sp: np.ndarray, u_prev: np.ndarray) -> str | None:
-        m = self.model
-        if y.size != m.ny:
-            return f"measurement has {y.size} values, expected {m.ny} {list(m.output_names)}"
-        if sp.size != self.ncv:
-            return (
-                f"setpoints have {sp.size} values, expected {self.ncv} "
-                f"{list(self.settings.cv_names)}"
-            )
-        if u_prev.size != m.nu or not np.all(np.isfinite(u_prev)):
-            return f"previous move {u_prev.tolist()} is not {m.nu} finite values"
-        bad = [n for n, v in zip(m.output_names, y) if not np.isfinite(v)]
-        if bad:
-            return f"non-finite measurement of {bad}"
-        if not np.all(np.isfinite(sp)):
-            return f"non-finite setpoint {sp.tolist()}"
-        return None
-
-    def _estimate(self, y: np.ndarray, u_prev: np.ndarray) -> None:
-        est = self.estimator
-        if y.size != self.model.ny:
-            est.predict(u_prev)
-        elif not est.initialized:
-            est.initialize(y, u_prev)
-            est.update(y, u_prev)
-        else:
-            est.step(y, u_prev)
-
-    def _not_solved(self, reason: str, u_prev: np.ndarray) -> MPCResult:
+    def _not_solved(self, u_hold: np.ndarray, message: str) -> MPCResult:
         if self._warm is not None:
             self._warm = tuple(self._shift_warm(*self._warm))
-        u = np.clip(u_prev, self.settings.mv_lower, self.settings.mv_upper)
-        self._u_last = u
+        u = np.asarray(u_hold, float).copy()
+        self._u_last = u.copy()
         return MPCResult(
             SolveStatus.NOT_SOLVED,
             u,
             DiagnosticLevel.WARN,
-            f"input refused ({reason}); holding the last move",
+            message,
             x_hat=self.estimator.x_hat,
             d_hat=self.estimator.p_hat,
             consecutive_failures=self.policy.failures,

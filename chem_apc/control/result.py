@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from chem_apc.control.safety import SafetyReport
 
 
 class SolveStatus(enum.StrEnum):
@@ -31,11 +35,41 @@ class DiagnosticLevel(enum.IntEnum):
 
 
 @dataclass
+class StepTiming:
+    """Wall time of each part of one controller step [s] (``time.perf_counter``).
+
+    Attributes:
+        estimator: state/disturbance estimation.
+        target: steady-state target calculation (all targets of the step).
+        optimisation: the dynamic optimisation (every QP/NLP solve of the step).
+        step: the whole ``step()`` call, the three parts and the bookkeeping.
+    """
+
+    estimator: float = 0.0
+    target: float = 0.0
+    optimisation: float = 0.0
+    step: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        """The four figures in milliseconds, keyed ``<part>_ms`` (for diagnostics)."""
+        return {
+            "estimator_ms": self.estimator * 1e3,
+            "target_ms": self.target * 1e3,
+            "optimisation_ms": self.optimisation * 1e3,
+            "step_ms": self.step * 1e3,
+        }
+
+
+@dataclass
 class MPCResult:
-    """One controller step.
+    """One controller step (the result type of every :class:`~chem_apc.control.interface.
+    Controller`, model-based or not).
 
     Arrays use the model's units; ``u_plan`` has one row per control move, ``y_pred``
-    one row per prediction step (row 0 is the current estimate).
+    one row per prediction step (row 0 is the current estimate). ``solve_time_s`` is the
+    dynamic optimisation only (``timing.optimisation``); ``timing`` has every part.
+    ``diagnostics`` holds controller-specific figures (name -> number or text) that a
+    node publishes in ``/diagnostics``; ``safety`` what the safety filter changed.
     """
 
     status: SolveStatus
@@ -56,10 +90,17 @@ class MPCResult:
     active_constraints: list[str] = field(default_factory=list)
     soft_violation: float = 0.0
     consecutive_failures: int = 0
+    timing: StepTiming = field(default_factory=StepTiming)
+    diagnostics: dict[str, object] = field(default_factory=dict)
+    safety: SafetyReport | None = None
 
     @property
     def success(self) -> bool:
         return self.status is SolveStatus.OPTIMAL
+
+
+ControllerResult = MPCResult
+"""The name the controller interface uses for :class:`MPCResult`."""
 
 
 class FallbackPolicy:

@@ -226,13 +226,15 @@ def test_infeasible_limits_shift_the_previous_plan_then_recover(model):
     assert back.status is SolveStatus.OPTIMAL and back.consecutive_failures == 0
 
 
-@pytest.mark.parametrize("bad", ["y", "setpoint", "size"])
+@pytest.mark.parametrize("bad", ["y", "setpoint"])
 def test_bad_input_is_refused_holding_the_move(model, bad):
     s = settings(model)
     mpc = NonlinearMPC(model, s)
     y, u = np.array([5.0, 360.0]), np.array([0.131, 105.0])
     mpc.initialize(y, u)
-    yy = {"y": np.array([np.nan, 360.0]), "size": np.array([5.0])}.get(bad, y)
+    with pytest.raises(ConfigError, match="'y' needs 2 values"):  # a wiring error
+        mpc.step(np.array([5.0]), s.setpoints, u)
+    yy = {"y": np.array([np.nan, 360.0])}.get(bad, y)
     sp = np.array([5.0, np.inf]) if bad == "setpoint" else s.setpoints
     r = mpc.step(yy, sp, u)
     assert r.status is SolveStatus.NOT_SOLVED and r.level is DiagnosticLevel.WARN

@@ -1,0 +1,25 @@
+"""The built-in controllers' factories: estimator and target built here, injected."""
+
+from __future__ import annotations
+
+from chem_apc.control.config import MPCSettings
+from chem_apc.control.registry import register_controller
+from chem_apc.models.base import ProcessModel
+
+
+@register_controller("linear")
+def linear_mpc(model: ProcessModel, settings: MPCSettings):
+    """Offset-free linear MPC on OSQP, its Kalman/bias estimator and QP target injected."""
+    from chem_apc.control.linear_mpc import LinearMPC, linear_parts
+
+    estimator, target = linear_parts(model, settings)
+    return LinearMPC(model, settings, estimator=estimator, target=target)
+
+
+@register_controller("nonlinear")
+def nonlinear_mpc(model: ProcessModel, settings: MPCSettings):
+    """Nonlinear MPC on CasADi/IPOPT, its EKF and IPOPT steady-state target injected."""
+    from chem_apc.control.nmpc import NonlinearMPC, nonlinear_parts
+
+    estimator, target = nonlinear_parts(model, settings)
+    return NonlinearMPC(model, settings, estimator=estimator, target=target)

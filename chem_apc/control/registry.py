@@ -1,0 +1,121 @@
+"""Controllers by name, as models are by name: the built-in MPCs and a user's own.
+
+A factory takes the model and the resolved settings and returns a
+:class:`~chem_apc.control.interface.Controller`; it builds whatever the controller needs
+(estimator, steady-state target) and injects it. A user's controller lives in a module of
+their own (a ``.py`` path or a dotted name) that calls :func:`register_controller` at
+import; mpc_node loads it from its ``controller_module`` parameter::
+
+    # my_controller.py
+    from chem_apc.control import register_controller
+
+    @register_controller("my_pi")
+    def build(model, settings):
+        return MyPI(model, settings)
+
+then ``controller: my_pi`` and ``controller_module: /path/to/my_controller.py``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from chem_apc.control.interface import Controller
+from chem_apc.errors import ConfigError
+from chem_apc.models.base import ProcessModel
+
+ControllerFactory = Callable[[ProcessModel, Any], Controller]
+
+_REGISTRY: dict[str, ControllerFactory] = {}
+
+
+def register_controller(name: str, factory: ControllerFactory | None = None):
+    """Register ``factory(model, settings) -> Controller`` under ``name``.
+
+    Usable as a call or as a decorator. Registering a name again replaces the factory
+    (a module reloaded in the same process).
+    """
+    if not name or not isinstance(name, str):
+        raise ConfigError("a controller needs a non-empty name")
+
+    def add(f: ControllerFactory) -> ControllerFactory:
+        _REGISTRY[name] = f
+        return f
+
+    return add(factory) if factory is not None else add
+
+
+def load_controller_module(module: str) -> None:
+    """Import a user's controller module (a ``.py`` path or a dotted module name)."""
+    if module.endswith(".py"):
+        path = Path(module).expanduser()
+        if not path.is_file():
+            raise ConfigError(
+                f"controller_module '{module}' does not exist; give a path to a .py file"
+            )
+        name = f"chem_apc_user_controller_{path.stem}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            raise ConfigError(f"controller_module '{module}' cannot be imported")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        try:
+            spec.loader.exec_module(mod)
+        except Exception as exc:  # a user's module may raise anything
+            raise ConfigError(f"controller_module '{module}' failed to import: {exc!r}") from exc
+        return
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        raise ConfigError(f"controller_module '{module}' cannot be imported: {exc}") from exc
+
+
+def _load_builtin() -> None:
+    importlib.import_module("chem_apc.control.builtin")
+
+
+def available_controllers(module: str = "") -> list[str]:
+    """Names of every registered controller (after importing ``module``, if given)."""
+    _load_builtin()
+    if module:
+        load_controller_module(module)
+    return sorted(_REGISTRY)
+
+
+def controller_factory(name: str, module: str = "") -> ControllerFactory:
+    """The factory registered as ``name`` (importing ``module`` first, if given)."""
+    known = available_controllers(module)
+    if name not in _REGISTRY:
+        raise ConfigError(
+            f"unknown controller '{name}'; available: {known}. For your own controller set "
+            "'controller_module' to the .py file that registers it"
+        )
+    return _REGISTRY[name]
+
+
+def create_controller(
+    name: str, model: ProcessModel, settings: Any, module: str = ""
+) -> Controller:
+    """Build the controller registered as ``name`` for ``model`` and ``settings``.
+
+    Raises:
+        ConfigError: for an unknown name, or a factory that returns something that is not
+            a :class:`Controller`.
+    """
+    controller = controller_factory(name, module)(model, settings)
+    if not isinstance(controller, Controller):
+        missing = [
+            m
+            for m in ("initialize", "step", "update_settings", "set_modes", "cv_names")
+            if not hasattr(controller, m)
+        ]
+        raise ConfigError(
+            f"controller '{name}' does not implement the Controller interface "
+            f"(missing {missing}); see chem_apc.control.interface"
+        )
+    return controller
