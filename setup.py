@@ -3,7 +3,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "chem_apc"
-NODES = ["plant_sim_node", "mpc_node", "setpoint_node", "scenario_runner"]
+NODES = ["plant_sim_node", "mpc_node", "setpoint_node", "scenario_runner", "rto_node"]
 
 setup(
     name=PACKAGE,
