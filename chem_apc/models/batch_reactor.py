@@ -17,11 +17,20 @@ than it is made. Along any temperature path dC_B/d(-C_A) = 1 - (k2/k1) C_B/C_A, 
 beats holding the smallest ratio from the start, and C_B peaks at
 C_A0 (k1/k2)^(k2/(k2-k1)) = 2.21 mol/L (380 K, after 26 min). The chapter's bonus for
 C_B >= 7.5 mol/L cannot be earned.
+
+CV limit (:attr:`BatchReactor.cv_limits`): the reactor temperature must stay at or below
+375 K, 5 K inside the jacket loop's 380 K range (a margin for the product's thermal
+stability and for the loop's overshoot). It is a limit on the measured output, not an MV
+bound: a controller that may move T up to 380 K has to respect it itself, and the learning
+environment penalises and ends an episode that crosses it. With a fixed batch end time the
+best path cools first (at 320 K hardly anything reacts), then heats to the limit so that
+C_B peaks at the end (see ``chem_apc.learning.oracles``).
 """
 
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import casadi as ca
 
@@ -67,6 +76,10 @@ class BatchReactor(ProcessModel):
     time_unit = "min"
     seconds_per_time_unit = 60.0
     sample_time = 1.0
+    cv_limits: ClassVar[dict[str, tuple[float, float]]] = {"T_measured": (320.0, 375.0)}
+    """Operating limits of outputs {name: (lower, upper)} [output unit]."""
+    temperature_moves: ClassVar[tuple[float, ...]] = (-2.0, 0.0, 2.0)
+    """The discrete jacket moves of the chapter: cool, hold, heat [K per sample]."""
 
     def rate_constants(self, T):
         """(k1, k2) [1/min] at temperature T [K] (CasADi or float)."""

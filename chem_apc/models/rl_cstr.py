@@ -13,11 +13,17 @@ The chapter's actions are flow 0.05-0.15 m3/min and temperature moves of up to 5
 Steady state: C = C_in F / (F + V k(T)). Holding C = 3 mol/L at C_in = 8 needs
 V k(T) = F (C_in/C - 1) >= 0.05 * 5/3, which only temperatures above about 373.1 K give
 (see :meth:`RLCSTR.min_temperature_for`).
+
+The learning scenario therefore tracks setpoints of 4.5-6.5 mol/L (nominal 5.0: T of about
+368 K at F = 0.1 m3/min, inside every limit). CV limit (:attr:`RLCSTR.cv_limits`): the
+reactor temperature at or below 375 K (5 K inside the loop's 380 K range), which keeps
+every setpoint of that range reachable (5.0 mol/L needs T >= 357.4 K at the lowest flow).
 """
 
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -64,6 +70,8 @@ class RLCSTR(ProcessModel):
     time_unit = "min"
     seconds_per_time_unit = 60.0
     sample_time = 0.5
+    cv_limits: ClassVar[dict[str, tuple[float, float]]] = {"T_measured": (320.0, 375.0)}
+    """Operating limits of outputs {name: (lower, upper)} [output unit]."""
 
     def rate_constant(self, T):
         """k(T) [1/min] (CasADi or float)."""

@@ -1,0 +1,181 @@
+"""Train the chapter's two policies with stable-baselines3, one command each.
+
+    python -m chem_apc.learning.train batch_dqn [--timesteps N] [--seed S] [--out STEM]
+    python -m chem_apc.learning.train cstr_ppo  [--timesteps N] [--seed S] [--out STEM]
+
+Seeded and reproducible on one machine: stable-baselines3's ``seed`` (Python, numpy, torch
+and the action spaces), vectorised environments seeded ``seed, seed+1, ...``
+(``DummyVecEnv``: in one process, so the result does not depend on process scheduling) and
+one torch thread. A progress bar (tqdm + rich) shows while it trains. The result is
+exported as a torch-only artifact (see :mod:`chem_apc.learning.policy`).
+Training seeds draw scenarios from the environments' random generators seeded
+``seed..seed+n_envs-1``; evaluation uses seeds from ``EVALUATION_SEEDS`` (1000 and up).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from chem_apc.learning.envs import BatchReactorEnv, CSTRTrackingEnv
+from chem_apc.learning.export import export_policy
+from chem_apc.learning.policy import shipped_path
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """One policy's algorithm, environment and hyperparameters."""
+
+    algorithm: str
+    make_env: type
+    timesteps: int
+    n_envs: int
+    hyperparameters: dict = field(default_factory=dict)
+    net_arch: tuple[int, ...] = (64, 64)
+
+
+RECIPES = {
+    "batch_dqn": Recipe(
+        "DQN",
+        BatchReactorEnv,
+        timesteps=150_000,
+        n_envs=4,
+        hyperparameters={
+            "learning_rate": 5e-4,
+            "buffer_size": 100_000,
+            "learning_starts": 2_000,
+            "batch_size": 128,
+            "gamma": 0.99,
+            "train_freq": 4,
+            "gradient_steps": 2,
+            "target_update_interval": 2_000,
+            "exploration_fraction": 0.4,
+            "exploration_final_eps": 0.02,
+        },
+    ),
+    "cstr_ppo": Recipe(
+        "PPO",
+        CSTRTrackingEnv,
+        timesteps=300_000,
+        n_envs=8,
+        hyperparameters={
+            "learning_rate": 3e-4,
+            "n_steps": 256,
+            "batch_size": 256,
+            "n_epochs": 10,
+            "gamma": 0.98,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+        },
+    ),
+}
+
+
+def _progress_log(total: int, every: float = 0.1):
+    """A callback printing timesteps, wall time and mean episode return (for log files)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressLog(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start, self.next = time.perf_counter(), every * total
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                infos = self.model.ep_info_buffer
+                ret = np.mean([e["r"] for e in infos]) if infos else float("nan")
+                print(
+                    f"{self.num_timesteps}/{total} steps, "
+                    f"{time.perf_counter() - self.start:.0f} s, mean return {ret:.3f}",
+                    flush=True,
+                )
+                self.next += every * total
+            return True
+
+    return ProgressLog()
+
+
+def build_model(name: str, seed: int, timesteps: int | None = None):
+    """The stable-baselines3 model of recipe ``name`` on its vectorised, seeded envs."""
+    from stable_baselines3 import DQN, PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    recipe = RECIPES[name]
+    torch.set_num_threads(1)
+    venv = make_vec_env(recipe.make_env, n_envs=recipe.n_envs, seed=seed, vec_env_cls=DummyVecEnv)
+    algo = {"DQN": DQN, "PPO": PPO}[recipe.algorithm]
+    kwargs = dict(recipe.hyperparameters)
+    if recipe.algorithm == "DQN" and timesteps is not None and timesteps < 20_000:
+        kwargs["learning_starts"] = min(kwargs["learning_starts"], timesteps // 4)
+    return algo(
+        "MlpPolicy",
+        venv,
+        seed=seed,
+        device="cpu",
+        verbose=0,
+        policy_kwargs={"net_arch": list(recipe.net_arch)},
+        **kwargs,
+    )
+
+
+def train(
+    name: str,
+    seed: int = 0,
+    timesteps: int | None = None,
+    out: Path | None = None,
+    progress_bar: bool = True,
+):
+    """Train recipe ``name``; export to ``out`` (default: the shipped artifact) and return
+    ``(sb3 model, artifact stem, wall time [s])``."""
+    import gymnasium
+    import stable_baselines3
+
+    recipe = RECIPES[name]
+    steps = int(timesteps or recipe.timesteps)
+    model = build_model(name, seed, steps)
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, progress_bar=progress_bar, callback=_progress_log(steps))
+    wall = time.perf_counter() - start
+    training = {
+        "recipe": name,
+        "algorithm": recipe.algorithm,
+        "seed": seed,
+        "timesteps": steps,
+        "n_envs": recipe.n_envs,
+        "hyperparameters": recipe.hyperparameters,
+        "net_arch": list(recipe.net_arch),
+        "wall_time_s": round(wall, 1),
+        "gymnasium": gymnasium.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+    }
+    stem = export_policy(
+        model, recipe.make_env(), Path(out) if out else shipped_path(name), training
+    )
+    return model, stem, wall
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("policy", choices=sorted(RECIPES))
+    parser.add_argument("--timesteps", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="artifact stem (no suffix)")
+    parser.add_argument("--no-progress-bar", action="store_true")
+    args = parser.parse_args(argv)
+    _, stem, wall = train(
+        args.policy, args.seed, args.timesteps, args.out, not args.no_progress_bar
+    )
+    print(f"{args.policy}: trained in {wall:.0f} s; artifact {stem}.json/.pt")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
