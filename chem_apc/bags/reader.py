@@ -32,6 +32,8 @@ CLOCK = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 DIGEST_KEY = "chem_apc.message_digest"
 """custom_data key: sum mod 2**256 of SHA-256(topic, NUL, stamp, data) over all messages."""
+RUN_STATUS_KEY = "chem_apc.run_status"
+"""custom_data key: 'complete', or how the run was cut short / that the bag was recovered."""
 MAX_PROBLEMS = 1000
 """Problem texts kept per bag; ``BagData.left_out`` still counts every message left out."""
 LEVEL_NAMES = ("OK", "WARN", "ERROR", "STALE")
@@ -141,6 +143,8 @@ class BagData:
         problems: messages left out and why (the first ``MAX_PROBLEMS``).
         left_out: number of messages left out per topic.
         other: message counts of topics of other types (not decoded).
+        custom: the bag's ``custom_data`` (``RUN_STATUS_KEY`` says how the run ended).
+        offered_qos: per topic, the QoS profiles its publishers offered (rosbags ``Qos``).
     """
 
     path: Path
@@ -152,6 +156,18 @@ class BagData:
     problems: list[str] = field(default_factory=list)
     left_out: dict[str, int] = field(default_factory=dict)
     other: dict[str, int] = field(default_factory=dict)
+    custom: dict[str, str] = field(default_factory=dict)
+    offered_qos: dict[str, list] = field(default_factory=dict)
+
+    @property
+    def run_status(self) -> str:
+        """How the run ended ('complete', 'cut short by SIGTERM', ...); '' if not recorded."""
+        return self.custom.get(RUN_STATUS_KEY, "")
+
+    @property
+    def cut_short(self) -> bool:
+        """The bag says its run did not complete."""
+        return bool(self.run_status) and self.run_status != "complete"
 
     def __getitem__(self, topic: str) -> NamedSeries:
         try:
@@ -380,4 +396,10 @@ def read_bag(path: str | Path) -> BagData:
                 f"({type(exc).__name__}: {exc})"
             ) from exc
         _check_integrity(path, reader, summaries, collector)
-    return collector.finish(summaries)
+        data = collector.finish(summaries)
+        custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
+        data.custom = {str(k): str(v) for k, v in dict(custom).items()}
+        for connection in reader.connections:
+            profiles = getattr(connection.ext, "offered_qos_profiles", None) or []
+            data.offered_qos.setdefault(connection.topic, []).extend(profiles)
+    return data

@@ -104,6 +104,22 @@ class BagWriter:
         meta = self.path / "metadata.yaml"
         meta.write_text(_with_ros_distro(meta.read_text()))
 
+    def checkpoint(self) -> None:
+        """Put what was written so far on disk, so that a process killed later leaves it
+        recoverable (``chem_apc_bag recover``): MCAP closes the pending chunk and flushes the
+        file; sqlite3 commits the open transaction. The bag stays open."""
+        storage = getattr(self._open_writer(), "storage", None)
+        conn = getattr(storage, "conn", None)
+        if conn is not None:  # rosbags' Sqlite3Writer
+            conn.commit()
+            return
+        chunk, bio = getattr(storage, "chunk", None), getattr(storage, "bio", None)
+        if chunk is None or bio is None:  # another storage: nothing to do
+            return
+        if chunk.bio.tell() and hasattr(storage, "close_chunk"):
+            storage.close_chunk()
+        bio.flush()
+
     def __enter__(self) -> Self:
         return self.open()
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,8 @@ from chem_apc.bags.reader import BagError
 from chem_apc.bags.writer import BagWriter
 
 _STOP = object()
+CHECKPOINT_PERIOD_S = 0.5
+"""Wall time between checkpoints: what a killed recorder leaves on disk is at most this old."""
 
 
 class BagWriterThread:
@@ -49,14 +52,22 @@ class BagWriterThread:
             self._opened.set()
             return
         self._opened.set()
+        last_checkpoint = time.monotonic()
         while True:
-            job = self._queue.get()
+            try:
+                job = self._queue.get(timeout=CHECKPOINT_PERIOD_S)
+            except queue.Empty:
+                job = None
             if job is _STOP:
                 break
             if self._error is not None:
                 continue  # the first error ends the recording; close() reports it
             try:
-                job()
+                if job is not None:
+                    job()
+                if time.monotonic() - last_checkpoint >= CHECKPOINT_PERIOD_S:
+                    self.writer.checkpoint()
+                    last_checkpoint = time.monotonic()
             except BaseException as exc:  # noqa: BLE001 - kept for close()
                 self._error = exc
         try:

@@ -41,7 +41,7 @@ from rosbags.interfaces import (
 )
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from chem_apc.bags.reader import typestore
+from chem_apc.bags.reader import RUN_STATUS_KEY, typestore
 from chem_apc.bags.writer_thread import BagWriterThread
 from chem_apc.ros import qos
 
@@ -50,8 +50,6 @@ DISCOVERY_PERIOD_S = 0.05
 QOS_REFRESH_PERIOD_S = 0.5
 MEASUREMENTS_SETTLE_S = 0.2
 """How long the other topics of the measurements' publisher must have been subscribed."""
-RUN_STATUS_KEY = "chem_apc.run_status"
-"""custom_data key: 'complete' or why the run was cut short (set by the runner)."""
 
 
 def _ns(stamp) -> int:
