@@ -368,7 +368,11 @@ def update_settings(
     return resolve_settings(model, merged)
 
 
-MPC_NODE_SPECS = (
+TARGET_SOURCES = ("setpoints", "operator", "schedule", "rto")
+"""Where a controller node takes its targets from: ``setpoints`` (the one shared topic
+of earlier scenarios, CVs only, every CV named) or ``targets/<source>``."""
+
+CONTROLLER_NODE_SPECS = (
     ParamSpec(
         "enabled",
         "bool",
@@ -395,8 +399,8 @@ MPC_NODE_SPECS = (
         "wait_for_setpoints",
         "bool",
         False,
-        "hold the current move until the first message on 'setpoints' arrives (a restarted "
-        "controller then never acts on the YAML's targets)",
+        "hold the current move until the first targets message of the active source "
+        "arrives (a restarted controller then never acts on the YAML's targets)",
         read_only=True,
     ),
     ParamSpec(
@@ -405,7 +409,31 @@ MPC_NODE_SPECS = (
         (),
         "move assumed before any MV readback arrives; empty: the model's nominal inputs",
     ),
+    ParamSpec(
+        "target_source",
+        "string",
+        "setpoints",
+        "the one source of targets: 'setpoints' (topic 'setpoints', every CV), or "
+        "'operator', 'schedule', 'rto' (latched topic 'targets/<source>', any CVs and MVs); "
+        "switchable at run time: the current targets are kept until the new source's arrive",
+        choices=TARGET_SOURCES,
+    ),
+    ParamSpec(
+        "cv_out_of_objective",
+        "string_array",
+        (),
+        "CVs taken out of the objective (setpoint and soft limits ignored); tunable",
+    ),
+    ParamSpec(
+        "mv_out_of_service",
+        "string_array",
+        (),
+        "MVs out of service: held at their value when taken out, the others optimised; tunable",
+    ),
 )
+"""Parameters of every controller node (chem_apc.ros.controller_node.ControllerNode)."""
+
+MPC_NODE_SPECS = CONTROLLER_NODE_SPECS
 
 
 def controller_values(values: Mapping[str, Any]) -> dict:

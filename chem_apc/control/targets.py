@@ -100,37 +100,44 @@ class SteadyStateTarget:
         self.c_x, self.c_p = aug.C[cv_index, :nx], aug.C[cv_index, nx:]
         self.d_cv = aug.D[cv_index]
         self.c_off = aug.offset[:nx]
-        m = np.block([[np.eye(nx) - self.a_xx, -self.b_x], [self.c_x, self.d_cv]])
-        scale = np.concatenate([x_scale, u_scale])
-        ms = m * scale
-        self.full_rank = np.linalg.matrix_rank(ms) == nx + self.ncv
-        self._scale = scale
-        self._exact_maps(ms)
+        self._scale = np.concatenate([x_scale, u_scale])
+        self._maps: dict[tuple[bool, ...], tuple | None] = {}
+        self.full_rank = self._maps_for(np.ones(self.ncv, bool)) is not None
         self.limits = limits
         self._limit_vectors()
         self._build_qp(max_iterations)
         self.last = TargetResult(np.zeros(nx), np.zeros(nu), np.zeros(self.ncv), True)
 
     # ------------------------------------------------------------------ QP
-    def _exact_maps(self, ms: np.ndarray) -> None:
-        """``[x; u; y] = W_ref ref + W_r r + W_p p + w_0`` of the exact path (pre-computed).
+    def _maps_for(self, active: np.ndarray) -> tuple | None:
+        """``[x; u; y] = W_ref ref + W_r r_a + W_p p + w_0`` of the exact path for the CVs
+        in the objective (``active``), or None when that system is not of full row rank.
 
         The exact target is ``z = S (zeta_ref + M_s^+ (b - M_s zeta_ref))`` with
-        ``zeta_ref = S^-1 ref`` and ``b = [A_xp p + c; r - C_p p]``: linear in
-        ``ref``, ``r`` and ``p``.
+        ``zeta_ref = S^-1 ref`` and ``b = [A_xp p + c; r_a - C_p,a p]``: linear in
+        ``ref``, ``r`` and ``p``. ``y`` is every CV (those out of the objective as
+        predicted at the target). Computed once per set of active CVs.
         """
-        nx, nu, ncv = self._sizes()
-        scale, pinv = self._scale, np.linalg.pinv(ms)
-        k = scale[:, None] * pinv
+        key = tuple(bool(a) for a in active)
+        if key not in self._maps:
+            self._maps[key] = self._exact_maps(np.asarray(active, bool))
+        return self._maps[key]
+
+    def _exact_maps(self, act: np.ndarray) -> tuple | None:
+        nx, nu, _ = self._sizes()
+        nact = int(act.sum())
+        m = np.block([[np.eye(nx) - self.a_xx, -self.b_x], [self.c_x[act], self.d_cv[act]]])
+        scale = self._scale
+        ms = m * scale
+        if np.linalg.matrix_rank(ms) != nx + nact:
+            return None
+        k = scale[:, None] * np.linalg.pinv(ms)
         n_ref = np.eye(nx + nu) - k @ (ms / scale)
         out = np.vstack([np.eye(nx + nu), np.hstack([self.c_x, self.d_cv])])
         nd = self.aug.nd
-        b_p = np.vstack([self.a_xp, -self.c_p]) if nd else np.zeros((nx + ncv, 0))
+        b_p = np.vstack([self.a_xp, -self.c_p[act]]) if nd else np.zeros((nx + nact, 0))
         y_p = np.vstack([np.zeros((nx + nu, nd)), self.c_p])
-        self._w_ref = out @ n_ref
-        self._w_r = out @ k[:, nx:]
-        self._w_p = out @ k @ b_p + y_p
-        self._w_0 = out @ k[:, :nx] @ self.c_off
+        return (out @ n_ref, out @ k[:, nx:], out @ k @ b_p + y_p, out @ k[:, :nx] @ self.c_off)
 
     def _limit_vectors(self) -> None:
         lim = self.limits
@@ -207,14 +214,23 @@ class SteadyStateTarget:
         self._limit_vectors()
         self._qp.update(Px=self._hessian().data)
 
-    def compute(self, p: np.ndarray, r: np.ndarray, u_ref: np.ndarray) -> TargetResult:
+    def compute(
+        self,
+        p: np.ndarray,
+        r: np.ndarray,
+        u_ref: np.ndarray,
+        active: np.ndarray | None = None,
+    ) -> TargetResult:
         """Target for disturbance estimate ``p`` and CV setpoints ``r`` (deviations).
 
         ``u_ref`` (deviation) picks among equally good targets: the one nearest to it.
+        ``active`` (bool per CV, default all) marks the CVs in the objective; the others
+        are left free (give them weight 0 and no soft limits in ``limits`` too).
         """
         nx = self.aug.nx
         ref = np.concatenate([self.last.x if self.last.ok else np.zeros(nx), u_ref])
-        exact = self._exact(p, r, ref)
+        act = np.ones(self.ncv, bool) if active is None else np.asarray(active, bool)
+        exact = self._exact(p, r, ref, act)
         if exact is not None:
             self.last = exact
             return exact
@@ -227,12 +243,16 @@ class SteadyStateTarget:
         y = self.c_x @ x + self.d_cv @ u
         return y + self.c_p @ p if p.size else y
 
-    def _exact(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult | None:
-        if not self.full_rank:
+    def _exact(
+        self, p: np.ndarray, r: np.ndarray, ref: np.ndarray, act: np.ndarray
+    ) -> TargetResult | None:
+        maps = self._maps_for(act)
+        if maps is None:
             return None
-        w = self._w_ref @ ref + self._w_r @ r + self._w_0
+        w_ref, w_r, w_p, w_0 = maps
+        w = w_ref @ ref + w_r @ r[act] + w_0
         if p.size:
-            w += self._w_p @ p
+            w += w_p @ p
         nx = self.aug.nx
         uy = w[nx:]
         if not ((uy >= self._lo).all() and (uy <= self._hi).all()):

@@ -72,6 +72,32 @@ def parse_named_array(msg: Float64MultiArray, expected: Sequence[str], topic: st
     return np.array([values[n] for n in expected], float)
 
 
+def parse_named_subset(
+    msg: Float64MultiArray, allowed: Sequence[str], topic: str
+) -> dict[str, float]:
+    """``name -> value`` of a named array that may carry any subset of ``allowed``.
+
+    Raises:
+        MessageError: for an inconsistent layout, a repeated name or a name not in
+            ``allowed``.
+    """
+    names = names_of(msg)
+    if len(msg.layout.dim) != 1:
+        raise MessageError(f"{topic}: expected a 1-D named array, got {len(msg.layout.dim)} dims")
+    if msg.layout.dim[0].size != len(names) or len(msg.data) != len(names):
+        raise MessageError(
+            f"{topic}: layout says {msg.layout.dim[0].size} values named "
+            f"{list(names)} but the message has {len(msg.data)}"
+        )
+    unknown = [n for n in names if n not in allowed]
+    if unknown or len(set(names)) != len(names):
+        raise MessageError(
+            f"{topic}: message carries {list(names)}; this node takes any of {list(allowed)}, "
+            "each at most once"
+        )
+    return {n: float(v) for n, v in zip(names, msg.data)}
+
+
 def diagnostic_status(
     name: str, level: int, message: str, hardware_id: str, values: Mapping[str, object]
 ) -> DiagnosticStatus:
