@@ -7,7 +7,7 @@ configured), optimises, and publishes:
 
 * ``targets/rto``: the rate-limited targets, a named array of model inputs and/or outputs
   (reliable, transient-local depth 1: a controller that starts late gets them at once);
-* ``rto/economics``: a named array of ``profit``, ``status`` (0 optimal, 1 infeasible,
+* ``rto/economics`` (latched, as the targets): a named array of ``profit``, ``status`` (0 optimal, 1 infeasible,
   2 failed), ``held`` (1: previous targets kept), ``steady``, ``executions``,
   ``solve_time_s``, ``iterations`` and ``margin.<name>`` of every limit;
 * ``/diagnostics``: status, IPOPT's status, active limits, adapted parameters, reasons.
@@ -68,7 +68,7 @@ class RTONode(Node):
         self.last: RTOExecution | None = None
         self.notes: list[str] = []
         self.pub_targets = self.create_publisher(Float64MultiArray, "targets/rto", qos.SETPOINTS)
-        self.pub_econ = self.create_publisher(Float64MultiArray, "rto/economics", qos.MEASUREMENTS)
+        self.pub_econ = self.create_publisher(Float64MultiArray, "rto/economics", qos.SETPOINTS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
         self.create_subscription(

@@ -1,0 +1,107 @@
+"""Model parameters as symbols: f_p, h_p, profit_p and constraints_p take the parameter
+vector; the 3-argument functions keep the model's values; the generic steady-state solve
+agrees with the models' closed forms."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from chem_apc.errors import ConfigError, SolverError
+from chem_apc.models import available_models, create_model
+from chem_apc.models.base import Parameter, ProcessModel, Variable
+
+
+@pytest.mark.parametrize("name", available_models())
+def test_parametric_functions_equal_a_model_built_with_those_values(name):
+    model = create_model(name)
+    x, u, d = model.nominal_state(), model.nominal_input(), model.nominal_disturbance()
+    assert np.allclose(
+        np.asarray(model.f_p(x, u, d, model.parameter_vector())), np.asarray(model.f(x, u, d))
+    )
+    if not model.parametric:
+        assert "math" in model.parametric_error
+        return
+    changed = {p.name: model.p[p.name] * 1.1 for p in model.parameters if model.p[p.name]}
+    other = create_model(name, changed)
+    pv = model.parameter_vector(changed)
+    pairs = [(model.f_p, other.f), (model.h_p, other.h)]
+    if model.profit_p is not None:
+        pairs.append((model.profit_p, other.profit))
+    for fp, f in pairs:
+        a, b = np.asarray(fp(x, u, d, pv), float), np.asarray(f(x, u, d), float)
+        assert np.allclose(a, b, rtol=1e-12, equal_nan=True)
+
+
+def test_cstr_rate_constants_and_limits_are_symbols():
+    model = create_model("cstr_rto")
+    p = ca.SX.sym("p", model.n_parameters)
+    x, u, d = model.symbols
+    rhs = model.f_p(x, u, d, p)
+    for name in ("A1", "E1", "A2", "E2", "V"):
+        assert ca.depends_on(rhs, p[model.parameter_names.index(name)])
+    _, lo, _ = model.constraints_p(x, u, d, p)
+    assert ca.depends_on(lo, p[model.parameter_names.index("min_conversion")])
+    profit = model.profit_p(x, u, d, p)
+    assert ca.depends_on(profit, p[model.parameter_names.index("feed_price")])
+
+
+def test_math_on_a_parameter_is_detected_not_silently_nan():
+    class Bad(ProcessModel):
+        name = "test_bad_math"
+        states = (Variable("c", "-", 0.0, 10.0, 1.0),)
+        inputs = (Variable("F", "-", 0.1, 2.0, 1.0),)
+        outputs = states
+        parameters = (Parameter("k", 2.0, "1/h"),)
+
+        def dynamics(self, x, u, d):
+            import math
+
+            return [u["F"] * (1.0 - x["c"]) - math.log(self.p["k"]) * x["c"]]
+
+    model = Bad()
+    assert not model.parametric and "ca.log" in model.parametric_error
+    assert float(model.f([1.0], [1.0], [])) == pytest.approx(-np.log(2.0))
+
+
+def test_set_parameters_rebuilds_the_value_bound_functions_only():
+    model = create_model("cstr_rto")
+    fp = model.f_p
+    before = float(model.profit(model.nominal_state(), model.nominal_input(), [1000.0, 298.0]))
+    model.set_parameters(feed_price=60.0)
+    after = float(model.profit(model.nominal_state(), model.nominal_input(), [1000.0, 298.0]))
+    assert model.f_p is fp and after < before
+    with pytest.raises(ConfigError, match="no parameter"):
+        model.set_parameters(feed_prize=1.0)
+
+
+@pytest.mark.parametrize(("name", "u"), [("cstr_rto", [360.0, 2.0]), ("cstr_rto", [380.0, 4.5])])
+def test_generic_steady_state_matches_closed_form(name, u):
+    model = create_model(name)
+    d = model.nominal_disturbance()
+    assert model.solve_steady_state(u, d) == pytest.approx(model.steady_state(u, d), rel=1e-8)
+    k = {"A1": 0.5 * model.p["A1"]}
+    other = create_model(name, k)
+    assert model.solve_steady_state(u, d, k) == pytest.approx(other.steady_state(u, d), rel=1e-8)
+
+
+def test_generic_steady_state_discrete_and_the_three_cstr_states():
+    rc = create_model("reactor_column")
+    d = rc.nominal_disturbance()
+    u = np.array([1.0, 0.2])
+    assert rc.solve_steady_state(u, d) == pytest.approx(rc.steady_state(u, d), rel=1e-9)
+    nl = create_model("nonlinear_cstr")  # three steady states; the guess picks one
+    u, d = nl.nominal_input(), nl.nominal_disturbance()
+    temps = sorted(
+        nl.solve_steady_state(u, d, x_guess=[c, t])[1]
+        for c, t in ((9.9, 300.0), (5.0, 360.0), (0.5, 420.0))
+    )
+    assert temps[0] == pytest.approx(301.0, abs=1.5)
+    assert temps[1] == pytest.approx(360.0, abs=0.5)
+    assert temps[2] == pytest.approx(416.0, abs=1.5)
+    for t in temps:
+        x = nl.solve_steady_state(u, d, x_guess=[5.0, t])
+        assert np.abs(nl.evaluate_rhs(x, u, d)).max() < 1e-8
+    with pytest.raises(SolverError, match="no steady state"):
+        create_model("cstr_rto").solve_steady_state([380.0, 5.0], [1e9, 298.0])
