@@ -71,11 +71,13 @@ def hypervolume_continuous(F: np.ndarray, reference: np.ndarray) -> float:
     (the trapezoid rule), so for a smooth front sampled at N points the error is
     O(1/N^2), against O(1/N) for :func:`hypervolume_2d` of the same points, which counts
     only the staircase they dominate. This is the reference for a sampled exact front.
+    Points beyond the reference are left out (not clipped): put the reference beyond the
+    front's nadir, as :func:`reference_point` does.
     """
     F = np.asarray(F, float).reshape(-1, 2)
     r = np.asarray(reference, float).reshape(2)
     F = F[np.all(np.isfinite(F), axis=1)]
-    F = F[np.all(F < r, axis=1)]
+    F = F[np.all(F <= r, axis=1)]  # a point on the box's edge still bounds a segment
     if F.shape[0] == 0:
         return 0.0
     F = F[non_dominated(F)]

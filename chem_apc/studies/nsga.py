@@ -83,7 +83,7 @@ def run_nsga2(
         bar.bar.close()
     pop = result.pop
     U = np.asarray(pop.get("X"), float)
-    feasible = np.asarray(pop.get("feasible"), bool).ravel()
+    feasible = np.asarray(pop.get("FEAS"), bool).ravel()
     U = U[feasible]
     values = problem.evaluate(U.T)
     evaluations = int(result.algorithm.evaluator.n_eval)
