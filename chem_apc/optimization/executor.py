@@ -117,7 +117,7 @@ class InProcessExecutor(Executor):
 
 
 def _positive_workers(workers: int | None) -> int:
-    count = int(workers or os.cpu_count() or 1)
+    count = int(os.cpu_count() or 1) if workers is None else int(workers)
     if count < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
     return count
