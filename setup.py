@@ -21,6 +21,7 @@ setup(
     description="RTO and advanced process control (MPC, NMPC) for chemical plants on ROS 2",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES],
+        "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES]
+        + [f"chem_apc_study = {PACKAGE}.studies.cli:main"],
     },
 )
