@@ -302,6 +302,8 @@ class NonlinearMPC(PredictiveController):
             self.estimator.step(y, u_prev)
 
     def _solve_step(self, sp, u_prev, trajectory, mv_targets) -> MPCResult:
+        # the target's stated reference: the MV targets where given, else the nominal input
+        self._u_ref = np.where(np.isfinite(mv_targets), mv_targets, self.u_nom)
         with self._timed("target"):
             targets = self._targets(sp, trajectory, u_prev)
         with self._timed("optimisation"):
@@ -332,7 +334,7 @@ class NonlinearMPC(PredictiveController):
             s.mv_lower,
             s.mv_upper,
             y_bias=est.output_bias(),
-            u_ref=u_prev,
+            u_ref=self._u_ref,
             cv_lower=s.cv_lower,
             cv_upper=s.cv_upper,
             soft_limit_weight=s.soft_limit_weight,

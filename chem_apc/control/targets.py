@@ -9,7 +9,8 @@ weights, MV limits hard, soft CV limits with an exact (L1) penalty.
 Two paths, both built once:
 
 * exact: the equality system ``[I - A, -B; C_cv, D_cv] [x_s; u_s] = rhs`` solved by a
-  pre-computed weighted pseudo-inverse (closest to the previous target in scaled units);
+  pre-computed weighted pseudo-inverse (closest, in scaled units, to the stated
+  reference: the nominal state and ``u_ref``, the MV targets or the nominal input);
   taken when the system has full row rank and the solution is within every limit;
 * otherwise a small OSQP QP over scaled ``[x_s, u_s, e, s]`` (``e``: scaled CV error,
   ``s``: scaled soft-limit violation), updated in place each call.
@@ -29,7 +30,10 @@ import scipy.sparse as sp
 from chem_apc.estimation.kalman import AugmentedModel
 
 REGULARISATION = 1e-6
-"""Weight of the scaled distance to the previous target (makes the QP strictly convex)."""
+"""Weight of the scaled distance to the reference (makes the QP strictly convex)."""
+STATE_REFERENCE_WEIGHT = 1e-6
+"""Weight of the states' scaled distance to nominal relative to the inputs' distance to
+``u_ref``: among equally good targets the inputs pick (MV targets win), the states follow."""
 SOFT_QUADRATIC = 0.1
 """Quadratic soft-limit weight, as a fraction of the L1 weight (scaled violation)."""
 REACHED_TOL = 1e-6
@@ -101,6 +105,9 @@ class SteadyStateTarget:
         self.d_cv = aug.D[cv_index]
         self.c_off = aug.offset[:nx]
         self._scale = np.concatenate([x_scale, u_scale])
+        self._ref_stretch = np.concatenate(
+            [np.full(len(x_scale), STATE_REFERENCE_WEIGHT**-0.5), np.ones(len(u_scale))]
+        )
         self._maps: dict[tuple[bool, ...], tuple | None] = {}
         self.full_rank = self._maps_for(np.ones(self.ncv, bool)) is not None
         self.limits = limits
@@ -127,7 +134,8 @@ class SteadyStateTarget:
         nx, nu, _ = self._sizes()
         nact = int(act.sum())
         m = np.block([[np.eye(nx) - self.a_xx, -self.b_x], [self.c_x[act], self.d_cv[act]]])
-        scale = self._scale
+        # min-norm in these units: the states' distance counts STATE_REFERENCE_WEIGHT
+        scale = self._scale * self._ref_stretch
         ms = m * scale
         if np.linalg.matrix_rank(ms) != nx + nact:
             return None
@@ -152,7 +160,8 @@ class SteadyStateTarget:
         w = self.limits.cv_weights
         diag = np.concatenate(
             [
-                np.full(nx + nu, REGULARISATION),
+                np.full(nx, REGULARISATION * STATE_REFERENCE_WEIGHT),
+                np.full(nu, REGULARISATION),
                 w,
                 np.full(ncv, SOFT_QUADRATIC * self.limits.soft_weight),
             ]
@@ -223,12 +232,13 @@ class SteadyStateTarget:
     ) -> TargetResult:
         """Target for disturbance estimate ``p`` and CV setpoints ``r`` (deviations).
 
-        ``u_ref`` (deviation) picks among equally good targets: the one nearest to it.
+        ``u_ref`` (deviation) picks among equally good targets: the one nearest to it
+        (and to the nominal state), in scaled units.
         ``active`` (bool per CV, default all) marks the CVs in the objective; the others
         are left free (give them weight 0 and no soft limits in ``limits`` too).
         """
         nx = self.aug.nx
-        ref = np.concatenate([self.last.x if self.last.ok else np.zeros(nx), u_ref])
+        ref = np.concatenate([np.zeros(nx), u_ref])
         act = np.ones(self.ncv, bool) if active is None else np.asarray(active, bool)
         exact = self._exact(p, r, ref, act)
         if exact is not None:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import fsolve
 
 from chem_apc.control import (
     Controller,
@@ -227,3 +228,35 @@ def test_a_factory_that_returns_no_controller_is_refused(model, tmp_path):
     values = config("not_a_controller", controller_module=str(bad))
     with pytest.raises(ConfigError, match="does not implement the Controller interface"):
         controller_from_config(model, values)
+
+
+@pytest.fixture(scope="module", params=KINDS)
+def one_cv(request, model):
+    """T is the only CV: one steady-state degree of freedom is left to the MVs."""
+    return controller_from_config(
+        model, config(request.param, cv_names=["T"], setpoints=[360.0], cv_weights=[78.125])
+    )
+
+
+def test_mv_targets_pick_the_steady_state_among_the_free_ones(model, one_cv):
+    # the steady state at T = 360 K with F = 0.15 m3/min, from the balances (fsolve), not
+    # from a controller: the duty Q it needs
+    d = model.nominal_disturbance()
+    c_ss, q_ss = fsolve(
+        lambda z: np.asarray(model.f([z[0], 360.0], [0.15, z[1]], d), float).ravel(),
+        [5.0, 105.0],
+        xtol=1e-12,
+    )
+    assert 5.0 < c_ss < 6.0
+    one_cv.initialize(Y0, U0)
+    plain = one_cv.step(Y0, [360.0], U0)
+    np.testing.assert_allclose(plain.u_target, U0, rtol=0.05)  # no targets: nominal input
+    one_cv.initialize(Y0, U0)
+    aimed = one_cv.step(Y0, [360.0], U0, mv_targets=[0.15, q_ss])
+    assert aimed.status is SolveStatus.OPTIMAL
+    assert abs(aimed.u_target[0] - 0.15) < 2e-3  # linear: within its linearisation error
+    assert abs(aimed.u_target[1] - q_ss) < 0.005 * 1e4
+    assert abs(aimed.y_target[0] - 360.0) < 1e-4  # the CV setpoint still comes first
+    one_cv.initialize(Y0, U0)
+    half = one_cv.step(Y0, [360.0], U0, mv_targets=[0.15, np.nan])  # Q: nominal reference
+    assert plain.u_target[0] < half.u_target[0] < aimed.u_target[0]
