@@ -65,6 +65,13 @@ def chunks(items: Sequence[T], count: int) -> list[list[T]]:
     return [c for c in out if c]
 
 
+def chunk_count(executor: Executor, items: int, minimum: int = 10) -> int:
+    """How many chunks to cut ``items`` into: at least one per worker, and at least
+    ``minimum`` (so a progress bar moves, and the cut, hence every chunk's start point,
+    is the same on executors of up to ``minimum`` workers)."""
+    return max(1, min(items, max(executor.workers, minimum)))
+
+
 class Executor:
     """Runs ``fn`` on each item and returns the results in the items' order.
 

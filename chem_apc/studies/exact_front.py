@@ -11,7 +11,7 @@ optimum (and the other way round), so neither end is a weakly dominated point.
 
 One NLP is built per problem and process; the weights of the objective and the bounds of
 ``F1`` and ``F2`` are per-call parameters and bounds, so no solve rebuilds it. The grid is
-cut into contiguous chunks (one per worker of the executor); each chunk is swept forwards
+cut into contiguous chunks (at least ten, and one per worker); each chunk is swept forwards
 and backwards, warm-started from its neighbour, and keeps the better of the two answers at
 every point, which guards against a local optimum carried along one direction.
 """
@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from chem_apc.errors import SolverError
-from chem_apc.optimization.executor import Executor, InProcessExecutor, chunks
+from chem_apc.optimization.executor import Executor, InProcessExecutor, chunk_count, chunks
 from chem_apc.studies.hypervolume import non_dominated
 from chem_apc.studies.problem import ObjectiveProblem, ProblemSpec, build_problem
 
@@ -232,7 +232,7 @@ def exact_front(
     a, b = solver.anchor(0, w_starts), solver.anchor(1, w_starts)
     eps = np.linspace(b.F[1], a.F[1], points)
     # The ends are the anchors themselves; keep their lexicographic answers.
-    parts = chunks(list(eps[1:-1]), executor.workers)
+    parts = chunks(list(eps[1:-1]), chunk_count(executor, points - 2))
     tasks = []
     for part in parts:
         frac0 = (part[0] - b.F[1]) / max(a.F[1] - b.F[1], 1e-300)
@@ -275,7 +275,7 @@ def refine(spec: ProblemSpec, front: Front, executor: Executor | None = None) ->
     executor = executor or InProcessExecutor()
     t0 = time.perf_counter()
     items = [(float(F[1]), u, x) for F, u, x in zip(front.F, front.U, front.X)]
-    tasks = [(spec, part) for part in chunks(items, executor.workers)]
+    tasks = [(spec, part) for part in chunks(items, chunk_count(executor, len(items)))]
     refined = [r for c in executor.map(refine_chunk, tasks, progress="refine") for r in c]
     F, U, X = front.F.copy(), front.U.copy(), front.X.copy()
     failed = 0

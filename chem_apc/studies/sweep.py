@@ -3,7 +3,7 @@
 For each value of the swept quantity the study solves the model's economic optimum
 (:class:`~chem_apc.optimization.economic.EconomicOptimizer`, built once per process; a
 price or constant is an NLP parameter, so nothing is rebuilt between points). The values
-are cut into contiguous chunks, one per worker of the executor; each chunk starts from
+are cut into contiguous chunks (at least ten, and one per worker); each chunk starts from
 the model's nominal point and warm-starts every later point from the previous optimum.
 A point whose solve fails is kept in the table with its status; the sweep goes on.
 
@@ -22,7 +22,7 @@ import numpy as np
 
 from chem_apc.errors import ConfigError
 from chem_apc.optimization.economic import EconomicOptimizer
-from chem_apc.optimization.executor import Executor, InProcessExecutor, chunks
+from chem_apc.optimization.executor import Executor, InProcessExecutor, chunk_count, chunks
 from chem_apc.studies.problem import ModelSpec
 
 
@@ -136,7 +136,8 @@ def run_sweep(spec: SweepSpec, executor: Executor | None = None) -> SweepResult:
     """Solve the economic optimum at every value of ``spec``; see the module docstring."""
     spec.validate()
     executor = executor or InProcessExecutor()
-    tasks = [(spec, part) for part in chunks(list(spec.values), executor.workers)]
+    values = list(spec.values)
+    tasks = [(spec, part) for part in chunks(values, chunk_count(executor, len(values)))]
     rows = [r for part in executor.map(sweep_chunk, tasks, progress="sweep") for r in part]
     model = spec.model.create()
     units = {v.name: v.unit for v in (*model.inputs, *model.states, *model.outputs)}
