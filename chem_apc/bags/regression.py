@@ -1,0 +1,310 @@
+"""Golden-bag regression: a controller's recorded answers against a replay's, step by step.
+
+A golden bag holds a closed-loop run: the plant side (``measurements``, ``mv_applied``,
+``setpoints`` or ``targets/*``, ``disturbances``, ``/clock``) and the controller's answers
+(``mv``, ``mpc/prediction`` and its ``/diagnostics`` statuses). The replay
+(:mod:`chem_apc.ros.replay`) feeds the recorded plant side into the controller node under
+test in lockstep; this module compares what it answered with what the bag holds.
+
+Tolerances are per topic, in the variables' own units, ``|new - golden| <= atol + rtol *
+|golden|`` (see ``TOLERANCES``); ``/diagnostics`` statuses are compared field by field:
+``EXACT_FIELDS`` must be equal, ``NUMERIC_FIELDS`` within ``DIAGNOSTIC_TOLERANCE`` (the node
+prints 6 significant digits), ``WALL_TIME_FIELDS`` (solve times) are skipped, as is every
+other field. A difference is reported with the topic, the sim time, the variable and the
+size of the difference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+
+from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, BagError, typestore
+
+
+class Tolerance(NamedTuple):
+    """``|new - golden| <= atol + rtol * |golden|``, in the variable's units."""
+
+    rtol: float
+    atol: float
+
+
+TOLERANCES: dict[str, Tolerance] = {
+    "mv": Tolerance(rtol=1e-6, atol=1e-6),
+    "mpc/prediction": Tolerance(rtol=1e-5, atol=1e-5),
+}
+"""Per controller-side topic (relative to the unit namespace). The replay feeds the same
+bytes into the same deterministic solvers, so answers agree to solver round-off; these
+bounds leave room for a different CPU or BLAS, not for a changed controller."""
+DEFAULT_TOLERANCE = Tolerance(rtol=1e-6, atol=1e-6)
+DIAGNOSTIC_TOLERANCE = Tolerance(rtol=1e-5, atol=1e-6)
+EXACT_FIELDS = (
+    "enabled",
+    "status",
+    "solver_status",
+    "active_constraints",
+    "target_reachable",
+    "consecutive_failures",
+)
+NUMERIC_FIELDS = ("objective", "u", "setpoints", "y_target", "u_target", "d_hat", "soft_violation")
+WALL_TIME_FIELDS = ("solve_time_ms",)
+"""Fields that measure wall time: never compared (also by the determinism comparison)."""
+PLANT_SIDE = ("measurements", "mv_applied", "setpoints", "disturbances")
+"""Plant-side topics of a unit (plus every ``targets/*`` topic and ``/clock``)."""
+CONTROLLER_SIDE = ("mv", "mpc/prediction")
+MAX_REPORTED = 20
+
+
+class RawMessage(NamedTuple):
+    """One message of a bag: topic, ROS type, sim-time stamp (ns), CDR bytes."""
+
+    topic: str
+    msgtype: str
+    stamp: int
+    data: bytes
+
+
+@dataclass
+class GoldenBag:
+    """The messages of a golden bag in storage order and its topics' offered QoS."""
+
+    path: Path
+    messages: list[RawMessage]
+    offered_qos: dict[str, list] = field(default_factory=dict)
+
+    def steps(self) -> list[int]:
+        """The sim-time stamps of the bag's /clock messages, in order (one per step)."""
+        return [m.stamp for m in self.messages if m.topic == "/clock"]
+
+
+def load_golden(path: str | Path) -> GoldenBag:
+    """Read a bag's raw messages (the package reader's integrity checks apply first)."""
+    from chem_apc.bags.reader import read_bag
+
+    path = Path(path)
+    read_bag(path)  # counts and digest: a damaged golden bag fails here, with the reason
+    reader = Reader(path)
+    reader.open()
+    try:
+        messages = [
+            RawMessage(c.topic, c.msgtype, int(t), bytes(raw)) for c, t, raw in reader.messages()
+        ]
+        qos = {
+            c.topic: list(getattr(c.ext, "offered_qos_profiles", []) or [])
+            for c in reader.connections
+        }
+    finally:
+        reader.close()
+    return GoldenBag(path, messages, qos)
+
+
+def unit_topic(namespace: str, name: str) -> str:
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def is_plant_side(topic: str, namespace: str) -> bool:
+    """Whether the replay publishes ``topic`` into the controller under test."""
+    if topic == "/clock":
+        return True
+    prefix = namespace.rstrip("/") + "/"
+    if not topic.startswith(prefix):
+        return False
+    name = topic[len(prefix) :]
+    return name in PLANT_SIDE or name.startswith("targets/")
+
+
+def controller_status(status_name: str, controller_fqns: Iterable[str]) -> bool:
+    """A /diagnostics status of one of the controllers under test ('/cstr/mpc_node: mpc')."""
+    return any(status_name.startswith(f"{fqn}:") for fqn in controller_fqns)
+
+
+# -- comparison ------------------------------------------------------------------------------
+
+
+@dataclass
+class RegressionResult:
+    """Outcome of :func:`compare_answers`: ``passed``, and every difference found."""
+
+    passed: bool = True
+    problems: list[str] = field(default_factory=list)
+    compared: dict[str, int] = field(default_factory=dict)
+
+    def add(self, text: str) -> None:
+        self.passed = False
+        if len(self.problems) < MAX_REPORTED:
+            self.problems.append(text)
+
+    def summary(self) -> str:
+        head = "matches the golden bag" if self.passed else "differs from the golden bag"
+        counts = ", ".join(f"{t} x{n}" for t, n in sorted(self.compared.items()))
+        return "\n".join([f"{head} ({counts})", *self.problems])
+
+
+def _array(data: bytes, msgtype: str) -> tuple[tuple[str, ...], np.ndarray]:
+    msg = typestore().deserialize_cdr(data, msgtype)
+    dims = msg.layout.dim
+    label = dims[-1].label if dims else ""
+    names = tuple(n.strip() for n in label.split(",")) if label else ()
+    values = np.asarray(msg.data, dtype=np.float64)
+    if len(dims) == 2:
+        values = values.reshape(int(dims[0].size), -1)
+    return names, values
+
+
+def _compare_array(
+    topic: str,
+    t_s: float,
+    golden: RawMessage,
+    new: RawMessage,
+    tol: Tolerance,
+    out: RegressionResult,
+) -> None:
+    g_names, g = _array(golden.data, golden.msgtype)
+    n_names, n = _array(new.data, new.msgtype)
+    if g_names != n_names or g.shape != n.shape:
+        out.add(
+            f"{topic} at t={t_s:g} s: carries {list(n_names)} shape {n.shape}, "
+            f"the golden bag {list(g_names)} shape {g.shape}"
+        )
+        return
+    diff = np.abs(n - g)
+    limit = tol.atol + tol.rtol * np.abs(g)
+    bad = ~(diff <= limit) & ~(np.isnan(n) & np.isnan(g))
+    if bad.any():
+        flat = np.argmax(np.where(bad, diff, -1.0).ravel())
+        index = np.unravel_index(flat, g.shape)
+        name = g_names[index[-1]] if g_names else str(index)
+        row = f" (prediction step {index[0]})" if g.ndim == 2 else ""
+        out.add(
+            f"{topic} at t={t_s:g} s: {name}{row} is {n[index]:.9g}, golden {g[index]:.9g}: "
+            f"differs by {diff[index]:.3g} (tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
+        )
+
+
+def _numbers(text: str) -> np.ndarray | None:
+    try:
+        return np.asarray([float(x) for x in text.split(",")], dtype=float) if text else None
+    except ValueError:
+        return None
+
+
+def _diagnostic_statuses(raw: RawMessage, fqns: Sequence[str]) -> list[Any]:
+    msg = typestore().deserialize_cdr(raw.data, DIAGNOSTIC_ARRAY)
+    return [s for s in msg.status if controller_status(s.name, fqns)]
+
+
+def _level(status: Any) -> int:
+    level = status.level
+    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+
+
+def compare_status(where: str, golden: Any, new: Any, out: RegressionResult) -> None:
+    """Compare two DiagnosticStatus messages by the fields that matter."""
+    g_values = {kv.key: kv.value for kv in golden.values}
+    n_values = {kv.key: kv.value for kv in new.values}
+    g_level, n_level = (
+        int.from_bytes(bytes(x.level), "little") if isinstance(x.level, bytes) else int(x.level)
+        for x in (golden, new)
+    )
+    if g_level != n_level:
+        out.add(
+            f"{where}: level {n_level}, golden {g_level} ({new.message!r} vs {golden.message!r})"
+        )
+    for key in EXACT_FIELDS:
+        if g_values.get(key) != n_values.get(key):
+            out.add(f"{where}: {key} is {n_values.get(key)!r}, golden {g_values.get(key)!r}")
+    tol = DIAGNOSTIC_TOLERANCE
+    for key in NUMERIC_FIELDS:
+        g, n = _numbers(g_values.get(key, "")), _numbers(n_values.get(key, ""))
+        if g is None or n is None:
+            if g_values.get(key) != n_values.get(key):
+                out.add(f"{where}: {key} is {n_values.get(key)!r}, golden {g_values.get(key)!r}")
+            continue
+        if g.shape != n.shape or not np.all(np.abs(n - g) <= tol.atol + tol.rtol * np.abs(g)):
+            size = float(np.max(np.abs(n - g))) if g.shape == n.shape else float("inf")
+            out.add(
+                f"{where}: {key} is {n_values[key]}, golden {g_values[key]}: differs by "
+                f"{size:.3g} (tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
+            )
+
+
+def compare_answers(
+    golden: Sequence[RawMessage],
+    new: Sequence[RawMessage],
+    namespace: str,
+    controller_fqns: Sequence[str],
+) -> RegressionResult:
+    """Compare the controller-side messages of a golden bag with a replay's answers.
+
+    Both are lists of :class:`RawMessage` stamped with the step's sim time; messages are
+    paired per topic in order, and each pair must carry the same stamp.
+    """
+    out = RegressionResult()
+    topics = [unit_topic(namespace, name) for name in CONTROLLER_SIDE]
+    for topic in topics:
+        g = [m for m in golden if m.topic == topic]
+        n = [m for m in new if m.topic == topic]
+        tol = TOLERANCES.get(topic[len(namespace.rstrip("/")) + 1 :], DEFAULT_TOLERANCE)
+        _compare_sequence(topic, g, n, tol, out)
+    g_diag = _statuses(golden, controller_fqns)
+    n_diag = _statuses(new, controller_fqns)
+    out.compared["/diagnostics (controller)"] = min(len(g_diag), len(n_diag))
+    if len(g_diag) != len(n_diag):
+        out.add(
+            f"/diagnostics: {len(n_diag)} controller statuses, the golden bag has {len(g_diag)}"
+        )
+    for (gs, g), (ns, n) in zip(g_diag, n_diag):
+        where = f"/diagnostics {g.name} at t={gs * 1e-9:g} s"
+        if gs != ns:
+            out.add(f"{where}: the replay's status is stamped t={ns * 1e-9:g} s")
+        compare_status(where, g, n, out)
+    return out
+
+
+def _statuses(messages: Sequence[RawMessage], fqns: Sequence[str]) -> list[tuple[int, Any]]:
+    return [
+        (m.stamp, s)
+        for m in messages
+        if m.topic == "/diagnostics"
+        for s in _diagnostic_statuses(m, fqns)
+    ]
+
+
+def _compare_sequence(
+    topic: str,
+    golden: Sequence[RawMessage],
+    new: Sequence[RawMessage],
+    tol: Tolerance,
+    out: RegressionResult,
+) -> None:
+    out.compared[topic] = min(len(golden), len(new))
+    if len(golden) != len(new):
+        where = new[len(golden)].stamp if len(new) > len(golden) else golden[len(new)].stamp
+        out.add(
+            f"{topic}: {len(new)} messages, the golden bag has {len(golden)} "
+            f"(first unmatched at t={where * 1e-9:g} s)"
+        )
+    for g, n in zip(golden, new):
+        if g.stamp != n.stamp:
+            out.add(
+                f"{topic}: golden message at t={g.stamp * 1e-9:g} s "
+                f"answered at t={n.stamp * 1e-9:g} s"
+            )
+            return
+        _compare_array(topic, g.stamp * 1e-9, g, n, tol, out)
+
+
+def check_golden_dir(directory: Path) -> tuple[Path, Path]:
+    """The bag and scenario of a golden directory (``bag/`` and ``scenario.yaml``)."""
+    bag, scenario = directory / "bag", directory / "scenario.yaml"
+    if not (bag / "metadata.yaml").is_file() or not scenario.is_file():
+        raise BagError(
+            f"{directory}: a golden directory holds bag/ (with metadata.yaml) and "
+            "scenario.yaml; regenerate it with 'python -m chem_apc.bags.golden regenerate'"
+        )
+    return bag, scenario
