@@ -3,7 +3,14 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = "chem_apc"
-NODES = ["plant_sim_node", "mpc_node", "setpoint_node", "scenario_runner", "rto_node"]
+NODES = [
+    "plant_sim_node",
+    "mpc_node",
+    "setpoint_node",
+    "scenario_runner",
+    "rto_node",
+    "rl_policy_node",
+]
 
 setup(
     name=PACKAGE,
@@ -14,6 +21,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
     ],
+    package_data={"chem_apc.learning": ["policies/*.pt", "policies/*.json"]},
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="chem_apc developers",
@@ -22,6 +30,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES]
-        + [f"chem_apc_study = {PACKAGE}.studies.cli:main"],
+        + [f"chem_apc_study = {PACKAGE}.studies.cli:main"]
+        + [f"chem_apc_train = {PACKAGE}.learning.train:main"],
     },
 )

@@ -67,6 +67,7 @@ class BatchEnvConfig:
         measurement_noise_std: per output (C_A, C_B, C_C, T) [output units].
         violation_penalty: return when the CV limit is crossed [mol/L of C_B].
         discount: the learner's gamma; the shaping below is exact for it.
+        reward_scale: rewards are multiplied by it (1/reward_scale mol/L per unit).
         terminate_on_violation: end the episode at a CV violation (training); False
             (evaluation) counts it in ``info`` and carries on.
     """
@@ -77,6 +78,7 @@ class BatchEnvConfig:
     measurement_noise_std: tuple[float, ...] = (0.02, 0.02, 0.02, 0.1)
     violation_penalty: float = 2.0
     discount: float = 0.99
+    reward_scale: float = 1.0
     terminate_on_violation: bool = True
 
 
@@ -147,6 +149,7 @@ class BatchReactorEnv(gym.Env):
             reward = cb - cb_before
         else:
             reward = self.config.discount * cb - cb_before
+        reward *= self.config.reward_scale
         info = {"C_B": cb, "T": float(u[0]), "violation": violation}
         stop = violation and self.config.terminate_on_violation
         return self._obs(), float(reward), bool(done or stop), False, info

@@ -15,6 +15,8 @@ Training seeds draw scenarios from the environments' random generators seeded
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -23,7 +25,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from chem_apc.learning.envs import BatchReactorEnv, CSTRTrackingEnv
+from chem_apc.learning.envs import (
+    BatchEnvConfig,
+    BatchReactorEnv,
+    CSTREnvConfig,
+    CSTRTrackingEnv,
+)
 from chem_apc.learning.export import export_policy
 from chem_apc.learning.policy import shipped_path
 
@@ -38,6 +45,12 @@ class Recipe:
     n_envs: int
     hyperparameters: dict = field(default_factory=dict)
     net_arch: tuple[int, ...] = (64, 64)
+    env_config: dict = field(default_factory=dict)
+
+    def env(self, **overrides):
+        """A fresh environment with the recipe's (and ``overrides``') settings."""
+        config_cls = BatchEnvConfig if self.make_env is BatchReactorEnv else CSTREnvConfig
+        return self.make_env(config_cls(**{**self.env_config, **overrides}))
 
 
 RECIPES = {
@@ -62,7 +75,7 @@ RECIPES = {
     "cstr_ppo": Recipe(
         "PPO",
         CSTRTrackingEnv,
-        timesteps=300_000,
+        timesteps=400_000,
         n_envs=8,
         hyperparameters={
             "learning_rate": 3e-4,
@@ -101,20 +114,38 @@ def _progress_log(total: int, every: float = 0.1):
     return ProgressLog()
 
 
-def build_model(name: str, seed: int, timesteps: int | None = None):
-    """The stable-baselines3 model of recipe ``name`` on its vectorised, seeded envs."""
+def build_model(
+    name: str,
+    seed: int,
+    timesteps: int | None = None,
+    hyper: dict | None = None,
+    env_overrides: dict | None = None,
+):
+    """The stable-baselines3 model of recipe ``name`` on its vectorised, seeded envs.
+
+    ``hyper`` and ``env_overrides`` replace recipe hyperparameters / environment settings
+    (for studies; the shipped policies use the recipes as they are).
+    """
     from stable_baselines3 import DQN, PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     recipe = RECIPES[name]
     torch.set_num_threads(1)
-    venv = make_vec_env(recipe.make_env, n_envs=recipe.n_envs, seed=seed, vec_env_cls=DummyVecEnv)
-    algo = {"DQN": DQN, "PPO": PPO}[recipe.algorithm]
-    kwargs = dict(recipe.hyperparameters)
+    kwargs = {**recipe.hyperparameters, **(hyper or {})}
+    env_settings = {**recipe.env_config, **(env_overrides or {})}
+    if recipe.make_env is BatchReactorEnv:
+        env_settings.setdefault("discount", kwargs["gamma"])
     if recipe.algorithm == "DQN" and timesteps is not None and timesteps < 20_000:
         kwargs["learning_starts"] = min(kwargs["learning_starts"], timesteps // 4)
-    return algo(
+    venv = make_vec_env(
+        lambda: recipe.env(**env_settings),
+        n_envs=recipe.n_envs,
+        seed=seed,
+        vec_env_cls=DummyVecEnv,
+    )
+    algo = {"DQN": DQN, "PPO": PPO}[recipe.algorithm]
+    model = algo(
         "MlpPolicy",
         venv,
         seed=seed,
@@ -123,6 +154,7 @@ def build_model(name: str, seed: int, timesteps: int | None = None):
         policy_kwargs={"net_arch": list(recipe.net_arch)},
         **kwargs,
     )
+    return model, kwargs, env_settings
 
 
 def train(
@@ -131,6 +163,8 @@ def train(
     timesteps: int | None = None,
     out: Path | None = None,
     progress_bar: bool = True,
+    hyper: dict | None = None,
+    env_overrides: dict | None = None,
 ):
     """Train recipe ``name``; export to ``out`` (default: the shipped artifact) and return
     ``(sb3 model, artifact stem, wall time [s])``."""
@@ -139,7 +173,7 @@ def train(
 
     recipe = RECIPES[name]
     steps = int(timesteps or recipe.timesteps)
-    model = build_model(name, seed, steps)
+    model, kwargs, env_settings = build_model(name, seed, steps, hyper, env_overrides)
     start = time.perf_counter()
     model.learn(total_timesteps=steps, progress_bar=progress_bar, callback=_progress_log(steps))
     wall = time.perf_counter() - start
@@ -149,17 +183,30 @@ def train(
         "seed": seed,
         "timesteps": steps,
         "n_envs": recipe.n_envs,
-        "hyperparameters": recipe.hyperparameters,
+        "hyperparameters": kwargs,
+        "environment": env_settings,
         "net_arch": list(recipe.net_arch),
         "wall_time_s": round(wall, 1),
+        "cpu_load_1min_at_end": round(os.getloadavg()[0], 2),
         "gymnasium": gymnasium.__version__,
         "stable_baselines3": stable_baselines3.__version__,
         "torch": torch.__version__,
     }
-    stem = export_policy(
-        model, recipe.make_env(), Path(out) if out else shipped_path(name), training
-    )
+    stem = Path(out) if out else shipped_path(name)
+    stem = export_policy(model, recipe.env(**env_settings), stem, training)
     return model, stem, wall
+
+
+def _values(pairs: list[str]) -> dict:
+    """``key=value`` pairs, values parsed as JSON (numbers, lists) where they parse."""
+    out = {}
+    for pair in pairs:
+        key, _, text = pair.partition("=")
+        try:
+            out[key] = json.loads(text)
+        except json.JSONDecodeError:
+            out[key] = text
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -169,9 +216,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="artifact stem (no suffix)")
     parser.add_argument("--no-progress-bar", action="store_true")
+    parser.add_argument("--hyper", nargs="*", default=[], help="key=value overrides")
+    parser.add_argument("--env", nargs="*", default=[], help="key=value env settings")
     args = parser.parse_args(argv)
     _, stem, wall = train(
-        args.policy, args.seed, args.timesteps, args.out, not args.no_progress_bar
+        args.policy,
+        args.seed,
+        args.timesteps,
+        args.out,
+        not args.no_progress_bar,
+        _values(args.hyper),
+        _values(args.env),
     )
     print(f"{args.policy}: trained in {wall:.0f} s; artifact {stem}.json/.pt")
     return 0
