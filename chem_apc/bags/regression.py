@@ -7,11 +7,11 @@ A golden bag holds a closed-loop run: the plant side (``measurements``, ``mv_app
 test in lockstep; this module compares what it answered with what the bag holds.
 
 Tolerances are per topic, in the variables' own units, ``|new - golden| <= atol + rtol *
-|golden|`` (see ``TOLERANCES``); ``/diagnostics`` statuses are compared field by field:
-``EXACT_FIELDS`` must be equal, ``NUMERIC_FIELDS`` within ``DIAGNOSTIC_TOLERANCE`` (the node
-prints 6 significant digits), ``WALL_TIME_FIELDS`` (solve times) are skipped, as is every
-other field. A difference is reported with the topic, the sim time, the variable and the
-size of the difference.
+|golden|`` (see ``TOLERANCES``); ``/diagnostics`` statuses are compared field by field
+(:func:`compare_status`): level, message and every value, numbers within
+``DIAGNOSTIC_TOLERANCE`` (the nodes print 6 significant digits), text exactly, except the
+wall-time fields (``*_ms``: solve and step times) and ``IGNORED_FIELDS``. A difference
+is reported with the topic, the sim time, the variable and the size of the difference.
 """
 
 from __future__ import annotations
@@ -43,17 +43,12 @@ bytes into the same deterministic solvers, so answers agree to solver round-off;
 bounds leave room for a different CPU or BLAS, not for a changed controller."""
 DEFAULT_TOLERANCE = Tolerance(rtol=1e-6, atol=1e-6)
 DIAGNOSTIC_TOLERANCE = Tolerance(rtol=1e-5, atol=1e-6)
-EXACT_FIELDS = (
-    "enabled",
-    "status",
-    "solver_status",
-    "active_constraints",
-    "target_reachable",
-    "consecutive_failures",
-)
-NUMERIC_FIELDS = ("objective", "u", "setpoints", "y_target", "u_target", "d_hat", "soft_violation")
 WALL_TIME_FIELDS = ("solve_time_ms",)
-"""Fields that measure wall time: never compared (also by the determinism comparison)."""
+WALL_TIME_SUFFIXES = ("_ms",)
+"""Diagnostic values that measure wall time (``solve_time_ms``, ``step_ms`` and every other
+``*_ms``): never compared, by the regression test or the determinism comparison."""
+IGNORED_FIELDS = ("iterations",)
+"""Solver effort, not behaviour: may differ on another CPU while the answer does not."""
 PLANT_SIDE = ("measurements", "mv_applied", "setpoints", "disturbances")
 """Plant-side topics of a unit (plus every ``targets/*`` topic and ``/clock``)."""
 CONTROLLER_SIDE = ("mv", "mpc/prediction")
@@ -198,38 +193,49 @@ def _diagnostic_statuses(raw: RawMessage, fqns: Sequence[str]) -> list[Any]:
     return [s for s in msg.status if controller_status(s.name, fqns)]
 
 
+def _values(status: Any) -> dict[str, str]:
+    """Key values of a DiagnosticStatus message or a reader's DiagnosticRecord."""
+    if isinstance(status.values, dict):
+        return dict(status.values)
+    return {kv.key: kv.value for kv in status.values}
+
+
 def _level(status: Any) -> int:
+    """The level of a rosbags DiagnosticStatus (a byte) as an int."""
     level = status.level
     return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
 
 
+def is_wall_time_field(key: str) -> bool:
+    """Fields that measure wall time (solve and step times): never compared."""
+    return key in WALL_TIME_FIELDS or key.endswith(WALL_TIME_SUFFIXES)
+
+
 def compare_status(where: str, golden: Any, new: Any, out: RegressionResult) -> None:
-    """Compare two DiagnosticStatus messages by the fields that matter."""
-    g_values = {kv.key: kv.value for kv in golden.values}
-    n_values = {kv.key: kv.value for kv in new.values}
-    g_level, n_level = (
-        int.from_bytes(bytes(x.level), "little") if isinstance(x.level, bytes) else int(x.level)
-        for x in (golden, new)
-    )
-    if g_level != n_level:
-        out.add(
-            f"{where}: level {n_level}, golden {g_level} ({new.message!r} vs {golden.message!r})"
-        )
-    for key in EXACT_FIELDS:
-        if g_values.get(key) != n_values.get(key):
-            out.add(f"{where}: {key} is {n_values.get(key)!r}, golden {g_values.get(key)!r}")
+    """Compare two DiagnosticStatus messages by the fields that matter: the level, the
+    message, and every value except wall-time fields and ``IGNORED_FIELDS``; numbers (and
+    comma-separated number lists) within ``DIAGNOSTIC_TOLERANCE``, text exactly."""
+    g_values, n_values = _values(golden), _values(new)
+    g_level, n_level = _level(golden), _level(new)
+    if g_level != n_level or golden.message != new.message:
+        out.add(f"{where}: level {n_level} {new.message!r}, golden {g_level} {golden.message!r}")
     tol = DIAGNOSTIC_TOLERANCE
-    for key in NUMERIC_FIELDS:
-        g, n = _numbers(g_values.get(key, "")), _numbers(n_values.get(key, ""))
-        if g is None or n is None:
-            if g_values.get(key) != n_values.get(key):
-                out.add(f"{where}: {key} is {n_values.get(key)!r}, golden {g_values.get(key)!r}")
+    for key in sorted(set(g_values) | set(n_values)):
+        if is_wall_time_field(key) or key in IGNORED_FIELDS:
             continue
-        if g.shape != n.shape or not np.all(np.abs(n - g) <= tol.atol + tol.rtol * np.abs(g)):
-            size = float(np.max(np.abs(n - g))) if g.shape == n.shape else float("inf")
+        g_text, n_text = g_values.get(key), n_values.get(key)
+        g, n = _numbers(g_text or ""), _numbers(n_text or "")
+        if g is None or n is None or g.shape != n.shape:
+            if g_text != n_text:
+                out.add(f"{where}: {key} is {n_text!r}, golden {g_text!r}")
+            continue
+        diff = np.abs(n - g)
+        ok = (diff <= tol.atol + tol.rtol * np.abs(g)) | (np.isnan(n) & np.isnan(g))
+        if not np.all(ok):
             out.add(
-                f"{where}: {key} is {n_values[key]}, golden {g_values[key]}: differs by "
-                f"{size:.3g} (tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
+                f"{where}: {key} is {n_text}, golden {g_text}: differs by "
+                f"{float(np.nanmax(np.where(ok, 0.0, diff))):.3g} "
+                f"(tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
             )
 
 

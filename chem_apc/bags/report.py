@@ -369,6 +369,28 @@ def _kind(data: BagData, topic: str) -> str:
     return "predictions" if topic in data.predictions else "other messages"
 
 
+def _compare_diagnostics(a: BagData, b: BagData, result: Comparison) -> None:
+    """Every status of ``a`` against ``b``'s, in bag order: same stamp and name, then the
+    fields (:func:`chem_apc.bags.regression.compare_status`: wall-time fields skipped)."""
+    from chem_apc.bags.regression import RegressionResult, compare_status
+
+    def order(records):
+        return sorted(records, key=lambda r: (r.t_s, r.name))
+
+    da, db = order(a.diagnostics), order(b.diagnostics)
+    if len(da) != len(db):
+        result.problems.append(f"/diagnostics: {len(da)} vs {len(db)} statuses")
+        return
+    fields = RegressionResult()
+    for x, y in zip(da, db):
+        where = f"/diagnostics {x.name} at t={x.t_s:g} s"
+        if (x.t_s, x.name) != (y.t_s, y.name):
+            result.problems.append(f"{where}: the reference has {y.name} at t={y.t_s:g} s")
+            return
+        compare_status(where, y, x, fields)
+    result.problems += fields.problems
+
+
 def compare_bags(
     a: str | Path,
     b: str | Path,
@@ -376,12 +398,14 @@ def compare_bags(
     atol: float = 1e-9,
     ignore_topics: Iterable[str] = (),
 ) -> Comparison:
-    """Compare bag ``a`` with reference bag ``b`` for a regression test.
+    """Compare bag ``a`` with reference bag ``b`` (the determinism check of two runs).
 
     Topics (name and type), message counts, names and stamps must be identical; values of
     named series, predictions and the clock must agree within ``|a-b| <= atol + rtol*|b|``
-    (NaN equals NaN). Diagnostics are compared by message count only, since they carry
-    solve times. Topics in ``ignore_topics`` are skipped entirely.
+    (NaN equals NaN). Diagnostics are compared status by status: stamp, name, level,
+    message and every value except the fields that measure wall time (``*_ms``, named in
+    :mod:`chem_apc.bags.regression`) and solver iterations. Topics in ``ignore_topics``
+    are skipped entirely.
     """
     da, db = read_bag(a), read_bag(b)
     ignore = set(ignore_topics)
@@ -409,5 +433,7 @@ def compare_bags(
         and len(da.clock) == len(db.clock)
     ):
         _compare_series("/clock", da.clock, db.clock, rtol, atol, result)
+    if "/diagnostics" not in ignore:
+        _compare_diagnostics(da, db, result)
     result.passed = not result.problems
     return result
