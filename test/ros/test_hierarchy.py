@@ -1,0 +1,167 @@
+"""The hierarchy over ROS, every node a real process: rto_node -> mpc_node -> plant_sim_node.
+
+1. The chapter's CSTR (section 3.2) with plant-model mismatch (config/cstr_rto_hierarchy.yaml):
+   the plant ends within 1 % of its own optimum (found here independently: closed-form
+   steady state on a dense grid, refined by a bounded scalar search), feasible; before the
+   RTO has adapted, tracking the unadapted targets costs the plant more than 5 %.
+2. A controller started late takes the current targets of its active source only (the
+   RTO's), not the operator's setpoint_node that publishes at the same time.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rosharness import CONFIG, diag_values, write_yaml
+from scipy.optimize import minimize_scalar
+from std_msgs.msg import Float64MultiArray
+
+from chem_apc.ros import qos
+from chem_apc.ros.messages import names_of
+
+pytestmark = pytest.mark.ros
+
+SCENARIO = CONFIG / "cstr_rto_hierarchy.yaml"
+A1, A2 = 0.7 * 1.2e10, 0.9 * 3.5e9  # the plant's constants in the scenario
+SIM = ["-p", "use_sim_time:=true"]
+
+
+def plant_profit(T, F):
+    """The plant's steady-state profit [$/h], closed form, numpy-vectorised."""
+    k1 = A1 * np.exp(-75000.0 / (8.314 * T))
+    k2 = A2 * np.exp(-68000.0 / (8.314 * T))
+    tau = 10.0 / F
+    c_a = 1000.0 / (1 + (k1 + k2) * tau)
+    heat = F * 1000.0 * 4.18 * (T - 298.0) / 3600.0
+    profit = 150 * F * k1 * tau * c_a + 40 * F * k2 * tau * c_a - 50 * F * 1000 - 0.08 * heat
+    return profit, 1 - c_a / 1000.0
+
+
+def plant_optimum():
+    T, F = np.meshgrid(np.linspace(320, 380, 121), np.linspace(0.5, 5.0, 901), indexing="ij")
+    p, x = plant_profit(T, F)
+    p = np.where(x >= 0.85, p, -np.inf)
+    i = np.unravel_index(np.argmax(p), p.shape)
+    assert T[i] == 380.0  # on the temperature bound
+    res = minimize_scalar(
+        lambda f: -plant_profit(380.0, f)[0] if plant_profit(380.0, f)[1] >= 0.85 else 1e9,
+        bounds=(F[i] - 0.01, F[i] + 0.01),
+        method="bounded",
+        options={"xatol": 1e-9},
+    )
+    return res.x, -res.fun
+
+
+def _named(msg) -> dict[str, float]:
+    return dict(zip(names_of(msg), msg.data))
+
+
+def test_adapted_rto_drives_the_plant_to_its_own_optimum(launch, probe):
+    f_star, p_star = plant_optimum()
+    assert f_star == pytest.approx(2.52, abs=0.01) and p_star == pytest.approx(17.45e3, rel=2e-3)
+    applied = probe.subscribe(Float64MultiArray, "/cstr/mv_applied", qos.MOVES)
+    meas = probe.subscribe(Float64MultiArray, "/cstr/measurements", qos.MEASUREMENTS)
+    econ = probe.subscribe(Float64MultiArray, "/cstr/rto/economics", qos.SETPOINTS)
+    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", qos.SETPOINTS)
+    rto = launch("rto_node", SCENARIO, extra=SIM)
+    mpc = launch("mpc_node", SCENARIO, extra=SIM)
+    plant = launch("plant_sim_node", SCENARIO, extra=["-p", "min_subscribers:=3"])
+    # spin while the plant runs: the probe's readers keep only the last 100 samples
+    assert probe.spin_until(lambda: len(meas) >= 121 and len(applied) >= 121, 300.0), (
+        plant.output() + rto.output() + mpc.output()
+    )
+    assert plant.wait(60.0) == 0, plant.output()
+    u = np.array([list(m.data) for m in applied])  # [T, F] in force at each step
+    # before adaptation (the plant settled on the unadapted targets, steps 80-89)
+    before = plant_profit(u[85, 0], u[85, 1])[0]
+    assert (p_star - before) / p_star > 0.05
+    # at the end: within 1 % of the plant's true optimum, and feasible on the plant
+    T_end, F_end = u[-10:].mean(axis=0)
+    profit_end, conversion_end = plant_profit(T_end, F_end)
+    assert (p_star - profit_end) / p_star < 0.01
+    assert F_end == pytest.approx(f_star, rel=0.02)
+    y_end = np.array([list(m.data) for m in meas[-10:]]).mean(axis=0)
+    assert y_end[0] >= 0.85 - 0.002 and conversion_end >= 0.85 - 0.002
+    # the RTO adapted at a steady state, every execution optimal, and its adapted model
+    # predicts the plant's optimum profit to within 3 %
+    assert probe.spin_until(lambda: len(econ) >= 1 and len(targets) >= 1, 10.0)
+    last = _named(econ[-1])
+    assert last["status"] == 0.0 and last["executions"] == 5.0
+    assert last["profit"] == pytest.approx(p_star, rel=0.03)
+    assert _named(targets[-1])["conversion"] > 0.87  # no longer the model's 0.85 limit
+    for node in (rto, mpc):
+        assert node.signal(signal.SIGINT) == 0
+
+
+OPERATOR = """
+/cstr/setpoint_node:
+  ros__parameters:
+    names: [conversion, selectivity]
+    setpoints: [0.5, 0.1]
+"""
+
+FREE_PLANT = """
+/cstr/plant_sim_node:
+  ros__parameters:
+    model: cstr_rto
+    mode: free_running
+    real_time_factor: 18000.0
+    startup_timeout_s: 20.0
+    min_subscribers: 2
+    duration: 100.0
+"""
+
+LATE_MPC = """
+/cstr/mpc_node:
+  ros__parameters:
+    model: cstr_rto
+    controller: nonlinear
+    target_source: rto
+    wait_for_setpoints: true
+    prediction_horizon: 8
+    control_horizon: 2
+    cv_names: [conversion, selectivity]
+    setpoints: [0.9, 0.9]
+    estimator: bias
+"""
+
+RTO_PERIODIC = """
+/cstr/rto_node:
+  ros__parameters:
+    model: cstr_rto
+    target_names: [conversion, selectivity]
+    period_steps: 1000
+"""
+
+
+def test_late_controller_takes_the_active_sources_targets_only(tmp_path, launch, probe):
+    launch("setpoint_node", write_yaml(tmp_path / "op.yaml", OPERATOR))
+    rto = launch("rto_node", write_yaml(tmp_path / "rto.yaml", RTO_PERIODIC), extra=SIM)
+    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", qos.SETPOINTS)
+    operator = probe.subscribe(Float64MultiArray, "/cstr/setpoints", qos.SETPOINTS)
+    launch("plant_sim_node", write_yaml(tmp_path / "plant.yaml", FREE_PLANT))
+    assert probe.spin_until(lambda: targets and operator, 40.0), rto.output()
+    rto_targets = _named(targets[-1])
+    assert _named(operator[-1]) == {"conversion": 0.5, "selectivity": 0.1}
+    diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+    mpc = launch(
+        "mpc_node",
+        write_yaml(tmp_path / "mpc.yaml", LATE_MPC),
+        extra=[*SIM, "-r", "mv:=mv_late"],  # its moves do not reach the plant
+    )
+
+    def setpoints_seen():
+        for m in diags:
+            for s in m.status:
+                if "mpc_node" in s.name and diag_values(s).get("setpoints"):
+                    return [float(v) for v in diag_values(s)["setpoints"].split(",")]
+        return None
+
+    assert probe.spin_until(lambda: setpoints_seen() is not None, 60.0), mpc.output()
+    seen = setpoints_seen()
+    assert seen == pytest.approx([rto_targets["conversion"], rto_targets["selectivity"]], rel=1e-5)
+    assert not math.isclose(seen[0], 0.5)
