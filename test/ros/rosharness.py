@@ -20,7 +20,8 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_LOCALHOST_ONLY", None)
 
-rclpy = pytest.importorskip("rclpy")
+# A plain import: without rclpy the ROS tests must fail, never be skipped (CI stays red).
+import rclpy  # noqa: E402
 
 
 def executable(name: str) -> Path:
