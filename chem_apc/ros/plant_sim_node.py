@@ -3,11 +3,12 @@
 Publishes ``measurements`` (named Float64MultiArray), ``mv_applied`` (the MVs in force
 after clamping: the readback a real plant's valves give), ``/clock`` (sim time) and
 ``/diagnostics``; subscribes to ``mv``. With a ``setpoint_schedule`` (a scenario's
-operator steps) it also publishes ``setpoints`` (latched), just before the measurement of
-the step where they change. In lockstep mode it publishes step k, waits for the
-controller's answer (a wall-clock timeout holds the last input and says so) and then
-advances, so a closed loop gives the same result on a slow or a fast machine. In
-free-running mode it advances at ``real_time_factor`` with the latest input.
+operator steps) it also publishes them latched on ``setpoint_schedule.topic``
+(``setpoints``, or ``targets/schedule`` for a controller with ``target_source: schedule``),
+just before the measurement of the step where they change. In lockstep mode it
+publishes step k, waits for the controller's answer (a wall-clock timeout holds the last
+input and says so) and then advances, so a closed loop gives the same result on a slow or
+a fast machine. In free-running mode it advances at ``real_time_factor`` with the latest input.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ class PlantSimNode(Node):
         self.setpoints_sent: list[float] | None = None
         if self.setpoint_schedule is not None:
             self.pub_setpoints = self.create_publisher(
-                Float64MultiArray, "setpoints", qos.SETPOINTS
+                Float64MultiArray, values["setpoint_schedule.topic"], qos.SETPOINTS
             )
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)

@@ -1,9 +1,12 @@
-"""setpoint_node: the operator's targets, published latched on ``setpoints``.
+"""setpoint_node: the operator's targets, published latched.
 
-Publishes the current setpoints (reliable, transient-local, depth 1) at start and whenever
+Publishes the current targets (reliable, transient-local, depth 1) at start and whenever
 ``setpoints`` is set with ``ros2 param set``; a controller that restarts receives the
-current targets at once. (A scenario's timed setpoint steps are played by plant_sim_node's
-``setpoint_schedule``, in step with the plant's time.)
+current targets at once. The topic is ``targets/operator`` (``topic: targets/operator``:
+the operator's own source, which a controller with ``target_source: operator`` reads; the
+names may be any of the controller's CVs and MVs) or ``setpoints`` (the shared topic of
+earlier scenarios, the default). (A scenario's timed setpoint steps are played by
+plant_sim_node's ``setpoint_schedule``, in step with the plant's time.)
 """
 
 from __future__ import annotations
@@ -36,10 +39,18 @@ SETPOINT_SCHEMA = Schema(
             "names",
             "string_array",
             REQUIRED,
-            "controlled variables, in message order",
+            "variables (CVs, and MVs on 'targets/operator'), in message order",
             read_only=True,
         ),
         ParamSpec("setpoints", "double_array", REQUIRED, "current targets (settable at run time)"),
+        ParamSpec(
+            "topic",
+            "string",
+            "setpoints",
+            "'targets/operator' (the operator's source) or 'setpoints' (the shared topic)",
+            choices=("setpoints", "targets/operator"),
+            read_only=True,
+        ),
     ),
     (_consistent,),
 )
@@ -52,7 +63,7 @@ class SetpointNode(Node):
         self.guard = ParameterGuard(self, SETPOINT_SCHEMA, values, self._on_change)
         self.names = tuple(values["names"])
         self.current = np.array(values["setpoints"], float)
-        self.pub = self.create_publisher(Float64MultiArray, "setpoints", qos.SETPOINTS)
+        self.pub = self.create_publisher(Float64MultiArray, values["topic"], qos.SETPOINTS)
         self._publish()
 
     def _publish(self) -> None:

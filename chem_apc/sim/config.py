@@ -182,6 +182,16 @@ PLANT_SPECS = (
     ParamSpec(
         "setpoint_schedule.values", "double_array", (), "new setpoint of each step", read_only=True
     ),
+    ParamSpec(
+        "setpoint_schedule.topic",
+        "string",
+        "setpoints",
+        "topic of the schedule's targets: 'targets/schedule' (the per-source topic a "
+        "controller with target_source 'schedule' reads) or 'setpoints' (the shared topic "
+        "of earlier scenarios)",
+        choices=("setpoints", "targets/schedule"),
+        read_only=True,
+    ),
 )
 
 PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)

@@ -46,6 +46,8 @@ def set_param(probe, node: str, name: str, value):
     pv = ParameterValue()
     if isinstance(value, bool):
         pv.type, pv.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, str):
+        pv.type, pv.string_value = ParameterType.PARAMETER_STRING, value
     elif isinstance(value, int):
         pv.type, pv.integer_value = ParameterType.PARAMETER_INTEGER, value
     elif isinstance(value, float):
@@ -259,3 +261,60 @@ def test_failed_solves_fall_back_then_hold_with_error(tmp_path, launch, probe):
     assert ("fallback_hold", bytes([2])) in statuses
     assert node.proc.poll() is None  # never an exception out of the node
     assert node.signal(signal.SIGINT) == 0
+
+
+def test_late_controller_takes_its_active_target_source_only(tmp_path, launch, probe):
+    """Four latched writers (operator, schedule, RTO, the shared 'setpoints'); a controller
+    started after all of them acts on the active source's current targets only, and a
+    switch of source at run time takes the new source's latched targets (CVs and MVs)."""
+    operator = write_yaml(
+        tmp_path / "op.yaml",
+        """
+/column/setpoint_node:
+  ros__parameters:
+    names: [T_top, T_bottom]
+    setpoints: [-1.0, 0.5]
+    topic: targets/operator
+""",
+    )
+    sp_node = launch("setpoint_node", operator, namespace="/column")
+    others = {
+        "/column/setpoints": ((OUTPUTS), (0.3, 0.3)),
+        "/column/targets/schedule": (("T_bottom",), (-0.7,)),
+        "/column/targets/rto": (("T_top", "reflux_flow"), (0.7, 1.2)),
+    }
+    pubs = {}
+    for topic, (names, values) in others.items():
+        pubs[topic] = probe.node.create_publisher(Float64MultiArray, topic, qos.SETPOINTS)
+        pubs[topic].publish(named_array(names, values))
+    extra = "    wait_for_setpoints: true\n    target_source: operator\n"
+    node = launch("mpc_node", mpc_yaml(tmp_path, extra=extra), namespace="/column")
+    plant = FakePlant(probe)
+    plant.connect()
+    plant.send([0.0, 0.0], [0.0, 0.0])
+
+    def last():
+        return diag_values(plant.mpc_status()[-1])
+
+    assert probe.spin_until(lambda: len(plant.mpc_status()) >= 1, 10.0)
+    assert last()["status"] == "optimal", last()
+    assert (last()["setpoints"], last()["mv_targets"]) == ("-1,0.5", "nan,nan")
+    assert last()["target_source"] == "operator"
+    ok = set_param(probe, "/column/mpc_node", "target_source", "rto")
+    assert ok.successful, ok.reason
+    probe.spin_for(0.5)  # the latched RTO targets arrive
+    plant.send([0.0, 0.0])
+    assert probe.spin_until(lambda: last()["target_source"] == "rto", 10.0)
+    # the RTO names T_top and reflux_flow: T_bottom keeps the operator's setpoint
+    assert (last()["setpoints"], last()["mv_targets"]) == ("0.7,0.5", "nan,1.2")
+    pubs["/column/targets/rto"].publish(named_array(("T_top", "pressure"), (0.1, 1.0)))
+    probe.spin_for(0.3)
+    plant.send([0.0, 0.0])
+    assert probe.spin_until(
+        lambda: any("this node takes any of" in s.message for s in plant.mpc_status()), 10.0
+    )
+    assert last()["setpoints"] == "0.7,0.5"  # the bad message changed nothing
+    bad = set_param(probe, "/column/mpc_node", "target_source", "radio")
+    assert not bad.successful and "must be one of" in bad.reason
+    for proc in (node, sp_node):
+        assert proc.signal(signal.SIGINT) == 0, proc.output()
