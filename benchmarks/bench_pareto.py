@@ -70,7 +70,7 @@ def bench_pair(pair: tuple[str, str]) -> list[str]:
             runs.setdefault("NSGA-II (pymoo)", []).append(
                 (hypervolume_2d(front.F, ref) / hv, population.solve_time_s, len(front.F))
             )
-            refined = refine(spec, population)
+            refined = refine(spec, population, progress="")
             runs.setdefault("NSGA-II + IPOPT refinement", []).append(
                 (
                     hypervolume_2d(refined.F, ref) / hv,

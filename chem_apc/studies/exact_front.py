@@ -266,7 +266,9 @@ def refine_chunk(task: tuple) -> list[tuple[bool, np.ndarray, np.ndarray, np.nda
     return out
 
 
-def refine(spec: ProblemSpec, front: Front, executor: Executor | None = None) -> Front:
+def refine(
+    spec: ProblemSpec, front: Front, executor: Executor | None = None, progress: str = "refine"
+) -> Front:
     """Local IPOPT refinement of a front's points (NSGA-II's final population).
 
     Each point keeps its ``F2`` as the bound and IPOPT, warm-started at the point,
@@ -276,7 +278,7 @@ def refine(spec: ProblemSpec, front: Front, executor: Executor | None = None) ->
     t0 = time.perf_counter()
     items = [(float(F[1]), u, x) for F, u, x in zip(front.F, front.U, front.X)]
     tasks = [(spec, part) for part in chunks(items, chunk_count(executor, len(items)))]
-    refined = [r for c in executor.map(refine_chunk, tasks, progress="refine") for r in c]
+    refined = [r for c in executor.map(refine_chunk, tasks, progress=progress) for r in c]
     F, U, X = front.F.copy(), front.U.copy(), front.X.copy()
     failed = 0
     for i, (ok, Fi, ui, xi) in enumerate(refined):
