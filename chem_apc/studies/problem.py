@@ -131,6 +131,7 @@ class ObjectiveProblem:
             ["x", "u"],
             ["F", "g", "y"],
         )
+        self.residual_fn = ca.Function("residual", [x, u], [self.residual_sym])
 
     # ------------------------------------------------------------------ numeric
     @cached_property
@@ -177,9 +178,7 @@ class ObjectiveProblem:
             if math.isfinite(self.g_hi[i]):
                 parts.append(g[i] - self.g_hi[i])
         if self.model.nx:
-            resid = np.asarray(
-                ca.Function("r", [self.x_sym, self.u_sym], [self.residual_sym])(X, U)
-            )
+            resid = np.asarray(self.residual_fn(X, U))
             scale = np.array([v.scale for v in self.model.states])[:, None]
             parts.append(np.max(np.abs(resid.reshape(self.model.nx, n)) / scale, axis=0) - 1e-8)
             for i in range(self.model.nx):

@@ -9,6 +9,8 @@ import pytest
 from pymoo.indicators.hv import HV
 
 from chem_apc.errors import ConfigError
+from chem_apc.models.base import Objective, ProcessModel, Variable
+from chem_apc.models.registry import register_model
 from chem_apc.studies.choose import knee_index, parse_rule, weighted_index
 from chem_apc.studies.hypervolume import (
     hypervolume_2d,
@@ -171,3 +173,50 @@ def test_front_files_have_both_fronts(study, tmp_path):
     text = paths["md"].read_text()
     assert "Reference point" in text and "NSGA-II + IPOPT refinement" in text
     assert "inputs:" in paths["targets"].read_text()
+
+
+# ------------------------------------------------------------------ a model with a state
+@register_model
+class ParetoTestPlant(ProcessModel):
+    """x follows a (dx/dt = a - x); output x + b against cost a^2 + 2 b^2, a <= 1.5 b."""
+
+    name = "pareto_test_plant"
+    states = (Variable("x", "-", 0.0, 3.0, 1.0),)
+    inputs = (Variable("a", "-", 0.0, 2.0, 1.0), Variable("b", "-", 0.0, 2.0, 1.0))
+    outputs = (Variable("x_out", "-", 0.0, 3.0, 1.0),)
+    objectives = (Objective("output", "-", "max"), Objective("cost", "-", "min"))
+
+    def dynamics(self, x, u, d):
+        return [u["a"] - x["x"]]
+
+    def measurement(self, x, u, d):
+        return [x["x"]]
+
+    def objective_expressions(self, x, u, d):
+        return {"output": x["x"] + u["b"], "cost": u["a"] ** 2 + 2 * u["b"] ** 2}
+
+    def steady_state_constraints(self, x, u, d):
+        return {"ratio": (1.5 * u["b"] - u["a"], 0.0, np.inf)}
+
+
+def _analytic_output(cost):
+    """Best x + b for a given cost: a = 1.5 b (ratio active) until a = 2, then a = 2."""
+    cost = np.asarray(cost, float)
+    inner = 2.5 * np.sqrt(cost / 4.25)
+    outer = 2.0 + np.sqrt(np.maximum(cost - 4.0, 0.0) / 2.0)
+    return np.where(cost <= 4.0 + 32.0 / 9.0, inner, outer)
+
+
+def test_front_of_a_model_with_a_state_and_a_constraint():
+    spec = ProblemSpec(ModelSpec.of("pareto_test_plant"), ("output", "cost"))
+    result = run_pareto(spec, ParetoSettings(exact_points=201, nsga2=NSGA2Settings(100, 60, 2)))
+    f = result.problem.natural(result.exact.F.T)
+    np.testing.assert_allclose(f[0], _analytic_output(f[1]), atol=1e-6)
+    np.testing.assert_allclose(result.exact.X[:, 0], result.exact.U[:, 0], atol=1e-8)  # x = a
+    assert f[0].max() == pytest.approx(4.0, abs=1e-6) and f[1].min() == pytest.approx(0, abs=1e-6)
+    for key, front in result.fronts.items():
+        U = front.U
+        assert np.all(1.5 * U[:, 1] - U[:, 0] >= -1e-6), key  # the constraint holds
+        g = result.problem.natural(front.F.T)
+        assert np.all(g[0] <= _analytic_output(g[1]) + 1e-6), key  # nothing beats the front
+    assert result.row("NSGA-II + IPOPT refinement").ratio > 0.98
