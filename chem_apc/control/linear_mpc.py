@@ -183,6 +183,7 @@ class LinearMPC(PredictiveController):
     def _cache_settings(self) -> None:
         """Arrays derived from the tunable settings."""
         s = self.settings
+        self._cv_active = self.modes.cv_active(s.cv_names)
         self._rate = np.asarray(s.mv_rate_limits, float)
         self._reach = np.arange(1, self.nc + 1)[:, None] * self._rate
         ycv0 = self.ycv0
@@ -200,7 +201,6 @@ class LinearMPC(PredictiveController):
         outputs allow; the plan is to hold ``u``."""
         self.estimator.initialize(y - self.y0, u - self.u0)
         self.fallback.accept(np.tile(u, (self.nc, 1)))
-        self._u_ref = u - self.u0
         self._u_last = u.copy()
         self._reset_warm_start()
 
@@ -222,6 +222,8 @@ class LinearMPC(PredictiveController):
             self.estimator.update(y - self.y0, u_prev - self.u0)
 
     def _solve_step(self, r, u_prev, trajectory, mv_targets) -> MPCResult:
+        # the target's stated reference: the MV targets where given, else the nominal input
+        self._u_ref = np.where(np.isfinite(mv_targets), mv_targets - self.u0, 0.0)
         rows = self._reference_rows(trajectory)
         if rows is not None and not np.isfinite(rows).all():
             return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
@@ -250,12 +252,15 @@ class LinearMPC(PredictiveController):
         """
         ycv0 = self.ycv0
         p = self.estimator.z[self.aug.nx :]
-        current = self.target.compute(p, r - ycv0, self._u_ref)
+        active = self._cv_active
+        current = self.target.compute(p, r - ycv0, self._u_ref, active)
         if rows is None:
             return current, [current], np.array([self.np_])
         starts = np.flatnonzero(np.concatenate([[True], (rows[1:] != rows[:-1]).any(axis=1)]))
         found = [
-            current if (rows[i] == r).all() else self.target.compute(p, rows[i] - ycv0, self._u_ref)
+            current
+            if (rows[i] == r).all()
+            else self.target.compute(p, rows[i] - ycv0, self._u_ref, active)
             for i in starts
         ]
         return current, found, np.diff(np.append(starts, self.np_))
@@ -347,7 +352,7 @@ class LinearMPC(PredictiveController):
         plan = sol.plan
         y_pred = np.vstack([self._current_cv(u_prev), sol.y_pred])
         self.fallback.accept(plan)
-        self._u_ref, self._u_last = current.u, plan[0].copy()
+        self._u_last = plan[0].copy()
         level, msg = DiagnosticLevel.OK, ""
         if sol.status != "solved":
             level, msg = DiagnosticLevel.WARN, f"OSQP: {sol.status}"
