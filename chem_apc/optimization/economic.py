@@ -120,6 +120,7 @@ class EconomicOptimizer:
         active_tol: margin (fraction of the variable's scale) under which a limit is active.
         feasibility_tol: largest constraint violation (fraction of scale) of an optimum.
         seed: seed of the multi-start points.
+        tolerance: IPOPT's ``tol`` (its acceptable level is 1000 times larger).
     """
 
     def __init__(
@@ -132,6 +133,7 @@ class EconomicOptimizer:
         feasibility_tol: float = 1e-6,
         max_iterations: int = 500,
         seed: int = 0,
+        tolerance: float = 1e-10,
     ) -> None:
         if model.profit_p is None:
             raise ConfigError(
@@ -147,6 +149,7 @@ class EconomicOptimizer:
         self.feasibility_tol = float(feasibility_tol)
         self.seed = int(seed)
         self._max_iterations = int(max_iterations)
+        self._tol = float(tolerance)
         self.constraint_names: tuple[str, ...] = model.constraint_names + model.output_names
         self.ng = len(self.constraint_names)
         self.x_nom, self.u_nom = model.nominal_state(), model.nominal_input()
@@ -222,8 +225,8 @@ class EconomicOptimizer:
                 "print_level": 0,
                 "sb": "yes",
                 "max_iter": self._max_iterations,
-                "tol": 1e-10,
-                "acceptable_tol": 1e-7,
+                "tol": self._tol,
+                "acceptable_tol": 1e3 * self._tol,
             },
         }
         self.solver = ca.nlpsol(f"{m.name}_economic", "ipopt", nlp, opts)
@@ -275,7 +278,8 @@ class EconomicOptimizer:
             sol = self.solver(x0=w0, p=pvec, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             stats = self.solver.stats()
             status = str(stats.get("return_status", "unknown"))
-            w = np.asarray(sol["x"], float).ravel()
+            # IPOPT may end a hair outside a bound (its bound relaxation): back onto it
+            w = np.clip(np.asarray(sol["x"], float).ravel(), lbx, ubx)
             return w, status, int(stats.get("iter_count", 0)), float(sol["f"])
         except Exception as exc:  # CasADi raises on evaluation errors (NaN parameters)
             return w0, f"exception: {exc}", 0, math.inf

@@ -9,8 +9,9 @@ Solves, with IPOPT, for a model ``dx/dt = f(x, u, d)`` (or ``x+ = f(x, u, d)``):
                    y_lo - s <= y <= y_hi + s,  s >= 0        (soft CV limits, exact L1 penalty)
 
 with ``y = h(x, u, d) + bias`` restricted to the controlled outputs. The NLP is built once;
-the disturbance, bias, setpoint, weights and limits are parameters or bound vectors, so
-the same object serves every control step (and the RTO layer). The setpoint is reported
+the disturbance, bias, setpoint, weights, the model's parameter vector (``f_p``, ``h_p``)
+and limits are parameters or bound vectors, so the same object serves every control step,
+and an adapted model constant is a new parameter value, not a rebuild. The setpoint is reported
 reachable when every weighted CV meets it to within ``reachable_tol`` of its scale.
 """
 
@@ -111,6 +112,7 @@ class SteadyStateTarget:
         m, ncv = self.model, self.ncv
         zx, zu, s = ca.SX.sym("zx", m.nx), ca.SX.sym("zu", m.nu), ca.SX.sym("s", ncv)
         d, bias = ca.SX.sym("d", m.nd), ca.SX.sym("bias", m.ny)
+        pm = ca.SX.sym("p_model", m.n_parameters)
         ysp, w, u_ref, rho = (
             ca.SX.sym("ysp", ncv),
             ca.SX.sym("w", ncv),
@@ -119,16 +121,17 @@ class SteadyStateTarget:
         )
         x = self.x_nom + self.sx * zx
         u = self.u_nom + self.su * zu
-        rhs = m.f(x, u, d)
+        rhs = m.f_p(x, u, d, pm)
         residual = rhs if m.continuous else rhs - x
-        y = (m.h(x, u, d) + bias)[self.cv_index.tolist()]
+        y_all = m.h_p(x, u, d, pm) + bias
+        y = y_all[self.cv_index.tolist()]
         ys = y / self.sy
         err = (y - ysp) / self.sy
         cost = ca.sum1(w * err**2) + eps * ca.sum1(((u - u_ref) / self.su) ** 2) + rho * ca.sum1(s)
         g = ca.vertcat(residual / self.sx, ys + s, ys - s)
         nlp = {
             "x": ca.vertcat(zx, zu, s),
-            "p": ca.vertcat(d, bias, ysp, w, u_ref, rho),
+            "p": ca.vertcat(d, bias, ysp, w, u_ref, rho, pm),
             "f": cost,
             "g": g,
         }
@@ -144,7 +147,11 @@ class SteadyStateTarget:
             },
         }
         self.solver = ca.nlpsol("steady_state_target", "ipopt", nlp, opts)
-        self._y_all = ca.Function("y_all", [zx, zu, d, bias], [m.h(x, u, d) + bias])
+        self._y_all_p = ca.Function("y_all", [zx, zu, d, bias, pm], [y_all])
+        self._p_model = m.parameter_vector()
+
+    def _y_all(self, zx, zu, d, bias):
+        return self._y_all_p(zx, zu, d, bias, self._p_model)
 
     @property
     def has_guess(self) -> bool:
@@ -167,6 +174,7 @@ class SteadyStateTarget:
         soft_limit_weight: float = 1.0e4,
         x_guess=None,
         u_guess=None,
+        parameters=None,
     ) -> SteadyStateResult:
         """The steady-state target for disturbances ``d`` and CV ``setpoints``.
 
@@ -179,6 +187,8 @@ class SteadyStateTarget:
             cv_lower, cv_upper: soft CV limits (default: none).
             soft_limit_weight: exact-penalty weight of a violation (of violation/scale).
             x_guess, u_guess: initial guess (default: the previous solution, else nominal).
+            parameters: ``{name: value}`` of model parameters on top of the model's values
+                (an adapted constant); an NLP parameter, no rebuild.
 
         Never raises on numerical trouble: a failed solve has ``success=False`` and the
         best point IPOPT returned.
@@ -188,6 +198,7 @@ class SteadyStateTarget:
         w0 = self._initial_guess(x_guess, u_guess)
         u_ref = self.u_nom + self.su * w0[m.nx : m.nx + m.nu] if u_ref is None else u_ref
         bias = np.zeros(m.ny) if y_bias is None else np.asarray(y_bias, float).ravel()
+        self._p_model = m.parameter_vector(parameters)
         p = np.concatenate(
             [
                 np.asarray(d, float).ravel(),
@@ -196,6 +207,7 @@ class SteadyStateTarget:
                 np.asarray(cv_weights, float).ravel(),
                 np.asarray(u_ref, float).ravel(),
                 [float(soft_limit_weight)],
+                self._p_model,
             ]
         )
         lbx, ubx = self._variable_bounds(u_lower, u_upper)

@@ -140,3 +140,24 @@ def test_discrete_linear_model_target():
     u_ref = np.linalg.solve(m["B"], (np.eye(2) - m["A"]) @ sp - m["Bd"] @ d)
     assert res.reachable
     np.testing.assert_allclose(res.u, u_ref, atol=1e-4)
+
+
+def test_model_parameters_are_nlp_parameters_of_the_target():
+    """An adapted constant changes the target without a rebuild: the same as a target
+    built on a model that has that constant."""
+    from chem_apc.models import create_model
+    from chem_apc.optimization.steady_state import SteadyStateTarget as Target
+
+    base = create_model("cstr_rto")
+    slower = create_model("cstr_rto", {"A1": 0.7 * base.p["A1"]})
+    cv = [base.index("outputs", "conversion"), base.index("outputs", "selectivity")]
+    args = (base.nominal_disturbance(), [0.85, 0.26], [1.0, 1.0], *base.bounds("inputs"))
+    target = Target(base, cv)
+    solver = target.solver
+    adapted = target.solve(*args, parameters={"A1": 0.7 * base.p["A1"]})
+    fresh = Target(slower, cv).solve(*args)
+    assert target.solver is solver and adapted.success and fresh.success
+    assert adapted.u == pytest.approx(fresh.u, rel=1e-6)
+    assert adapted.y == pytest.approx(fresh.y, rel=1e-6)
+    nominal = target.solve(*args)
+    assert abs(nominal.u[1] - adapted.u[1]) > 0.1
