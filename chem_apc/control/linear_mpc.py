@@ -16,49 +16,46 @@ QP -> result. The problem, every CV and MV divided by its scale::
          y_lo - s_k <= y_k <= y_hi + s_k,  s_k >= 0                          (soft)
          u_k = u_Nc-1 for k >= Nc                                           (blocking)
 
-Two OSQP problems are built once, at construction, and updated in place (``q``, ``l``,
-``u`` each step; the values of ``P`` when weights change):
+The QP is built once, at construction, in :mod:`chem_apc.control.qp`
+(:class:`~chem_apc.control.qp.MoveQP`), and updated in place (``q``, ``l``, ``u`` each
+step; the values of ``P`` when weights change). Its variables are the scaled moves
+(states eliminated); it is solved in up to three stages: without the soft limits (the
+answer when its plan meets them), with the soft limits as hard rows (the answer when
+feasible and no multiplier exceeds ``rho``), and with slacks (the exact penalty itself).
+Each stage runs OSQP first (polished, warm-started, cost normalised) and accepts its
+solution only when the KKT conditions hold to 1e-8; otherwise DAQP, a dual active-set
+solver, solves the same QP exactly. This module holds the controller: the estimator,
+targets, projection and the result.
 
-* a *condensed* one: states eliminated, the moves are the only variables, the rows
-  (MV limits and rates) nearly a box. It is solved first, every step, without the soft
-  limits. If its prediction meets every soft limit, it is also the optimum of the full
-  problem (the penalty is zero there and cannot be lower elsewhere) and is applied;
-* a *sparse* one with the soft limits: states, CVs, moves and slacks as variables,
-  dynamics as equality rows. It is solved only when the condensed plan would violate a
-  soft limit by more than ``ACTIVE_TOL`` of its scale.
-
-Both are built in :mod:`chem_apc.control.qp`; this module holds the controller: the
-estimator, targets, the choice between the two QPs, projection and the result.
-
-Measured on the column: the condensed QP takes 25-75 ADMM iterations; the sparse one
-about a hundred warm-started in closed loop, but up to thousands from a cold start when a
-violation is forced and ``soft_limit_weight`` is far above the CV weights (the problem is
-then nearly a linear program, slow for ADMM); the condensed form with slack rows was
-worse still (dense rows). ``max_iterations`` bounds it; beyond, the fallback applies.
+Measured on the column: OSQP needs 25-75 ADMM iterations without binding soft limits.
+With binding soft limits and ``soft_limit_weight`` far above the CV weights the slack
+problem is nearly a linear program, slow for ADMM; stage 2 settles most steps where a
+limit binds but can be met, and OSQP's budget in stages 2 and 3 is 500 iterations
+before DAQP takes over. ``objective`` in the result is the applied plan's true cost:
+constant terms and the soft-limit penalty of its predicted violations included.
 
 ``y_t, u_t`` come from the target calculation (setpoint per step when
 ``setpoint_preview`` is on and a trajectory is given, else the current setpoint). The L1
 term is an exact penalty: a soft limit is violated only if no plan within the hard
-limits meets it (for ``rho`` above the constraint's multiplier). ``objective`` in the
-result includes the constant terms.
+limits meets it (for ``rho`` above the constraint's multiplier; stage 2 checks this).
 
-Solver outcomes: OSQP 'solved' is accepted; 'solved inaccurate' is accepted with WARN
-(the applied move is always projected onto the hard MV limits and rates, so an
-inaccurate solution can cost optimality, never a hard limit); anything else, a
-non-finite solution or an exception in OSQP or the target QP goes to the
-:class:`~chem_apc.control.result.FallbackPolicy`.
+Solver outcomes: a certified optimum (OSQP or DAQP) is applied with level OK, the
+solver and stage in ``solver_status``; an OSQP solution that is not certified while DAQP
+also failed is applied with WARN (the applied move is always projected onto the hard MV
+limits and rates, so an inaccurate solution can cost optimality, never a hard limit);
+anything else, a non-finite solution or an exception in a solver or the target QP goes to
+the :class:`~chem_apc.control.result.FallbackPolicy`.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
-from chem_apc.control.qp import CondensedQP, SparseQP, condense
+from chem_apc.control.qp import MoveQP, StepData, StepSolution, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.control.targets import SteadyStateTarget, TargetLimits
 from chem_apc.errors import ConfigError
@@ -72,7 +69,8 @@ ACTIVE_TOL = 1e-5
 
 @dataclass
 class _Solved:
-    """A solved QP: projected plan (Nc x nu) and CV prediction (Np x ncv), model units."""
+    """A solved step: projected plan (Nc x nu), CV prediction (Np x ncv, model units), the
+    plan's true cost and how the QP was solved (:class:`~chem_apc.control.qp.MoveQP`)."""
 
     plan: np.ndarray
     y_pred: np.ndarray
@@ -80,6 +78,8 @@ class _Solved:
     objective: float
     iterations: int
     solve_time: float
+    certified: bool
+    note: str
 
 
 def linear_parts(
@@ -161,16 +161,13 @@ class LinearMPC(PredictiveController):
         self._c_cv, self._d_cv = self.aug.C[self.cv], self.aug.D[self.cv]
         self.su = np.array([v.scale for v in model.inputs])
         self.sy = np.array([model.outputs[i].scale for i in self.cv])
-        sx = np.array([v.scale for v in model.states])
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
         self.pred = condense(self.aug, self.cv, self.np_, self.nc, self.su, self.sy)
         self.fallback = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
-        args = (self.aug, self.cv, self.pred, self.np_, self.nc, sx, self.su, self.sy)
-        self.qps = {"sparse": SparseQP(*args), "condensed": CondensedQP(*args)}
-        for qp in self.qps.values():
-            qp.setup(settings)
+        self.qp = MoveQP(self.pred, self.np_, self.nc, self.su, self.sy, self.ycv0, settings)
+        self.qps = self.qp.instances
         self._cache_settings()
         self._u_ref = np.zeros(model.nu)
         self._u_last = self.u0.copy()
@@ -207,8 +204,7 @@ class LinearMPC(PredictiveController):
     def _apply_settings(self, settings: MPCSettings) -> None:
         """Tunable changes in place (OSQP ``Px`` values, limits, failure count)."""
         self.settings = settings
-        for qp in self.qps.values():
-            qp.retune(settings)
+        self.qp.configure(settings)
         self._cache_settings()
         self.target.update_limits(self._target_limits(settings))
         self.fallback.u_lower = np.asarray(settings.mv_lower, float)
@@ -231,8 +227,7 @@ class LinearMPC(PredictiveController):
 
     # ------------------------------------------------------------------ the step
     def _reset_warm_start(self) -> None:
-        for qp in self.qps.values():
-            qp.reset_warm_start()
+        self.qp.reset_warm_start()
 
     def _reference_rows(self, traj) -> np.ndarray | None:
         """The previewed trajectory when preview is on and one is given, else None."""
@@ -275,55 +270,42 @@ class LinearMPC(PredictiveController):
         if bad:
             return self._fail(u_prev, bad[0].message, current)
         box = self._box(u_prev)
-        data = (
-            np.repeat([t.y for t in found], runs, axis=0),
-            np.repeat([t.u for t in found], runs, axis=0),
-            box,
-        )
+        data = (found, runs, box)
         with self._timed("optimisation"):
-            first = self._run_qp(self.qps["condensed"], u_prev, data)
-        if not isinstance(first, _Solved):
-            return self._fail(u_prev, first, current)
-        if self._soft and self._violation(first.y_pred) > ACTIVE_TOL:
-            with self._timed("optimisation"):
-                second = self._run_qp(self.qps["sparse"], u_prev, data)
-            if not isinstance(second, _Solved):
-                return self._fail(u_prev, f"{second} (soft limits binding)", current)
-            second.iterations += first.iterations
-            second.solve_time += first.solve_time
-            first = second
-        return self._success(first, u_prev, box, current)
+            solved = self._run_qp(u_prev, data)
+        if not isinstance(solved, _Solved):
+            return self._fail(u_prev, solved, current)
+        return self._success(solved, u_prev, box, current)
 
-    def _run_qp(self, qp: SparseQP | CondensedQP, u_prev: np.ndarray, data) -> _Solved | str:
-        """Update and solve one QP; the projected plan, or the reason it failed."""
-        y_ref, u_ref, box = data
+    def _run_qp(self, u_prev: np.ndarray, data) -> _Solved | str:
+        """Update and solve the step's QP; the projected plan with its true cost (soft-limit
+        penalty included), or the reason nothing was found."""
+        found, runs, box = data
         u_dev = u_prev - self.u0
-        q, low, up, const = qp.vectors(
-            self.settings,
-            self.estimator.z,
-            u_dev,
-            y_ref,
-            u_ref,
-            (box[0] - self.u0, box[1] - self.u0),
-            self._soft_dev,
-        )
-        t0 = time.perf_counter()
+        step: StepData = self.qp.data(self.estimator.z, u_dev, u_prev, found, runs, box)
         try:
-            qp.solver.update(q=q, l=low, u=up)
-            res = qp.solver.solve(raise_error=False)
+            sol: StepSolution = self.qp.solve(step)
         except (ValueError, RuntimeError) as exc:
-            return f"OSQP raised {exc!r}"
-        solve_time = time.perf_counter() - t0
-        sol = np.array(res.x, float)
-        status = str(res.info.status)
-        if status not in ("solved", "solved inaccurate") or not np.isfinite(sol).all():
-            self._last_iterations = int(res.info.iter)
-            return f"OSQP status '{status}'"
-        plan = self._project(qp.decode(sol, u_dev) + self.u0, u_prev, box)
-        y_scaled = qp.free + self.pred.g @ self._moves_scaled(plan, u_prev)
-        y_pred = y_scaled.reshape(self.np_, -1) * self.sy + self.ycv0
+            return f"QP solver raised {exc!r}"
+        if not sol.ok:
+            self._last_iterations = sol.iterations
+            return sol.reason
+        plan = u_prev + np.cumsum(sol.v.reshape(self.nc, -1) * self.su, axis=0)
+        plan = self._project(plan, u_prev, box)
+        v = self._moves_scaled(plan, u_prev)
+        y_pred = (step.free + self.pred.g @ v).reshape(self.np_, -1) * self.sy + self.ycv0
+        status = f"solved ({sol.solver}, {sol.stage} QP)"
+        if not sol.certified:
+            status = f"solved, KKT conditions not certified ({sol.solver}, {sol.stage} QP)"
         return _Solved(
-            plan, y_pred, status, float(res.info.obj_val) + const, int(res.info.iter), solve_time
+            plan,
+            y_pred,
+            status,
+            self.qp.cost(v, step),
+            sol.iterations,
+            sol.solve_time,
+            sol.certified,
+            sol.notes,
         )
 
     def _project(self, plan: np.ndarray, u_prev: np.ndarray, box) -> np.ndarray:
@@ -353,9 +335,9 @@ class LinearMPC(PredictiveController):
         y_pred = np.vstack([self._current_cv(u_prev), sol.y_pred])
         self.fallback.accept(plan)
         self._u_last = plan[0].copy()
-        level, msg = DiagnosticLevel.OK, ""
-        if sol.status != "solved":
-            level, msg = DiagnosticLevel.WARN, f"OSQP: {sol.status}"
+        level, msg = DiagnosticLevel.OK, sol.note
+        if not sol.certified:
+            level = DiagnosticLevel.WARN
         return MPCResult(
             status=SolveStatus.OPTIMAL,
             u=plan[0].copy(),
