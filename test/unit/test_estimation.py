@@ -183,3 +183,25 @@ def test_build_estimator_unknown_kind():
             0.5,
             m.state_names,
         )
+
+
+@pytest.mark.parametrize(
+    "kind, linear_type, nonlinear_type",
+    [
+        ("kalman", "SteadyStateKalmanFilter", "ExtendedKalmanFilter"),
+        ("bias", "OutputBiasEstimator", "NonlinearOutputBiasEstimator"),
+        ("none", "MeasuredStateEstimator", "NonlinearMeasuredStateEstimator"),
+    ],
+)
+def test_factories_build_the_estimator_the_settings_name(kind, linear_type, nonlinear_type):
+    """The estimators a controller gets injected come from the settings alone."""
+    from chem_apc.control.config import resolve_settings
+    from chem_apc.estimation.factory import linear_estimator, nonlinear_estimator
+
+    model = create_model("distillation_column")
+    settings = resolve_settings(model, {"model": "distillation_column", "estimator": kind})
+    lin = linear_estimator(model, settings)
+    assert type(lin).__name__ == linear_type
+    assert (lin.aug.nx, lin.aug.nu, lin.aug.ny) == (2, 2, 2)
+    assert lin.aug.nd == (0 if kind == "none" else 2)  # output biases unless 'none'
+    assert type(nonlinear_estimator(model, settings)).__name__ == nonlinear_type
