@@ -57,6 +57,11 @@ class SweepSpec:
                 f"'{self.parameter}'; parameters: {list(model.parameter_names)}, "
                 f"disturbances: {list(model.disturbance_names)}"
             )
+        if self.limits:
+            try:
+                EconomicOptimizer(model, dict(self.limits))
+            except ConfigError as exc:
+                raise ConfigError(f"sweep.limits: {exc}") from exc
         if not self.values:
             raise ConfigError("sweep: the range is empty; give 'values' or start < stop, points")
         if not all(math.isfinite(v) for v in self.values):

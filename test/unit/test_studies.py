@@ -228,6 +228,7 @@ BAD = [
     (_with(GOOD_SWEEP, None, executor="cluster"), "executor:", "cluster"),
     (_with(GOOD_SWEEP, None, sweeep={}), "sweeep:", "unknown key"),
     (_with(GOOD_SWEEP, "sweep", values=["forty"]), "sweep.values[0]:", "number"),
+    (_with(GOOD_SWEEP, "sweep", limits={"no_such": [0, 1]}), "sweep.limits:", "no_such"),
 ]
 
 
