@@ -143,7 +143,8 @@ class BagWriter:
         ``offered_qos``: the QoS profiles its publishers offered (rosbags ``Qos`` tuples),
         written to metadata.yaml in rosbag2's storage-version-9 format, so that
         ``ros2 bag play`` replays a latched topic latched. Adding the same topic with the
-        same type again is a no-op (use :meth:`set_offered_qos` to update the profiles).
+        same type again is a no-op. The profiles cannot change later: the MCAP channel record
+        carries them and must agree with metadata.yaml.
 
         Raises:
             BagError: the bag is not open, the topic has another type, or the type is unknown.
@@ -166,11 +167,6 @@ class BagWriter:
             topic, msgtype, typestore=typestore(), offered_qos_profiles=list(offered_qos)
         )
         self.counts[topic] = 0
-
-    def set_offered_qos(self, topic: str, offered_qos: Sequence[Qos]) -> None:
-        """Replace the QoS profiles recorded for ``topic`` (written at close)."""
-        profiles = self._connection(topic).ext.offered_qos_profiles
-        profiles[:] = list(offered_qos)
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A ``custom_data`` entry of metadata.yaml (e.g. how the run ended)."""

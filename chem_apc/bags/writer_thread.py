@@ -82,9 +82,6 @@ class BagWriterThread:
     def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[Qos] = ()) -> None:
         self.submit(lambda: self.writer.add_topic(topic, msgtype, offered_qos))
 
-    def set_offered_qos(self, topic: str, offered_qos: Sequence[Qos]) -> None:
-        self.submit(lambda: self.writer.set_offered_qos(topic, offered_qos))
-
     def set_custom_data(self, key: str, value: str) -> None:
         self.submit(lambda: self.writer.set_custom_data(key, value))
 

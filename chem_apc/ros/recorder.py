@@ -3,7 +3,8 @@
 What it records: every topic under each unit namespace it is given (``/cstr/...``, found
 by discovery, whatever its type, as long as someone publishes it), plus ``/diagnostics``
 and ``/clock``. A topic is subscribed with its publishers' reliability and durability (a
-latched topic is read latched) and a deep history; the profiles its publishers offered go
+latched topic is read latched) and a deep history; the profiles its publishers offered
+(those present when its recording starts, one per publisher, as rosbag2 records them) go
 into metadata.yaml, so ``ros2 bag play`` replays latched topics latched.
 
 ``measurements`` is subscribed last: only once every other topic of the node publishing it
@@ -47,7 +48,6 @@ from chem_apc.ros import qos
 
 GLOBAL_TOPICS = ("/diagnostics", "/clock")
 DISCOVERY_PERIOD_S = 0.05
-QOS_REFRESH_PERIOD_S = 0.5
 MEASUREMENTS_SETTLE_S = 0.2
 """How long the other topics of the measurements' publisher must have been subscribed."""
 
@@ -119,7 +119,6 @@ class BagRecorder(Node):
         self.notes: list[str] = []
         self._seq = itertools.count()
         self._refused: set[str] = set()
-        self._last_qos_refresh = 0.0
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
 
@@ -135,18 +134,14 @@ class BagRecorder(Node):
                 continue
             if not self.wanted(topic):
                 continue
-            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
-            if not offered:
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
                 continue  # nobody publishes it (yet): nothing to record
             if not self._recordable(topic, types):
                 continue
             if topic.endswith("/measurements") and not self._publisher_covered(topic):
                 continue
-            self._subscribe(topic, types[0], offered)
-        now = time.monotonic()
-        if now - self._last_qos_refresh >= QOS_REFRESH_PERIOD_S:
-            self._last_qos_refresh = now
-            self._refresh_offered_qos()
+            self._subscribe(topic, types[0], publishers)
 
     def _recordable(self, topic: str, types: list[str]) -> bool:
         reason = None
@@ -186,24 +181,18 @@ class BagRecorder(Node):
             return None
         return [topic for topic, _ in published] or None
 
-    def _subscribe(self, topic: str, msgtype: str, offered: list[QoSProfile]) -> None:
-        self.writer.add_topic(topic, msgtype, [rosbags_qos(p) for p in offered])
-        self.offered[topic] = [rosbags_qos(p) for p in offered]
+    def _subscribe(self, topic: str, msgtype: str, publishers: list) -> None:
+        offered = [i.qos_profile for i in publishers]
+        self.offered[topic] = {
+            tuple(i.endpoint_gid): rosbags_qos(i.qos_profile) for i in publishers
+        }
+        self.writer.add_topic(topic, msgtype, list(self.offered[topic].values()))
         self.received[topic] = 0
         callback = self._on_clock if topic == "/clock" else self._queue_for(topic)
         self.subscriptions_by_topic[topic] = self.create_subscription(
             message_class(msgtype), topic, callback, reader_qos(offered), raw=True
         )
         self.subscribed_at[topic] = time.monotonic()
-
-    def _refresh_offered_qos(self) -> None:
-        """Keep every profile offered on each recorded topic (publishers may come later)."""
-        for topic, known in self.offered.items():
-            for info in self.get_publishers_info_by_topic(topic):
-                profile = rosbags_qos(info.qos_profile)
-                if profile not in known:
-                    known.append(profile)
-                    self.writer.set_offered_qos(topic, list(known))
 
     def matched_publishers(self, topic: str) -> int:
         """How many publishers of ``topic`` the recorder is matched with (0 if unsubscribed)."""
@@ -268,7 +257,6 @@ class BagRecorder(Node):
         """
         if not self.writer.is_open:
             return
-        self._refresh_offered_qos()
         self._flush()
         self.writer.set_custom_data(RUN_STATUS_KEY, run_status)
         self.writer.close()

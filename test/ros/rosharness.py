@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -149,3 +150,29 @@ def diagnostics_text(msgs, name_part: str) -> list[str]:
 
 def diag_values(status) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
+
+
+def run_scenario(scenario: Path, out: Path, *args: str, timeout: float = 300.0):
+    """``python -m chem_apc.ros.scenario_runner`` on this test run's ROS domain; the
+    completed process (stdout, stderr, returncode)."""
+    cmd = [sys.executable, "-m", "chem_apc.ros.scenario_runner", str(scenario)]
+    cmd += ["--out", str(out), "--domain", os.environ["ROS_DOMAIN_ID"], *args]
+    return subprocess.run(
+        cmd, cwd=REPO, env=dict(os.environ), capture_output=True, text=True, timeout=timeout
+    )
+
+
+def processes_with(text: str) -> list[int]:
+    """Pids of the live processes whose command line contains ``text`` (e.g. a tmp path)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (entry / "stat").read_text().split()[2]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
