@@ -245,6 +245,13 @@ class ControllerNode(Node):
         if mvt is not None:
             self.mv_targets = mvt
         self.targets_received = True
+        writers = self.count_publishers(self._target_sub.topic_name)
+        if writers > 1:
+            self._refuse(
+                f"{writers} publishers write '{self._target_sub.topic_name}': the targets are "
+                "whichever came last; give each source its own 'targets/<source>' topic and "
+                "pick one with 'target_source'"
+            )
 
     def _all_names(self) -> tuple[str, ...]:
         return self.cv_names + tuple(n for n in self.model.input_names if n not in self.cv_names)

@@ -314,6 +314,14 @@ def test_late_controller_takes_its_active_target_source_only(tmp_path, launch, p
         lambda: any("this node takes any of" in s.message for s in plant.mpc_status()), 10.0
     )
     assert last()["setpoints"] == "0.7,0.5"  # the bad message changed nothing
+    second = probe.node.create_publisher(Float64MultiArray, "/column/targets/rto", qos.SETPOINTS)
+    probe.spin_for(0.3)
+    second.publish(named_array(("T_top",), (0.6,)))
+    probe.spin_for(0.3)
+    plant.send([0.0, 0.0])
+    assert probe.spin_until(
+        lambda: any("2 publishers write" in s.message for s in plant.mpc_status()), 10.0
+    )
     bad = set_param(probe, "/column/mpc_node", "target_source", "radio")
     assert not bad.successful and "must be one of" in bad.reason
     for proc in (node, sp_node):
