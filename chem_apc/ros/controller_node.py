@@ -42,8 +42,10 @@ Writing a controller node::
             policy = MyPolicyController(model, values)   # implements Controller
             lo, hi = model.bounds("inputs")
             rate = [v.rate_limit * model.sample_time for v in model.inputs]
+            setpoints = [model.outputs[model.index("outputs", n)].nominal
+                         for n in policy.cv_names]
             return ControllerSetup(model, policy, schema, values, model.sample_time,
-                                   model.nominal_output()[cv_index], lo, hi, rate)
+                                   setpoints, lo, hi, rate)
 
         # optional: apply_changes(changes, values), safety_limits(),
         # publish_extra(result), extra_diagnostics(result)
