@@ -1,0 +1,65 @@
+"""Golden-bag regression, as users guard a controller: each golden bag's plant side is
+replayed into the controller node under test (started from the installed executable with
+the scenario's YAML) in lockstep, and its answers must match the recorded ones within the
+documented per-topic tolerances. The test of the test: a changed weight or horizon fails
+it, with a message naming the topic, the time and the size of the difference.
+
+Regenerate the golden bags on purpose with ``python -m chem_apc.bags.golden regenerate``
+(see README, "Bags and reports").
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from chem_apc.bags.golden import GOLDEN_SCENARIOS, golden_dir
+from chem_apc.bags.reader import read_bag
+from chem_apc.ros.replay import replay
+
+pytestmark = pytest.mark.ros
+DIFFERENCE = re.compile(r"^/\w+/mv at t=[0-9.e+]+ s: \w+ is \S+, golden \S+: differs by (\S+)")
+
+
+@pytest.mark.parametrize("scenario", GOLDEN_SCENARIOS)
+def test_controller_matches_its_golden_bag(scenario, tmp_path):
+    outcome = replay(golden_dir(scenario), log_dir=tmp_path)
+    assert outcome.result.passed, outcome.result.summary()
+    steps = len(read_bag(golden_dir(scenario) / "bag")["/" + _unit(scenario) + "/measurements"])
+    assert outcome.steps == steps
+    assert outcome.result.compared[f"/{_unit(scenario)}/mv"] == steps
+
+
+def _unit(scenario: str) -> str:
+    doc = yaml.safe_load((golden_dir(scenario) / "scenario.yaml").read_text())
+    return next(k for k in doc if k.endswith("/mpc_node")).strip("/").split("/")[0]
+
+
+def _changed(tmp_path: Path, scenario: str, key: str, value) -> Path:
+    doc = yaml.safe_load((golden_dir(scenario) / "scenario.yaml").read_text())
+    block = next(v for k, v in doc.items() if k.endswith("/mpc_node"))["ros__parameters"]
+    assert key in block
+    block[key] = value
+    path = tmp_path / f"{scenario}_{key}.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("cv_weights", [10.0, 4.0]), ("prediction_horizon", 8)],
+    ids=["weight", "horizon"],
+)
+def test_a_changed_controller_fails_the_regression(key, value, tmp_path):
+    scenario = "distillation_mpc"
+    changed = _changed(tmp_path, scenario, key, value)
+    outcome = replay(golden_dir(scenario), scenario=changed, log_dir=tmp_path)
+    assert not outcome.result.passed
+    first = outcome.result.problems[0]
+    match = DIFFERENCE.match(first)
+    assert match, outcome.result.summary()
+    assert float(match.group(1)) > 1e-6
+    assert "tolerance" in first
