@@ -16,14 +16,20 @@ recorded state. LinearMPC is configured to optimise the chapter's objective:
 Both solutions are then scored with the chapter's own objective function.
 
 Run: ``python -m benchmarks.bench_linear_mpc`` (about a minute).
+
+The soft-limit part runs the same scenario with binding soft CV limits in closed loop
+under three tunings and counts failed solves, the solver and stage of every step, and
+steps where the soft limit is missed although a linear program finds it can be met.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from collections import Counter
 
 import numpy as np
-from scipy.optimize import NonlinearConstraint, minimize
+from scipy.optimize import NonlinearConstraint, linprog, minimize
 
 from benchmarks.report import machine_line, write_section
 from chem_apc.control.config import resolve_settings
@@ -31,6 +37,7 @@ from chem_apc.control.linear_mpc import LinearMPC
 from chem_apc.models.registry import create_model
 
 REPEATS = 5
+MPC_PASSES = 10
 SEED = 0
 T_SIM = 50
 
@@ -161,30 +168,47 @@ def violation(plan: np.ndarray, u_prev: np.ndarray, chapter: ChapterDistillation
 
 
 def run() -> dict:
-    """Time both controllers over the recorded states, each in its own pass (so that one
-    does not run with the other's caches), and score both plans at every state."""
+    """Time both controllers over the recorded states and score both plans at every state.
+
+    Each repeat makes one SLSQP pass over the states, then ``MPC_PASSES`` LinearMPC passes
+    (a fresh controller each, run in order, warm-started), so that one controller does not
+    run with the other's caches and a slow spell of the shared machine hits both.
+    """
     chapter = ChapterDistillationMPC()
     states = record_states(chapter)
-    t_chapter, t_step, t_qp, iters = [], [], [], []
+    t_chapter, steps, per_repeat = [], [], []
     plans_c, results = [], []
     for rep in range(REPEATS):
+        t_rep = []
         for x, r, u_prev in states:
             t0 = time.perf_counter()
             plan_c = chapter.solve_plan(x, r, u_prev)
-            t_chapter.append(time.perf_counter() - t0)
+            t_rep.append(time.perf_counter() - t0)
             if rep == 0:
                 plans_c.append(plan_c)
-        mpc = build_linear_mpc()
-        mpc.initialize(states[0][0], states[0][2])
-        for x, r, u_prev in states:
-            t0 = time.perf_counter()
-            res = mpc.step(x, r[0], u_prev, setpoint_trajectory=r)
-            t_step.append(time.perf_counter() - t0)
-            t_qp.append(res.solve_time_s)
-            iters.append(res.iterations)
-            if rep == 0:
-                assert res.success, res.message
-                results.append(res)
+        s_rep = []
+        for rnd in range(MPC_PASSES):
+            mpc = build_linear_mpc()
+            mpc.initialize(states[0][0], states[0][2])
+            for x, r, u_prev in states:
+                res = mpc.step(x, r[0], u_prev, setpoint_trajectory=r)
+                t = res.timing
+                s_rep.append(
+                    (
+                        t.step,
+                        t.estimator,
+                        t.target,
+                        t.optimisation,
+                        res.solve_time_s,
+                        res.iterations,
+                    )
+                )
+                if rep == 0 and rnd == 0:
+                    assert res.success, res.message
+                    results.append(res)
+        t_chapter += t_rep
+        steps += s_rep
+        per_repeat.append((np.median(t_rep), np.median([row[0] for row in s_rep])))
     rows = []
     for (x, r, u_prev), plan_c, res in zip(states, plans_c, results):
         rows.append(
@@ -198,16 +222,56 @@ def run() -> dict:
         )
     return {
         "chapter": np.array(t_chapter),
-        "step": np.array(t_step),
-        "qp": np.array(t_qp),
-        "iters": np.array(iters),
+        "steps": np.array(steps),
+        "per_repeat": np.array(per_repeat),
         "rows": np.array(rows),
+        "solvers": Counter(res.solver_status for res in results),
         "n": len(states),
     }
 
 
-def soft_limit_iterations() -> list[tuple]:
-    """OSQP iterations of the chapter scenario with binding soft CV limits (finding)."""
+def least_violation(mpc: LinearMPC, x: np.ndarray, u_prev: np.ndarray) -> float:
+    """Least sum of scaled soft-limit violations that any plan within the hard MV limits
+    and rates reaches from state ``x`` (a linear program, HiGHS; predictions simulated
+    with the model's own A, B, independent of the controller's QP)."""
+    s, model = mpc.settings, mpc.model
+    a, b = np.array(model.A), np.array(model.B)
+    n_p, n_c, nu = mpc.np_, mpc.nc, model.nu
+    sy = np.array([v.scale for v in model.outputs])
+    nw, ns = n_c * nu, n_p * model.ny
+
+    def simulate(plan: np.ndarray) -> np.ndarray:
+        xk, out = x.copy(), []
+        for k in range(n_p):
+            xk = a @ xk + b @ plan[min(k, n_c - 1)]
+            out.append(xk / sy)
+        return np.concatenate(out)
+
+    y0 = simulate(np.zeros((n_c, nu)))
+    gain = np.column_stack([simulate(np.eye(nw)[i].reshape(n_c, nu)) - y0 for i in range(nw)])
+    diff = np.eye(nw) - np.eye(nw, k=-nu)
+    first = np.concatenate([u_prev, np.zeros(nw - nu)])
+    rate = np.tile(s.mv_rate_limits, n_c)
+    hi = np.tile(s.cv_upper / sy, n_p) - y0
+    eye = np.eye(ns)
+    a_ub = np.vstack([np.hstack([diff, 0 * gain.T]), np.hstack([-diff, 0 * gain.T])])
+    a_ub = np.vstack([a_ub, np.hstack([gain, -eye])])
+    b_ub = np.concatenate([rate + first, rate - first, hi])
+    bounds = [(lo, up) for lo, up in zip(np.tile(s.mv_lower, n_c), np.tile(s.mv_upper, n_c))]
+    keep = np.isfinite(b_ub)
+    lp = linprog(
+        np.r_[np.zeros(nw), np.ones(ns)],
+        A_ub=a_ub[keep],
+        b_ub=b_ub[keep],
+        bounds=bounds + [(0, None)] * ns,
+        method="highs",
+    )
+    assert lp.status == 0, lp.message
+    return float(lp.fun)
+
+
+def soft_limit_cases() -> list[dict]:
+    """The chapter scenario with binding soft CV limits, closed loop, three tunings."""
     out = []
     model = create_model("distillation_column")
     a, b = np.array(model.A), np.array(model.B)
@@ -228,32 +292,67 @@ def soft_limit_iterations() -> list[tuple]:
         rng = np.random.default_rng(SEED)
         x, u = np.zeros(2), np.zeros(2)
         mpc.initialize(x, u)
-        its, fails = [], 0
+        its, times, fails, missed, forced = [], [], 0, 0, 0
+        solvers: Counter = Counter()
         for k in range(T_SIM):
             r = setpoint_rows(k, 10)
             res = mpc.step(x, r[0], u, setpoint_trajectory=r)
             its.append(res.iterations)
+            times.append(res.timing.step)
             fails += not res.success
+            solvers[res.solver_status] += 1
+            if least_violation(mpc, x, u) <= 1e-9:
+                missed += res.soft_violation > 1e-7
+            else:
+                forced += 1
             u = res.u
             x = a @ x + b @ u + rng.standard_normal(2) * 0.05
-        out.append((name, float(np.median(its)), int(max(its)), fails))
+        out.append(
+            dict(
+                name=name,
+                its=np.array(its),
+                times=np.array(times),
+                fails=fails,
+                missed=missed,
+                forced=forced,
+                solvers=solvers,
+            )
+        )
     return out
 
 
-def report(data: dict, soft: list[tuple]) -> str:
+def _spread(values: np.ndarray, scale: float = 1e3, fmt: str = ".3f") -> str:
+    return f"{np.min(values) * scale:{fmt}}-{np.max(values) * scale:{fmt}}"
+
+
+def report(data: dict, soft: list[dict], load: tuple[tuple, tuple]) -> str:
     ms = 1e3
-    rows = data["rows"]
+    rows, st = data["rows"], data["steps"]
     diff = rows[:, 1] - rows[:, 0]
     rel = diff / np.maximum(np.abs(rows[:, 0]), 1e-12)
+    step, est, tgt, opt, qp = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
+    rest = step - est - tgt - opt
     med_c, p90_c = np.median(data["chapter"]), np.percentile(data["chapter"], 90)
-    med_s, p90_s = np.median(data["step"]), np.percentile(data["step"], 90)
-    med_q, p90_q = np.median(data["qp"]), np.percentile(data["qp"], 90)
+    pr = data["per_repeat"]
+    ratios = pr[:, 0] / pr[:, 1]
+    share = np.median(step)
+
+    def part(name: str, v: np.ndarray) -> str:
+        return (
+            f"| {name} | {np.median(v) * ms:.4f} | {np.percentile(v, 99) * ms:.4f} | "
+            f"{np.median(v) / share * 100:.0f} % |"
+        )
+
+    solvers = ", ".join(f"{k}: {v}" for k, v in sorted(data["solvers"].items()))
     lines = [
-        "## Linear MPC: chem_apc LinearMPC (OSQP) against the chapter's SLSQP controller "
-        "(distillation column, chapter section 3.4)",
+        "## Linear MPC: chem_apc LinearMPC (OSQP, DAQP) against the chapter's SLSQP "
+        "controller (distillation column, chapter section 3.4)",
         "",
-        f"Machine: {machine_line()}. Script: `benchmarks/bench_linear_mpc.py`, "
-        f"{REPEATS} passes over the {data['n']} states, times pooled.",
+        f"Machine: {machine_line()}. Load average (1, 5, 15 min) at the start "
+        f"{'/'.join(f'{v:.1f}' for v in load[0])}, at the end "
+        f"{'/'.join(f'{v:.1f}' for v in load[1])} (other agents share the 2 cores). "
+        f"Script: `benchmarks/bench_linear_mpc.py`, {REPEATS} repeats; each repeat is one "
+        f"SLSQP pass and {MPC_PASSES} LinearMPC passes over the {data['n']} states.",
         "",
         "Method: one closed loop of the chapter's scenario (its controller applied; setpoint "
         "steps T_top -1.5 K at 10 min and T_bottom +1.0 K at 30 min; state noise std 0.05, "
@@ -265,46 +364,82 @@ def report(data: dict, soft: list[tuple]) -> str:
         "ftol 1e-4). LinearMPC: estimator 'none' (the state is measured, as the chapter "
         "assumes), setpoint_preview on, cv_weights = Q x 40^2 and move_weights = R x "
         "(4^2, 10^2), because chem_apc weights CV/scale and move/scale: the two objectives "
-        "are then equal term by term. LinearMPC runs the loop in order, warm-started; the "
-        "whole step() is timed (estimator, steady-state target, QP, result with "
-        "diagnostics) and, separately, its OSQP update + solve call (solve_time_s). Each "
-        "controller makes its own pass over the states (perf_counter around each call). "
-        "Both plans are scored with the chapter's own mpc_objective.",
+        "are then equal term by term. Its QP is solved exactly (OSQP, polished, accepted "
+        "when its KKT residuals are below 1e-8; DAQP otherwise). Each pass of LinearMPC "
+        "runs the states in order with a fresh controller, warm-started from step to step; "
+        "the whole step() is timed with perf_counter, and its parts from the result's "
+        "timing (estimator, steady-state target(s), optimisation = building the QP data, "
+        "OSQP/DAQP, projection and the plan's cost; the rest = input checks, diagnostics, "
+        "active constraints and the result object). Both plans are scored with the "
+        "chapter's own mpc_objective.",
         "",
-        "| controller | median [ms] | p90 [ms] | speed-up (median) |",
+        "| controller | median [ms] | p90 [ms] | p99 [ms] | speed-up (median) |",
+        "|---|---|---|---|---|",
+        f"| chapter: SciPy SLSQP solve() | {med_c * ms:.2f} | {p90_c * ms:.2f} | "
+        f"{np.percentile(data['chapter'], 99) * ms:.2f} | 1x |",
+        f"| LinearMPC.step(), whole step | {np.median(step) * ms:.3f} | "
+        f"{np.percentile(step, 90) * ms:.3f} | {np.percentile(step, 99) * ms:.3f} | "
+        f"{med_c / np.median(step):.0f}x |",
+        f"| LinearMPC QP solvers only (solve_time_s) | {np.median(qp) * ms:.4f} | "
+        f"{np.percentile(qp, 90) * ms:.4f} | {np.percentile(qp, 99) * ms:.4f} | "
+        f"{med_c / np.median(qp):.0f}x |",
+        "",
+        f"Spread over the {REPEATS} repeats (median of each repeat, min-max): SLSQP "
+        f"{_spread(pr[:, 0], fmt='.2f')} ms, LinearMPC step {_spread(pr[:, 1])} ms, "
+        f"speed-up {ratios.min():.0f}x-{ratios.max():.0f}x (median {np.median(ratios):.0f}x).",
+        "",
+        "Where the time of a LinearMPC step goes (pooled over all passes):",
+        "",
+        "| part | median [ms] | p99 [ms] | share of the median step |",
         "|---|---|---|---|",
-        f"| chapter: SciPy SLSQP solve() | {med_c * ms:.2f} | {p90_c * ms:.2f} | 1x |",
-        f"| LinearMPC.step(), whole step | {med_s * ms:.3f} | {p90_s * ms:.3f} | "
-        f"{med_c / med_s:.0f}x |",
-        f"| LinearMPC OSQP update + solve call | {med_q * ms:.3f} | {p90_q * ms:.3f} | "
-        f"{med_c / med_q:.0f}x |",
+        part("estimator", est),
+        part("steady-state target(s)", tgt),
+        part("optimisation (QP data, solvers, projection, cost)", opt),
+        part("  of which OSQP/DAQP calls", qp),
+        part("result (checks, diagnostics, active set, result object)", rest),
+        part("whole step", step),
         "",
-        f"OSQP iterations per step: median {np.median(data['iters']):.0f}, "
-        f"max {int(data['iters'].max())} (eps_abs = eps_rel = 1e-5, warm start).",
+        f"Iterations per step: median {np.median(st[:, 5]):.0f}, max {int(st[:, 5].max())}. "
+        f"Who solved the first pass's 50 QPs: {solvers}.",
         "",
         "Chapter objective at the same states (LinearMPC minus SLSQP): max "
         f"{diff.max():+.3g} (relative {rel.max():+.2e}), min {diff.min():+.3g}; LinearMPC "
         f"lower at {int((diff < 0).sum())} of {len(diff)} states. Largest difference of the "
         f"applied first move: {rows[:, 4].max():.3g}. Largest violation of MV or rate "
         f"limits by the plans: SLSQP {rows[:, 2].max():.2e}, LinearMPC "
-        f"{rows[:, 3].max():.2e}.",
+        f"{rows[:, 3].max():.2e}. (LinearMPC's exactness against an interior-point solver "
+        "is checked in test/unit/test_qp_exact.py.)",
         "",
-        "Soft CV limits binding (the same scenario with T_top <= -1.2 K and "
-        "T_bottom <= 0.9 K, soft): OSQP iterations of the steps, which then also solve the "
-        "sparse QP with slacks. With the L1 weight 1e4 times the CV weights the QP is "
-        "nearly a linear program and ADMM slows down; a failed solve falls back (WARN).",
+        "Soft CV limits binding (the same scenario in closed loop with T_top <= -1.2 K and "
+        "T_bottom <= 0.9 K, soft; LinearMPC's moves applied). With the L1 weight 1e4 times "
+        "the CV weights the slack QP is nearly a linear program, slow for ADMM: the "
+        "controller first solves without the soft limits, then with them as hard rows "
+        "(exact when feasible and no multiplier exceeds the L1 weight), then with slacks; "
+        "OSQP gets 500 iterations in the last two stages before DAQP solves the same QP. "
+        "'Limit missed' counts steps where a linear program (HiGHS, from the model's own "
+        "A, B) finds a plan within the hard limits that meets the soft limits but the "
+        "controller's plan violates them by more than 1e-7 of the scale; 'forced' counts "
+        "steps where no plan can meet them.",
         "",
-        "| tuning | median iterations | max iterations | failed solves (of 50) |",
-        "|---|---|---|---|",
+        "| tuning | failed solves (of 50) | limit missed | forced | median / max iterations "
+        "| median / max step [ms] | solved by |",
+        "|---|---|---|---|---|---|---|",
     ]
-    lines += [f"| {n} | {m:.0f} | {mx} | {f} |" for n, m, mx, f in soft]
+    for c in soft:
+        by = ", ".join(f"{k}: {v}" for k, v in sorted(c["solvers"].items()))
+        lines.append(
+            f"| {c['name']} | {c['fails']} | {c['missed']} | {c['forced']} | "
+            f"{np.median(c['its']):.0f} / {int(c['its'].max())} | "
+            f"{np.median(c['times']) * ms:.3f} / {c['times'].max() * ms:.2f} | {by} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
+    start = os.getloadavg()
     data = run()
-    soft = soft_limit_iterations()
-    text = report(data, soft)
+    soft = soft_limit_cases()
+    text = report(data, soft, (start, os.getloadavg()))
     write_section("linear_mpc", text)
     print(text)
 

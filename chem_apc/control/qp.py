@@ -47,7 +47,6 @@ OSQP_OPTIONS = dict(
     eps_abs=1e-5,
     eps_rel=1e-5,
     polishing=True,
-    polish_refine_iter=5,
     warm_starting=True,
 )
 """ADMM only has to find the active set; polishing then solves the KKT system of that set."""
@@ -285,8 +284,12 @@ class QPInstance:
             core.solve()
             info, sol = core.info, core.solution
             x, y = sol.x, sol.y
-        certified = info.status_polish == 1 and self._certified_residuals(
-            info.prim_res, info.dual_res, info.duality_gap, info.obj_val
+        certified = (
+            info.status_val == 1
+            and info.status_polish == 1
+            and self._certified_residuals(
+                info.prim_res, info.dual_res, info.duality_gap, info.obj_val
+            )
         )
         return str(info.status), int(info.iter), x, y, certified
 
