@@ -310,3 +310,8 @@ def rto_from_config(model: ProcessModel, values: Mapping[str, Any]) -> RealTimeO
     )
     rto.set_parameters(operator_parameters(model, values))
     return rto
+
+
+RTO_DOC_SCHEMA = Schema("rto_node", RTO_SPECS, (_limits_consistent, _moves_consistent))
+"""rto_node's model-independent parameters, for the README's table (the model's
+``model_parameters.<name>`` come on top, one per model parameter)."""
