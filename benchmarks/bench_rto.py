@@ -15,6 +15,7 @@ optimum is a dense grid refined by SLSQP with a tight tolerance.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from functools import partial
@@ -177,8 +178,9 @@ def run(repeats: int) -> str:
             "## RTO: chem_apc EconomicOptimizer against the chapter's SciPy method "
             "(sections 3.2, 3.3, 3.9)",
             "",
-            f"Machine: {machine_line()}. Script: `benchmarks/bench_rto.py`, {repeats} "
-            "solves of each method per problem, one process, interleaved by problem.",
+            f"Machine: {machine_line()}; load average {os.getloadavg()[0]:.1f} at the start "
+            f"(a shared machine). Script: `benchmarks/bench_rto.py`, {repeats} solves of "
+            "each method per problem, one process, problem by problem.",
             "",
             "Same corrected models, objectives and constraints for every method (the "
             "models in `chem_apc/models/`, evaluated through the same CasADi profit "
