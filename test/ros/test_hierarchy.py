@@ -165,3 +165,34 @@ def test_late_controller_takes_the_active_sources_targets_only(tmp_path, launch,
     seen = setpoints_seen()
     assert seen == pytest.approx([rto_targets["conversion"], rto_targets["selectivity"]], rel=1e-5)
     assert not math.isclose(seen[0], 0.5)
+
+
+def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe):
+    """Section 3.9: the real MPC (not proportional control) takes the plant to the RTO's
+    optimum with reactor heat costed: 373.11 K, R = 3.440 (test_economic.py checks it on a
+    dense grid), the first target rate-limited to 2 K from where the plant was."""
+    scenario = CONFIG / "reactor_column_hierarchy.yaml"
+    meas = probe.subscribe(Float64MultiArray, "/unit/measurements", qos.MEASUREMENTS)
+    targets = probe.subscribe(Float64MultiArray, "/unit/targets/rto", qos.SETPOINTS)
+    econ = probe.subscribe(Float64MultiArray, "/unit/rto/economics", qos.SETPOINTS)
+    rto = launch("rto_node", scenario, namespace="/unit", extra=SIM)
+    mpc = launch("mpc_node", scenario, namespace="/unit", extra=SIM)
+    plant = launch(
+        "plant_sim_node", scenario, namespace="/unit", extra=["-p", "min_subscribers:=3"]
+    )
+    assert probe.spin_until(lambda: len(meas) >= 121, 300.0), plant.output() + rto.output()
+    assert plant.wait(60.0) == 0
+    assert probe.spin_until(lambda: len(targets) >= 5 and len(econ) >= 5, 20.0)
+    first = _named(targets[0])
+    assert first["T_reactor"] == pytest.approx(370.0 + 2.0, abs=0.2)  # limited move
+    assert first["reflux_ratio"] == pytest.approx(3.44, abs=0.001)  # within its 0.2
+    final = _named(targets[-1])
+    assert final == pytest.approx({"T_reactor": 373.109, "reflux_ratio": 3.440}, abs=2e-3)
+    assert all(_named(e)["status"] == 0.0 for e in econ)
+    assert _named(econ[-1])["executions"] == 5.0  # steps 0, 30, 60, 90, 120
+    y = np.array([list(m.data) for m in meas[-30:]])
+    assert y[:, 0].mean() == pytest.approx(373.109, abs=0.1)  # T_reactor (noise 0.05)
+    assert y[:, 1].mean() == pytest.approx(3.440, abs=0.01)
+    assert y[:, 3].min() >= 0.95  # purity constraint holds on the plant
+    for node in (rto, mpc):
+        assert node.signal(signal.SIGINT) == 0
