@@ -291,12 +291,20 @@ def test_late_controller_takes_its_active_target_source_only(tmp_path, launch, p
     node = launch("mpc_node", mpc_yaml(tmp_path, extra=extra), namespace="/column")
     plant = FakePlant(probe)
     plant.connect()
-    plant.send([0.0, 0.0], [0.0, 0.0])
 
     def last():
         return diag_values(plant.mpc_status()[-1])
 
-    assert probe.spin_until(lambda: len(plant.mpc_status()) >= 1, 10.0)
+    plant.send([0.0, 0.0], [0.0, 0.0])
+    for _ in range(50):  # it holds until the operator's latched targets have arrived
+        assert probe.spin_until(lambda: len(plant.mpc_status()) >= 1, 10.0)
+        if last()["status"] == "optimal":
+            break
+        assert "waiting for the first message on 'targets/operator'" in (
+            plant.mpc_status()[-1].message
+        )
+        probe.spin_for(0.1)
+        plant.send([0.0, 0.0])
     assert last()["status"] == "optimal", last()
     assert (last()["setpoints"], last()["mv_targets"]) == ("-1,0.5", "nan,nan")
     assert last()["target_source"] == "operator"
