@@ -32,6 +32,7 @@ from chem_apc.models.base import ProcessModel
 ControllerFactory = Callable[[ProcessModel, Any], Controller]
 
 _REGISTRY: dict[str, ControllerFactory] = {}
+_LOADED: set[str] = set()
 
 
 def register_controller(name: str, factory: ControllerFactory | None = None):
@@ -51,7 +52,15 @@ def register_controller(name: str, factory: ControllerFactory | None = None):
 
 
 def load_controller_module(module: str) -> None:
-    """Import a user's controller module (a ``.py`` path or a dotted module name)."""
+    """Import a user's controller module (a ``.py`` path or a dotted module name), once
+    per process: settings resolved again later do not re-run it."""
+    if module in _LOADED:
+        return
+    _import_module(module)
+    _LOADED.add(module)
+
+
+def _import_module(module: str) -> None:
     if module.endswith(".py"):
         path = Path(module).expanduser()
         if not path.is_file():
