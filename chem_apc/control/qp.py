@@ -280,7 +280,8 @@ class QPInstance:
             info, x, y = res.info, np.asarray(res.x), np.asarray(res.y)
         else:
             core = self._core
-            core.update_data_vec(q=self.q, l=self.l, u=self.u)
+            if core.update_data_vec(q=self.q, l=self.l, u=self.u):  # (l > u, or not finite)
+                return "data rejected", 0, np.full(self.nt, np.nan), np.zeros(self.m), False
             core.solve()
             info, sol = core.info, core.solution
             x, y = sol.x, sol.y

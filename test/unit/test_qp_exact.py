@@ -358,22 +358,27 @@ def test_daqp_takes_over_exactly_when_osqp_cannot_finish(plant):
 
 
 # ---------------------------------------------------------------------- the benchmark scenario
+def chapter_setpoints(k: int, n_p: int) -> np.ndarray:
+    """The chapter's previewed setpoints at step k (as ``bench_linear_mpc.setpoint_rows``):
+    T_top -1.5 K from 10 min, T_bottom +1.0 K from 30 min, held after 50 min."""
+    steps = np.minimum(np.arange(k, k + n_p), 49)
+    return np.column_stack([np.where(steps >= 10, -1.5, 0.0), np.where(steps >= 30, 1.0, 0.0)])
+
+
 def test_binding_soft_limits_with_default_settings_never_fall_back():
     """``bench_linear_mpc``'s soft-limit case (chapter scenario, T_top <= -1.2 K, T_bottom
     <= 0.9 K, default weights: soft_limit_weight 1e4 against CV weights 1): every step is
     an exact, certified optimum, and the soft limits are met at every step where a plan
     within the hard limits can meet them."""
-    from benchmarks.bench_linear_mpc import SEED, T_SIM, setpoint_rows
-
     values = {"estimator": "none", "setpoint_preview": True, "cv_upper": [-1.2, 0.9]}
     mpc = LinearMPC(COLUMN, resolve_settings(COLUMN, {"model": COLUMN.name, **values}))
     a, b = np.array(COLUMN.A), np.array(COLUMN.B)
-    rng = np.random.default_rng(SEED)
+    rng = np.random.default_rng(0)  # the benchmark's seed
     x, u = np.zeros(2), np.zeros(2)
     mpc.initialize(x, u)
     stages, met, forced = Counter(), 0, 0
-    for k in range(T_SIM):
-        r = setpoint_rows(k, mpc.np_)
+    for k in range(50):
+        r = chapter_setpoints(k, mpc.np_)
         res = mpc.step(x, r[0], u, setpoint_trajectory=r)
         assert res.status is SolveStatus.OPTIMAL and res.level.name == "OK", res.message
         stages[res.solver_status] += 1
