@@ -3,6 +3,7 @@
 from chem_apc.models import (  # noqa: F401
     batch_reactor,
     cstr_rto,
+    cstr_rto_jacket,
     distillation,
     multiproduct,
     nonlinear_cstr,

@@ -154,13 +154,24 @@ class EconomicOptimizer:
         self.ng = len(self.constraint_names)
         self.x_nom, self.u_nom = model.nominal_state(), model.nominal_input()
         self.sx, self.su = _scales(model.states), _scales(model.inputs)
-        self.sg = np.concatenate([np.ones(len(model.constraint_names)), _scales(model.outputs)])
+        self.sg = np.concatenate([self._constraint_scales(), _scales(model.outputs)])
         self._limits: dict[str, tuple[float, float]] = {}
         self.set_limits(extra_limits or {})
         self._build()
         self._guess: np.ndarray | None = None
         self.last_optimal: EconomicResult | None = None
         self.solves = 0
+
+    def _constraint_scales(self) -> np.ndarray:
+        """A magnitude per model constraint: its largest finite limit (at least 1)."""
+        m = self.model
+        if not m.constraint_names:
+            return np.zeros(0)
+        point = (self.x_nom, self.u_nom, m.nominal_disturbance(), m.parameter_vector())
+        _, lo, hi = (np.asarray(v, float).ravel() for v in m.constraints_p(*point))
+        lo = np.where(np.isfinite(lo), np.abs(lo), 0.0)
+        hi = np.where(np.isfinite(hi), np.abs(hi), 0.0)
+        return np.maximum(np.maximum(lo, hi), 1.0)
 
     # ------------------------------------------------------------------ limits
     @property
