@@ -1,34 +1,46 @@
-"""Nonlinear MPC of the chapter's CSTR (section 3.5): chem_apc against do-mpc.
+"""Nonlinear MPC of the chapter's CSTR (section 3.5): chem_apc's NLP solvers against do-mpc.
 
-Both controllers run the same closed loop, one after the other in this process: the
-chapter scenario (100 steps of 0.5 min from C=2, T=350 K, u=(0.1, 0); setpoint C=5, T=360 K;
-C_in 10 -> 12 at t=20 min), the chapter's noise std (0.05, 0.5) added to the plant state and
-the same again to the sensors, the same seed, the same plant (CVODES). Both sit behind the
-same estimator and target: chem_apc's EKF (C_in as a random walk) and steady-state target;
-the controllers differ only in their NLP. Also timed, for the record: the chapter's own
-controller (odeint prediction + L-BFGS-B, true state, its own cost) on a few steps.
+Every variant runs the same closed loop in this process, all loops advanced one step in
+turn (so that load changes on a shared machine hit all alike), repeated: the chapter
+scenario (100 steps of 0.5 min from C=2, T=350 K, u=(0.1, 0); setpoint C=5, T=360 K;
+C_in 10 -> 12 at t=20 min), the chapter's noise std (0.05, 0.5) on the plant state and
+again on the sensors, the same seed, the same plant (CVODES).
 
-Run:  .venv/bin/python benchmarks/bench_nmpc.py [--repeats 3] [--no-write]
+Variants: chem_apc as it was (block-ordered NLP, IPOPT, EKF and steady-state target every
+step); the stage-ordered NLP solved to convergence by IPOPT (the reference: target every
+step); the fast default (real-time iteration, one Gauss-Newton SQP step per sample with
+HPIPM, the target solved again only when its inputs move, the EKF as one call); the other
+solvers measured (qpOASES, OSQP, DAQP as the RTI's QP solver, CasADi's sqpmethod with one
+step, fatrop, compiled QP data); do-mpc with its default and with chem_apc's IPOPT options,
+behind the fast default's estimator and cached target. Then a binding soft limit (T <= 358 K
+while the setpoint asks 360 K), 50 steps with the default settings: fallbacks counted, and
+the exact-penalty property checked at every step against the same NLP with the limit hard.
+
+Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 import warnings
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
 
 from benchmarks.report import machine_line, write_section
 from chem_apc.control.config import resolve_settings
+from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend
 from chem_apc.control.nmpc import NonlinearMPC
-from chem_apc.estimation.ekf import ExtendedKalmanFilter
+from chem_apc.control.nmpc_fast import StagedNonlinearMPC, TargetCache, fast_estimator
 from chem_apc.models import create_model
 from chem_apc.optimization import SteadyStateTarget
 from chem_apc.sim import DisturbanceSchedule, PlantSimulator
 
 STEPS, NP, NC_CHAPTER, DT = 100, 20, 10, 0.5
+SOFT_STEPS, T_LIMIT = 50, 358.0
 NOISE = (0.05, 0.5)
 CV_W = np.array([1.0, 78.125])  # of (C/20)^2, (T/250)^2 = the chapter's diag(10, 5)/4000
 DU_W = np.array([0.01, 0.25])  # of (dF/0.18)^2, (dQ/1e4)^2
@@ -41,13 +53,14 @@ OUR_IPOPT = {
     "warm_start_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
     "warm_start_slack_bound_push": 1e-9,
-}  # as set in chem_apc/control/nmpc.py
+}  # as set in chem_apc/control/nlp_backends.py (and nmpc.py)
 
 
-def settings(model, nc: int):
+def settings(model, nc: int, **extra):
     return resolve_settings(
         model,
         {
+            **extra,
             "model": "nonlinear_cstr",
             "controller": "nonlinear",
             "prediction_horizon": NP,
@@ -76,27 +89,6 @@ def plant(model) -> PlantSimulator:
         schedule=schedule,
         seed=0,
     )
-
-
-# ---------------------------------------------------------------------- chem_apc
-def run_ours(model, nc: int) -> dict:
-    s = settings(model, nc)
-    mpc = NonlinearMPC(model, s)
-    sim = plant(model)
-    y, u = sim.measure(), U0.copy()
-    mpc.initialize(y, u)
-    log = _log()
-    for _ in range(STEPS):
-        t0 = time.perf_counter()
-        r = mpc.step(y, s.setpoints, u)
-        log["step_s"].append(time.perf_counter() - t0)
-        log["solve_s"].append(r.solve_time_s)
-        log["iters"].append(r.iterations)
-        log["ok"].append(r.success)
-        log["rate_active"].append(any(n.endswith(":rate") for n in r.active_constraints))
-        u = r.u
-        y = _advance(sim, u, log)
-    return log
 
 
 # ---------------------------------------------------------------------- do-mpc
@@ -170,60 +162,6 @@ def build_dompc(model, ipopt_overrides: dict):
     return mpc, current, timed
 
 
-def run_dompc(model, ipopt_overrides: dict) -> dict:
-    s = settings(model, NP)
-    mpc, current, timed = build_dompc(model, ipopt_overrides)
-    ekf = ExtendedKalmanFilter.from_settings(model, s)
-    target = SteadyStateTarget(model, s.cv_index)
-    sim = plant(model)
-    y, u = sim.measure(), U0.copy()
-    ekf.initialize(y, u)
-    mpc.x0, mpc.u0 = ekf.x_hat, u
-    mpc.set_initial_guess()
-    log = _log()
-    for _ in range(STEPS):
-        t0 = time.perf_counter()
-        ekf.step(y, u)  # as NonlinearMPC.step after initialize()
-        cold = not target.has_guess
-        tg = target.solve(
-            ekf.disturbances(),
-            s.setpoints,
-            s.cv_weights,
-            s.mv_lower,
-            s.mv_upper,
-            u_ref=u,
-            x_guess=ekf.x_hat if cold else None,
-            u_guess=u if cold else None,
-        )
-        yt = tg.y_cv if tg.success else s.setpoints
-        current["p"] = np.array([ekf.disturbances()[0], *yt])
-        u = np.asarray(mpc.make_step(ekf.x_hat), float).ravel()
-        log["step_s"].append(time.perf_counter() - t0)
-        log["solve_s"].append(timed.times[-1])
-        stats = mpc.solver_stats
-        log["iters"].append(int(stats["iter_count"]))
-        log["ok"].append(
-            stats["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-        )
-        log["rate_active"].append(False)
-        y = _advance(sim, u, log)
-    return log
-
-
-# ---------------------------------------------------------------------- shared
-def _log() -> dict:
-    return {k: [] for k in ("step_s", "solve_s", "iters", "ok", "rate_active", "x", "u", "d")}
-
-
-def _advance(sim: PlantSimulator, u: np.ndarray, log: dict) -> np.ndarray:
-    """Apply ``u`` for one interval; log it; return the new measurement."""
-    step = sim.step(u)
-    log["x"].append(step.x)
-    log["u"].append(u)
-    log["d"].append(step.d)
-    return step.y
-
-
 def closed_loop_cost(model, log: dict) -> float:
     """Sum over the run of the stage cost at the TRUE state, against the true best target."""
     tgt = SteadyStateTarget(model)
@@ -295,83 +233,358 @@ def chapter_controller_times(model, steps: int = 5) -> list[float]:
     return times
 
 
+# ---------------------------------------------------------------------- chem_apc
+Maker = Callable[[object, object], object]
+
+
+def _log() -> dict:
+    keys = ("step_s", "solve_s", "opt_s", "est_s", "tgt_s", "iters", "ok", "soft", "x", "u", "d")
+    return {k: [] for k in keys}
+
+
+def _advance(sim: PlantSimulator, u: np.ndarray, log: dict) -> np.ndarray:
+    """Apply ``u`` for one interval; log it; return the new measurement."""
+    step = sim.step(u)
+    log["x"].append(step.x)
+    log["u"].append(u)
+    log["d"].append(step.d)
+    return step.y
+
+
+def run_ours(model, make: Maker, nc: int = NP, steps: int = STEPS, check=None, **extra):
+    """The closed loop as a generator: one step per ``next``; returns the log."""
+    s = settings(model, nc, **extra)
+    mpc = make(model, s)
+    sim = plant(model)
+    y, u = sim.measure(), U0.copy()
+    mpc.initialize(y, u)
+    log = _log()
+    for _ in range(steps):
+        yield
+        r = mpc.step(y, s.setpoints, u)
+        t = r.timing
+        log["step_s"].append(t.step)
+        log["solve_s"].append(r.solve_time_s)
+        log["opt_s"].append(t.optimisation)
+        log["est_s"].append(t.estimator)
+        log["tgt_s"].append(t.target)
+        log["iters"].append(r.iterations)
+        log["ok"].append(r.success)
+        log["soft"].append(r.soft_violation)
+        if check is not None:
+            check(mpc, r)
+        u = r.u
+        y = _advance(sim, u, log)
+    log["size"] = _size_of(mpc)
+    log["target_solves"] = getattr(getattr(mpc, "target_cache", None), "solves", steps)
+    return log
+
+
+def round_robin(loops: dict) -> dict[str, dict]:
+    """Advance every closed loop one step in turn, so load changes on this shared machine
+    hit every variant alike; the logs by name."""
+    logs: dict[str, dict] = {}
+    while loops:
+        for name in list(loops):
+            try:
+                next(loops[name])
+            except StopIteration as done:
+                logs[name] = done.value
+                del loops[name]
+    return logs
+
+
+def finish(loop) -> dict:
+    return round_robin({"one": loop})["one"]
+
+
+def _size_of(obj) -> str:
+    """Variables x constraints (equalities) of a controller's NLP or an nlpsol."""
+    size = getattr(obj, "nlp_size", None)
+    if size is not None:
+        return f"{size.variables} x {size.constraints} ({size.equalities} eq.)"
+    if isinstance(obj, NonlinearMPC):
+        eq = obj.problem.g.slices["dyn"].stop
+        return f"{obj.problem.w.size} x {obj.problem.g.size} ({eq} eq.)"
+    return f"{obj.size1_in('x0')} x {obj.size1_in('lbg')}"
+
+
+def staged(solver: NLPBackendSettings | None = None, **kw) -> Maker:
+    return lambda model, s: StagedNonlinearMPC(model, s, solver=solver, **kw)
+
+
+def rti(qp: str, **kw) -> NLPBackendSettings:
+    return NLPBackendSettings("rti", qp_solver=qp, max_iterations=20, **kw)
+
+
+VARIANTS: dict[str, tuple[Maker, int]] = {
+    "before: block NLP, IPOPT, target every step": (lambda m, s: NonlinearMPC(m, s), NP),
+    "full NLP: stage NLP, IPOPT (tol 1e-8), target every step": (
+        staged(NLPBackendSettings("ipopt"), target_tolerance=0.0),
+        NP,
+    ),
+    "fast default: RTI, HPIPM": (staged(), NP),
+    "fast default, Nc=10 (chapter)": (staged(), NC_CHAPTER),
+    "RTI, HPIPM, compiled QP data": (staged(rti("hpipm", compile=True)), NP),
+    "RTI, qpOASES": (staged(rti("qpoases")), NP),
+    "RTI, DAQP": (staged(rti("daqp")), NP),
+    "RTI, OSQP": (staged(rti("osqp")), NP),
+    "sqpmethod, 1 step, HPIPM, exact Hessian": (
+        staged(NLPBackendSettings("sqp_rti", qp_solver="hpipm")),
+        NP,
+    ),
+    "fatrop (converged), cached target": (staged(NLPBackendSettings("fatrop")), NP),
+    "IPOPT (converged), cached target": (staged(NLPBackendSettings("ipopt")), NP),
+}
+FULL, FAST, BEFORE = list(VARIANTS)[1], list(VARIANTS)[2], list(VARIANTS)[0]
+STAGE_SIZE = ""
+
+
+# ---------------------------------------------------------------------- do-mpc
+def run_dompc(model, ipopt_overrides: dict) -> dict:
+    """do-mpc's NLP behind the fast default's estimator (fused EKF) and cached target."""
+    s = settings(model, NP)
+    mpc, current, timed = build_dompc(model, ipopt_overrides)
+    ekf = fast_estimator(model, s)
+    target = SteadyStateTarget(model, s.cv_index)
+    cache = TargetCache(StagedNonlinearMPC.DEFAULT_TARGET_TOLERANCE)
+    key_scale = np.concatenate(
+        [[v.scale for v in model.disturbances], [v.scale for v in model.outputs], X_SCALE]
+    )
+    sim = plant(model)
+    y, u = sim.measure(), U0.copy()
+    ekf.initialize(y, u)
+    ekf.update(y, u)  # as NonlinearMPC.initialize
+    mpc.x0, mpc.u0 = ekf.x_hat, u
+    mpc.set_initial_guess()
+    log = _log()
+    for k in range(STEPS):
+        yield
+        t0 = time.perf_counter()
+        if k:  # the first sample is the one initialize() took
+            ekf.step(y, u)
+        t1 = time.perf_counter()
+        key = np.concatenate([ekf.disturbances(), ekf.output_bias(), s.setpoints]) / key_scale
+        tg = cache.lookup(key, ())
+        if tg is None:
+            cold = not target.has_guess
+            tg = target.solve(
+                ekf.disturbances(),
+                s.setpoints,
+                s.cv_weights,
+                s.mv_lower,
+                s.mv_upper,
+                y_bias=ekf.output_bias(),
+                u_ref=u,
+                x_guess=ekf.x_hat if cold else None,
+                u_guess=u if cold else None,
+            )
+            cache.store(key, (), tg)
+        yt = tg.y_cv if tg.success else s.setpoints
+        current["p"] = np.array([ekf.disturbances()[0], *yt])
+        t2 = time.perf_counter()
+        u = np.asarray(mpc.make_step(ekf.x_hat), float).ravel()
+        t3 = time.perf_counter()
+        log["step_s"].append(t3 - t0)
+        log["est_s"].append(t1 - t0)
+        log["tgt_s"].append(t2 - t1)
+        log["opt_s"].append(t3 - t2)
+        log["solve_s"].append(timed.times[-1])
+        stats = mpc.solver_stats
+        log["iters"].append(int(stats["iter_count"]))
+        log["ok"].append(
+            stats["return_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        )
+        log["soft"].append(0.0)
+        y = _advance(sim, u, log)
+    log["size"] = _size_of(timed.solver)
+    log["target_solves"] = cache.solves
+    return log
+
+
+# ---------------------------------------------------------------------- binding soft limit
+class ExactPenaltyCheck:
+    """At every step, the same NLP (parameters, bounds) with the soft limits made hard
+    (slacks fixed at 0), solved by IPOPT: where that is feasible, the controller's plan must
+    meet the limits too (``soft_violation`` <= ``tol``)."""
+
+    def __init__(self, tol: float = 1e-4) -> None:
+        self.tol, self.hard = tol, None
+        self.feasible = self.violated_when_feasible = self.steps = 0
+        self.max_violation_when_feasible = 0.0
+
+    def __call__(self, mpc, result) -> None:
+        self.steps += 1
+        if not hasattr(mpc, "last_problem"):
+            return
+        nlp = mpc.nlp
+        if self.hard is None:
+            self.hard = build_nlp_backend(
+                "hard", dict(nlp.nlp), NLPBackendSettings("ipopt", options={"tol": 1e-9})
+            )
+        p, lbx, ubx, lbg, ubg = mpc.last_problem
+        ubx = ubx.copy()
+        ubx[mpc.problem.w.rows("s")] = 0.0
+        ubx[mpc.problem.w.rows("sigma")] = 0.0
+        w0 = np.clip(mpc._warm[0], lbx, ubx)
+        sol = self.hard.solve(w0, np.zeros_like(w0), np.zeros(len(lbg)), p, lbx, ubx, lbg, ubg)
+        if sol.success:
+            self.feasible += 1
+            self.max_violation_when_feasible = max(
+                self.max_violation_when_feasible, result.soft_violation
+            )
+            self.violated_when_feasible += result.soft_violation > self.tol
+
+
+SOFT_VARIANTS = (BEFORE, FULL, FAST)
+
+
+def soft_limit_case(model) -> list[dict]:
+    rows = []
+    for name in SOFT_VARIANTS:
+        make, nc = VARIANTS[name]
+        check = ExactPenaltyCheck()
+        log = run_ours(model, make, nc, SOFT_STEPS, check, cv_upper=[20.0, T_LIMIT])
+        x = np.array(log["x"])
+        fails = int(np.sum(~np.array(log["ok"])))
+        rows.append(
+            {
+                "name": name,
+                "fails": fails,
+                "feasible": check.feasible if name != BEFORE else None,
+                "violated": check.violated_when_feasible,
+                "max_soft": check.max_violation_when_feasible,
+                "t_mean_end": x[-15:, 1].mean(),
+                "step_med": np.median(log["step_s"]) * 1e3,
+            }
+        )
+    return rows
+
+
 # ---------------------------------------------------------------------- report
-def summarize(name: str, logs: list[dict], cost: float) -> dict:
-    solve = np.concatenate([lg["solve_s"] for lg in logs]) * 1e3
-    step = np.concatenate([lg["step_s"] for lg in logs]) * 1e3
-    x = np.array(logs[0]["x"])
+def summarize(name: str, logs: list[dict], ref_cost: float | None, model) -> dict:
+    def pooled(key, scale=1e3):
+        return np.concatenate([np.asarray(lg[key], float) for lg in logs]) * scale
+
+    solve, step, opt = pooled("solve_s"), pooled("step_s"), pooled("opt_s")
+    iters = pooled("iters", 1)
+    ok = np.concatenate([np.asarray(lg["ok"], bool) for lg in logs])
+    cost = closed_loop_cost(model, logs[0])
+    per_rep = [np.median(lg["step_s"]) * 1e3 for lg in logs]
+    per_rep_opt = [np.median(lg["opt_s"]) * 1e3 for lg in logs]
     return {
         "name": name,
-        "med": np.median(solve),
-        "p90": np.percentile(solve, 90),
-        "step_med": np.median(step),
-        "iters": np.median(logs[0]["iters"]),
-        "fails": int(np.sum(~np.array(logs[0]["ok"]))),
+        "size": logs[0]["size"],
+        "solve": np.median(solve),
+        "solve_p90": np.percentile(solve, 90),
+        "opt": np.median(opt),
+        "opt_spread": (min(per_rep_opt), max(per_rep_opt)),
+        "est": np.median(pooled("est_s")),
+        "tgt": np.median(pooled("tgt_s")),
+        "tgt_mean": np.mean(pooled("tgt_s")),
+        "step": np.median(step),
+        "step_p90": np.percentile(step, 90),
+        "step_mean": np.mean(step),
+        "step_spread": (min(per_rep), max(per_rep)),
+        "iters": (np.median(iters), int(np.max(iters))),
+        "fails": (int(np.sum(~ok)), ok.size),
         "cost": cost,
-        "t_max": x[:, 1].max(),
-        "end": x[-20:].mean(axis=0),
-        "rate": int(np.sum(logs[0]["rate_active"])),
+        "gap": None if ref_cost is None else 100 * (cost / ref_cost - 1),
+        "target_solves": logs[0]["target_solves"],
     }
 
 
-def markdown(
-    rows: list[dict],
-    chapter: list[float],
-    repeats: int,
-    ratio_default: float,
-    ratio_same: float,
-    cost_gap: float,
-    du_max: np.ndarray,
-) -> str:
+def markdown(rows, soft, chapter, repeats, load) -> str:
+    by = {r["name"]: r for r in rows}
+    fast, before = by[FAST], by[BEFORE]
+    d_same = by["do-mpc, chem_apc's IPOPT options"]
+    d_dflt = by["do-mpc, default IPOPT options"]
     lines = [
-        "## Nonlinear MPC: chem_apc against do-mpc (CSTR, chapter section 3.5)",
+        "## Nonlinear MPC: chem_apc's NLP solvers against do-mpc (CSTR, chapter section 3.5)",
         "",
-        f"Machine: {machine_line()}. Script: `benchmarks/bench_nmpc.py`, "
-        f"{repeats} repeat(s) of each closed loop, times pooled.",
+        f"Machine: {machine_line()}; load average {load} at the start (the machine is "
+        f"shared: compare only ratios within this table). Script: `benchmarks/bench_nmpc.py`, "
+        f"{repeats} repeats of every closed loop, interleaved; times, iterations and "
+        "failures pooled over all repeats; spread = the lowest and highest per-repeat median.",
         "",
         "Scenario: the chapter's, 100 steps of 0.5 min from C=2 kmol/m3, T=350 K, "
         "u=(0.1 m3/min, 0 kJ/min); setpoint C=5, T=360 K (the open-loop-unstable middle "
         "steady state); C_in 10 -> 12 kmol/m3 at t=20 min; noise std (0.05, 0.5) on the plant "
-        "state each step (as in the chapter) and again on the sensors; seed 0; plant "
-        "integrated by CVODES. Both controllers sit behind the same estimator and target "
-        "(chem_apc's EKF with C_in as a random walk, and its steady-state target): they "
-        "differ only in the NLP. Np=20, dt=0.5 min, weights on scaled variables: "
-        "(C/20)^2 x 1, (T/250)^2 x 78.125, (dF/0.18)^2 x 0.01, (dQ/1e4)^2 x 0.25 (first move "
-        "included), F in [0.02, 0.2], Q in [-5000, 5000].",
+        "state each step and again on the sensors; seed 0; plant integrated by CVODES. "
+        "Np=20, Nc=20 (do-mpc has no control horizon) unless stated, dt=0.5 min, 2 RK4 "
+        "substeps per interval, weights on scaled variables (C/20)^2 x 1, (T/250)^2 x 78.125, "
+        "(dF/0.18)^2 x 0.01, (dQ/1e4)^2 x 0.25; F in [0.02, 0.2], Q in [-5000, 5000]; "
+        "chem_apc's NLPs also hold the rate limits and soft CV limits with slacks.",
         "",
-        "- chem_apc: multiple shooting, 2 RK4 substeps per interval, SX, IPOPT (MUMPS), "
-        "warm start from the shifted previous primal and dual solution, adaptive mu. "
-        "Hard rate limits (0.1 m3/min, 10000 kJ/min per interval) and "
-        "soft CV limits with slacks are in the NLP.",
-        "- do-mpc 5.1.2: orthogonal collocation (Radau, degree 3, 1 element per interval), SX, "
-        "IPOPT (MUMPS), its own warm start (previous solution, not shifted). No control "
-        "horizon and no rate limits in do-mpc, so the like-for-like comparison is chem_apc "
-        "with Nc=Np=20; the chapter's Nc=10 is shown too. State bounds are hard in do-mpc, "
-        "soft in chem_apc (inactive in both).",
-        "- Time per solve: wall time of the IPOPT call only (do-mpc's solver object wrapped). "
-        "Step: the whole controller step (EKF + target + NLP, do-mpc's make_step included).",
+        "- solve: the solver call only (for RTI: QP data + QP + objective). optimisation: "
+        "the whole optimisation part of the step (bounds, parameters, warm start, solver, "
+        "result; do-mpc: its `make_step`). step: estimator + target + optimisation.",
+        "- The fast default: the stage-ordered NLP (`chem_apc/control/nmpc_nlp.py`), one "
+        "Gauss-Newton SQP step per sample with HPIPM (`rti` in "
+        "`chem_apc/control/nlp_backends.py`; from a cold start iterated to convergence), "
+        "the steady-state target solved again only when the estimated disturbances, bias "
+        "or setpoints move by more than 0.3 % of their scale, and the EKF as one CasADi "
+        "call (`chem_apc/estimation/ekf_fused.py`).",
+        "- do-mpc 5.1.2: orthogonal collocation (Radau, degree 3), IPOPT (MUMPS), behind the "
+        "fast default's estimator and cached target.",
         "- Closed-loop cost: sum over the run of the stage cost at the true plant state "
-        "against the true best reachable steady state (C=5, T=360 before the step; "
-        "C=6.286, T=360.119 at Q=-5000 after), plus the move terms.",
+        "against the true best reachable steady state, plus the move terms; gap: against "
+        "the full NLP solved to convergence.",
         "",
-        "| controller | median solve [ms] | p90 solve [ms] | median step [ms] | median iters "
-        "| failed solves | closed-loop cost | max T [K] | mean C, T last 10 min |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| variant | NLP: variables x constraints | median solve [ms] "
+        "| median optimisation [ms] (spread) "
+        "| median step [ms] (spread) | p90 / mean step [ms] | iterations median (max) "
+        "| failed solves | target solves per run | closed-loop cost (gap) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        gap = "" if r["gap"] is None else f" ({r['gap']:+.3f} %)"
         lines.append(
-            f"| {r['name']} | {r['med']:.2f} | {r['p90']:.2f} | {r['step_med']:.2f} | "
-            f"{r['iters']:.0f} | {r['fails']} | {r['cost']:.4f} | {r['t_max']:.2f} | "
-            f"{r['end'][0]:.3f}, {r['end'][1]:.2f} |"
+            f"| {r['name']} | {r['size']} | {r['solve']:.3f} | {r['opt']:.3f} "
+            f"({r['opt_spread'][0]:.3f}-{r['opt_spread'][1]:.3f}) | {r['step']:.3f} "
+            f"({r['step_spread'][0]:.3f}-{r['step_spread'][1]:.3f}) | "
+            f"{r['step_p90']:.2f} / {r['step_mean']:.2f} | {r['iters'][0]:.0f} "
+            f"({r['iters'][1]}) | {r['fails'][0]} of {r['fails'][1]} | "
+            f"{r['target_solves']} | {r['cost']:.5f}{gap} |"
         )
     lines += [
         "",
-        f"Speed-up of chem_apc (Nc=20) over do-mpc in median solve time: {ratio_default:.1f}x "
-        f"with do-mpc's default IPOPT options, {ratio_same:.1f}x with chem_apc's IPOPT "
-        f"options given to do-mpc too. Closed-loop cost, chem_apc (Nc=20) against do-mpc "
-        f"(default options): {cost_gap:+.4f} %; the largest difference between their applied "
-        f"moves over the run: {du_max[0]:.2e} m3/min in F, {du_max[1]:.2e} kJ/min in Q. "
-        f"chem_apc's rate limits were active at {rows[0]['rate']} of {STEPS} steps.",
+        f"Fast default against do-mpc given chem_apc's IPOPT options, median optimisation "
+        f"part: {d_same['opt'] / fast['opt']:.1f}x (solver call alone: "
+        f"{d_same['solve'] / fast['solve']:.1f}x); against do-mpc's defaults "
+        f"{d_dflt['opt'] / fast['opt']:.1f}x. Whole step, fast default against chem_apc "
+        f"before: {before['step'] / fast['step']:.1f}x median "
+        f"({before['step_mean'] / fast['step_mean']:.1f}x mean); parts of the fast step "
+        f"(medians): estimator {fast['est']:.3f} ms, target {fast['tgt']:.3f} ms (mean "
+        f"{fast['tgt_mean']:.3f} ms: it is solved at {fast['target_solves']} of {STEPS} "
+        f"steps), optimisation {fast['opt']:.3f} ms; before: estimator {before['est']:.3f}, "
+        f"target {before['tgt']:.3f}, optimisation {before['opt']:.3f} ms. Closed-loop "
+        f"cost of the fast default against the full NLP: {fast['gap']:+.3f} %.",
+        "",
+        f"The stage-ordered NLP in full: {STAGE_SIZE}. The RTI's QP has the same variables "
+        "and constraints, its Hessian the Gauss-Newton one (diagonal here: the CVs are "
+        "states) plus 1e-6 I.",
+        "",
+        f"Binding soft limit: the same scenario, {SOFT_STEPS} steps, soft limit T <= "
+        f"{T_LIMIT:.0f} K (the setpoint asks 360 K), default settings (soft_limit_weight "
+        "1e4). Exact-penalty check: at every step the same NLP with the limit hard (slacks "
+        "fixed at 0) is solved by IPOPT; where that is feasible the plan must meet the limit "
+        "(largest slack <= 1e-4 of the CV's scale).",
+        "",
+        "| variant | failed solves (fallbacks) | steps where the hard limit is feasible "
+        "| of those, plan violates the limit | largest slack there | mean T last 15 "
+        "steps [K] | median step [ms] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in soft:
+        feas = "n/a (block NLP)" if r["feasible"] is None else str(r["feasible"])
+        viol = "n/a" if r["feasible"] is None else str(r["violated"])
+        mx = "n/a" if r["feasible"] is None else f"{r['max_soft']:.1e}"
+        lines.append(
+            f"| {r['name']} | {r['fails']} of {SOFT_STEPS} | {feas} | {viol} | {mx} | "
+            f"{r['t_mean_end']:.2f} | {r['step_med']:.3f} |"
+        )
+    lines += [
         "",
         f"The chapter's controller (odeint prediction + L-BFGS-B, finite differences, cold "
         f"start, true state), {len(chapter)} steps from the initial state: median "
@@ -382,37 +595,31 @@ def markdown(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-write", action="store_true", help="print only")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")  # do-mpc warns about optional features
+    load = " ".join(f"{v:.1f}" for v in os.getloadavg())
     model = create_model("nonlinear_cstr")
-    variants = {
-        "chem_apc, Nc=20": lambda: run_ours(model, NP),
-        f"chem_apc, Nc={NC_CHAPTER} (chapter)": lambda: run_ours(model, NC_CHAPTER),
-        "do-mpc, default IPOPT options": lambda: run_dompc(model, {}),
-        "do-mpc, chem_apc's IPOPT options": lambda: run_dompc(model, OUR_IPOPT),
+    runs: dict[str, Callable] = {
+        name: (lambda mk=make, nc=nc: run_ours(model, mk, nc))
+        for name, (make, nc) in VARIANTS.items()
     }
-    logs: dict[str, list[dict]] = {k: [] for k in variants}
-    for _ in range(args.repeats):  # interleaved, so drift hits all alike
-        for name, run in variants.items():
-            logs[name].append(run())
-    rows = [summarize(n, lg, closed_loop_cost(model, lg[0])) for n, lg in logs.items()]
+    runs["do-mpc, default IPOPT options"] = lambda: run_dompc(model, {})
+    runs["do-mpc, chem_apc's IPOPT options"] = lambda: run_dompc(model, OUR_IPOPT)
+    logs: dict[str, list[dict]] = {k: [] for k in runs}
+    for rep in range(args.repeats):
+        done = round_robin({name: run() for name, run in runs.items()})
+        for name in runs:
+            logs[name].append(done[name])
+        print(f"repeat {rep + 1} of {args.repeats} done", flush=True)
+    ref = closed_loop_cost(model, logs[FULL][0])
+    rows = [summarize(n, lg, ref, model) for n, lg in logs.items()]
+    global STAGE_SIZE
+    STAGE_SIZE = StagedNonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
+    soft = soft_limit_case(model)
     chapter = chapter_controller_times(model)
-    ours, dflt, same = rows[0], rows[2], rows[3]
-    names = list(logs)
-    du_max = np.max(
-        np.abs(np.array(logs[names[0]][0]["u"]) - np.array(logs[names[2]][0]["u"])), axis=0
-    )
-    md = markdown(
-        rows,
-        chapter,
-        args.repeats,
-        dflt["med"] / ours["med"],
-        same["med"] / ours["med"],
-        100 * (ours["cost"] / dflt["cost"] - 1),
-        du_max,
-    )
+    md = markdown(rows, soft, chapter, args.repeats, load)
     print(md)
     if not args.no_write:
         write_section("nmpc", md)

@@ -1,0 +1,278 @@
+"""The fast nonlinear MPC: real-time iteration on the stage-ordered NLP, cached target,
+fused EKF, compiled functions; checked against the full NLP solved to convergence, against
+the block-ordered NLP of NonlinearMPC, and against the EKF's general implementation.
+
+The closed-loop cost is computed here from the true plant state and the true best
+steady state (root-finding on the balances in test_nmpc.best_reachable), not from the
+controllers' own objective.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import brentq, minimize_scalar
+
+from chem_apc.control.codegen import compiled
+from chem_apc.control.config import resolve_settings
+from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend
+from chem_apc.control.nmpc import NonlinearMPC
+from chem_apc.control.nmpc_fast import StagedNonlinearMPC, TargetCache
+from chem_apc.errors import ConfigError
+from chem_apc.estimation.ekf import ExtendedKalmanFilter
+from chem_apc.estimation.ekf_fused import FusedExtendedKalmanFilter
+from chem_apc.models import create_model
+from chem_apc.sim import DisturbanceSchedule, PlantSimulator
+
+NOISE = (0.05, 0.5)
+BASE = {
+    "model": "nonlinear_cstr",
+    "controller": "nonlinear",
+    "prediction_horizon": 20,
+    "control_horizon": 20,
+    "estimated_disturbances": ["C_in"],
+    "setpoints": [5.0, 360.0],
+    "cv_weights": [1.0, 78.125],
+    "move_weights": [0.01, 0.25],
+    "process_noise": list(NOISE),
+    "measurement_noise": list(NOISE),
+    "disturbance_noise": [0.3],
+}
+STEPS, DIST_STEP = 30, 15  # C_in 10 -> 12 at t = 7.5 min, inside the short run
+X_SCALE, U_SCALE = np.array([20.0, 250.0]), np.array([0.18, 1.0e4])
+
+
+@pytest.fixture(scope="module")
+def model():
+    return create_model("nonlinear_cstr")
+
+
+def plant(model) -> PlantSimulator:
+    schedule = DisturbanceSchedule.from_events(
+        [{"variable": "C_in", "time": DIST_STEP * 0.5, "kind": "step", "value": 12.0}]
+    )
+    return PlantSimulator(
+        model,
+        x0=[2.0, 350.0],
+        u0=[0.1, 0.0],
+        measurement_noise_std=NOISE,
+        process_noise_std=NOISE,
+        schedule=schedule,
+        seed=3,
+    )
+
+
+def closed_loop(model, make, steps=STEPS, **extra):
+    s = resolve_settings(model, {**BASE, **extra})
+    mpc = make(model, s)
+    sim = plant(model)
+    y, u = sim.measure(), np.array([0.1, 0.0])
+    mpc.initialize(y, u)
+    out = {"x": [], "u": [], "d": [], "results": []}
+    for _ in range(steps):
+        r = mpc.step(y, s.setpoints, u)
+        u = r.u
+        st = sim.step(u)
+        y = st.y
+        out["x"].append(st.x)
+        out["u"].append(u)
+        out["d"].append(st.d)
+        out["results"].append(r)
+    out["mpc"] = mpc
+    return out
+
+
+def best_reachable(c_in: float) -> tuple[float, float]:
+    """Best reachable (C, T) for the CV weights at Q = -5000 kJ/min, from the balances
+    (root-finding along the active duty limit; as in test_nmpc)."""
+    k = lambda T: 1.0e10 * np.exp(-75000.0 / (8.314 * T))  # noqa: E731
+    w = BASE["cv_weights"]
+
+    def duty(C, T):
+        F = k(T) * C / (c_in - C)
+        return -4180.0 * (F * (300.0 - T) + 50000.0 * k(T) * C / 4180.0)
+
+    def c_at(T):
+        return brentq(lambda C: duty(C, T) + 5000.0, 5.0, 9.0, xtol=1e-12)
+
+    def cost(T):
+        return w[0] * ((c_at(T) - 5.0) / 20) ** 2 + w[1] * ((T - 360) / 250) ** 2
+
+    T = minimize_scalar(cost, bounds=(355.0, 365.0), method="bounded", options={"xatol": 1e-9}).x
+    return c_at(T), T
+
+
+def true_cost(run) -> float:
+    """Tracking cost at the true state against the true best steady state, plus moves."""
+    best = {10.0: np.array([5.0, 360.0]), 12.0: np.array(best_reachable(12.0))}
+    x, u, d = np.array(run["x"]), np.array(run["u"]), np.array(run["d"])
+    targets = np.array([best[12.0] if di[0] > 11.0 else best[10.0] for di in d])
+    du = np.diff(np.vstack([[0.1, 0.0], u]), axis=0)
+    w, wdu = np.array(BASE["cv_weights"]), np.array(BASE["move_weights"])
+    return float(np.sum(w * ((x - targets) / X_SCALE) ** 2) + np.sum(wdu * (du / U_SCALE) ** 2))
+
+
+@pytest.fixture(scope="module")
+def full_run(model):
+    full = NLPBackendSettings("ipopt", options={"tol": 1e-10})
+    return closed_loop(
+        model, lambda m, s: StagedNonlinearMPC(m, s, solver=full, target_tolerance=0.0)
+    )
+
+
+@pytest.fixture(scope="module")
+def fast_run(model):
+    return closed_loop(model, lambda m, s: StagedNonlinearMPC(m, s))
+
+
+def test_fast_mode_within_one_percent_of_the_full_nlp(full_run, fast_run):
+    assert all(r.success for r in full_run["results"])
+    assert all(r.success for r in fast_run["results"])  # no failed solve
+    full, fast = true_cost(full_run), true_cost(fast_run)
+    assert abs(fast / full - 1.0) < 0.01, (fast, full)
+    # and the loop does the job: at the best reachable steady state after the step
+    assert np.array(fast_run["x"])[-5:, 1].mean() == pytest.approx(360.1, abs=1.5)
+
+
+def test_fast_default_is_rti_with_hpipm_and_a_cached_target(fast_run):
+    mpc = fast_run["mpc"]
+    assert mpc.backend.name == "rti/hpipm"
+    assert {r.iterations for r in fast_run["results"][1:]} == {1}  # one SQP step a sample
+    assert mpc.target_cache.solves < STEPS  # not solved every step
+    assert mpc.target_cache.solves >= 2  # but again after the disturbance step
+    assert isinstance(mpc.estimator, FusedExtendedKalmanFilter)
+
+
+def test_stage_nlp_has_the_optimum_of_the_block_nlp(model):
+    """The stage-ordered NLP (moves as states) and NonlinearMPC's block NLP, both by
+    IPOPT to 1e-10, from the same estimate and target: the same first move."""
+    s = resolve_settings(model, {**BASE, "control_horizon": 8})
+    tight = {"tol": 1e-10}
+    block = NonlinearMPC(model, s, ipopt_options=tight)
+    stage = StagedNonlinearMPC(
+        model, s, solver=NLPBackendSettings("ipopt", options=tight), target_tolerance=0.0
+    )
+    y, u = np.array([2.2, 351.0]), np.array([0.1, 0.0])
+    for mpc in (block, stage):
+        mpc.estimator = ExtendedKalmanFilter.from_settings(model, s)
+        mpc.initialize(y, u)
+    ra, rb = block.step(y, s.setpoints, u), stage.step(y, s.setpoints, u)
+    span = np.array([0.18, 1.0e4])
+    assert np.max(np.abs(ra.u - rb.u) / span) < 1e-5
+    assert np.max(np.abs(ra.u_plan - rb.u_plan) / span) < 1e-4
+    assert rb.objective == pytest.approx(ra.objective, rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "solver",
+    [
+        NLPBackendSettings("rti", "hpipm", max_iterations=50),
+        NLPBackendSettings("rti", "qpoases", max_iterations=50),
+        NLPBackendSettings("fatrop"),
+    ],
+    ids=["rti-hpipm", "rti-qpoases", "fatrop"],
+)
+def test_backends_reach_ipopts_optimum_from_a_cold_start(model, solver):
+    """From a cold start the RTI iterates to convergence; fatrop converges: the first
+    move equals IPOPT's (a different algorithm) on the same NLP."""
+    s = resolve_settings(model, BASE)
+    y, u = np.array([2.2, 351.0]), np.array([0.1, 0.0])
+    moves = []
+    for backend in (NLPBackendSettings("ipopt", options={"tol": 1e-10}), solver):
+        mpc = StagedNonlinearMPC(model, s, solver=backend, target_tolerance=0.0)
+        mpc.initialize(y, u)
+        r = mpc.step(y, s.setpoints, u)
+        assert r.success, r.message
+        moves.append(r.u)
+    assert np.max(np.abs(moves[0] - moves[1]) / np.array([0.18, 1.0e4])) < 1e-4
+
+
+def test_binding_soft_limit_no_fallback_and_the_limit_met_when_it_can_be(model):
+    """T <= 358 K while the setpoint asks 360 K: every step solves, and at the end (a
+    plan meeting the limit exists: the same NLP with the limit hard is feasible) the
+    plan meets it."""
+    run = closed_loop(
+        model, lambda m, s: StagedNonlinearMPC(m, s), steps=25, cv_upper=[20.0, 358.0]
+    )
+    assert all(r.success for r in run["results"])
+    mpc, last = run["mpc"], run["results"][-1]
+    p, lbx, ubx, lbg, ubg = mpc.last_problem
+    hard = build_nlp_backend("hard", dict(mpc.nlp.nlp), NLPBackendSettings("ipopt"))
+    ubx = ubx.copy()
+    ubx[mpc.problem.w.rows("s")] = ubx[mpc.problem.w.rows("sigma")] = 0.0
+    w0 = np.clip(mpc._warm[0], lbx, ubx)
+    assert hard.solve(w0, 0 * w0, np.zeros(len(lbg)), p, lbx, ubx, lbg, ubg).success
+    assert last.soft_violation <= 1e-4
+    assert np.all(last.y_pred[1:, 1] <= 358.0 + 1e-4 * 250.0)
+
+
+def test_fused_ekf_gives_the_ekf_estimate(model):
+    s = resolve_settings(model, BASE)
+    a = ExtendedKalmanFilter.from_settings(model, s)
+    b = FusedExtendedKalmanFilter.from_settings(model, s)
+    sim = plant(model)
+    y = sim.measure()
+    a.initialize(y)
+    b.initialize(y)
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        u = np.array([0.02 + 0.18 * rng.random(), -5000.0 + 1.0e4 * rng.random()])
+        y = sim.step(u).y
+        if k == 20:
+            y = np.array([np.nan, y[1]])  # a missing entry: the general path skips it
+        ia, ib = a.step(y, u), b.step(y, u)
+        np.testing.assert_allclose(b.z, a.z, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(ib, ia, rtol=1e-9, atol=1e-12)
+
+
+def test_target_cache_keeps_within_tolerance_and_resolves_beyond():
+    cache = TargetCache(1e-3)
+
+    class Ok:
+        success = True
+
+    first = Ok()
+    cache.store(np.array([1.0, 2.0]), ("a",), first)
+    assert cache.lookup(np.array([1.0005, 2.0]), ("a",)) is first
+    assert cache.lookup(np.array([1.002, 2.0]), ("a",)) is None  # beyond the tolerance
+    assert cache.lookup(np.array([1.0, 2.0]), ("b",)) is None  # other settings
+    failed = Ok()
+    failed.success = False
+    cache.store(np.array([5.0, 5.0]), ("a",), failed)
+    assert cache.lookup(np.array([5.0, 5.0]), ("a",)) is None  # a failed target is not kept
+
+
+def test_target_solved_again_when_the_setpoint_moves(model):
+    s = resolve_settings(model, BASE)
+    mpc = StagedNonlinearMPC(model, s)
+    y, u = np.array([5.0, 360.0]), np.array([0.13, 0.0])
+    mpc.initialize(y, u)
+    mpc.step(y, s.setpoints, u)
+    n = mpc.target_cache.solves
+    mpc.step(y, s.setpoints + np.array([1e-4, 0.0]), u)  # 5e-6 of the scale: kept
+    assert mpc.target_cache.solves == n
+    mpc.step(y, s.setpoints + np.array([0.5, 0.0]), u)  # 2.5 % of the scale: solved
+    assert mpc.target_cache.solves == n + 1
+
+
+def test_compiled_function_is_cached_on_disk(tmp_path):
+    x = ca.SX.sym("x", 3)
+    fn = ca.Function("cg_probe", [x], [ca.sin(x) * ca.sumsqr(x)])
+    a = compiled(fn, tmp_path)
+    libraries = list(tmp_path.glob("cg_probe_*.so"))
+    assert len(libraries) == 1
+    stamp = libraries[0].stat().st_mtime_ns
+    b = compiled(fn, tmp_path)  # the same process: the loaded one
+    assert b is a and libraries[0].stat().st_mtime_ns == stamp
+    v = np.array([0.3, -1.2, 2.0])
+    np.testing.assert_allclose(np.asarray(a(v)).ravel(), np.asarray(fn(v)).ravel(), rtol=1e-14)
+
+
+def test_unknown_solver_names_are_config_errors(model):
+    s = resolve_settings(model, BASE)
+    with pytest.raises(ConfigError, match="nlp_solver 'acados'"):
+        StagedNonlinearMPC(model, s, solver=NLPBackendSettings("acados"))
+    with pytest.raises(ConfigError, match="qp_solver 'gurobi'"):
+        StagedNonlinearMPC(model, s, solver=NLPBackendSettings("rti", "gurobi"))
