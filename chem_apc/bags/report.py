@@ -1,16 +1,10 @@
-"""KPIs, plots and regression comparison of recorded runs.
+"""Reports an APC engineer reads, and the comparison of two recorded runs.
 
-KPI definitions (times are the bag's sim-time stamps in s; units are the variables'):
-
-- error ``e_k = y_k - r_k`` at each measurement, with ``r_k`` the setpoint in force then
-  (zero-order hold: the last setpoint message stamped at or before ``t_k``); measurements
-  before the first setpoint are not counted;
-- ``iae``: integral of ``|e|`` over time by the trapezoid rule on the measurement times,
-  units x s;
-- ``final_mean_error`` and ``steady_state_std``: mean and standard deviation (ddof 0) of
-  ``e`` over the final window, the last ``final_window`` counted samples (default: a tenth,
-  at least one);
-- ``max_abs_move``: the largest ``|u_k - u_{k-1}|`` between consecutive ``mv`` messages.
+:func:`write_report` writes ``report.png`` (every CV with its setpoint and the controller's
+reachable target, every MV with its limits, disturbance steps marked, units on every axis,
+time in the model's unit), ``kpis.json`` and ``report.md`` (the KPI tables of
+:mod:`chem_apc.bags.kpis`, a cut-short run marked as such) for one unit of a bag. The model
+comes from the scenario YAML: given, or the copy the scenario runner stores in the bag.
 
 Plots use matplotlib's Agg canvas directly, so no global backend is changed.
 """
@@ -28,125 +22,35 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from chem_apc.bags.reader import LEVEL_NAMES, BagData, BagError, NamedSeries, read_bag
+from chem_apc.bags.kpis import (
+    UnitContext,
+    compute_kpis,
+    context_for,
+    cv_kpis,
+    diagnostic_counts,
+    disturbance_steps,
+    mv_kpis,
+    reachable_target,
+    reference_topic,
+    topic_in,
+)
+from chem_apc.bags.reader import BagData, NamedSeries, read_bag
+
+__all__ = [
+    "Comparison",
+    "Report",
+    "compare_bags",
+    "compute_kpis",
+    "cv_kpis",
+    "diagnostic_counts",
+    "mv_kpis",
+    "topic_in",
+    "write_report",
+]
 
 PNG_NAME = "report.png"
 KPIS_NAME = "kpis.json"
 MARKDOWN_NAME = "report.md"
-
-
-def topic_in(namespace: str, name: str) -> str:
-    """Full topic name of ``name`` under ``namespace`` ('/cstr', 'cstr' or '')."""
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    return f"{ns}/{name}"
-
-
-# -- KPIs ------------------------------------------------------------------------------------
-
-
-def _window(n: int, final_window: int | None) -> int:
-    if final_window is None:
-        return max(1, n // 10)
-    if final_window < 1:
-        raise BagError(f"final_window must be a number of samples >= 1, got {final_window}")
-    return min(int(final_window), n)
-
-
-def cv_kpis(
-    measurements: NamedSeries, setpoints: NamedSeries, final_window: int | None = None
-) -> dict[str, dict[str, float]]:
-    """KPIs of every measured variable that has a setpoint (see the module docstring)."""
-    held = setpoints.hold_at(measurements.t_s)
-    out: dict[str, dict[str, float]] = {}
-    for j, name in enumerate(setpoints.names):
-        if name not in measurements.names:
-            continue
-        y = measurements.column(name)
-        r = held[:, j]
-        counted = ~np.isnan(r)
-        t, e = measurements.t_s[counted], (y - r)[counted]
-        if e.size == 0:
-            continue
-        w = _window(e.size, final_window)
-        out[name] = {
-            "iae": float(np.trapezoid(np.abs(e), t)) if e.size > 1 else 0.0,
-            "final_mean_error": float(np.mean(e[-w:])),
-            "steady_state_std": float(np.std(e[-w:])),
-            "final_setpoint": float(r[counted][-1]),
-            "samples": int(e.size),
-            "final_window_samples": int(w),
-        }
-    return out
-
-
-def mv_kpis(
-    mv: NamedSeries, limits: Mapping[str, tuple[float, float]] | None = None
-) -> dict[str, dict[str, Any]]:
-    """Per MV: max |move| per step, min and max value, and samples outside ``limits``."""
-    limits = limits or {}
-    moves = np.abs(np.diff(mv.values, axis=0)) if len(mv) > 1 else np.zeros((0, len(mv.names)))
-    out: dict[str, dict[str, Any]] = {}
-    for j, name in enumerate(mv.names):
-        u = mv.values[:, j]
-        entry: dict[str, Any] = {
-            "max_abs_move": float(moves[:, j].max()) if moves.shape[0] else 0.0,
-            "min": float(u.min()) if u.size else math.nan,
-            "max": float(u.max()) if u.size else math.nan,
-        }
-        if name in limits:
-            lo, hi = limits[name]
-            entry["outside_limits"] = int(np.sum((u < lo) | (u > hi)))
-        out[name] = entry
-    return out
-
-
-def diagnostic_counts(data: BagData) -> dict[str, Any]:
-    """Diagnostic statuses counted by level, overall and per status name."""
-    by_level = dict.fromkeys(LEVEL_NAMES, 0)
-    by_name: dict[str, dict[str, int]] = {}
-    for rec in data.diagnostics:
-        level = LEVEL_NAMES[rec.level] if 0 <= rec.level < len(LEVEL_NAMES) else str(rec.level)
-        by_level[level] = by_level.get(level, 0) + 1
-        per = by_name.setdefault(rec.name, {})
-        per[level] = per.get(level, 0) + 1
-    return {"by_level": by_level, "by_name": by_name}
-
-
-def compute_kpis(
-    data: BagData,
-    namespace: str = "/cstr",
-    final_window: int | None = None,
-    mv_limits: Mapping[str, tuple[float, float]] | None = None,
-) -> dict[str, Any]:
-    """All KPIs of one unit of a bag, as a JSON-ready dict.
-
-    Raises:
-        BagError: the bag has no ``<namespace>/measurements`` series.
-    """
-    meas_topic = topic_in(namespace, "measurements")
-    meas = data.get(meas_topic)
-    if meas is None:
-        raise BagError(
-            f"{data.path}: no named series {meas_topic!r}; the bag's series are "
-            f"{sorted(data.series)}: check the namespace"
-        )
-    sp = data.get(topic_in(namespace, "setpoints"))
-    mv = data.get(topic_in(namespace, "mv"))
-    return {
-        "bag": str(data.path),
-        "namespace": namespace,
-        "steps": len(meas),
-        "mv_messages": len(mv) if mv is not None else 0,
-        "duration_s": float(meas.t_s[-1] - meas.t_s[0]) if len(meas) else 0.0,
-        "iae_rule": "trapezoid",
-        "cv": cv_kpis(meas, sp, final_window) if sp is not None else {},
-        "mv": mv_kpis(mv, mv_limits) if mv is not None else {},
-        "diagnostics": diagnostic_counts(data),
-        "messages_left_out": sum(data.left_out.values()),
-    }
-
-
-# -- report ----------------------------------------------------------------------------------
 
 
 @dataclass
@@ -159,40 +63,68 @@ class Report:
     kpis: dict[str, Any]
 
 
+def _step_to_end(series: NamedSeries, name: str, t_end: float, spu: float):
+    t, v = series.t_s / spu, series.column(name)
+    if len(t) and t_end > t[-1]:  # hold the last value to the end
+        t, v = np.append(t, t_end), np.append(v, v[-1])
+    return t, v
+
+
 def _plot(
     data: BagData,
     namespace: str,
     title: str,
+    ctx: UnitContext,
     mv_limits: Mapping[str, tuple[float, float]],
     path: Path,
 ) -> None:
+    spu = ctx.seconds_per_unit
     meas = data[topic_in(namespace, "measurements")]
-    sp = data.get(topic_in(namespace, "setpoints"))
+    ref_topic = reference_topic(data, namespace)
+    sp = data.get(ref_topic) if ref_topic else None
+    target = reachable_target(data, namespace, sp.names) if sp is not None else None
     mv = data.get(topic_in(namespace, "mv"))
     mv_names = mv.names if mv is not None else ()
     rows = max(1, len(meas.names) + len(mv_names))
     fig = Figure(figsize=(8.0, 1.9 * rows + 0.6))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    t_end = meas.t_s[-1] / spu if len(meas) else 0.0
     for ax, name in zip(axes, meas.names):
-        ax.plot(meas.t_s, meas.column(name), lw=1.2, label=name)
+        ax.plot(meas.t_s / spu, meas.column(name), lw=1.2, label=name)
         if sp is not None and name in sp.names:
-            t_sp, r = sp.t_s, sp.column(name)
-            if len(meas) and meas.t_s[-1] > t_sp[-1]:  # hold the last setpoint to the end
-                t_sp, r = np.append(t_sp, meas.t_s[-1]), np.append(r, r[-1])
-            ax.step(t_sp, r, where="post", ls="--", color="k", lw=1.0, label=f"{name} setpoint")
-        ax.set_ylabel(name)
+            t, r = _step_to_end(sp, name, t_end, spu)
+            ax.step(t, r, where="post", ls="--", color="k", lw=1.0, label="setpoint")
+        if target is not None and name in target.names:
+            t, r = _step_to_end(target, name, t_end, spu)
+            ax.step(
+                t, r, where="post", ls=":", color="tab:orange", lw=1.4, label="reachable target"
+            )
+        ax.set_ylabel(ctx.label(name))
         ax.legend(loc="best", fontsize=7)
     for ax, name in zip(axes[len(meas.names) :], mv_names):
         assert mv is not None
-        ax.step(mv.t_s, mv.column(name), where="post", color="tab:green", lw=1.2, label=name)
-        if name in mv_limits:
-            for limit in mv_limits[name]:
+        ax.step(mv.t_s / spu, mv.column(name), where="post", color="tab:green", lw=1.2, label=name)
+        for limit in mv_limits.get(name, ()):
+            if math.isfinite(limit):
                 ax.axhline(limit, ls=":", color="tab:red", lw=1.0)
-        ax.set_ylabel(name)
+        ax.set_ylabel(ctx.label(name))
         ax.legend(loc="best", fontsize=7)
-    axes[-1].set_xlabel("sim time [s]")
-    fig.suptitle(title or str(data.path.name), fontsize=10)
+    for t, name, before, after in disturbance_steps(data, namespace, ctx.disturbance_names):
+        for ax in axes:
+            ax.axvline(t / spu, color="0.5", ls="-.", lw=0.9)
+        axes[0].annotate(
+            f"{ctx.label(name)}: {before:g} -> {after:g}",
+            (t / spu, 1.0),
+            xycoords=("data", "axes fraction"),
+            fontsize=7,
+            va="bottom",
+        )
+    axes[-1].set_xlabel(f"time [{ctx.time_unit}]")
+    heading = title or str(data.path.name)
+    if data.cut_short:
+        heading += f"  (CUT SHORT: {data.run_status})"
+    fig.suptitle(heading, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
 
@@ -202,36 +134,98 @@ def _json_ready(value: Any) -> Any:
         return None
     if isinstance(value, dict):
         return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_ready(v) for v in value]
     return value
 
 
-def _fmt(value: float) -> str:
-    return f"{value:.6g}"
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.6g}"
 
 
-def _markdown(kpis: dict[str, Any], title: str, problems: list[str]) -> str:
-    intro = (
-        f"Bag: `{kpis['bag']}`, namespace `{kpis['namespace']}`: {kpis['steps']} "
-        f"steps over {_fmt(kpis['duration_s'])} s of sim time."
+def _cv_table(kpis: dict, key: str, heading: str, ctx: UnitContext) -> list[str]:
+    if not kpis[key]:
+        return []
+    tu = ctx.time_unit
+    lines = [
+        heading,
+        "",
+        f"| CV | IAE [CV unit x {tu}] | ISE [CV unit² x {tu}] | overshoot [%] "
+        f"| settling time [{tu}] | final mean error | steady-state std |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {ctx.label(n)} | {_fmt(k['iae'])} | {_fmt(k['ise'])} | {_fmt(k['overshoot_pct'])} "
+        f"| {_fmt(k['settling_time'])} | {_fmt(k['final_mean_error'])} "
+        f"| {_fmt(k['steady_state_std'])} |"
+        for n, k in kpis[key].items()
+    ]
+    return [*lines, ""]
+
+
+def _mv_table(kpis: dict, ctx: UnitContext) -> list[str]:
+    if not kpis["mv"]:
+        return []
+    lines = [
+        "| MV | travel | max move per step | min | max | limits | samples outside |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for n, k in kpis["mv"].items():
+        limits = k.get("limits")
+        shown = f"{_fmt(limits[0])} .. {_fmt(limits[1])}" if limits else "-"
+        lines.append(
+            f"| {ctx.label(n)} | {_fmt(k['travel'])} | {_fmt(k['max_abs_move'])} "
+            f"| {_fmt(k['min'])} | {_fmt(k['max'])} | {shown} | {k.get('outside_limits', '-')} |"
+        )
+    return [*lines, ""]
+
+
+def _controller_lines(kpis: dict) -> list[str]:
+    c = kpis["controller"]
+    if not c["statuses"]:
+        return []
+    times = c.get("solve_time_ms")
+    solve = f"{_fmt(times['p50'])} / {_fmt(times['p99'])} / {_fmt(times['max'])}" if times else "-"
+    lines = [
+        "| controller | solve time p50 / p99 / max [ms] | fallbacks | holds | statuses |",
+        "|---|---|---|---|---|",
+        f"| {kpis['namespace']} | {solve} | {c['fallbacks']} | {c['holds']} | {c['statuses']} |",
+        "",
+    ]
+    return lines
+
+
+def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitContext) -> str:
+    lines = [f"# {title or 'Run report'}", ""]
+    if kpis["cut_short"]:
+        lines += [f"**Cut short**: {kpis['run_status']}. The KPIs cover the recorded part.", ""]
+    lines += [
+        f"Bag: `{kpis['bag']}`, namespace `{kpis['namespace']}`, model "
+        f"`{kpis['model'] or 'unknown'}`: {kpis['steps']} steps over "
+        f"{_fmt(kpis['duration'])} {ctx.time_unit} of sim time; run status: "
+        f"{kpis['run_status']}." + (f" ({ctx.note})" if ctx.note else ""),
+        "",
+        f"![plot]({PNG_NAME})",
+        "",
+    ]
+    lines += _cv_table(
+        kpis, "cv", f"Against the operator's setpoint (`{kpis['reference_topic']}`):", ctx
     )
-    lines = [f"# {title or 'Run report'}", "", intro, "", f"![plot]({PNG_NAME})", ""]
-    if kpis["cv"]:
-        lines += [
-            "| CV | IAE (trapezoid) [unit s] | final mean error | steady-state std |",
-            "|---|---|---|---|",
-        ]
-        lines += [
-            f"| {n} | {_fmt(k['iae'])} | {_fmt(k['final_mean_error'])} | "
-            f"{_fmt(k['steady_state_std'])} |"
-            for n, k in kpis["cv"].items()
-        ]
-        lines.append("")
-    if kpis["mv"]:
-        lines += ["| MV | max abs move per step | min | max |", "|---|---|---|---|"]
-        lines += [
-            f"| {n} | {_fmt(k['max_abs_move'])} | {_fmt(k['min'])} | {_fmt(k['max'])} |"
-            for n, k in kpis["mv"].items()
-        ]
+    lines += _cv_table(kpis, "cv_vs_target", "Against the controller's reachable target:", ctx)
+    outside = {n: c for n, c in kpis["cv_outside_limits"].items() if c}
+    if kpis["cv_outside_limits"]:
+        lines += [f"CV samples outside the model's bounds: {outside or 'none'}.", ""]
+    lines += _mv_table(kpis, ctx)
+    lines += _controller_lines(kpis)
+    if kpis["profit"]:
+        p = kpis["profit"]
+        lines += [f"Profit (`{p['topic']}`): mean {_fmt(p['mean'])}, last {_fmt(p['last'])}.", ""]
+    for step in kpis["disturbance_steps"]:
+        lines.append(
+            f"- disturbance {ctx.label(step['name'])}: {_fmt(step['from'])} -> "
+            f"{_fmt(step['to'])} at t = {_fmt(step['t'])} {ctx.time_unit}"
+        )
+    if kpis["disturbance_steps"]:
         lines.append("")
     counts = ", ".join(f"{lvl} {n}" for lvl, n in kpis["diagnostics"]["by_level"].items())
     lines += [f"Diagnostics by level: {counts}.", ""]
@@ -257,18 +251,22 @@ def write_report(
         out_dir: created if missing; existing report files in it are replaced.
         namespace: the unit's namespace, e.g. '/cstr'.
         title: heading of the plot and the summary.
-        mv_limits: optional ``{mv name: (low, high)}`` drawn on the MV plots and checked.
+        mv_limits: ``{mv name: (low, high)}`` drawn on the MV plots and checked; by
+            default the model's bounds, narrowed by the controller's ``mv_lower/upper``.
         final_window: samples of the final window (default: a tenth of the run).
+        scenario: the scenario YAML (units, limits, time unit); default: the copy the
+            scenario runner keeps in the bag.
     """
     data = read_bag(bag_path)
-    limits = dict(mv_limits or {})
-    kpis = compute_kpis(data, namespace, final_window, limits)
+    ctx = context_for(data, namespace, scenario)
+    limits = {**ctx.mv_limits, **dict(mv_limits or {})}
+    kpis = compute_kpis(data, namespace, final_window, limits, ctx)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out / PNG_NAME, out / KPIS_NAME, out / MARKDOWN_NAME, kpis)
-    _plot(data, namespace, title, limits, report.png)
+    _plot(data, namespace, title, ctx, limits, report.png)
     report.kpis_json.write_text(json.dumps(_json_ready(kpis), indent=2, sort_keys=True) + "\n")
-    report.markdown.write_text(_markdown(kpis, title, data.problems))
+    report.markdown.write_text(_markdown(kpis, title, data.problems, ctx))
     return report
 
 

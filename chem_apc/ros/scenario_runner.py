@@ -255,6 +255,7 @@ class Recording:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
+        from chem_apc.bags.kpis import SCENARIO_KEY
         from chem_apc.ros.recorder import BagRecorder
 
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
@@ -265,6 +266,8 @@ class Recording:
         self.failure: str | None = None
         self.thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
         self.thread.start()
+        # The report finds the model (units, limits, time unit) in the bag's own copy.
+        self.node.writer.set_custom_data(SCENARIO_KEY, scenario.path.read_text())
 
     def _spin(self) -> None:
         try:

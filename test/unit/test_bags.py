@@ -490,7 +490,13 @@ def test_report_kpis_match_hand_computation(tmp_path):
     height, width = mpimg.imread(report.png).shape[:2]
     assert (height, width) == (round(100 * (1.9 * 3 + 0.6)), 800)  # T, C and F subplots
     text = report.markdown.read_text()
-    assert "# hand" in text and "| T | 5.5 | -1 | 0 |" in text and "report.png" in text
+    # e^2 = 4, 4, 1, 1, 1: ISE = 4 + 2.5 + 1 + 1 = 8.5; after the step to 3 at k = 3
+    # (size 3 - 2 = 1) e stays at -1: no overshoot, never inside the 5 % band
+    assert cv["ise"] == pytest.approx(8.5) and cv["overshoot_pct"] == 0.0
+    assert cv["settling_time"] is None and cv["step_size"] == 1.0
+    assert mv["travel"] == pytest.approx(0.5 + 0.8 + 0.0 + 0.2)
+    assert "# hand" in text and "| T | 5.5 | 8.5 | 0 | - | -1 | 0 |" in text
+    assert "report.png" in text and "time in s, no units" in text
 
 
 def test_iae_matches_closed_form_first_order_response(tmp_path):

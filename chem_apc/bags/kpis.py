@@ -1,0 +1,377 @@
+"""KPIs of one unit of a recorded run, and what the report knows about the unit.
+
+Definitions (t in the report's time unit: the model's, e.g. min, or s without a model):
+
+- error ``e_k = y_k - r_k`` at each measurement, ``r_k`` the reference in force then (zero-
+  order hold of its last message at or before ``t_k``); samples before the first reference
+  are not counted. References: the operator's setpoint (``setpoints`` or the first
+  ``targets/*`` topic) and the controller's reachable target (``y_target`` of its
+  ``/diagnostics``: where a setpoint cannot be reached, the best steady state it steers to);
+- ``iae`` = trapezoid integral of ``|e|`` [unit x time unit]; ``ise`` of ``e^2``;
+- ``final_mean_error``, ``steady_state_std``: mean and std (ddof 0) of ``e`` over the final
+  window (the last ``final_window`` counted samples; default a tenth, at least one);
+- after the last change of the reference (or its first sample), with step size
+  ``s = r_after - y_then``: ``overshoot_pct`` = largest excursion beyond ``r_after`` in the
+  direction of ``s``, in % of ``|s|``; ``settling_time`` = time until ``|e|`` stays within
+  ``SETTLING_BAND`` x ``|s|`` (None if it never does, or ``|s|`` is 0);
+- ``outside_limits``: samples outside the model's bounds (CVs) or the MV limits;
+- ``travel``: sum of ``|u_k - u_{k-1}|``; ``max_abs_move``: its largest term;
+- controller: solve time p50/p99/max [ms] of its diagnostics, fallbacks (``fallback_*``),
+  holds (``not_solved``);
+- ``profit``: mean and last value of a ``profit`` column on a ``*economics`` topic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from chem_apc.bags.reader import LEVEL_NAMES, BagData, BagError, NamedSeries
+
+SETTLING_BAND = 0.05
+"""Settling band, as a fraction of the step size."""
+SCENARIO_KEY = "chem_apc.scenario"
+"""custom_data key: the scenario YAML the runner ran (the report finds the model there)."""
+FALLBACK_STATUSES = ("fallback_shifted", "fallback_hold")
+HOLD_STATUSES = ("not_solved",)
+REFERENCE_TOPICS = ("setpoints", "targets/operator", "targets/schedule", "targets/rto")
+
+
+def topic_in(namespace: str, name: str) -> str:
+    """Full topic name of ``name`` under ``namespace`` ('/cstr', 'cstr' or '')."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    return f"{ns}/{name}"
+
+
+@dataclass
+class UnitContext:
+    """What the report knows about a unit beyond its bag (from the scenario's model).
+
+    Attributes:
+        time_unit, seconds_per_unit: the time axis of plots and KPIs.
+        units: variable name -> engineering unit.
+        mv_limits, cv_limits: name -> (low, high).
+        model: the model's name ('' when unknown); note: why it is unknown.
+    """
+
+    time_unit: str = "s"
+    seconds_per_unit: float = 1.0
+    units: dict[str, str] = field(default_factory=dict)
+    mv_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    cv_limits: dict[str, tuple[float, float]] = field(default_factory=dict)
+    disturbance_names: tuple[str, ...] = ()
+    model: str = ""
+    note: str = ""
+
+    def label(self, name: str) -> str:
+        unit = self.units.get(name)
+        return f"{name} [{unit}]" if unit else name
+
+
+def _block(doc: Mapping, namespace: str, node: str) -> dict:
+    for key, value in doc.items():
+        ns, _, name = str(key).rpartition("/")
+        if name == node and ("/" + ns.strip("/")) == ("/" + namespace.strip("/")):
+            return dict((value or {}).get("ros__parameters", {}) or {})
+    return {}
+
+
+def context_for(data: BagData, namespace: str, scenario: str | Path | None = None) -> UnitContext:
+    """The unit's model context from ``scenario`` (a YAML file) or the bag's own copy."""
+    text = Path(scenario).read_text() if scenario is not None else data.custom.get(SCENARIO_KEY)
+    if not text:
+        return UnitContext(note="no scenario: time in s, no units or limits")
+    try:
+        doc = yaml.safe_load(text) or {}
+        plant = _block(doc, namespace, "plant_sim_node")
+        from chem_apc.models.registry import create_model
+
+        overrides = {
+            k[len("model_parameters.") :]: v
+            for k, v in plant.items()
+            if k.startswith("model_parameters.")
+        }
+        model = create_model(plant["model"], overrides, plant.get("model_module", ""))
+    except Exception as exc:  # noqa: BLE001 - a report never fails over its decoration
+        return UnitContext(note=f"model unknown ({type(exc).__name__}: {exc})")
+    ctx = UnitContext(model.time_unit, float(model.seconds_per_time_unit), model=model.name)
+    for var in (*model.inputs, *model.outputs, *model.disturbances, *model.states):
+        ctx.units.setdefault(var.name, var.unit)
+    ctx.mv_limits = {v.name: (v.lower, v.upper) for v in model.inputs}
+    ctx.cv_limits = {v.name: (v.lower, v.upper) for v in model.outputs}
+    ctx.disturbance_names = model.disturbance_names
+    controller = _block(doc, namespace, "mpc_node")
+    for i, name in enumerate(model.input_names):
+        lo, hi = ctx.mv_limits[name]
+        lower, upper = controller.get("mv_lower") or [], controller.get("mv_upper") or []
+        ctx.mv_limits[name] = (
+            float(lower[i]) if len(lower) > i else lo,
+            float(upper[i]) if len(upper) > i else hi,
+        )
+    return ctx
+
+
+# -- series derived from the bag ---------------------------------------------------------------
+
+
+def reference_topic(data: BagData, namespace: str) -> str | None:
+    """The operator's setpoint topic of the unit (``setpoints`` or a ``targets/*``)."""
+    for name in REFERENCE_TOPICS:
+        if topic_in(namespace, name) in data.series:
+            return topic_in(namespace, name)
+    return None
+
+
+def controller_records(data: BagData, namespace: str) -> list:
+    """The unit's controller statuses (those that carry ``y_target``)."""
+    prefix = topic_in(namespace, "")
+    return [r for r in data.diagnostics if r.name.startswith(prefix) and "status" in r.values]
+
+
+def _floats(text: str) -> list[float] | None:
+    try:
+        return [float(x) for x in text.split(",")] if text else None
+    except ValueError:
+        return None
+
+
+def reachable_target(data: BagData, namespace: str, names: tuple[str, ...]) -> NamedSeries | None:
+    """The controller's reachable CV target over time (``y_target``), named as ``names``."""
+    rows, stamps = [], []
+    for rec in controller_records(data, namespace):
+        values = _floats(rec.values.get("y_target", ""))
+        if values is not None and len(values) == len(names):
+            rows.append(values)
+            stamps.append(round(rec.t_s * 1e9))
+    if not rows:
+        return None
+    t_ns = np.asarray(stamps, dtype=np.int64)
+    return NamedSeries(t_ns * 1e-9, names, np.asarray(rows, dtype=float), t_ns)
+
+
+def disturbance_steps(
+    data: BagData, namespace: str, names: tuple[str, ...]
+) -> list[tuple[float, str, float, float]]:
+    """(t_s, name, before, after) of each change of a disturbance the plant reports."""
+    prefix = topic_in(namespace, "")
+    steps, last = [], None
+    for rec in data.diagnostics:
+        if not (rec.name.startswith(prefix) and rec.name.endswith(": plant")):
+            continue
+        values = _floats(rec.values.get("disturbances", ""))
+        if values is None:
+            continue
+        if last is not None and len(values) == len(last):
+            for j, (a, b) in enumerate(zip(last, values)):
+                if a != b:
+                    name = names[j] if j < len(names) else f"d{j}"
+                    steps.append((rec.t_s, name, a, b))
+        last = values
+    return steps
+
+
+# -- KPIs --------------------------------------------------------------------------------------
+
+
+def _window(n: int, final_window: int | None) -> int:
+    if final_window is None:
+        return max(1, n // 10)
+    if final_window < 1:
+        raise BagError(f"final_window must be a number of samples >= 1, got {final_window}")
+    return min(int(final_window), n)
+
+
+def _step_response(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, float | None]:
+    changes = np.flatnonzero(np.diff(r) != 0) + 1
+    k0 = int(changes[-1]) if changes.size else 0
+    step = float(r[k0] - y[k0])
+    if step == 0.0 or not math.isfinite(step):
+        return {"overshoot_pct": None, "settling_time": None, "step_size": step}
+    e = (y[k0:] - r[k0:]) * math.copysign(1.0, step)
+    overshoot = max(0.0, float(np.max(e))) / abs(step) * 100.0
+    outside = np.flatnonzero(np.abs(e) > SETTLING_BAND * abs(step))
+    if outside.size == 0:
+        settling = 0.0
+    elif outside[-1] + 1 < e.size:
+        settling = float(t[k0 + outside[-1] + 1] - t[k0])
+    else:
+        settling = None
+    return {"overshoot_pct": overshoot, "settling_time": settling, "step_size": step}
+
+
+_NO_STEP = {"overshoot_pct": None, "settling_time": None, "step_size": None}
+
+
+def cv_kpis(
+    measurements: NamedSeries,
+    reference: NamedSeries,
+    final_window: int | None = None,
+    seconds_per_unit: float = 1.0,
+    step_metrics: bool = True,
+) -> dict[str, dict[str, Any]]:
+    """KPIs of every measured variable that has a reference (see the module docstring).
+
+    ``step_metrics``: overshoot and settling time after the reference's last change (off
+    for a reachable target, which moves with every estimate)."""
+    held = reference.hold_at(measurements.t_s)
+    out: dict[str, dict[str, Any]] = {}
+    for j, name in enumerate(reference.names):
+        if name not in measurements.names:
+            continue
+        y, r = measurements.column(name), held[:, j]
+        counted = ~np.isnan(r)
+        t = measurements.t_s[counted] / seconds_per_unit
+        e, y, r = (y - r)[counted], y[counted], r[counted]
+        if e.size == 0:
+            continue
+        w = _window(e.size, final_window)
+        out[name] = {
+            "iae": float(np.trapezoid(np.abs(e), t)) if e.size > 1 else 0.0,
+            "ise": float(np.trapezoid(e**2, t)) if e.size > 1 else 0.0,
+            "final_mean_error": float(np.mean(e[-w:])),
+            "steady_state_std": float(np.std(e[-w:])),
+            "final_reference": float(r[-1]),
+            "samples": int(e.size),
+            "final_window_samples": int(w),
+            **(_step_response(t, y, r) if step_metrics else _NO_STEP),
+        }
+    return out
+
+
+def _outside(values: np.ndarray, limits: tuple[float, float]) -> int:
+    lo, hi = limits
+    return int(np.sum((values < lo) | (values > hi)))
+
+
+def mv_kpis(
+    mv: NamedSeries, limits: Mapping[str, tuple[float, float]] | None = None
+) -> dict[str, dict[str, Any]]:
+    """Per MV: travel, max |move| per step, min, max, and samples outside ``limits``."""
+    limits = limits or {}
+    moves = np.abs(np.diff(mv.values, axis=0)) if len(mv) > 1 else np.zeros((0, len(mv.names)))
+    out: dict[str, dict[str, Any]] = {}
+    for j, name in enumerate(mv.names):
+        u = mv.values[:, j]
+        entry: dict[str, Any] = {
+            "travel": float(moves[:, j].sum()) if moves.shape[0] else 0.0,
+            "max_abs_move": float(moves[:, j].max()) if moves.shape[0] else 0.0,
+            "min": float(u.min()) if u.size else math.nan,
+            "max": float(u.max()) if u.size else math.nan,
+        }
+        if name in limits:
+            entry["limits"] = [float(limits[name][0]), float(limits[name][1])]
+            entry["outside_limits"] = _outside(u, limits[name])
+        out[name] = entry
+    return out
+
+
+def controller_kpis(data: BagData, namespace: str) -> dict[str, Any]:
+    """Solve times, fallbacks and holds of the unit's controller."""
+    records = controller_records(data, namespace)
+    times = [
+        float(r.values["solve_time_ms"])
+        for r in records
+        if _floats(r.values.get("solve_time_ms", "")) is not None
+        and r.values.get("status") not in HOLD_STATUSES
+    ]
+    statuses = [r.values.get("status", "") for r in records]
+    out: dict[str, Any] = {
+        "statuses": len(records),
+        "fallbacks": sum(s in FALLBACK_STATUSES for s in statuses),
+        "holds": sum(s in HOLD_STATUSES for s in statuses),
+    }
+    if times:
+        p50, p99 = np.percentile(times, [50, 99])
+        out["solve_time_ms"] = {"p50": float(p50), "p99": float(p99), "max": float(max(times))}
+    return out
+
+
+def profit_kpis(data: BagData, namespace: str) -> dict[str, float] | None:
+    """Mean and last profit of an economics topic of the unit, if the run has one."""
+    for topic, series in sorted(data.series.items()):
+        if topic.startswith(topic_in(namespace, "")) and topic.endswith("economics"):
+            if "profit" in series.names and len(series):
+                profit = series.column("profit")
+                return {"topic": topic, "mean": float(np.mean(profit)), "last": float(profit[-1])}
+    return None
+
+
+def diagnostic_counts(data: BagData) -> dict[str, Any]:
+    """Diagnostic statuses counted by level, overall and per status name."""
+    by_level = dict.fromkeys(LEVEL_NAMES, 0)
+    by_name: dict[str, dict[str, int]] = {}
+    for rec in data.diagnostics:
+        level = LEVEL_NAMES[rec.level] if 0 <= rec.level < len(LEVEL_NAMES) else str(rec.level)
+        by_level[level] = by_level.get(level, 0) + 1
+        per = by_name.setdefault(rec.name, {})
+        per[level] = per.get(level, 0) + 1
+    return {"by_level": by_level, "by_name": by_name}
+
+
+def compute_kpis(
+    data: BagData,
+    namespace: str = "/cstr",
+    final_window: int | None = None,
+    mv_limits: Mapping[str, tuple[float, float]] | None = None,
+    context: UnitContext | None = None,
+) -> dict[str, Any]:
+    """All KPIs of one unit of a bag, as a JSON-ready dict.
+
+    Raises:
+        BagError: the bag has no ``<namespace>/measurements`` series.
+    """
+    ctx = context or UnitContext()
+    meas_topic = topic_in(namespace, "measurements")
+    meas = data.get(meas_topic)
+    if meas is None:
+        raise BagError(
+            f"{data.path}: no named series {meas_topic!r}; the bag's series are "
+            f"{sorted(data.series)}: check the namespace"
+        )
+    ref_topic = reference_topic(data, namespace)
+    sp = data.get(ref_topic) if ref_topic else None
+    mv = data.get(topic_in(namespace, "mv"))
+    target = reachable_target(data, namespace, sp.names) if sp is not None else None
+    limits = {**ctx.mv_limits, **dict(mv_limits or {})}
+    spu = ctx.seconds_per_unit
+    return {
+        "bag": str(data.path),
+        "namespace": namespace,
+        "run_status": data.run_status or "not recorded",
+        "cut_short": data.cut_short,
+        "model": ctx.model,
+        "time_unit": ctx.time_unit,
+        "units": {
+            n: ctx.units[n] for n in (*meas.names, *(mv.names if mv else ())) if n in ctx.units
+        },
+        "steps": len(meas),
+        "mv_messages": len(mv) if mv is not None else 0,
+        "duration_s": float(meas.t_s[-1] - meas.t_s[0]) if len(meas) else 0.0,
+        "duration": float(meas.t_s[-1] - meas.t_s[0]) / spu if len(meas) else 0.0,
+        "iae_rule": "trapezoid",
+        "reference_topic": ref_topic,
+        "cv": cv_kpis(meas, sp, final_window, spu) if sp is not None else {},
+        "cv_vs_target": (
+            cv_kpis(meas, target, final_window, spu, step_metrics=False)
+            if target is not None
+            else {}
+        ),
+        "cv_outside_limits": {
+            n: _outside(meas.column(n), ctx.cv_limits[n]) for n in meas.names if n in ctx.cv_limits
+        },
+        "mv": mv_kpis(mv, limits) if mv is not None else {},
+        "controller": controller_kpis(data, namespace),
+        "profit": profit_kpis(data, namespace),
+        "disturbance_steps": [
+            {"t": t / spu, "name": n, "from": a, "to": b}
+            for t, n, a, b in disturbance_steps(data, namespace, ctx.disturbance_names)
+        ],
+        "diagnostics": diagnostic_counts(data),
+        "messages_left_out": sum(data.left_out.values()),
+    }
