@@ -80,12 +80,17 @@ def _run_batch(env: BatchReactorEnv, seed: int, decide) -> Episode:
 def evaluate_batch(policy: LearnedPolicy, seeds=EVALUATION_SEEDS) -> list[dict]:
     """Per seed: the policy's and the oracle's final C_B, the gap, violations, timing."""
     env = BatchReactorEnv(BatchEnvConfig(terminate_on_violation=False))
+    oracles: dict[float, object] = {}
     rows = []
     for seed in seeds:
         policy.reset()
         ep = _run_batch(env, seed, lambda e: int(policy.act(e._y, e.sim.u, 0.0, e.sim.t).action))
         _, start = env.reset(seed=seed)
-        oracle = batch_oracle(start["T"], start["C_A0"], env.config.batch_end_time)
+        # the kinetics are linear in the concentrations, so the optimal path does not
+        # depend on the charge C_A0 and its value scales with it: one oracle per T0
+        if start["T"] not in oracles:
+            oracles[start["T"]] = batch_oracle(start["T"], 10.0, env.config.batch_end_time)
+        oracle = oracles[start["T"]]
         moves = iter(oracle.discrete_moves)
         replay = _run_batch(env, seed, lambda e, m=moves: next(m))
         rows.append(
@@ -95,7 +100,7 @@ def evaluate_batch(policy: LearnedPolicy, seeds=EVALUATION_SEEDS) -> list[dict]:
                 "C_A0": start["C_A0"],
                 "policy_C_B": ep.value,
                 "oracle_C_B": replay.value,
-                "relaxed_bound": oracle.relaxed_bound,
+                "relaxed_bound": oracle.relaxed_bound * start["C_A0"] / 10.0,
                 "gap": 1.0 - ep.value / replay.value,
                 "violations": ep.violations,
                 "oracle_violations": replay.violations,

@@ -15,6 +15,7 @@ Training seeds draw scenarios from the environments' random generators seeded
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import sys
@@ -46,6 +47,9 @@ class Recipe:
     hyperparameters: dict = field(default_factory=dict)
     net_arch: tuple[int, ...] = (64, 64)
     env_config: dict = field(default_factory=dict)
+    select_every: int = 0
+    """Every this many steps score the greedy policy on :data:`VALIDATION_SEEDS` and
+    export the best one seen (0: export the last)."""
 
     def env(self, **overrides):
         """A fresh environment with the recipe's (and ``overrides``') settings."""
@@ -57,20 +61,22 @@ RECIPES = {
     "batch_dqn": Recipe(
         "DQN",
         BatchReactorEnv,
-        timesteps=150_000,
+        timesteps=300_000,
         n_envs=4,
         hyperparameters={
             "learning_rate": 5e-4,
             "buffer_size": 100_000,
             "learning_starts": 2_000,
             "batch_size": 128,
-            "gamma": 0.99,
+            "gamma": 1.0,
             "train_freq": 4,
             "gradient_steps": 2,
             "target_update_interval": 2_000,
-            "exploration_fraction": 0.4,
+            "exploration_fraction": 0.5,
             "exploration_final_eps": 0.02,
         },
+        env_config={"reward_scale": 10.0},
+        select_every=10_000,
     ),
     "cstr_ppo": Recipe(
         "PPO",
@@ -89,6 +95,48 @@ RECIPES = {
         },
     ),
 }
+
+
+VALIDATION_SEEDS = tuple(range(500, 505))
+"""Seeds of the episodes that select the best checkpoint (neither training nor evaluation)."""
+
+
+def validation_score(model, env) -> float:
+    """Mean episode score of the greedy policy on :data:`VALIDATION_SEEDS`: final C_B
+    (batch) or -IAE (tracking), minus 10 per CV-violating step."""
+    scores = []
+    for seed in VALIDATION_SEEDS:
+        obs, _ = env.reset(seed=seed)
+        score, done = 0.0, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            score -= 10.0 * info["violation"] + info.get("abs_error", 0.0) * env.sim.dt
+        scores.append(score + info.get("C_B", 0.0))
+    return float(np.mean(scores))
+
+
+def _best_keeper(recipe: Recipe, env):
+    """A callback keeping the policy weights of the best validation score."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class BestKeeper(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.best, self.best_state, self.best_step = -np.inf, None, 0
+            self.next = recipe.select_every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                self.next += recipe.select_every
+                score = validation_score(self.model, env)
+                print(f"  validation score at {self.num_timesteps}: {score:.4f}", flush=True)
+                if score > self.best:
+                    self.best, self.best_step = score, self.num_timesteps
+                    self.best_state = copy.deepcopy(self.model.policy.state_dict())
+            return True
+
+    return BestKeeper()
 
 
 def _progress_log(total: int, every: float = 0.1):
@@ -174,9 +222,22 @@ def train(
     recipe = RECIPES[name]
     steps = int(timesteps or recipe.timesteps)
     model, kwargs, env_settings = build_model(name, seed, steps, hyper, env_overrides)
+    callbacks = [_progress_log(steps)]
+    keeper = None
+    if recipe.select_every and steps >= 2 * recipe.select_every:
+        keeper = _best_keeper(recipe, recipe.env(**env_settings))
+        callbacks.append(keeper)
     start = time.perf_counter()
-    model.learn(total_timesteps=steps, progress_bar=progress_bar, callback=_progress_log(steps))
+    model.learn(total_timesteps=steps, progress_bar=progress_bar, callback=callbacks)
     wall = time.perf_counter() - start
+    selection = {"select_every": recipe.select_every, "validation_seeds": list(VALIDATION_SEEDS)}
+    if keeper is not None:
+        selection["last_score"] = validation_score(model, recipe.env(**env_settings))
+        if keeper.best_state is not None and keeper.best > selection["last_score"]:
+            model.policy.load_state_dict(keeper.best_state)
+            selection.update(best_score=keeper.best, best_step=keeper.best_step)
+        else:
+            selection.update(best_score=selection["last_score"], best_step=steps)
     training = {
         "recipe": name,
         "algorithm": recipe.algorithm,
@@ -186,6 +247,7 @@ def train(
         "hyperparameters": kwargs,
         "environment": env_settings,
         "net_arch": list(recipe.net_arch),
+        "checkpoint_selection": selection,
         "wall_time_s": round(wall, 1),
         "cpu_load_1min_at_end": round(os.getloadavg()[0], 2),
         "gymnasium": gymnasium.__version__,
