@@ -38,6 +38,21 @@ def _spec(points: int, multistart: int = 0) -> SweepSpec:
     return SweepSpec(ModelSpec.of("cstr_rto"), "feed_price", values, multistart=multistart)
 
 
+def noop(item: int) -> int:
+    """An empty task: what an executor costs per task, without any solve."""
+    return item
+
+
+def _overhead(executor, tasks: int = 100) -> float:
+    """Median wall time per empty task [ms] over the repeats."""
+    times = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        executor.map(noop, list(range(tasks)))
+        times.append((time.perf_counter() - t0) / tasks)
+    return 1000 * float(np.median(times))
+
+
 def _time(spec: SweepSpec, executor) -> list[float]:
     out = []
     for _ in range(REPEATS):
@@ -66,6 +81,7 @@ def main() -> None:
     started["ray"] = (ray, time.perf_counter() - t0)
     for ex, _ in started.values():
         run_sweep(_spec(16, 4), ex)  # warm: every worker builds its optimiser
+    overhead = {k: _overhead(ex) for k, (ex, _) in started.items()}
     growth = {n: {k: _time(_spec(n), ex) for k, (ex, _) in started.items()} for n in POINTS}
     cost = {
         m: {k: _time(_spec(COST_POINTS, m), ex) for k, (ex, _) in started.items()}
@@ -73,12 +89,12 @@ def main() -> None:
     }
     for ex, _ in started.values():
         ex.close()
-    text = _report(started, growth, cost, load)
+    text = _report(started, overhead, growth, cost, load)
     print(text)
     write_section("sweep", text)
 
 
-def _report(started, growth, cost, load) -> str:
+def _report(started, overhead, growth, cost, load) -> str:
     names = list(started)
     lines = [
         "## Sweeps: in-process, local process pool and local Ray (CSTR feed-price sweep)",
@@ -87,7 +103,10 @@ def _report(started, growth, cost, load) -> str:
         f"shared with other agents). Script: `benchmarks/bench_sweep.py`; {WORKERS} workers "
         f"for the pool and for Ray; {REPEATS} repeats, median (min-max) wall time in s. "
         "Executors started once and warmed; start-up: pool "
-        f"{started['pool'][1]:.2f} s, local Ray {started['ray'][1]:.2f} s.",
+        f"{started['pool'][1]:.2f} s, local Ray {started['ray'][1]:.2f} s. Cost of an empty "
+        "task (median of 100): "
+        + ", ".join(f"{k} {v:.3f} ms" for k, v in overhead.items())
+        + ". A sweep sends one task per chunk (10 chunks here).",
         "",
         "Growth with the number of points (one IPOPT solve per point):",
         "",
@@ -105,28 +124,34 @@ def _report(started, growth, cost, load) -> str:
         + " | speed-up pool | speed-up Ray |",
         "|---|---|" + "---|" * (len(names) + 2),
     ]
-    payoff = None
+    speedups = []
     for m, by in cost.items():
         med = {k: float(np.median(by[k])) for k in names}
         per_point = 1000 * med["inprocess"] / COST_POINTS
         s_pool, s_ray = med["inprocess"] / med["pool"], med["inprocess"] / med["ray"]
-        if payoff is None and s_ray > 1.0:
-            payoff = per_point
+        speedups.append((per_point, s_ray))
         lines.append(
             f"| {m} | {per_point:.1f} | "
             + " | ".join(_cell(by[k]) for k in names)
             + f" | {s_pool:.2f} | {s_ray:.2f} |"
         )
+    # Ray pays off from the cheapest cost from which it is faster at every higher cost.
+    payoff = None
+    for per_point, s_ray in sorted(speedups, reverse=True):
+        if s_ray <= 1.0:
+            break
+        payoff = per_point
     lines += [
         "",
         (
-            f"Ray beat in-process from about {payoff:.0f} ms per point in this run."
+            f"Ray was faster than in-process at every cost from about {payoff:.0f} ms per "
+            "point up in this run."
             if payoff is not None
-            else "Ray did not beat in-process at any cost tested in this run."
+            else "Ray was not faster than in-process at the highest cost tested in this run."
         )
         + " With two shared cores the best possible speed-up is 2; on a cluster it is the "
-        "number of CPUs, and the break-even cost per point is set by Ray's per-task overhead "
-        "(a few ms per chunk here), not by the solver.",
+        "number of CPUs. The break-even cost is where a chunk's solves outweigh the per-task "
+        "cost above (and, for a short study, Ray's start-up).",
     ]
     return "\n".join(lines)
 
