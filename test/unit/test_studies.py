@@ -267,3 +267,19 @@ def test_the_command_exits_non_zero_in_its_own_process(tmp_path):
     )
     assert proc.returncode == 2
     assert "error: model:" in proc.stderr and "no_such_model" in proc.stderr
+
+
+def test_a_disturbance_can_be_swept():
+    doc = {
+        "study": "sweep",
+        "model": "cstr_rto",
+        "sweep": {"parameter": "C_A_in", "values": [900.0, 1000.0]},
+    }
+    from chem_apc.studies.sweep import run_sweep
+
+    rows = run_sweep(study_from_dict(doc).sweep).rows
+    assert [r["status"] for r in rows] == ["optimal", "optimal"]
+    T, F, profit = _cstr_optimum(50.0)  # C_A_in = 1000 is the nominal feed
+    assert rows[1]["profit"] == pytest.approx(profit, rel=1e-6)
+    assert rows[0]["profit"] < rows[1]["profit"]
+    assert rows[0]["conversion"] == pytest.approx(0.85, abs=1e-6)  # still the active limit
