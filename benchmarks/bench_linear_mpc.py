@@ -181,9 +181,9 @@ def run() -> dict:
     for rep in range(REPEATS):
         t_rep = []
         for x, r, u_prev in states:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             plan_c = chapter.solve_plan(x, r, u_prev)
-            t_rep.append(time.perf_counter() - t0)
+            t_rep.append((time.perf_counter() - t0, time.thread_time() - c0))
             if rep == 0:
                 plans_c.append(plan_c)
         s_rep = []
@@ -191,7 +191,9 @@ def run() -> dict:
             mpc = build_linear_mpc()
             mpc.initialize(states[0][0], states[0][2])
             for x, r, u_prev in states:
+                c0 = time.thread_time()
                 res = mpc.step(x, r[0], u_prev, setpoint_trajectory=r)
+                cpu = time.thread_time() - c0
                 t = res.timing
                 s_rep.append(
                     (
@@ -201,6 +203,7 @@ def run() -> dict:
                         t.optimisation,
                         res.solve_time_s,
                         res.iterations,
+                        cpu,
                     )
                 )
                 if rep == 0 and rnd == 0:
@@ -208,7 +211,15 @@ def run() -> dict:
                     results.append(res)
         t_chapter += t_rep
         steps += s_rep
-        per_repeat.append((np.median(t_rep), np.median([row[0] for row in s_rep])))
+        t_rep, s_rep = np.array(t_rep), np.array(s_rep)
+        per_repeat.append(
+            (
+                np.median(t_rep[:, 0]),
+                np.median(s_rep[:, 0]),
+                np.median(t_rep[:, 1]),
+                np.median(s_rep[:, 6]),
+            )
+        )
     rows = []
     for (x, r, u_prev), plan_c, res in zip(states, plans_c, results):
         rows.append(
@@ -332,9 +343,10 @@ def report(data: dict, soft: list[dict], load: tuple[tuple, tuple]) -> str:
     rel = diff / np.maximum(np.abs(rows[:, 0]), 1e-12)
     step, est, tgt, opt, qp = st[:, 0], st[:, 1], st[:, 2], st[:, 3], st[:, 4]
     rest = step - est - tgt - opt
-    med_c, p90_c = np.median(data["chapter"]), np.percentile(data["chapter"], 90)
+    wall_c, cpu_c, cpu = data["chapter"][:, 0], data["chapter"][:, 1], st[:, 6]
+    med_c, p90_c = np.median(wall_c), np.percentile(wall_c, 90)
     pr = data["per_repeat"]
-    ratios = pr[:, 0] / pr[:, 1]
+    ratios, cpu_ratios = pr[:, 0] / pr[:, 1], pr[:, 2] / pr[:, 3]
     share = np.median(step)
 
     def part(name: str, v: np.ndarray) -> str:
@@ -373,20 +385,31 @@ def report(data: dict, soft: list[dict], load: tuple[tuple, tuple]) -> str:
         "active constraints and the result object). Both plans are scored with the "
         "chapter's own mpc_objective.",
         "",
-        "| controller | median [ms] | p90 [ms] | p99 [ms] | speed-up (median) |",
-        "|---|---|---|---|---|",
+        "Wall-clock time (perf_counter) is what a control loop sees, preemption by the "
+        "machine's other processes included; CPU time of the calling thread (thread_time) "
+        "leaves preemption out and is the fairer measure of each controller's own work on "
+        "a shared machine. Both are reported.",
+        "",
+        "| controller | median [ms] | p90 [ms] | p99 [ms] | CPU median [ms] | CPU p99 [ms] "
+        "| speed-up (median: wall / CPU) |",
+        "|---|---|---|---|---|---|---|",
         f"| chapter: SciPy SLSQP solve() | {med_c * ms:.2f} | {p90_c * ms:.2f} | "
-        f"{np.percentile(data['chapter'], 99) * ms:.2f} | 1x |",
+        f"{np.percentile(wall_c, 99) * ms:.2f} | {np.median(cpu_c) * ms:.2f} | "
+        f"{np.percentile(cpu_c, 99) * ms:.2f} | 1x |",
         f"| LinearMPC.step(), whole step | {np.median(step) * ms:.3f} | "
         f"{np.percentile(step, 90) * ms:.3f} | {np.percentile(step, 99) * ms:.3f} | "
-        f"{med_c / np.median(step):.0f}x |",
+        f"{np.median(cpu) * ms:.3f} | {np.percentile(cpu, 99) * ms:.3f} | "
+        f"{med_c / np.median(step):.0f}x / {np.median(cpu_c) / np.median(cpu):.0f}x |",
         f"| LinearMPC QP solvers only (solve_time_s) | {np.median(qp) * ms:.4f} | "
-        f"{np.percentile(qp, 90) * ms:.4f} | {np.percentile(qp, 99) * ms:.4f} | "
-        f"{med_c / np.median(qp):.0f}x |",
+        f"{np.percentile(qp, 90) * ms:.4f} | {np.percentile(qp, 99) * ms:.4f} | | | "
+        f"{med_c / np.median(qp):.0f}x (wall) |",
         "",
         f"Spread over the {REPEATS} repeats (median of each repeat, min-max): SLSQP "
-        f"{_spread(pr[:, 0], fmt='.2f')} ms, LinearMPC step {_spread(pr[:, 1])} ms, "
-        f"speed-up {ratios.min():.0f}x-{ratios.max():.0f}x (median {np.median(ratios):.0f}x).",
+        f"{_spread(pr[:, 0], fmt='.2f')} ms wall, {_spread(pr[:, 2], fmt='.2f')} ms CPU; "
+        f"LinearMPC step {_spread(pr[:, 1])} ms wall, {_spread(pr[:, 3])} ms CPU; speed-up "
+        f"{ratios.min():.0f}x-{ratios.max():.0f}x wall (median {np.median(ratios):.0f}x), "
+        f"{cpu_ratios.min():.0f}x-{cpu_ratios.max():.0f}x CPU (median "
+        f"{np.median(cpu_ratios):.0f}x).",
         "",
         "Where the time of a LinearMPC step goes (pooled over all passes):",
         "",

@@ -293,7 +293,8 @@ class LinearMPC(PredictiveController):
         plan = u_prev + np.cumsum(sol.v.reshape(self.nc, -1) * self.su, axis=0)
         plan = self._project(plan, u_prev, box)
         v = self._moves_scaled(plan, u_prev)
-        y_pred = (step.free + self.pred.g @ v).reshape(self.np_, -1) * self.sy + self.ycv0
+        gv = self.pred.g @ v
+        y_pred = (step.free + gv).reshape(self.np_, -1) * self.sy + self.ycv0
         status = f"solved ({sol.solver}, {sol.stage} QP)"
         if not sol.certified:
             status = f"solved, KKT conditions not certified ({sol.solver}, {sol.stage} QP)"
@@ -301,7 +302,7 @@ class LinearMPC(PredictiveController):
             plan,
             y_pred,
             status,
-            self.qp.cost(v, step),
+            self.qp.cost(v, step, gv),
             sol.iterations,
             sol.solve_time,
             sol.certified,

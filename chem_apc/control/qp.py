@@ -536,9 +536,12 @@ class MoveQP:
         hi = ((box[1] - u_prev) * self._inv_su).ravel()
         return StepData(free, err, hold, const_u, lo, hi, self.soft_lo, self.soft_hi)
 
-    def cost(self, v: np.ndarray, d: StepData) -> float:
-        """``J(v)``, the plan's true cost, soft-limit penalty included (module docstring)."""
-        gv = self.pred.g @ v
+    def cost(self, v: np.ndarray, d: StepData, gv: np.ndarray | None = None) -> float:
+        """``J(v)``, the plan's true cost, soft-limit penalty included (module docstring).
+
+        ``gv``: ``G v`` if the caller has it already.
+        """
+        gv = self.pred.g @ v if gv is None else gv
         y = d.err + gv
         total = y @ (self.wy * y) + v @ (self.wm * v)
         if self.has_wu:
