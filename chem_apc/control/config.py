@@ -10,16 +10,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
+from chem_apc.control.nlp_backends import NLP_SOLVERS, QP_SOLVERS
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 
 INF = math.inf
+WEIGHT_MAX = 1.0e6
+"""Largest tracking, move and MV weight: weights are of scaled variables (unit weights are
+neutral), so 1e6 already makes every other term negligible; larger ones only ruin the
+QP's conditioning."""
+PENALTY_MAX = 1.0e8
+"""Largest soft-limit penalty weight (the default 1e4 is already exact for most plants)."""
+NOISE_STD_MAX = 1.0e6
+"""Largest estimator noise standard deviation [variable units]."""
 
 
 def _horizons(values: Mapping[str, Any]) -> str | None:
@@ -94,6 +103,7 @@ MPC_SPECS = (
         (),
         "controlled outputs; empty: all model outputs",
         read_only=True,
+        unique=True,
     ),
     ParamSpec(
         "estimated_disturbances",
@@ -102,6 +112,7 @@ MPC_SPECS = (
         "model disturbances estimated as random walks for offset-free control; "
         "empty: one output-bias disturbance per measured output",
         read_only=True,
+        unique=True,
     ),
     ParamSpec(
         "estimator",
@@ -119,6 +130,7 @@ MPC_SPECS = (
         "state noise std per state; empty: 1 % of scale",
         "state units",
         lower=0.0,
+        upper=NOISE_STD_MAX,
         read_only=True,
     ),
     ParamSpec(
@@ -127,6 +139,7 @@ MPC_SPECS = (
         (),
         "random-walk std per estimated disturbance per step; empty: 1 % of scale",
         lower=0.0,
+        upper=NOISE_STD_MAX,
         read_only=True,
     ),
     ParamSpec(
@@ -136,6 +149,7 @@ MPC_SPECS = (
         "measurement noise std per output; empty: 1 % of scale",
         "output units",
         lower=0.0,
+        upper=NOISE_STD_MAX,
         read_only=True,
     ),
     ParamSpec(
@@ -148,6 +162,60 @@ MPC_SPECS = (
         read_only=True,
     ),
     ParamSpec("max_iterations", "integer", 4000, "solver iteration limit", lower=1, read_only=True),
+    # ---- nonlinear MPC solver (chem_apc.control.nlp_backends)
+    ParamSpec(
+        "nlp_solver",
+        "string",
+        "rti",
+        "nonlinear MPC: 'rti' (real-time iteration: one Gauss-Newton SQP step per sample), "
+        "'ipopt' (the full NLP to convergence), 'fatrop', 'sqp' or 'sqp_rti' (CasADi "
+        "sqpmethod, exact Hessian)",
+        choices=NLP_SOLVERS,
+        read_only=True,
+    ),
+    ParamSpec(
+        "qp_solver",
+        "string",
+        "hpipm",
+        "nonlinear MPC: QP solver of 'rti', 'sqp' and 'sqp_rti'",
+        choices=QP_SOLVERS,
+        read_only=True,
+    ),
+    ParamSpec(
+        "nlp_solver_options",
+        "string",
+        "",
+        "nonlinear MPC: solver options as a YAML/JSON mapping, e.g. '{tol: 1.0e-8}' "
+        "(IPOPT's for 'ipopt', fatrop's, sqpmethod's; for 'rti' the QP solver's and "
+        "'hessian_regularization')",
+        read_only=True,
+    ),
+    ParamSpec(
+        "integrator_substeps",
+        "integer",
+        2,
+        "nonlinear MPC: RK4 steps per control interval in the prediction",
+        lower=1,
+        upper=100,
+        read_only=True,
+    ),
+    ParamSpec(
+        "compile",
+        "bool",
+        False,
+        "nonlinear MPC 'rti': compile the QP data with gcc once, cached in "
+        "$CHEM_APC_CACHE or ~/.cache/chem_apc",
+        read_only=True,
+    ),
+    ParamSpec(
+        "target_tolerance",
+        "double",
+        3.0e-3,
+        "nonlinear MPC: solve the steady-state target again only when the estimated "
+        "disturbances, bias, setpoints or MV references move by more than this fraction of "
+        "their scale; 0: every step",
+        lower=0.0,
+    ),
     ParamSpec(
         "setpoint_preview",
         "bool",
@@ -169,6 +237,7 @@ MPC_SPECS = (
         (),
         "tracking weight per CV (of CV/scale); empty: 1",
         lower=0.0,
+        upper=WEIGHT_MAX,
     ),
     ParamSpec(
         "move_weights",
@@ -176,6 +245,7 @@ MPC_SPECS = (
         (),
         "move-suppression weight per MV (of move/scale), first move included; empty: 0.1",
         lower=0.0,
+        upper=WEIGHT_MAX,
     ),
     ParamSpec(
         "mv_weights",
@@ -183,6 +253,7 @@ MPC_SPECS = (
         (),
         "weight per MV on its distance to the steady-state target; empty: 0",
         lower=0.0,
+        upper=WEIGHT_MAX,
     ),
     ParamSpec(
         "mv_lower", "double_array", (), "hard MV lower limits; empty: model bounds", "input units"
@@ -198,14 +269,29 @@ MPC_SPECS = (
         "input units per interval",
         lower=0.0,
     ),
-    ParamSpec("cv_lower", "double_array", (), "soft CV lower limits; empty: none", "output units"),
-    ParamSpec("cv_upper", "double_array", (), "soft CV upper limits; empty: none", "output units"),
+    ParamSpec(
+        "cv_lower",
+        "double_array",
+        (),
+        "soft CV lower limits; -inf: none; empty: none",
+        "output units",
+        allow_infinite=True,
+    ),
+    ParamSpec(
+        "cv_upper",
+        "double_array",
+        (),
+        "soft CV upper limits; inf: none; empty: none",
+        "output units",
+        allow_infinite=True,
+    ),
     ParamSpec(
         "soft_limit_weight",
         "double",
         1.0e4,
         "exact-penalty weight on soft CV limit violation (of violation/scale)",
         lower=0.0,
+        upper=PENALTY_MAX,
     ),
     ParamSpec(
         "max_consecutive_failures",
@@ -256,6 +342,12 @@ class MPCSettings:
     cv_upper: np.ndarray
     soft_limit_weight: float
     max_consecutive_failures: int
+    nlp_solver: str = "rti"
+    qp_solver: str = "hpipm"
+    nlp_solver_options: dict = field(default_factory=dict)
+    integrator_substeps: int = 2
+    compile: bool = False
+    target_tolerance: float = 3.0e-3
 
 
 def _field_names() -> set[str]:
@@ -334,9 +426,32 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         cv_upper=_array(v, "cv_upper", ncv, np.full(ncv, INF)),
         soft_limit_weight=v["soft_limit_weight"],
         max_consecutive_failures=v["max_consecutive_failures"],
+        nlp_solver=v["nlp_solver"],
+        qp_solver=v["qp_solver"],
+        nlp_solver_options=_options_mapping(v["nlp_solver_options"]),
+        integrator_substeps=v["integrator_substeps"],
+        compile=v["compile"],
+        target_tolerance=v["target_tolerance"],
     )
     _check_physical(model, s)
     return s
+
+
+def _options_mapping(text: str) -> dict:
+    """``nlp_solver_options``: a YAML/JSON mapping (empty: none)."""
+    if not text.strip():
+        return {}
+    import yaml
+
+    try:
+        parsed = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"'nlp_solver_options' is not YAML/JSON: {exc}") from exc
+    if not isinstance(parsed, dict):
+        raise ConfigError(
+            f"'nlp_solver_options' must be a mapping such as '{{tol: 1.0e-8}}', got {text!r}"
+        )
+    return parsed
 
 
 def _check_physical(model: ProcessModel, s: MPCSettings) -> None:
@@ -394,6 +509,17 @@ CONTROLLER_NODE_SPECS = (
         "timer trigger: a measurement older than this many intervals is stale",
         "intervals",
         lower=0.5,
+        upper=1.0e6,
+    ),
+    ParamSpec(
+        "measurement_timeout_s",
+        "double",
+        10.0,
+        "wall-clock time without any measurement after which /diagnostics reports the "
+        "plant silent (ERROR), whatever the trigger and the state of /clock",
+        "s",
+        lower=0.1,
+        upper=86400.0,
     ),
     ParamSpec(
         "wait_for_setpoints",
@@ -407,7 +533,10 @@ CONTROLLER_NODE_SPECS = (
         "initial_move",
         "double_array",
         (),
-        "move assumed before any MV readback arrives; empty: the model's nominal inputs",
+        "move assumed before any MV readback arrives, within the MV limits; empty: the "
+        "model's nominal inputs",
+        "input units",
+        read_only=True,
     ),
     ParamSpec(
         "target_source",

@@ -315,6 +315,15 @@ class ProcessModel:
                 return f"'{k}' differs: {a.ravel().tolist()} vs {b.ravel().tolist()}"
         return ""
 
+    def _check_count(self, method: str, equations, names: tuple[str, ...]) -> None:
+        """A ConfigError naming the model unless ``method()`` gave one equation per name."""
+        count = ca.vertcat(*equations).numel() if len(equations) else 0
+        if count != len(names):
+            raise ConfigError(
+                f"model '{self.name}': {method}() returned {count} equations, expected "
+                f"{len(names)} (one per {list(names)})"
+            )
+
     def _expressions(self, x, u, d) -> dict:
         xs, us, ds = self._as_dicts(x, u, d)
         rhs = self.dynamics(xs, us, ds)
@@ -322,6 +331,8 @@ class ProcessModel:
         profit = self.economics(xs, us, ds)
         cons = self.steady_state_constraints(xs, us, ds)
         objectives = self.objective_expressions(xs, us, ds) if self.objectives else {}
+        self._check_count("dynamics", rhs, self.state_names)
+        self._check_count("measurement", y, self.output_names)
         return {
             "rhs": ca.vertcat(*rhs) if self.nx else ca.SX(0, 1),
             "y": ca.vertcat(*y) if self.ny else ca.SX(0, 1),

@@ -18,6 +18,11 @@ from chem_apc.sim.schedule import DisturbanceSchedule
 from chem_apc.sim.simulator import PlantSimulator
 
 MODEL_PREFIXES = ("model_parameters.", "disturbances.")
+NOISE_STD_MAX = 1.0e6
+"""Largest noise standard deviation the schema takes [variable units]."""
+NOISE_SCALE_MAX = 1.0
+"""Largest noise standard deviation relative to its variable's scale (span of its
+limits, else max(|nominal|, 1)): more is no longer noise but a broken sensor or plant."""
 
 PLANT_SPECS = (
     *MODEL_SELECTION_SPECS,
@@ -88,29 +93,35 @@ PLANT_SPECS = (
         "initial_state",
         "double_array",
         (),
-        "initial state; empty: the nominal point",
+        "initial state, within the states' physical limits; empty: the nominal point",
         read_only=True,
     ),
     ParamSpec(
         "initial_input",
         "double_array",
         (),
-        "MVs held until the first move arrives; empty: nominal",
+        "MVs held until the first move arrives, within their limits; empty: nominal",
         read_only=True,
     ),
     ParamSpec(
         "measurement_noise_std",
         "double_array",
         (),
-        "std of additive measurement noise per output; empty: none",
+        "std of additive measurement noise per output, at most "
+        f"{NOISE_SCALE_MAX:g} x the output's scale; empty: none",
+        "output units",
         lower=0.0,
+        upper=NOISE_STD_MAX,
     ),
     ParamSpec(
         "process_noise_std",
         "double_array",
         (),
-        "std of additive state noise per state per step; empty: none",
+        "std of additive state noise per state per step, at most "
+        f"{NOISE_SCALE_MAX:g} x the state's scale; empty: none",
+        "state units",
         lower=0.0,
+        upper=NOISE_STD_MAX,
     ),
     ParamSpec("seed", "integer", 0, "seed of the noise generator", read_only=True),
     ParamSpec(
@@ -156,9 +167,10 @@ PLANT_SPECS = (
         "setpoint_schedule.names",
         "string_array",
         (),
-        "the operator's scenario: CV names of the 'setpoints' the plant publishes; "
-        "empty: the plant publishes none",
+        "the operator's scenario: model outputs (and, on 'targets/schedule', inputs) the "
+        "plant publishes targets for; empty: the plant publishes none",
         read_only=True,
+        unique=True,
     ),
     ParamSpec(
         "setpoint_schedule.initial", "double_array", (), "setpoints from t = 0", read_only=True
@@ -244,7 +256,23 @@ def plant_schema_for(values: Mapping[str, Any]) -> tuple[Schema, dict, ProcessMo
     model = model_from_config(first)
     schema = Schema("plant_sim_node", PLANT_SPECS + tuple(model_specs(model)))
     full = schema.validate(values)
+    _check_schedule_names(model, full)
     return schema, full, model
+
+
+def _check_schedule_names(model: ProcessModel, values: Mapping[str, Any]) -> None:
+    """The setpoint schedule names only the model's outputs (and inputs on the per-source
+    topic, where MV targets are allowed)."""
+    names = values["setpoint_schedule.names"]
+    allowed = list(model.output_names)
+    if values["setpoint_schedule.topic"] == "targets/schedule":
+        allowed += list(model.input_names)
+    unknown = [n for n in names if n not in allowed]
+    if unknown:
+        raise ConfigError(
+            f"plant_sim_node: 'setpoint_schedule.names' {unknown} are not variables of the "
+            f"model '{model.name}'; it has {allowed}"
+        )
 
 
 def _optional(values: Mapping[str, Any], key: str):
@@ -261,6 +289,9 @@ def simulator_from_config(model: ProcessModel, values: Mapping[str, Any]) -> Pla
         values["disturbance_schedule.durations"],
     )
     d0 = [values[f"disturbances.{n}"] for n in model.disturbance_names]
+    _check_initial(model, values)
+    for key, group in (("measurement_noise_std", "outputs"), ("process_noise_std", "states")):
+        check_noise(model, values[key], group, key)
     try:
         return PlantSimulator(
             model,
@@ -275,6 +306,47 @@ def simulator_from_config(model: ProcessModel, values: Mapping[str, Any]) -> Pla
         )
     except ConfigError as exc:
         raise ConfigError(f"plant_sim_node: {exc}") from exc
+
+
+def _check_initial(model: ProcessModel, values: Mapping[str, Any]) -> None:
+    """Initial state and input: one value per variable, within its physical limits."""
+    for key, group in (("initial_state", "states"), ("initial_input", "inputs")):
+        given = values[key]
+        if not given:
+            continue
+        variables = getattr(model, group)
+        if len(given) != len(variables):
+            raise ConfigError(
+                f"plant_sim_node: '{key}' needs {len(variables)} values "
+                f"{[v.name for v in variables]}, got {len(given)}"
+            )
+        for v, value in zip(variables, given):
+            if not v.lower <= value <= v.upper:
+                raise ConfigError(
+                    f"plant_sim_node: '{key}' of '{v.name}' = {value:g} {v.unit} lies outside "
+                    f"its physical limits [{v.lower:g}, {v.upper:g}]"
+                )
+
+
+def check_noise(model: ProcessModel, given, group: str, key: str) -> None:
+    """A noise std per variable of ``group``, at most :data:`NOISE_SCALE_MAX` x its scale.
+
+    Raises:
+        ConfigError: naming ``key`` and the variable.
+    """
+    if not given:
+        return
+    variables = getattr(model, group)
+    if len(given) != len(variables):
+        raise ConfigError(
+            f"'{key}' needs {len(variables)} values {[v.name for v in variables]}, got {len(given)}"
+        )
+    for v, std in zip(variables, given):
+        if std > NOISE_SCALE_MAX * v.scale:
+            raise ConfigError(
+                f"'{key}' of '{v.name}' = {std:g} {v.unit} exceeds {NOISE_SCALE_MAX:g} x its "
+                f"scale ({v.scale:g} {v.unit})"
+            )
 
 
 class SetpointSchedule:
