@@ -590,3 +590,214 @@ def test_records_and_reports_a_simulated_run(tmp_path):
     assert kpis["cv"]["T"]["steady_state_std"] == pytest.approx(np.std(e[-5:]), rel=1e-12)
     assert kpis["mv"]["Q"]["max_abs_move"] == pytest.approx(np.max(np.abs(np.diff(q))))
     assert kpis["mv"]["Q"]["outside_limits"] == 0 and hand_iae > 10.0
+
+
+# -- killed recordings, writer thread, metadata -----------------------------------------------
+
+_KILLED_WRITER = """
+import os, signal, sys
+from chem_apc.bags import BagWriter, named_array_msg
+bag = BagWriter(sys.argv[1], storage=sys.argv[2]).open()
+bag.add_topic("/cstr/measurements", "std_msgs/msg/Float64MultiArray")
+for k in range(int(sys.argv[3])):
+    bag.write_message("/cstr/measurements", k * 500_000_000, named_array_msg(["T"], [float(k)]))
+bag.checkpoint()
+for k in range(int(sys.argv[3]), 2 * int(sys.argv[3])):
+    bag.write_message("/cstr/measurements", k * 500_000_000, named_array_msg(["T"], [float(k)]))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_killed_writer_leaves_what_it_checkpointed_recoverable(tmp_path, storage):
+    import subprocess
+    import sys
+
+    from chem_apc.bags.cli import main as bag_cli
+
+    bag = tmp_path / "killed"
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILLED_WRITER, str(bag), storage, "40"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == -9, proc.stderr
+    assert not (bag / "metadata.yaml").exists()
+    with pytest.raises(BagError):
+        read_bag(bag)
+    assert bag_cli(["recover", str(bag)]) == 0
+    data = read_bag(tmp_path / "killed-recovered")
+    meas = data["/cstr/measurements"]
+    assert len(meas) == 40  # everything up to the checkpoint, nothing after it
+    assert np.array_equal(meas.column("T"), np.arange(40.0))
+    assert np.array_equal(meas.t_ns, np.arange(40) * 500_000_000)
+    assert data.run_status.startswith("recovered from killed.")
+    with pytest.raises(BagError, match="exists already"):
+        from chem_apc.bags.recover import recover_bag
+
+        recover_bag(bag)
+
+
+def test_recover_refuses_a_file_with_nothing_in_it(tmp_path):
+    from chem_apc.bags.recover import recover_bag
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "empty.mcap").write_bytes(b"")
+    with pytest.raises(BagError, match="no message could be recovered"):
+        recover_bag(tmp_path / "empty")
+
+
+def test_sqlite3_writer_thread_keeps_messages_from_other_threads(tmp_path):
+    """The runner's bug: an sqlite3 bag written from an executor thread lost almost
+    everything. All writes go through one writer thread now."""
+    import threading
+
+    from chem_apc.bags.writer_thread import BagWriterThread
+
+    bag = BagWriterThread(tmp_path / "threads", storage="sqlite3")
+    bag.add_topic("/cstr/measurements", F64)
+    raw = [serialize(named_array_msg(["T"], [float(k)])) for k in range(300)]
+
+    def produce(part: int) -> None:
+        for k in range(part, 300, 3):
+            bag.write_raw("/cstr/measurements", k * NS, raw[k])
+
+    threads = [threading.Thread(target=produce, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    bag.set_custom_data("chem_apc.run_status", "complete")
+    bag.close()
+    data = read_bag(tmp_path / "threads")
+    meas = data["/cstr/measurements"]
+    assert len(meas) == 300 and sorted(meas.column("T")) == list(np.arange(300.0))
+    assert data.run_status == "complete" and not data.cut_short
+
+
+def test_metadata_carries_offered_qos_and_distro(tmp_path):
+    import yaml
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    inf = QosTime(sec=9223372036, nsec=854775807)
+    latched = Qos(
+        QosHistory.UNKNOWN,
+        0,
+        QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL,
+        inf,
+        inf,
+        QosLiveliness.AUTOMATIC,
+        inf,
+        False,
+    )
+    for storage in ("mcap", "sqlite3"):
+        path = tmp_path / storage
+        with BagWriter(path, storage=storage) as bag:
+            bag.add_topic("/cstr/setpoints", F64, [latched])
+            bag.write_message("/cstr/setpoints", 0, named_array_msg(["T"], [360.0]))
+        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        assert info["ros_distro"] == "jazzy"
+        (topic,) = info["topics_with_message_count"]
+        (profile,) = topic["topic_metadata"]["offered_qos_profiles"]
+        assert profile["durability"] == "transient_local" and profile["reliability"] == "reliable"
+        assert profile["deadline"] == {"sec": 9223372036, "nsec": 854775807}
+        assert read_bag(path).offered_qos["/cstr/setpoints"] == [latched]
+    with open(tmp_path / "mcap" / "mcap.mcap", "rb") as f:  # the MCAP's own metadata copy
+        (record,) = make_reader(f).iter_metadata()
+    assert "ros_distro: jazzy" in record.metadata["serialized_metadata"]
+
+
+# -- golden-bag comparison ------------------------------------------------------------------
+
+
+def _answers(values: list[float], pred_scale: float = 1.0, status: str = "optimal"):
+    from chem_apc.bags.regression import RawMessage
+
+    out = []
+    for k, v in enumerate(values):
+        stamp = k * 60 * 1_000_000_000
+        out.append(RawMessage("/column/mv", F64, stamp, serialize(named_array_msg(["L"], [v]))))
+        pred = array2d_msg(["T"], np.full((3, 1), v * pred_scale))
+        out.append(RawMessage("/column/mpc/prediction", F64, stamp, serialize(pred)))
+        diag = diagnostic_array_msg(
+            stamp,
+            [
+                {
+                    "name": "/column/mpc_node: mpc",
+                    "values": {"status": status, "u": v, "solve_time_ms": 0.1 * (k + 1)},
+                },
+                {"name": "/column/plant_sim_node: plant", "values": {"step": k}},
+            ],
+        )
+        out.append(RawMessage("/diagnostics", DIAG, stamp, serialize(diag)))
+    return out
+
+
+def test_regression_comparison_names_topic_time_and_size():
+    from chem_apc.bags.regression import compare_answers
+
+    golden = _answers([0.1, 0.2, 0.3])
+    fqns = ["/column/mpc_node"]
+    same = compare_answers(golden, _answers([0.1, 0.2, 0.3]), "/column", fqns)
+    assert same.passed, same.summary()
+    assert same.compared == {
+        "/column/mv": 3,
+        "/column/mpc/prediction": 3,
+        "/diagnostics (controller)": 3,
+    }
+    within = compare_answers(golden, _answers([0.1, 0.2, 0.3 + 5e-7]), "/column", fqns)
+    assert within.passed, within.summary()  # 5e-7 is inside every tolerance
+    changed = compare_answers(golden, _answers([0.1, 0.2, 0.31]), "/column", fqns)
+    assert not changed.passed
+    assert changed.problems[0] == (
+        "/column/mv at t=120 s: L is 0.31, golden 0.3: differs by 0.01 "
+        "(tolerance 1e-06 + 1e-06*|golden|)"
+    )
+    assert any(
+        p.startswith("/column/mpc/prediction at t=120 s: T (prediction step 0)")
+        for p in changed.problems
+    )
+    fallback = compare_answers(
+        golden, _answers([0.1, 0.2, 0.3], status="fallback_hold"), "/column", fqns
+    )
+    assert any("status is 'fallback_hold', golden 'optimal'" in p for p in fallback.problems)
+    short = compare_answers(golden, _answers([0.1, 0.2]), "/column", fqns)
+    assert any(
+        "2 messages, the golden bag has 3 (first unmatched at t=120 s)" in p for p in short.problems
+    )
+
+
+def test_readme_bag_example_runs_as_written(tmp_path, monkeypatch):
+    """The README's bag example, with the golden bag standing in for a fresh run (it is
+    one: a lockstep run of config/cstr_nmpc.yaml)."""
+    repo = Path(__file__).resolve().parents[2]
+    text = (repo / "README.md").read_text()
+    section = text[text.index("## Bags and reports") :]
+    code = section[
+        section.index("```python") + len("```python") : section.index(
+            "```\n", section.index("```python") + 9
+        )
+    ]
+    golden = repo / "test" / "data" / "bags" / "cstr_nmpc" / "bag"
+    run = tmp_path / "runs" / "cstr_nmpc" / "latest"
+    run.mkdir(parents=True)
+    shutil.copytree(golden, run / "bag")
+    (tmp_path / "test" / "data" / "bags" / "cstr_nmpc").mkdir(parents=True)
+    shutil.copytree(golden, tmp_path / "test" / "data" / "bags" / "cstr_nmpc" / "bag")
+    monkeypatch.chdir(tmp_path)
+    lines = code.strip().splitlines()
+    lines[-1] = "passed = " + lines[-1]
+    scope: dict = {}
+    exec("\n".join(lines), scope)  # noqa: S102 - the README's own code
+    assert scope["passed"] is True
+    assert len(scope["meas"]) == 101
+    assert (tmp_path / "out" / "report.md").is_file()
