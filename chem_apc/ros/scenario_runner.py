@@ -220,6 +220,16 @@ class NodeProcess:
             return False
         return True
 
+    def fatal_line(self) -> str:
+        """': <the last [FATAL] line of the node's log>', or ''."""
+        self._log.flush()
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        fatal = [line.strip() for line in lines if "[FATAL]" in line]
+        return f": {fatal[-1]}" if fatal else ""
+
     def interrupt(self) -> None:
         if self.running:
             self.proc.send_signal(signal.SIGINT)
@@ -365,7 +375,8 @@ def _wait_for_plant(procs: list[NodeProcess], timeout_s: float, stop: StopReques
         early = [p for p in procs if p.spec.executable != "plant_sim_node" and not p.running]
         if early:
             return [
-                f"{p.spec.label} exited early with code {p.proc.returncode} (see {p.log_path})"
+                f"{p.spec.label} exited early with code {p.proc.returncode}"
+                f"{p.fatal_line()} (see {p.log_path})"
                 for p in early
             ]
         stop.event.wait(0.1)
@@ -386,9 +397,14 @@ def _answered(recording: Recording | None, scenario: Scenario) -> bool:
 
 
 def _stop_nodes(
-    procs: list[NodeProcess], scenario: Scenario, recording: Recording | None, cut_short: bool
+    procs: list[NodeProcess],
+    scenario: Scenario,
+    recording: Recording | None,
+    cut_short: bool,
+    reported: list[str],
 ) -> list[str]:
-    """Plant first; then (when cut short) the controllers' last answers; then the rest."""
+    """Plant first; then (when cut short) the controllers' last answers; then the rest.
+    Returns one line per failed node not in ``reported`` already."""
     failures = []
     plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
     for p in plants:
@@ -402,6 +418,8 @@ def _stop_nodes(
             time.sleep(0.05)
     for p in reversed(procs):
         code = p.stop()
+        if any(text.startswith(f"{p.spec.label} ") for text in reported):
+            continue
         if code != 0 and not (cut_short and p.spec.executable == "plant_sim_node" and code < 0):
             failures.append(f"{p.spec.label} exited with code {code} (see {p.log_path})")
     return failures
@@ -529,7 +547,7 @@ def _run(
             outcome.cut_short = f"cut short: the plant did not finish within {timeout_s:g} s"
     finally:
         cut = outcome.cut_short is not None or bool(outcome.failures)
-        outcome.failures += _stop_nodes(procs, scenario, recording, cut)
+        outcome.failures += _stop_nodes(procs, scenario, recording, cut, outcome.failures)
         if recording is not None:
             if not outcome.cut_short and not outcome.failures:
                 outcome.recording += _missed_steps(recording, procs)
@@ -552,7 +570,7 @@ def _write_reports(bag_path: Path, out_dir: Path, scenario: Scenario) -> None:
                 scenario=scenario.path,
             )
         except BagError as exc:
-            print(f"FAILED: no report for {ns}: {exc}", file=sys.stderr, flush=True)
+            print(f"no report for {ns}: {exc}", file=sys.stderr, flush=True)
             continue
         print(f"report for {ns}: {rep.markdown} ({rep.png.name})", flush=True)
 

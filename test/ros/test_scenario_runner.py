@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import pytest
-from rosharness import CONFIG, REPO, write_yaml
+from rosharness import CONFIG, REPO, run_scenario, write_yaml
 
 from chem_apc.bags.reader import read_bag
 
@@ -59,3 +59,23 @@ def test_open_loop_scenario_is_recorded_with_plot(tmp_path):
     assert (tmp_path / "report_cstr" / "report.png").stat().st_size > 10_000
     c_in = [r.values["disturbances"] for r in data.diagnostics if r.name.endswith(": plant")]
     assert c_in[0].startswith("10,") and c_in[-1].startswith("12,")
+
+
+def test_a_run_cut_short_by_the_timeout_says_so(tmp_path):
+    """--timeout stops the run in order: exit 4, the bag complete as far as it goes, its
+    run status and the report saying the run was cut short."""
+    from chem_apc.ros.scenario_runner import EXIT_TIMEOUT
+
+    long_run = REPO / "test" / "data" / "scenarios" / "long_column.yaml"
+    out = tmp_path / "out"
+    proc = run_scenario(long_run, out, "--timeout", "10")
+    assert proc.returncode == EXIT_TIMEOUT, proc.stdout + proc.stderr
+    assert "CUT SHORT: cut short: the plant did not finish within 10 s" in proc.stderr
+    data = read_bag(out / "bag")
+    assert data.cut_short and "did not finish within 10 s" in data.run_status
+    steps = len(data["/column/measurements"])
+    assert 1 <= steps < 100_001 and len(data["/column/mv"]) == steps
+    report = (out / "report_column" / "report.md").read_text()
+    assert "**Cut short**: cut short: the plant did not finish within 10 s" in report
+    kpis = (out / "report_column" / "kpis.json").read_text()
+    assert '"cut_short": true' in kpis and '"time_unit": "min"' in kpis
