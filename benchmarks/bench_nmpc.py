@@ -22,6 +22,7 @@ Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 import warnings
@@ -30,11 +31,12 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from benchmarks.nmpc_before import NonlinearMPCBefore
 from benchmarks.report import machine_line, write_section
 from chem_apc.control.config import resolve_settings
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend
-from chem_apc.control.nmpc import NonlinearMPC
-from chem_apc.control.nmpc_fast import StagedNonlinearMPC, TargetCache, fast_estimator
+from chem_apc.control.nmpc import NonlinearMPC, TargetCache
+from chem_apc.estimation.factory import nonlinear_estimator
 from chem_apc.models import create_model
 from chem_apc.optimization import SteadyStateTarget
 from chem_apc.sim import DisturbanceSchedule, PlantSimulator
@@ -303,14 +305,21 @@ def _size_of(obj) -> str:
     size = getattr(obj, "nlp_size", None)
     if size is not None:
         return f"{size.variables} x {size.constraints} ({size.equalities} eq.)"
-    if isinstance(obj, NonlinearMPC):
+    if isinstance(obj, NonlinearMPCBefore):
         eq = obj.problem.g.slices["dyn"].stop
         return f"{obj.problem.w.size} x {obj.problem.g.size} ({eq} eq.)"
     return f"{obj.size1_in('x0')} x {obj.size1_in('lbg')}"
 
 
-def staged(solver: NLPBackendSettings | None = None, **kw) -> Maker:
-    return lambda model, s: StagedNonlinearMPC(model, s, solver=solver, **kw)
+def staged(solver: NLPBackendSettings | None = None, target_tolerance=None) -> Maker:
+    """NonlinearMPC with ``solver`` (default: the settings') and ``target_tolerance``."""
+
+    def make(model, s):
+        if target_tolerance is not None:
+            s = dataclasses.replace(s, target_tolerance=target_tolerance)
+        return NonlinearMPC(model, s, solver=solver)
+
+    return make
 
 
 def rti(qp: str, **kw) -> NLPBackendSettings:
@@ -318,7 +327,7 @@ def rti(qp: str, **kw) -> NLPBackendSettings:
 
 
 VARIANTS: dict[str, tuple[Maker, int]] = {
-    "before: block NLP, IPOPT, target every step": (lambda m, s: NonlinearMPC(m, s), NP),
+    "before: block NLP, IPOPT, target every step": (lambda m, s: NonlinearMPCBefore(m, s), NP),
     "full NLP: stage NLP, IPOPT (tol 1e-8), target every step": (
         staged(NLPBackendSettings("ipopt"), target_tolerance=0.0),
         NP,
@@ -345,9 +354,9 @@ def run_dompc(model, ipopt_overrides: dict) -> dict:
     """do-mpc's NLP behind the fast default's estimator (fused EKF) and cached target."""
     s = settings(model, NP)
     mpc, current, timed = build_dompc(model, ipopt_overrides)
-    ekf = fast_estimator(model, s)
+    ekf = nonlinear_estimator(model, s)
     target = SteadyStateTarget(model, s.cv_index)
-    cache = TargetCache(StagedNonlinearMPC.DEFAULT_TARGET_TOLERANCE)
+    cache = TargetCache(s.target_tolerance)
     key_scale = np.concatenate(
         [[v.scale for v in model.disturbances], [v.scale for v in model.outputs], X_SCALE]
     )
@@ -375,7 +384,7 @@ def run_dompc(model, ipopt_overrides: dict) -> dict:
                 s.mv_lower,
                 s.mv_upper,
                 y_bias=ekf.output_bias(),
-                u_ref=u,
+                u_ref=model.nominal_input(),
                 x_guess=ekf.x_hat if cold else None,
                 u_guess=u if cold else None,
             )
@@ -616,7 +625,7 @@ def main() -> None:
     ref = closed_loop_cost(model, logs[FULL][0])
     rows = [summarize(n, lg, ref, model) for n, lg in logs.items()]
     global STAGE_SIZE
-    STAGE_SIZE = StagedNonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
+    STAGE_SIZE = NonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
     soft = soft_limit_case(model)
     chapter = chapter_controller_times(model)
     md = markdown(rows, soft, chapter, args.repeats, load)

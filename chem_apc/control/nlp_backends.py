@@ -31,7 +31,11 @@ import numpy as np
 from chem_apc.errors import ConfigError, SolverError
 
 IPOPT_ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-QP_SOLVERS = ("qpoases", "hpipm", "osqp", "daqp")
+QP_SOLVERS = ("hpipm", "qpoases", "osqp", "daqp")
+"""QP solvers of the SQP backends (the RTI's default: HPIPM, a Riccati-based interior point
+that exploits the stage structure)."""
+NLP_SOLVERS = ("rti", "ipopt", "fatrop", "sqp", "sqp_rti")
+"""The built-in backends (the nonlinear MPC's default: ``rti``)."""
 
 
 @dataclass
@@ -291,12 +295,12 @@ class RTIBackend:
 
     The QP data (Hessian, cost gradient, constraint values and Jacobian) come from one
     CasADi function built once (compiled when ``compile`` is set); the QP is solved by a
-    CasADi ``conic`` built once. From a cold start (``cold=True``) the step is repeated up
-    to ``max_iterations`` times, until the step is below ``STEP_TOL``, so the first plan is
-    converged as in acados' initial iterations.
+    CasADi ``conic`` built once. From a cold start (``cold=True``) the step is repeated
+    until the step is below ``STEP_TOL`` (at most ``max_iterations`` times), so that the
+    first plan is converged, as in acados' initial iterations.
     """
 
-    STEP_TOL = 1e-8
+    STEP_TOL = 1e-7
     """Inf-norm of the scaled step that ends the cold-start iterations."""
 
     def __init__(self, label: str, nlp: dict, s: NLPBackendSettings) -> None:
@@ -339,48 +343,64 @@ class RTIBackend:
         self.qp_iterations = 0
 
     def solve(self, x0, lam_x0, lam_g0, p, lbx, ubx, lbg, ubg, *, cold: bool = False):
-        """One SQP step from ``x0`` (several from a cold start); never raises on numerical
-        trouble. ``iterations`` counts SQP steps; ``qp_iterations`` the QP solver's."""
+        """One SQP step from ``x0``; from a cold start, steps until converged (a start that
+        has not converged within ``max_iterations`` is a failure with status
+        ``Maximum_Iterations_Exceeded``). Never raises on numerical trouble.
+        ``iterations`` counts SQP steps; ``qp_iterations`` the QP solver's."""
         start = time.perf_counter()
         x, lam_x, lam_g = (np.asarray(v, float).ravel() for v in (x0, lam_x0, lam_g0))
         p = np.asarray(p, float).ravel()
         steps, self.qp_iterations = 0, 0
-        status, ok = "not started", False
+        status, ok, converged = "not started", False, not cold
         for _ in range(self.max_iterations if cold else 1):
-            try:
-                h, grad, gv, jac = self._data(x, p, lam_g)
-                gv = np.asarray(gv, float).ravel()
-                sol = self._qp(
-                    h=h,
-                    g=grad,
-                    a=jac,
-                    lbx=lbx - x,
-                    ubx=ubx - x,
-                    lba=lbg - gv,
-                    uba=ubg - gv,
-                    lam_x0=lam_x,
-                    lam_a0=lam_g,
-                )
-                stats = self._qp.stats()
-            except Exception as exc:  # evaluation errors inside CasADi
-                status, ok = f"exception: {exc}", False
+            step = self._step(x, lam_x, lam_g, p, (lbx, ubx, lbg, ubg))
+            status, ok = step[0], step[1]
+            if not ok:
                 break
-            status = str(stats.get("return_status", "unknown"))
-            ok = bool(stats.get("success", False))
-            self.qp_iterations += int(stats.get("iter_count", 0) or 0)
-            dx = np.asarray(sol["x"], float).ravel()
-            if not ok or not np.all(np.isfinite(dx)):
-                ok = False
-                break
+            dx, lam_x, lam_g = step[2:]
             steps += 1
             x = x + dx
-            lam_x = np.asarray(sol["lam_x"], float).ravel()
-            lam_g = np.asarray(sol["lam_a"], float).ravel()
-            if np.max(np.abs(dx), initial=0.0) < self.STEP_TOL:
+            if cold and np.max(np.abs(dx), initial=0.0) < self.STEP_TOL:
+                converged = True
                 break
+        if ok and not converged:
+            status, ok = "Maximum_Iterations_Exceeded", False
         objective = float(self._objective(x, p)) if ok else float("nan")
         return NLPSolution(
             x, lam_x, lam_g, objective, status, ok, steps, time.perf_counter() - start
+        )
+
+    def _step(self, x, lam_x, lam_g, p, bounds) -> tuple:
+        """(status, ok, dx, lam_x, lam_g) of the QP at ``x``."""
+        lbx, ubx, lbg, ubg = bounds
+        try:
+            h, grad, gv, jac = self._data(x, p, lam_g)
+            gv = np.asarray(gv, float).ravel()
+            sol = self._qp(
+                h=h,
+                g=grad,
+                a=jac,
+                lbx=lbx - x,
+                ubx=ubx - x,
+                lba=lbg - gv,
+                uba=ubg - gv,
+                lam_x0=lam_x,
+                lam_a0=lam_g,
+            )
+            stats = self._qp.stats()
+        except Exception as exc:  # evaluation errors inside CasADi
+            return (f"exception: {exc}", False)
+        status = str(stats.get("return_status", "unknown"))
+        self.qp_iterations += int(stats.get("iter_count", 0) or 0)
+        dx = np.asarray(sol["x"], float).ravel()
+        if not stats.get("success", False) or not np.all(np.isfinite(dx)):
+            return (f"QP: {status}", False)
+        return (
+            "Solve_Succeeded",
+            True,
+            dx,
+            np.asarray(sol["lam_x"], float).ravel(),
+            np.asarray(sol["lam_a"], float).ravel(),
         )
 
 

@@ -1,23 +1,24 @@
-"""Nonlinear MPC on CasADi/IPOPT, behind an EKF: the controller sees measurements only.
+"""Nonlinear MPC on CasADi, behind an EKF: the controller sees measurements only.
 
 Each :meth:`NonlinearMPC.step` runs
 
-1. the estimator (EKF on the model augmented with random-walk disturbances) with the
-   move applied over the last interval and the new measurement;
+1. the estimator (EKF on the model augmented with random-walk disturbances, one CasADi
+   call per sample) with the move applied over the last interval and the new measurement;
 2. the steady-state target (:class:`chem_apc.optimization.SteadyStateTarget`): the
-   reachable steady state closest to the setpoint for the estimated disturbances;
-3. the dynamic NLP, multiple shooting over ``Np`` RK4 intervals (``Nc`` free moves, held
-   afterwards), all variables scaled ``(v - nominal) / scale``::
+   reachable steady state closest to the setpoint for the estimated disturbances, solved
+   again only when its inputs (estimated disturbances, output bias, setpoints, MV
+   references) move by more than ``target_tolerance`` of their scale;
+3. the dynamic NLP of :mod:`chem_apc.control.nmpc_nlp` (multiple shooting over ``Np`` RK4
+   intervals of ``integrator_substeps`` steps, in stage order, all variables scaled),
+   solved by the backend ``nlp_solver`` names (:mod:`chem_apc.control.nlp_backends`):
+   by default one Gauss-Newton SQP step per sample with HPIPM (real-time iteration; from a
+   cold start iterated to convergence), or the full NLP to convergence (``ipopt``,
+   ``fatrop``, ``sqp``).
 
-     min  sum_k=1..Np |W_cv (y_k - y_t) / s_y|^2 + sum_j=0..Nc-1 |W_du (u_j - u_j-1) / s_u|^2
-          + sum_k=0..Np-1 |W_u (u_k - u_t) / s_u|^2 + rho sum (slacks)
-     s.t. x_k+1 = F(x_k, u_k, d),  u_min <= u_j <= u_max,  |u_j - u_j-1| <= du_max (u_-1 = u_prev)
-          soft CV limits and soft state bounds with slacks (exact L1 penalty rho)
-
-The NLP is built once. The estimate, disturbances, targets, previous move and weights are
-parameters; MV limits, rates and soft limits are bound vectors. So :meth:`update_settings`
-never rebuilds, and each solve is warm-started from the shifted previous solution (primal
-and dual; after a failed solve, from holding the last move).
+The NLP and the solver are built once. The estimate, disturbances, targets, previous move
+and weights are parameters; MV limits, rates and soft limits are bound vectors. So
+:meth:`update_settings` never rebuilds, and each solve is warm-started from the shifted
+previous solution (primal and dual; after a failed solve, from holding the last move).
 
 Soft limits: each CV is kept within ``cv_lower``/``cv_upper`` intersected with the output's
 physical range; each state that is not itself a CV within its physical range. A violation
@@ -28,28 +29,27 @@ is the largest slack over the horizon, as a fraction of the variable's scale.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
+from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
+from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
-from chem_apc.errors import ConfigError, SolverError
+from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import Estimator
 from chem_apc.estimation.factory import nonlinear_estimator
 from chem_apc.models.base import ProcessModel
-from chem_apc.models.discretize import rk4_step_function
-from chem_apc.optimization.steady_state import ACCEPTED, SteadyStateResult, SteadyStateTarget
+from chem_apc.optimization.steady_state import SteadyStateResult, SteadyStateTarget
 
 ACTIVE_TOL = 1e-5
 """Distance to a limit, as a fraction of the variable's scale, counted as active."""
 
 
-class _Layout:
-    """Named blocks (rows x cols, column-major) of a flat vector, and their shift in time."""
+class _Blocks:
+    """Named blocks (rows x cols, column-major) of the flat parameter vector."""
 
     def __init__(self, blocks: list[tuple[str, int, int]]) -> None:
         self.blocks, self.slices, start = blocks, {}, 0
@@ -58,29 +58,43 @@ class _Layout:
             start += rows * cols
         self.size = start
 
-    def get(self, vec: np.ndarray, name: str) -> np.ndarray:
-        rows, cols = next((r, c) for n, r, c in self.blocks if n == name)
-        return np.asarray(vec[self.slices[name]]).reshape((rows, cols), order="F")
-
-    def shift(self, vec: np.ndarray) -> np.ndarray:
-        """Every block one column earlier in time, its last column repeated."""
-        out = np.array(vec, float)
-        for name, _rows, cols in self.blocks:
-            if cols > 1:
-                block = self.get(out, name)
-                out[self.slices[name]] = np.hstack([block[:, 1:], block[:, -1:]]).ravel(order="F")
-        return out
-
 
 @dataclass
 class _Problem:
-    """The NLP and what is needed to fill it."""
+    """The NLP's solver and what is needed to fill it."""
 
-    solver: ca.Function
-    w: _Layout
-    g: _Layout
-    p: _Layout
-    outputs: ca.Function
+    solver: object
+    w: StageLayout
+    g: StageLayout
+    p: _Blocks
+    outputs: object
+
+
+class TargetCache:
+    """Steady-state targets kept while their inputs stay within ``tolerance`` (a fraction
+    of each input's scale); the inputs that must match exactly (the settings) in a tuple."""
+
+    def __init__(self, tolerance: float, size: int = 32) -> None:
+        self.tolerance, self.size = float(tolerance), int(size)
+        self._entries: list[tuple[np.ndarray, tuple, SteadyStateResult]] = []
+        self.solves = self.hits = 0
+
+    def lookup(self, scaled: np.ndarray, exact: tuple) -> SteadyStateResult | None:
+        for key, other, result in self._entries:
+            if other == exact and np.max(np.abs(key - scaled), initial=0.0) <= self.tolerance:
+                self.hits += 1
+                return result
+        return None
+
+    def store(self, scaled: np.ndarray, exact: tuple, result: SteadyStateResult) -> None:
+        """Count a solve; keep its result if it succeeded (a failed one is tried again)."""
+        self.solves += 1
+        if result.success:
+            self._entries.insert(0, (scaled.copy(), exact, result))
+            del self._entries[self.size :]
+
+    def clear(self) -> None:
+        self._entries.clear()
 
 
 def nonlinear_parts(
@@ -93,20 +107,39 @@ def nonlinear_parts(
     )
 
 
+def backend_settings(settings: MPCSettings, ipopt_options: dict | None = None):
+    """The :class:`NLPBackendSettings` of ``settings`` (``nlp_solver``, ``qp_solver``,
+    ``nlp_solver_options``, ``compile``, ``max_iterations``; the RTI's cold start is capped
+    at 50 steps)."""
+    name = settings.nlp_solver
+    options = dict(settings.nlp_solver_options)
+    if ipopt_options and name == "ipopt":
+        options.update(ipopt_options)
+    limit = int(settings.max_iterations)
+    return NLPBackendSettings(
+        name,
+        settings.qp_solver,
+        min(limit, 50) if name == "rti" else limit,
+        compile=bool(settings.compile),
+        options=options,
+    )
+
+
 class NonlinearMPC(PredictiveController):
     """Nonlinear MPC with an EKF and a steady-state target (see the module docstring).
 
     Args:
         model: the process model (continuous or discrete).
         settings: resolved settings (:func:`chem_apc.control.config.resolve_settings`).
-        substeps: RK4 steps per control interval in the prediction (2 keeps the CSTR's
-            one-interval error below 2e-4 K; raise it for stiffer models).
-        ipopt_options: IPOPT options that override the defaults set here.
+        substeps: RK4 steps per control interval in the prediction; default the settings'
+            ``integrator_substeps`` (2 keeps the CSTR's one-interval error below 2e-4 K).
+        ipopt_options: IPOPT options (``nlp_solver: ipopt``) over ``nlp_solver_options``.
+        solver: the NLP backend; default from the settings (:func:`backend_settings`).
         estimator, target: injected (:func:`nonlinear_parts` builds both from the
             settings; left out, they are built that way here).
 
     Raises:
-        ConfigError: if the settings do not fit the model.
+        ConfigError: if the settings do not fit the model, or name an unknown solver.
         SolverError: if the NLP cannot be built.
     """
 
@@ -115,14 +148,15 @@ class NonlinearMPC(PredictiveController):
         model: ProcessModel,
         settings: MPCSettings,
         *,
-        substeps: int = 2,
+        substeps: int | None = None,
         ipopt_options: dict | None = None,
+        solver: NLPBackendSettings | None = None,
         estimator: Estimator | None = None,
         target: SteadyStateTarget | None = None,
     ) -> None:
         super().__init__(model, settings)
-        self.substeps = int(substeps)
-        self.ipopt_options = dict(ipopt_options or {})
+        self.substeps = int(settings.integrator_substeps if substeps is None else substeps)
+        self.solver_settings = solver or backend_settings(settings, ipopt_options)
         self._check(settings)
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
         self.cv_index = np.asarray(settings.cv_index, int)
@@ -143,16 +177,22 @@ class NonlinearMPC(PredictiveController):
             built = nonlinear_parts(model, settings)
             estimator, target = estimator or built[0], target or built[1]
         self.estimator, self.target = estimator, target
+        self.target_cache = TargetCache(settings.target_tolerance)
+        self._key_scale = np.concatenate(
+            [[v.scale for v in model.disturbances], [v.scale for v in model.outputs], self.sy]
+        )
+        self._bounds_cache: tuple | None = None
         self.problem = self._build()
         self.policy = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
         self._warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._u_last = np.clip(self.u_nom, settings.mv_lower, settings.mv_upper)
+        self._u_ref = self.u_nom.copy()
 
     @property
-    def solver(self) -> ca.Function:
-        """The IPOPT solver object (built once)."""
+    def solver(self):
+        """The NLP backend (built once); its ``name`` says which."""
         return self.problem.solver
 
     # ------------------------------------------------------------------ build
@@ -170,122 +210,72 @@ class NonlinearMPC(PredictiveController):
                 )
 
     def _build(self) -> _Problem:
-        m, s, N, nc, ncv = self.model, self.settings, self.np_, self.nc, self.ncv
-        nsx = len(self.soft_states)
-        w = _Layout([("U", m.nu, nc), ("X", m.nx, N), ("Scv", ncv, N), ("Sx", nsx, N)])
-        p = _Layout(
-            [
-                ("x0", m.nx, 1),
-                ("d", m.nd, 1),
-                ("bias", m.ny, 1),
-                ("u_prev", m.nu, 1),
-                ("yref", ncv, N),
-                ("uref", m.nu, N),
-                ("wcv", ncv, 1),
-                ("wdu", m.nu, 1),
-                ("wu", m.nu, 1),
-                ("rho", 1, 1),
-            ]
+        t = build_tracking_nlp(
+            self.model,
+            self.settings.sample_time,
+            (self.np_, self.nc),
+            self.cv_index,
+            self.soft_states,
+            self.substeps,
         )
-        g = _Layout(
-            [
-                ("dyn", m.nx, N),
-                ("rate", m.nu, nc),
-                ("cv_lo", ncv, N),
-                ("cv_hi", ncv, N),
-                ("x_lo", nsx, N),
-                ("x_hi", nsx, N),
-            ]
+        self.nlp, self.nlp_size = t, nlp_size(t.nlp, t.equalities)
+        backend = build_nlp_backend(
+            "nmpc", {**t.nlp, "residual": t.residual, "equality": t.equality}, self.solver_settings
         )
-        W = {n: ca.SX.sym(n, r, c) for n, r, c in w.blocks}
-        P = {n: ca.SX.sym(n, r, c) for n, r, c in p.blocks}
-        step = rk4_step_function(m, s.sample_time, self.substeps)
-        U = [ca.DM(self.u_nom) + self.su * W["U"][:, j] for j in range(nc)]
-        X = [ca.DM(self.x_nom) + self.sx * W["X"][:, k] for k in range(N)]
-        d, bias = P["d"], P["bias"]
-
-        def y_cv(x, k):
-            return (m.h(x, U[min(k, nc - 1)], d) + bias)[self.cv_index.tolist()]
-
-        dyn, cost, ys = [], 0, [y_cv(P["x0"], 0)]
-        x_prev = P["x0"]
-        for k in range(N):
-            u_k = U[min(k, nc - 1)]
-            dyn.append((step(x_prev, u_k, d) - X[k]) / self.sx)
-            x_prev = X[k]
-            ys.append(y_cv(X[k], k + 1))
-            cost += ca.sum1(P["wcv"] * ((ys[-1] - P["yref"][:, k]) / self.sy) ** 2)
-            cost += ca.sum1(P["wu"] * ((u_k - P["uref"][:, k]) / self.su) ** 2)
-        rate = []
-        for j in range(nc):
-            du = (U[j] - (U[j - 1] if j else P["u_prev"])) / self.su
-            rate.append(du)
-            cost += ca.sum1(P["wdu"] * du**2)
-        cost += P["rho"] * (ca.sum1(ca.vec(W["Scv"])) + ca.sum1(ca.vec(W["Sx"])))
-        yk = ca.horzcat(*ys[1:]) / self.sy
-        gx = {
-            "dyn": ca.horzcat(*dyn),
-            "rate": ca.horzcat(*rate),
-            "cv_lo": yk + W["Scv"],
-            "cv_hi": yk - W["Scv"],
-            "x_lo": W["X"][self.soft_states, :] + W["Sx"],
-            "x_hi": W["X"][self.soft_states, :] - W["Sx"],
-        }
-        wv = ca.vertcat(*[ca.vec(W[n]) for n, _, _ in w.blocks])
-        pv = ca.vertcat(*[ca.vec(P[n]) for n, _, _ in p.blocks])
-        gv = ca.vertcat(*[ca.vec(gx[n]) for n, _, _ in g.blocks])
-        ipopt = {
-            "print_level": 0,
-            "sb": "yes",
-            "max_iter": int(s.max_iterations),
-            "honor_original_bounds": "yes",
-            "warm_start_init_point": "yes",
-            "warm_start_bound_push": 1e-9,
-            "warm_start_mult_bound_push": 1e-9,
-            "warm_start_slack_bound_push": 1e-9,
-            "mu_init": 1e-3,
-            "mu_strategy": "adaptive",
-        }
-        ipopt.update(self.ipopt_options)
-        opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False, "ipopt": ipopt}
-        try:
-            solver = ca.nlpsol("nmpc", "ipopt", {"x": wv, "p": pv, "f": cost, "g": gv}, opts)
-        except RuntimeError as exc:
-            raise SolverError(
-                f"cannot build the NMPC NLP for model '{m.name}': {exc}. Check "
-                "the model's dynamics and the 'ipopt_options'."
-            ) from exc
-        outputs = ca.Function("nmpc_outputs", [wv, pv], [ca.horzcat(*ys).T])
-        return _Problem(solver, w, g, p, outputs)
+        return _Problem(backend, t.w, t.g, _Blocks(t.p_names), t.outputs)
 
     # ------------------------------------------------------------------ settings
     def _apply_settings(self, settings: MPCSettings) -> None:
-        """New tunables (weights, MV limits, rates, soft limits) into the bound vectors
-        and parameters of the next solve; the NLP is never rebuilt."""
+        """New tunables (weights, MV limits, rates, soft limits, target tolerance) into the
+        bound vectors and parameters of the next solve; the NLP is never rebuilt."""
         self.settings = settings
         self.policy.u_lower = np.asarray(settings.mv_lower, float)
         self.policy.u_upper = np.asarray(settings.mv_upper, float)
         self.policy.max_consecutive_failures = int(settings.max_consecutive_failures)
+        self.target_cache.tolerance = float(settings.target_tolerance)
+        self.target_cache.clear()
+        self._bounds_cache = None
 
     # ------------------------------------------------------------------ bounds
-    def _bounds(self) -> tuple[np.ndarray, ...]:
-        s, w, g, N = self.settings, self.problem.w, self.problem.g, self.np_
-        lbx, ubx = np.zeros(w.size), np.full(w.size, np.inf)
+    def _static_bounds(self) -> tuple[np.ndarray, ...]:
+        s, w, g, N, nc = self.settings, self.problem.w, self.problem.g, self.np_, self.nc
+        lbx, ubx = np.full(w.size, -np.inf), np.full(w.size, np.inf)
         ulo = (np.asarray(s.mv_lower) - self.u_nom) / self.su
         uhi = (np.asarray(s.mv_upper) - self.u_nom) / self.su
-        lbx[w.slices["U"]], ubx[w.slices["U"]] = np.tile(ulo, self.nc), np.tile(uhi, self.nc)
-        lbx[w.slices["X"]], ubx[w.slices["X"]] = -np.inf, np.inf
+        rows = w.rows("u", slice(1, None))
+        lbx[rows], ubx[rows] = np.tile(ulo, N), np.tile(uhi, N)
+        r = np.asarray(s.mv_rate_limits, float) / self.su
+        du_hi = np.concatenate([np.tile(r, nc), np.zeros(self.model.nu * (N - nc))])
+        lbx[w.rows("du")], ubx[w.rows("du")] = -du_hi, du_hi  # held after Nc
+        lbx[w.rows("s")], lbx[w.rows("sigma")] = 0.0, 0.0
         lbg, ubg = np.full(g.size, -np.inf), np.full(g.size, np.inf)
-        lbg[g.slices["dyn"]] = ubg[g.slices["dyn"]] = 0.0
-        r = np.tile(np.asarray(s.mv_rate_limits) / self.su, self.nc)
-        lbg[g.slices["rate"]], ubg[g.slices["rate"]] = -r, r
+        lbg[g.rows("dyn")] = ubg[g.rows("dyn")] = 0.0
         cv_lo, cv_hi = np.maximum(s.cv_lower, self.y_lo), np.minimum(s.cv_upper, self.y_hi)
-        lbg[g.slices["cv_lo"]] = np.tile(cv_lo / self.sy, N)
-        ubg[g.slices["cv_hi"]] = np.tile(cv_hi / self.sy, N)
+        lbg[g.rows("cv_lo")] = np.tile(cv_lo / self.sy, N)
+        ubg[g.rows("cv_hi")] = np.tile(cv_hi / self.sy, N)
         soft = self.soft_states
-        lbg[g.slices["x_lo"]] = np.tile((self.x_lo - self.x_nom)[soft] / self.sx[soft], N)
-        ubg[g.slices["x_hi"]] = np.tile((self.x_hi - self.x_nom)[soft] / self.sx[soft], N)
+        if soft:
+            lbg[g.rows("x_lo")] = np.tile((self.x_lo - self.x_nom)[soft] / self.sx[soft], N)
+            ubg[g.rows("x_hi")] = np.tile((self.x_hi - self.x_nom)[soft] / self.sx[soft], N)
         return lbx, ubx, lbg, ubg
+
+    def _bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, ...]:
+        """This step's bounds: the settings' (kept until they change), stage 0 fixed to
+        the estimate and ``u_prev``."""
+        if self._bounds_cache is None:
+            self._bounds_cache = self._static_bounds()
+        lbx, ubx, lbg, ubg = (a.copy() for a in self._bounds_cache)
+        rows = self._stage0_rows()
+        lbx[rows] = ubx[rows] = self._stage0(u_prev)
+        return lbx, ubx, lbg, ubg
+
+    def _stage0_rows(self) -> np.ndarray:
+        return np.concatenate([self.problem.w.rows(n, slice(0, 1)) for n in ("x", "u", "s")])
+
+    def _stage0(self, u_prev: np.ndarray) -> np.ndarray:
+        zx = (self.estimator.x_hat - self.x_nom) / self.sx
+        zu = (np.asarray(u_prev, float) - self.u_nom) / self.su
+        return np.concatenate([zx, zu, np.zeros(self.problem.w.index["s"].shape[0])])
 
     # ------------------------------------------------------------------ hooks of the base
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
@@ -324,10 +314,22 @@ class NonlinearMPC(PredictiveController):
             consecutive_failures=self.policy.failures,
         )
 
+    # ------------------------------------------------------------------ targets
     def _target(self, sp: np.ndarray, u_prev: np.ndarray) -> SteadyStateResult:
+        """The target for setpoints ``sp``: the kept one while its inputs stay within the
+        tolerance, else solved again."""
         s, est = self.settings, self.estimator
+        key = np.concatenate(
+            [
+                np.concatenate([est.disturbances(), est.output_bias(), sp]) / self._key_scale,
+                self._u_ref / self.su,
+            ]
+        )
+        cached = self.target_cache.lookup(key, (id(s),))
+        if cached is not None:
+            return cached
         cold = not self.target.has_guess
-        return self.target.solve(
+        result = self.target.solve(
             est.disturbances(),
             sp,
             s.cv_weights,
@@ -341,6 +343,8 @@ class NonlinearMPC(PredictiveController):
             x_guess=est.x_hat if cold else None,
             u_guess=u_prev if cold else None,
         )
+        self.target_cache.store(key, (id(s),), result)
+        return result
 
     def _targets(self, sp: np.ndarray, trajectory, u_prev: np.ndarray) -> dict:
         """Targets now and per prediction step: the steady state nearest each setpoint."""
@@ -368,6 +372,7 @@ class NonlinearMPC(PredictiveController):
             return t.y_cv, t.u
         return sp, u_prev
 
+    # ------------------------------------------------------------------ the NLP
     def _parameters(self, targets: dict, u_prev: np.ndarray) -> np.ndarray:
         s, est, p = self.settings, self.estimator, self.problem.p
         values = {
@@ -388,67 +393,48 @@ class NonlinearMPC(PredictiveController):
         return out
 
     def _cold_start(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every stage at the estimate, holding ``u_prev``; zero multipliers."""
         w = self.problem.w
         w0 = np.zeros(w.size)
-        w0[w.slices["U"]] = np.tile((u_prev - self.u_nom) / self.su, self.nc)
-        w0[w.slices["X"]] = np.tile((self.estimator.x_hat - self.x_nom) / self.sx, self.np_)
+        z0 = self._stage0(u_prev)
+        for k in range(self.np_ + 1):
+            w0[np.concatenate([w.index[n][:, k] for n in ("x", "u", "s")])] = z0
         return w0, np.zeros(w.size), np.zeros(self.problem.g.size)
 
     def _shift_warm(self, w0, lam_x, lam_g):
         return self.problem.w.shift(w0), self.problem.w.shift(lam_x), self.problem.g.shift(lam_g)
 
     def _solve(self, targets: dict, u_prev: np.ndarray) -> MPCResult:
-        lbx, ubx, lbg, ubg = self._bounds()
-        warm = self._cold_start(u_prev) if self._warm is None else self._shift_warm(*self._warm)
+        lbx, ubx, lbg, ubg = self._bounds(u_prev)
+        cold = self._warm is None
+        warm = self._cold_start(u_prev) if cold else self._shift_warm(*self._warm)
         self._warm = warm
         w0 = np.clip(warm[0], lbx, ubx)
         p = self._parameters(targets, u_prev)
-        solver = self.problem.solver
-        start = time.perf_counter()
-        try:
-            sol = solver(
-                x0=w0, lam_x0=warm[1], lam_g0=warm[2], p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg
-            )
-            stats = solver.stats()
-            status = str(stats.get("return_status", "unknown"))
-        except Exception as exc:  # CasADi raises on evaluation errors inside IPOPT
+        self.last_problem = (p, lbx, ubx, lbg, ubg)
+        backend = self.problem.solver
+        sol = backend.solve(w0, warm[1], warm[2], p, lbx, ubx, lbg, ubg, cold=cold)
+        if not sol.success:
+            reason = f"{backend.name}: {sol.status}"
             return self._fallback(
-                f"solver exception: {exc}",
-                "exception",
-                u_prev,
-                targets,
-                time.perf_counter() - start,
-                0,
+                reason, sol.status, u_prev, targets, sol.solve_time_s, sol.iterations
             )
-        elapsed = time.perf_counter() - start
-        iterations = int(stats.get("iter_count", 0))
-        wopt = np.asarray(sol["x"], float).ravel()
-        if status not in ACCEPTED or not np.all(np.isfinite(wopt)):
-            reason = status if status not in ACCEPTED else f"{status} with a non-finite result"
-            return self._fallback(f"IPOPT: {reason}", status, u_prev, targets, elapsed, iterations)
-        self._warm = (
-            wopt,
-            np.asarray(sol["lam_x"], float).ravel(),
-            np.asarray(sol["lam_g"], float).ravel(),
-        )
-        return self._success(wopt, p, targets, status, float(sol["f"]), elapsed, iterations, u_prev)
+        self._warm = (sol.x, sol.lam_x, sol.lam_g)
+        return self._success(sol, p, targets, u_prev)
 
     def _plan(self, wopt: np.ndarray) -> np.ndarray:
-        zu = self.problem.w.get(wopt, "U")
+        """The ``Nc`` moves of a solution [input units], one row per interval."""
+        zu = self.problem.w.get(wopt, "u")[:, 1 : self.nc + 1]
         return (self.u_nom[:, None] + self.su[:, None] * zu).T
 
-    def _success(
-        self, wopt, p, targets, status, objective, elapsed, iterations, u_prev
-    ) -> MPCResult:
+    def _success(self, sol, p, targets, u_prev) -> MPCResult:
         s = self.settings
-        plan = np.clip(self._plan(wopt), s.mv_lower, s.mv_upper)
+        plan = np.clip(self._plan(sol.x), s.mv_lower, s.mv_upper)
         self.policy.accept(plan)
         u = plan[0].copy()
         self._u_last = u
-        y_pred = np.asarray(self.problem.outputs(wopt, p), float)
-        slacks = np.concatenate(
-            [wopt[self.problem.w.slices["Scv"]], wopt[self.problem.w.slices["Sx"]]]
-        )
+        y_pred = np.asarray(self.problem.outputs(sol.x, p), float)
+        slacks = self.problem.w.get(sol.x, "s")
         now = targets["now"]
         level, message = DiagnosticLevel.OK, "optimal"
         if not now.reachable:
@@ -464,12 +450,12 @@ class NonlinearMPC(PredictiveController):
             u,
             level,
             message,
-            status,
+            sol.status,
             plan,
             y_pred,
-            objective,
-            iterations,
-            elapsed,
+            sol.objective,
+            sol.iterations,
+            sol.solve_time_s,
             self.estimator.x_hat,
             self.estimator.p_hat,
             targets["yref"][:, 0].copy(),

@@ -8,7 +8,11 @@ when none are chosen, one additive bias per measured output. Both are random wal
     y[k]   = h(x[k], u[k], d(p[k])) + b(p[k]) + v
 
 ``F`` is the RK4 discretisation of the model over one control interval; its Jacobians come
-from CasADi. Disturbances that are not estimated stay at their nominal values. All noise
+from CasADi. :meth:`ExtendedKalmanFilter.step` (predict, project, correct, project) is one
+CasADi function built once, the gain from a symbolic solve of the small innovation system;
+a sample with a missing entry takes the general path (:meth:`~ExtendedKalmanFilter.predict`
+then :meth:`~ExtendedKalmanFilter.update`), which gives the same estimate and skips the
+entry. Disturbances that are not estimated stay at their nominal values. All noise
 figures are standard deviations: ``process_noise`` per state and ``disturbance_noise`` per
 estimated disturbance per control interval, ``measurement_noise`` per output.
 """
@@ -23,6 +27,10 @@ import numpy as np
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 from chem_apc.models.discretize import rk4_step_function
+
+MAX_FUSED_OUTPUTS = 8
+"""Largest output count for which the EKF step is one function (the innovation system is
+solved symbolically)."""
 
 
 class DisturbanceModel:
@@ -153,6 +161,34 @@ class ExtendedKalmanFilter:
         y = m.h(x, u, d) + bias
         self._predict = ca.Function("ekf_predict", [z, u], [z_next, ca.jacobian(z_next, z)])
         self._output = ca.Function("ekf_output", [z, u], [y, ca.jacobian(y, z)])
+        self._fused = self._build_fused(step) if m.ny <= MAX_FUSED_OUTPUTS else None
+
+    def _build_fused(self, step: ca.Function) -> ca.Function:
+        """``(z, P, u, y) -> (z+, P+, innovation)``: :meth:`predict` then :meth:`update`."""
+        m, nz = self.model, self.nz
+        z, u, y = ca.SX.sym("z", nz), ca.SX.sym("u", m.nu), ca.SX.sym("y", m.ny)
+        cov = ca.SX.sym("P", nz, nz)
+        lo = np.concatenate([self.x_lo, self.dist.lower])
+        hi = np.concatenate([self.x_hi, self.dist.upper])
+
+        def augmented(zz):
+            d, bias = self.dist.symbolic(zz[m.nx :])
+            return ca.vertcat(step(zz[: m.nx], u, d), zz[m.nx :]), m.h(zz[: m.nx], u, d) + bias
+
+        z_next = augmented(z)[0]
+        a = ca.jacobian(z_next, z)
+        zp = ca.fmin(ca.fmax(z_next, lo), hi)
+        pp = a @ cov @ a.T + self.Qn
+        pp = 0.5 * (pp + pp.T)
+        zs = ca.SX.sym("zs", nz)  # the output map and its Jacobian at the projected point
+        y_s = augmented(zs)[1]
+        c = ca.substitute(ca.jacobian(y_s, zs), zs, zp)
+        innovation = y - ca.substitute(y_s, zs, zp)
+        gain = ca.solve(c @ pp @ c.T + self.Rn, c @ pp).T
+        z_new = ca.fmin(ca.fmax(zp + gain @ innovation, lo), hi)
+        ikc = ca.SX.eye(nz) - gain @ c
+        p_new = ikc @ pp @ ikc.T + gain @ self.Rn @ gain.T
+        return ca.Function("ekf_step", [z, cov, u, y], [z_new, 0.5 * (p_new + p_new.T), innovation])
 
     def _initial_covariance(self, measured: np.ndarray) -> np.ndarray:
         m = self.model
@@ -240,9 +276,18 @@ class ExtendedKalmanFilter:
         return innovation
 
     def step(self, y, u_prev) -> np.ndarray:
-        """``predict(u_prev)`` then ``update(y, u_prev)``; returns the innovation."""
-        self.predict(u_prev)
-        return self.update(y, u_prev)
+        """``predict(u_prev)`` then ``update(y, u_prev)``, as one function call where every
+        entry of ``y`` is finite; returns the innovation [output units]."""
+        y = np.asarray(y, float).ravel()
+        u = np.asarray(u_prev, float).ravel()
+        if self._fused is not None and y.size == self.model.ny and np.all(np.isfinite(y)):
+            z_new, p_new, innovation = self._fused(self.z, self.P, u, y)
+            z_new, p_new = np.asarray(z_new, float).ravel(), np.asarray(p_new, float)
+            if np.all(np.isfinite(z_new)) and np.all(np.isfinite(p_new)):
+                self.z, self.P = z_new, p_new
+                return np.asarray(innovation, float).ravel()
+        self.predict(u)
+        return self.update(y, u)
 
     def _project(self, z: np.ndarray) -> np.ndarray:
         nx = self.model.nx

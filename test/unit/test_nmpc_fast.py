@@ -1,6 +1,6 @@
 """The fast nonlinear MPC: real-time iteration on the stage-ordered NLP, cached target,
-fused EKF, compiled functions; checked against the full NLP solved to convergence, against
-the block-ordered NLP of NonlinearMPC, and against the EKF's general implementation.
+the EKF step in one call, compiled functions; checked against the full NLP solved to
+convergence by other solvers, and against the EKF's general implementation.
 
 The closed-loop cost is computed here from the true plant state and the true best
 steady state (root-finding on the balances in test_nmpc.best_reachable), not from the
@@ -8,6 +8,8 @@ controllers' own objective.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import casadi as ca
 import numpy as np
@@ -17,11 +19,9 @@ from scipy.optimize import brentq, minimize_scalar
 from chem_apc.control.codegen import compiled
 from chem_apc.control.config import resolve_settings
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend
-from chem_apc.control.nmpc import NonlinearMPC
-from chem_apc.control.nmpc_fast import StagedNonlinearMPC, TargetCache
+from chem_apc.control.nmpc import NonlinearMPC, TargetCache
 from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import ExtendedKalmanFilter
-from chem_apc.estimation.ekf_fused import FusedExtendedKalmanFilter
 from chem_apc.models import create_model
 from chem_apc.sim import DisturbanceSchedule, PlantSimulator
 
@@ -41,6 +41,12 @@ BASE = {
 }
 STEPS, DIST_STEP = 30, 15  # C_in 10 -> 12 at t = 7.5 min, inside the short run
 X_SCALE, U_SCALE = np.array([20.0, 250.0]), np.array([0.18, 1.0e4])
+
+
+def nmpc(model, s, solver=None, target_tolerance=None):
+    if target_tolerance is not None:
+        s = dataclasses.replace(s, target_tolerance=target_tolerance)
+    return NonlinearMPC(model, s, solver=solver)
 
 
 @pytest.fixture(scope="module")
@@ -116,14 +122,12 @@ def true_cost(run) -> float:
 @pytest.fixture(scope="module")
 def full_run(model):
     full = NLPBackendSettings("ipopt", options={"tol": 1e-10})
-    return closed_loop(
-        model, lambda m, s: StagedNonlinearMPC(m, s, solver=full, target_tolerance=0.0)
-    )
+    return closed_loop(model, lambda m, s: nmpc(m, s, full, target_tolerance=0.0))
 
 
 @pytest.fixture(scope="module")
 def fast_run(model):
-    return closed_loop(model, lambda m, s: StagedNonlinearMPC(m, s))
+    return closed_loop(model, NonlinearMPC)  # the defaults
 
 
 def test_fast_mode_within_one_percent_of_the_full_nlp(full_run, fast_run):
@@ -137,31 +141,11 @@ def test_fast_mode_within_one_percent_of_the_full_nlp(full_run, fast_run):
 
 def test_fast_default_is_rti_with_hpipm_and_a_cached_target(fast_run):
     mpc = fast_run["mpc"]
-    assert mpc.backend.name == "rti/hpipm"
+    assert mpc.solver.name == "rti/hpipm"
     assert {r.iterations for r in fast_run["results"][1:]} == {1}  # one SQP step a sample
     assert mpc.target_cache.solves < STEPS  # not solved every step
     assert mpc.target_cache.solves >= 2  # but again after the disturbance step
-    assert isinstance(mpc.estimator, FusedExtendedKalmanFilter)
-
-
-def test_stage_nlp_has_the_optimum_of_the_block_nlp(model):
-    """The stage-ordered NLP (moves as states) and NonlinearMPC's block NLP, both by
-    IPOPT to 1e-10, from the same estimate and target: the same first move."""
-    s = resolve_settings(model, {**BASE, "control_horizon": 8})
-    tight = {"tol": 1e-10}
-    block = NonlinearMPC(model, s, ipopt_options=tight)
-    stage = StagedNonlinearMPC(
-        model, s, solver=NLPBackendSettings("ipopt", options=tight), target_tolerance=0.0
-    )
-    y, u = np.array([2.2, 351.0]), np.array([0.1, 0.0])
-    for mpc in (block, stage):
-        mpc.estimator = ExtendedKalmanFilter.from_settings(model, s)
-        mpc.initialize(y, u)
-    ra, rb = block.step(y, s.setpoints, u), stage.step(y, s.setpoints, u)
-    span = np.array([0.18, 1.0e4])
-    assert np.max(np.abs(ra.u - rb.u) / span) < 1e-5
-    assert np.max(np.abs(ra.u_plan - rb.u_plan) / span) < 1e-4
-    assert rb.objective == pytest.approx(ra.objective, rel=1e-6)
+    assert mpc.estimator._fused is not None  # the EKF step as one call
 
 
 @pytest.mark.parametrize(
@@ -180,7 +164,7 @@ def test_backends_reach_ipopts_optimum_from_a_cold_start(model, solver):
     y, u = np.array([2.2, 351.0]), np.array([0.1, 0.0])
     moves = []
     for backend in (NLPBackendSettings("ipopt", options={"tol": 1e-10}), solver):
-        mpc = StagedNonlinearMPC(model, s, solver=backend, target_tolerance=0.0)
+        mpc = nmpc(model, s, backend, target_tolerance=0.0)
         mpc.initialize(y, u)
         r = mpc.step(y, s.setpoints, u)
         assert r.success, r.message
@@ -192,9 +176,7 @@ def test_binding_soft_limit_no_fallback_and_the_limit_met_when_it_can_be(model):
     """T <= 358 K while the setpoint asks 360 K: every step solves, and at the end (a
     plan meeting the limit exists: the same NLP with the limit hard is feasible) the
     plan meets it."""
-    run = closed_loop(
-        model, lambda m, s: StagedNonlinearMPC(m, s), steps=25, cv_upper=[20.0, 358.0]
-    )
+    run = closed_loop(model, NonlinearMPC, steps=25, cv_upper=[20.0, 358.0])
     assert all(r.success for r in run["results"])
     mpc, last = run["mpc"], run["results"][-1]
     p, lbx, ubx, lbg, ubg = mpc.last_problem
@@ -207,23 +189,24 @@ def test_binding_soft_limit_no_fallback_and_the_limit_met_when_it_can_be(model):
     assert np.all(last.y_pred[1:, 1] <= 358.0 + 1e-4 * 250.0)
 
 
-def test_fused_ekf_gives_the_ekf_estimate(model):
+def test_ekf_step_in_one_call_gives_predict_then_update(model):
     s = resolve_settings(model, BASE)
-    a = ExtendedKalmanFilter.from_settings(model, s)
-    b = FusedExtendedKalmanFilter.from_settings(model, s)
+    fused, general = (ExtendedKalmanFilter.from_settings(model, s) for _ in range(2))
     sim = plant(model)
     y = sim.measure()
-    a.initialize(y)
-    b.initialize(y)
+    fused.initialize(y)
+    general.initialize(y)
     rng = np.random.default_rng(0)
     for k in range(40):
         u = np.array([0.02 + 0.18 * rng.random(), -5000.0 + 1.0e4 * rng.random()])
         y = sim.step(u).y
         if k == 20:
             y = np.array([np.nan, y[1]])  # a missing entry: the general path skips it
-        ia, ib = a.step(y, u), b.step(y, u)
-        np.testing.assert_allclose(b.z, a.z, rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-14)
+        ib = fused.step(y, u)
+        general.predict(u)
+        ia = general.update(y, u)
+        np.testing.assert_allclose(fused.z, general.z, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(fused.P, general.P, rtol=1e-9, atol=1e-14)
         np.testing.assert_allclose(ib, ia, rtol=1e-9, atol=1e-12)
 
 
@@ -246,7 +229,7 @@ def test_target_cache_keeps_within_tolerance_and_resolves_beyond():
 
 def test_target_solved_again_when_the_setpoint_moves(model):
     s = resolve_settings(model, BASE)
-    mpc = StagedNonlinearMPC(model, s)
+    mpc = NonlinearMPC(model, s)
     y, u = np.array([5.0, 360.0]), np.array([0.13, 0.0])
     mpc.initialize(y, u)
     mpc.step(y, s.setpoints, u)
@@ -273,6 +256,6 @@ def test_compiled_function_is_cached_on_disk(tmp_path):
 def test_unknown_solver_names_are_config_errors(model):
     s = resolve_settings(model, BASE)
     with pytest.raises(ConfigError, match="nlp_solver 'acados'"):
-        StagedNonlinearMPC(model, s, solver=NLPBackendSettings("acados"))
+        NonlinearMPC(model, s, solver=NLPBackendSettings("acados"))
     with pytest.raises(ConfigError, match="qp_solver 'gurobi'"):
-        StagedNonlinearMPC(model, s, solver=NLPBackendSettings("rti", "gurobi"))
+        NonlinearMPC(model, s, solver=NLPBackendSettings("rti", "gurobi"))
