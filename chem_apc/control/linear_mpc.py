@@ -290,9 +290,13 @@ class LinearMPC(PredictiveController):
         if not sol.ok:
             self._last_iterations = sol.iterations
             return sol.reason
-        plan = u_prev + np.cumsum(sol.v.reshape(self.nc, -1) * self.su, axis=0)
-        plan = self._project(plan, u_prev, box)
-        v = self._moves_scaled(plan, u_prev)
+        moves = sol.v.reshape(self.nc, -1) * self.su
+        plan = u_prev + np.cumsum(moves, axis=0)
+        lo, hi = box
+        if not (((plan >= lo) & (plan <= hi)).all() and (np.abs(moves) <= self._rate).all()):
+            plan = self._project(plan, u_prev, box)  # (by rounding, or an uncertified plan)
+            moves = self._moves(plan, u_prev)
+        v = (moves / self.su).ravel()
         gv = self.pred.g @ v
         y_pred = (step.free + gv).reshape(self.np_, -1) * self.sy + self.ycv0
         status = f"solved ({sol.solver}, {sol.stage} QP)"
