@@ -8,8 +8,22 @@ A controller node (mpc_node, rl_policy_node, a user's own) is a thin subclass of
   and ``/diagnostics`` (one ``DiagnosticStatus`` named ``<node>: <diagnostic_name>``);
 * named-array parsing: a message whose names differ from the configuration is refused
   with a diagnostic naming both lists; a node never crashes on data it receives;
-* holds: NaN, stale (timer trigger) or misnamed measurements, a controller exception, or
-  waiting for the first targets: the current move is held and the reason published;
+* plausibility (:mod:`chem_apc.models.plausibility`): a measurement outside the model's
+  output limits widened by ``MEASUREMENT_MARGIN`` x scale (a sensor fault reading 1e300)
+  is refused like a NaN and never reaches the estimator; an ``mv_applied`` readback
+  outside the MV limits (+ ``READBACK_MARGIN``) or not finite is refused with a
+  diagnostic and the move in force is kept; targets likewise (CVs as measurements, MV
+  targets as readbacks);
+* holds: NaN, implausible, stale (timer trigger) or misnamed measurements, a controller
+  exception, or waiting for the first targets: the current move is held and the reason
+  published;
+* a wall-clock watchdog (steady clock, so it runs when the plant's ``/clock`` stops):
+  once measurements have arrived, none for ``measurement_timeout_s`` is reported in
+  ``/diagnostics`` (ERROR, ``plant_silent_s``) whatever the trigger, and again every
+  ``WATCHDOG_PERIOD_S`` until measurements resume;
+* notes of one diagnostics message are counted, not repeated
+  (:class:`~chem_apc.ros.messages.NoteBook`): a flood of bad messages gives one line
+  per distinct note with its count;
 * the ``enabled`` switch: off publishes no moves and re-initialises the controller on each
   measurement from the MV readback, so switching on is bumpless;
 * the safety filter (:class:`~chem_apc.control.safety.SafetyFilter`): every move, held or
@@ -58,12 +72,14 @@ The schema must contain :data:`~chem_apc.control.config.CONTROLLER_NODE_SPECS`.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import Float64MultiArray
@@ -75,8 +91,10 @@ from chem_apc.control.result import DiagnosticLevel, MPCResult, SolveStatus
 from chem_apc.control.safety import SafetyFilter
 from chem_apc.errors import ConfigError, MessageError
 from chem_apc.models.base import ProcessModel
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.messages import (
+    NoteBook,
     diagnostic_array,
     diagnostic_status,
     named_array,
@@ -86,6 +104,8 @@ from chem_apc.ros.messages import (
 from chem_apc.ros.params import ParameterGuard, overrides_of
 
 MODE_PARAMETERS = ("cv_out_of_objective", "mv_out_of_service")
+WATCHDOG_PERIOD_S = 0.25
+"""Wall-clock period of the silent-plant check [s]."""
 
 
 @dataclass
@@ -145,6 +165,9 @@ class ControllerNode(Node):
         values = setup.values
         nu = self.model.nu
         self.setpoints = np.array(setup.setpoints, float)
+        problems = self.target_problems(self.setpoints)
+        if problems:
+            raise ConfigError(f"{node_name}: 'setpoints' implausible: {'; '.join(problems)}")
         self.mv_targets = np.full(nu, np.nan)
         self.u_current = self._initial_move(values["initial_move"])
         self.safety = SafetyFilter(
@@ -160,7 +183,9 @@ class ControllerNode(Node):
         self.targets_received = False
         self.last_y: np.ndarray | None = None
         self.last_y_time: Time | None = None
-        self.notes: list[str] = []
+        self.notes = NoteBook()
+        self.last_y_wall: float | None = None
+        self._silent_reported = False
         self.guard = ParameterGuard(self, setup.schema, values, self._on_change)
         self.pub_mv = self.create_publisher(Float64MultiArray, "mv", qos.MOVES)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
@@ -172,6 +197,8 @@ class ControllerNode(Node):
         )
         if values["trigger"] == "timer":
             self.create_timer(self.sample_time * self.model.seconds_per_time_unit, self._on_timer)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady)
 
     # ------------------------------------------------------------------ for subclasses
     def configure(self, given: dict[str, Any]) -> ControllerSetup:
@@ -207,6 +234,9 @@ class ControllerNode(Node):
             raise ConfigError(
                 f"'initial_move' needs {self.model.nu} values {list(self.model.input_names)}"
             )
+        problems = implausible(given, self.model.inputs, READBACK_MARGIN)
+        if problems:
+            raise ConfigError(f"'initial_move' outside the MV limits: {'; '.join(problems)}")
         return np.array(given, float)
 
     def _modes_of(self, values: dict[str, Any]) -> VariableModes:
@@ -238,10 +268,9 @@ class ControllerNode(Node):
         except MessageError as exc:
             self._refuse(str(exc))
             return
-        if not np.all(np.isfinite(sp)):
-            self._refuse(
-                f"{topic}: setpoints {sp.tolist()} are not finite; keeping {self.setpoints}"
-            )
+        problems = self.target_problems(sp, mvt)
+        if problems:
+            self._refuse(f"{topic}: targets refused ({'; '.join(problems)}); keeping the current")
             return
         self.setpoints = sp
         if mvt is not None:
@@ -254,6 +283,19 @@ class ControllerNode(Node):
                 "whichever came last; give each source its own 'targets/<source>' topic and "
                 "pick one with 'target_source'"
             )
+
+    def target_problems(self, setpoints: Sequence[float], mv_targets=None) -> list[str]:
+        """Why CV setpoints (and MV targets, NaN = none) are implausible; [] if they are not.
+
+        Setpoints must lie in their CV's plausible measurement range, MV targets within
+        the MV limits.
+        """
+        outputs = [self.model.outputs[self.model.index("outputs", n)] for n in self.cv_names]
+        problems = implausible(setpoints, outputs, MEASUREMENT_MARGIN)
+        if mv_targets is not None:
+            given = [(v, iv) for v, iv in zip(mv_targets, self.model.inputs) if not np.isnan(v)]
+            problems += implausible([g[0] for g in given], [g[1] for g in given], READBACK_MARGIN)
+        return problems
 
     def _all_names(self) -> tuple[str, ...]:
         return self.cv_names + tuple(n for n in self.model.input_names if n not in self.cv_names)
@@ -292,19 +334,26 @@ class ControllerNode(Node):
         except MessageError as exc:
             self._refuse(str(exc))
             return
-        if np.all(np.isfinite(u)):
-            self.u_current = u
+        problems = implausible(u, self.model.inputs, READBACK_MARGIN)
+        if problems:
+            self._refuse(
+                f"mv_applied refused ({'; '.join(problems)}); keeping the move in force "
+                f"{self.u_current.tolist()}"
+            )
+            return
+        self.u_current = u
 
     def _on_measurement(self, msg: Float64MultiArray) -> None:
+        self._measurement_arrived()
         try:
             y = parse_named_array(msg, self.model.output_names, "measurements")
         except MessageError as exc:
             self._hold(f"measurement refused: {exc}", DiagnosticLevel.ERROR)
             return
-        if not np.all(np.isfinite(y)):
-            bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
+        problems = implausible(y, self.model.outputs, MEASUREMENT_MARGIN)
+        if problems:
             self._hold(
-                f"measurement of {bad} is not finite; holding the current move",
+                f"measurement refused ({'; '.join(problems)}); holding the current move",
                 DiagnosticLevel.WARN,
             )
             return
@@ -315,6 +364,37 @@ class ControllerNode(Node):
         self.last_y, self.last_y_time = y, self.get_clock().now()
         if self.guard.values["trigger"] == "measurement":
             self._control(y)
+
+    def _measurement_arrived(self) -> None:
+        now = time.monotonic()
+        if self._silent_reported:
+            silent = now - self.last_y_wall
+            self._refuse(f"measurements resumed after {silent:.3g} s of silence")
+            self._silent_reported = False
+        self.last_y_wall = now
+
+    def _on_watchdog(self) -> None:
+        """Wall clock: report a plant that has stopped publishing (or never started)."""
+        if self.last_y_wall is None:  # not connected to a plant yet
+            return
+        limit_s = self.guard.values["measurement_timeout_s"]
+        silent_s = time.monotonic() - self.last_y_wall
+        if silent_s <= limit_s:
+            return
+        reason = (
+            f"plant silent: no measurement for {silent_s:.3g} s (wall clock, limit {limit_s:g} s "
+            "'measurement_timeout_s'); the plant holds the last move"
+        )
+        self._silent_reported = True
+        result = MPCResult(
+            status=SolveStatus.NOT_SOLVED,
+            u=self.u_current.copy(),
+            level=DiagnosticLevel.ERROR,
+            message=reason,
+        )
+        result.diagnostics["plant_silent_s"] = silent_s
+        self.get_logger().error(reason, throttle_duration_sec=10.0)
+        self._publish_diagnostics(result)
 
     def _on_timer(self) -> None:
         if self.last_y is None:
@@ -337,11 +417,11 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ control
     def _refuse(self, text: str) -> None:
-        self.notes.append(text)
+        self.notes.add(text)
         self.get_logger().warn(text, throttle_duration_sec=5.0)
 
     def _hold(self, reason: str, level: DiagnosticLevel) -> None:
-        self._refuse(reason)
+        self.get_logger().warn(reason, throttle_duration_sec=5.0)
         result = MPCResult(
             status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), level=level, message=reason
         )
@@ -386,7 +466,7 @@ class ControllerNode(Node):
         self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
 
     def _publish_diagnostics(self, r: MPCResult) -> None:
-        notes = list(self.notes)
+        notes = self.notes.lines()
         if r.safety is not None:
             notes += r.safety.messages
         message = "; ".join([r.message] + notes if r.message else notes) or "ok"
@@ -399,7 +479,7 @@ class ControllerNode(Node):
             self._diagnostic_values(r),
         )
         self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
-        self.notes = []
+        self.notes.clear()
 
     def _diagnostic_values(self, r: MPCResult) -> dict[str, object]:
         safety = r.safety

@@ -124,3 +124,41 @@ def diagnostic_array(stamp: Time, statuses: Sequence[DiagnosticStatus]) -> Diagn
     msg.header.stamp = stamp
     msg.status = list(statuses)
     return msg
+
+
+class NoteBook:
+    """The notes of one diagnostics message, repeats counted, length bounded.
+
+    A flood of bad messages between two diagnostics messages gives one line per distinct
+    note with its count (``text (x1200)``), at most ``max_notes`` distinct notes (the rest
+    counted as ``... and N more``), each cut at ``max_chars`` characters.
+    """
+
+    def __init__(self, max_notes: int = 8, max_chars: int = 400) -> None:
+        self.max_notes = max_notes
+        self.max_chars = max_chars
+        self._counts: dict[str, int] = {}
+        self._dropped = 0
+
+    def add(self, text: str) -> None:
+        if len(text) > self.max_chars:
+            text = text[: self.max_chars - 3] + "..."
+        if text in self._counts:
+            self._counts[text] += 1
+        elif len(self._counts) < self.max_notes:
+            self._counts[text] = 1
+        else:
+            self._dropped += 1
+
+    def __bool__(self) -> bool:
+        return bool(self._counts)
+
+    def lines(self) -> list[str]:
+        out = [t if n == 1 else f"{t} (x{n})" for t, n in self._counts.items()]
+        if self._dropped:
+            out.append(f"... and {self._dropped} more notes")
+        return out
+
+    def clear(self) -> None:
+        self._counts.clear()
+        self._dropped = 0

@@ -9,6 +9,15 @@ just before the measurement of the step where they change. In lockstep mode it
 publishes step k, waits for the controller's answer (a wall-clock timeout holds the last
 input and says so) and then advances, so a closed loop gives the same result on a slow or
 a fast machine. In free-running mode it advances at ``real_time_factor`` with the latest input.
+
+What it receives is checked: a move that is not finite or lies outside the MV's limits
+widened by ``MEASUREMENT_MARGIN`` x scale (:mod:`chem_apc.models.plausibility`) is refused
+and the last valid input held, with a diagnostic; a move slightly outside is clamped to
+the limit (a valve's travel), as the readback shows. A controller gone quiet is reported
+on the wall clock: in lockstep after ``lockstep_timeout_s`` (the last input held), free
+running after ``controller_timeout_s`` without a move (once a first move arrived).
+Repeated notes are counted, so a flood of bad messages gives one bounded diagnostics
+message.
 """
 
 from __future__ import annotations
@@ -26,8 +35,10 @@ from std_msgs.msg import Float64MultiArray
 
 from chem_apc.control.result import DiagnosticLevel
 from chem_apc.errors import MessageError, SolverError
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.messages import (
+    NoteBook,
     diagnostic_array,
     diagnostic_status,
     named_array,
@@ -35,7 +46,12 @@ from chem_apc.ros.messages import (
 )
 from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
-from chem_apc.sim.config import SetpointSchedule, plant_schema_for, simulator_from_config
+from chem_apc.sim.config import (
+    SetpointSchedule,
+    check_noise,
+    plant_schema_for,
+    simulator_from_config,
+)
 from chem_apc.sim.simulator import SimStep
 
 POLL_PERIOD_S = 0.002
@@ -63,7 +79,10 @@ class PlantSimNode(Node):
         self.u_latest = self.sim.u.copy()
         self.awaiting_since: float | None = None
         self.last_step_wall = time.monotonic()
-        self.pending_notes: list[str] = []
+        self.pending_notes = NoteBook()
+        self.last_mv_wall: float | None = None
+        self.quiet_reported = False
+        self.quiet_at = 0.0
         self.level = DiagnosticLevel.OK
         self.started = False
         self.ready_since: float | None = None
@@ -93,12 +112,18 @@ class PlantSimNode(Node):
     def _on_change(self, changes: dict) -> str | None:
         for name, value in changes.items():
             if name == "measurement_noise_std":
+                check_noise(self.model, value, "outputs", name)
+            elif name == "process_noise_std":
+                check_noise(self.model, value, "states", name)
+        # every change checked before any is applied: a refusal leaves the node as it was
+        for name, value in changes.items():
+            if name == "measurement_noise_std":
                 self.sim.measurement_noise_std = self._noise(value, self.model.ny, name)
             elif name == "process_noise_std":
                 self.sim.process_noise_std = self._noise(value, self.model.nx, name)
             elif name.startswith("disturbances."):
                 self.sim.set_disturbance(name.split(".", 1)[1], float(value))
-                self.pending_notes.append(f"{name} set to {value:g} at t={self.sim.t:g}")
+                self.pending_notes.add(f"{name} set to {value:g} at t={self.sim.t:g}")
         return None
 
     @staticmethod
@@ -117,12 +142,45 @@ class PlantSimNode(Node):
             self.get_logger().warn(str(exc), throttle_duration_sec=5.0)
             return
         self.mv_received += 1
+        self._mv_arrived()
+        problems = implausible(u, self.model.inputs, MEASUREMENT_MARGIN)
+        if problems:
+            self._note(
+                f"implausible input refused ({'; '.join(problems)}); last valid input kept",
+                DiagnosticLevel.WARN,
+            )
+            u = self.sim.u.copy()
         self.u_latest = u
         if self.guard.values["mode"] == "lockstep" and self.awaiting_since is not None:
             self._advance(u)
 
+    def _mv_arrived(self) -> None:
+        now = time.monotonic()
+        if self.quiet_reported:
+            self._note(
+                f"moves resumed after {now - (self.last_mv_wall or now):.3g} s",
+                DiagnosticLevel.OK,
+            )
+            self.quiet_reported = False
+        self.last_mv_wall = now
+
+    def _check_controller_quiet(self, now: float) -> None:
+        """Free running: report (once per timeout) a controller that sends no moves."""
+        limit = self.guard.values["controller_timeout_s"]
+        since = self.last_mv_wall
+        if since is None:  # no controller has spoken yet (an open loop)
+            return
+        if now - since < limit or (self.quiet_reported and now - self.quiet_at < limit):
+            return
+        self.quiet_reported, self.quiet_at = True, now
+        self._note(
+            f"controller quiet: no move for {now - since:.3g} s (wall clock, limit {limit:g} s "
+            "'controller_timeout_s'); last input held",
+            DiagnosticLevel.WARN,
+        )
+
     def _note(self, text: str, level: DiagnosticLevel) -> None:
-        self.pending_notes.append(text)
+        self.pending_notes.add(text)
         self.level = max(self.level, level)
 
     # ------------------------------------------------------------------ loop
@@ -181,6 +239,7 @@ class PlantSimNode(Node):
                 )
                 self._advance(self.sim.u)
         else:
+            self._check_controller_quiet(now)
             period = self.sim.dt * self.model.seconds_per_time_unit
             if now - self.last_step_wall >= period / self.guard.values["real_time_factor"]:
                 self._advance(self.u_latest)
@@ -231,7 +290,7 @@ class PlantSimNode(Node):
             self.setpoints_sent = current
 
     def _publish_diagnostics(self, step: SimStep | None) -> None:
-        message = "; ".join(self.pending_notes) if self.pending_notes else "running"
+        message = "; ".join(self.pending_notes.lines()) if self.pending_notes else "running"
         values = {
             "step": self.sim.k,
             "time": self.sim.t,
@@ -254,7 +313,7 @@ class PlantSimNode(Node):
         )
         stamp = _sim_time_msg(self.sim.t * self.model.seconds_per_time_unit)
         self.pub_diag.publish(diagnostic_array(stamp, [status]))
-        self.pending_notes = []
+        self.pending_notes.clear()
         self.level = DiagnosticLevel.OK
 
 

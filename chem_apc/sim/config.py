@@ -52,6 +52,16 @@ PLANT_SPECS = (
         upper=3600.0,
     ),
     ParamSpec(
+        "controller_timeout_s",
+        "double",
+        5.0,
+        "free running: wall-clock time without a move after which /diagnostics reports "
+        "the controller quiet (the last input is held); lockstep: 'lockstep_timeout_s'",
+        "s",
+        lower=1e-3,
+        upper=3600.0,
+    ),
+    ParamSpec(
         "startup_timeout_s",
         "double",
         30.0,

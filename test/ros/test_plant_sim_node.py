@@ -97,9 +97,9 @@ def test_nan_input_is_refused_and_reported(tmp_path, launch, probe):
     assert probe.spin_until(lambda: len(meas) >= 1, 30.0), plant.output()
     pub.publish(named_array(("F", "Q"), (math.nan, 0.0)))
     assert probe.spin_until(
-        lambda: any("non-finite input" in s.message for m in diags for s in m.status)
+        lambda: any("implausible input refused" in s.message for m in diags for s in m.status)
     ), plant.output()
-    bad = [s for m in diags for s in m.status if "non-finite input" in s.message][0]
+    bad = [s for m in diags for s in m.status if "implausible input refused" in s.message][0]
     assert bad.level == bytes([1])
     assert diag_values(bad)["u_applied"] == "0.1,0"  # the last valid input was kept
     pub.publish(named_array(("Q", "X"), (0.0, 1.0)))
