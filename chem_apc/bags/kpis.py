@@ -4,7 +4,7 @@ Definitions (t in the report's time unit: the model's, e.g. min, or s without a 
 
 - error ``e_k = y_k - r_k`` at each measurement, ``r_k`` the reference in force then (zero-
   order hold of its last message at or before ``t_k``); samples before the first reference
-  are not counted. References: the operator's setpoint (``setpoints`` or the first
+  are not counted. References: the setpoint (``setpoints`` or the first
   ``targets/*`` topic) and the controller's reachable target (``y_target`` of its
   ``/diagnostics``: where a setpoint cannot be reached, the best steady state it steers to);
 - ``iae`` = trapezoid integral of ``|e|`` [unit x time unit]; ``ise`` of ``e^2``;
@@ -82,6 +82,18 @@ def _block(doc: Mapping, namespace: str, node: str) -> dict:
     return {}
 
 
+def _model_block(doc: Mapping, namespace: str) -> dict:
+    """The block of the node whose model describes the unit's topics: the plant's, else
+    the controller's (a plant in a sub-namespace under a regulatory layer), else any."""
+    nodes = [str(key).rpartition("/")[2] for key in doc]
+    preferred = ["plant_sim_node", "mpc_node", "rl_policy_node", "rto_node"]
+    for node in preferred + [n for n in nodes if n not in preferred]:
+        block = _block(doc, namespace, node)
+        if "model" in block:
+            return block
+    raise BagError(f"the scenario has no node naming a model in {namespace!r}")
+
+
 def context_for(data: BagData, namespace: str, scenario: str | Path | None = None) -> UnitContext:
     """The unit's model context from ``scenario`` (a YAML file) or the bag's own copy."""
     text = Path(scenario).read_text() if scenario is not None else data.custom.get(SCENARIO_KEY)
@@ -89,7 +101,7 @@ def context_for(data: BagData, namespace: str, scenario: str | Path | None = Non
         return UnitContext(note="no scenario: time in s, no units or limits")
     try:
         doc = yaml.safe_load(text) or {}
-        plant = _block(doc, namespace, "plant_sim_node")
+        plant = _model_block(doc, namespace)
         from chem_apc.models.registry import create_model
 
         overrides = {
@@ -121,7 +133,7 @@ def context_for(data: BagData, namespace: str, scenario: str | Path | None = Non
 
 
 def reference_topic(data: BagData, namespace: str) -> str | None:
-    """The operator's setpoint topic of the unit (``setpoints`` or a ``targets/*``)."""
+    """The setpoint topic of the unit (``setpoints`` or a ``targets/*``)."""
     for name in REFERENCE_TOPICS:
         if topic_in(namespace, name) in data.series:
             return topic_in(namespace, name)

@@ -208,9 +208,7 @@ def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitCo
         f"![plot]({PNG_NAME})",
         "",
     ]
-    lines += _cv_table(
-        kpis, "cv", f"Against the operator's setpoint (`{kpis['reference_topic']}`):", ctx
-    )
+    lines += _cv_table(kpis, "cv", f"Against the setpoint (`{kpis['reference_topic']}`):", ctx)
     lines += _cv_table(kpis, "cv_vs_target", "Against the controller's reachable target:", ctx)
     outside = {n: c for n, c in kpis["cv_outside_limits"].items() if c}
     if kpis["cv_outside_limits"]:

@@ -43,11 +43,13 @@ NODE_ROLES = {
     "rto_node": "targets",
     "mpc_node": "controller",
     "rl_policy_node": "controller",
+    "pid_node": "regulatory",
     "plant_sim_node": "plant",
 }
-"""The chem_apc nodes a scenario may name, by role; started targets, controllers, plant."""
+"""The chem_apc nodes a scenario may name, by role; started in the order of START_ORDER
+(targets, controllers, the regulatory layer between them and the plant, the plant)."""
 NODE_EXECUTABLES = tuple(NODE_ROLES)
-START_ORDER = {"targets": 0, "controller": 1, "plant": 2}
+START_ORDER = {"targets": 0, "controller": 1, "regulatory": 2, "plant": 3}
 STOP_GRACE_S = 15.0
 MATCH_TIMEOUT_S = 60.0
 LAST_ANSWER_TIMEOUT_S = 3.0

@@ -801,3 +801,32 @@ def test_readme_bag_example_runs_as_written(tmp_path, monkeypatch):
     assert scope["passed"] is True
     assert len(scope["meas"]) == 101
     assert (tmp_path / "out" / "report.md").is_file()
+
+
+def test_report_command_on_a_golden_bag_has_units_limits_and_both_references(tmp_path, capsys):
+    """``chem_apc_bag report`` from a bag alone: the model comes from the scenario copy the
+    runner keeps in the bag; the CSTR's unreachable setpoint shows as an offset against
+    the setpoint and none against the reachable target."""
+    from chem_apc.bags.cli import main as bag_cli
+
+    golden = Path(__file__).resolve().parents[1] / "data" / "bags" / "cstr_nmpc" / "bag"
+    assert bag_cli(["report", str(golden), "--out", str(tmp_path), "--namespace", "/cstr"]) == 0
+    kpis = json.loads((tmp_path / "kpis.json").read_text())
+    assert kpis["model"] == "nonlinear_cstr" and kpis["time_unit"] == "min"
+    assert kpis["duration"] == pytest.approx(50.0) and not kpis["cut_short"]
+    assert kpis["units"] == {"C": "kmol/m3", "T": "K", "F": "m3/min", "Q": "kJ/min"}
+    assert kpis["mv"]["Q"]["limits"] == [-5000.0, 5000.0] and kpis["mv"]["Q"]["outside_limits"] == 0
+    # after the inlet step the setpoint C = 5 is unreachable: offset against it, none
+    # against the target the controller steers to
+    assert kpis["cv"]["C"]["final_mean_error"] > 0.5
+    assert abs(kpis["cv_vs_target"]["C"]["final_mean_error"]) < 0.2
+    assert kpis["disturbance_steps"] == [{"t": 20.0, "name": "C_in", "from": 10.0, "to": 12.0}]
+    solve = kpis["controller"]["solve_time_ms"]
+    assert 0 < solve["p50"] <= solve["p99"] <= solve["max"]
+    assert kpis["controller"]["fallbacks"] == 0
+    text = (tmp_path / "report.md").read_text()
+    assert "| C [kmol/m3] |" in text and "[CV unit x min]" in text and "[unit s]" not in text
+    assert "- disturbance C_in [kmol/m3]: 10 -> 12 at t = 20 min" in text
+    assert bag_cli(["info", str(golden)]) == 0
+    out = capsys.readouterr().out
+    assert "run status: complete" in out and "transient_local" in out
