@@ -7,7 +7,6 @@ import csv
 import os
 import re
 import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -254,18 +253,22 @@ def test_good_study_files_load():
             assert config.pareto.exact_points >= 200
 
 
-def test_the_command_exits_non_zero_in_its_own_process(tmp_path):
+def test_the_installed_command_exits_non_zero_in_its_own_process(tmp_path):
+    from ament_index_python.packages import get_package_prefix
+
+    exe = Path(get_package_prefix("chem_apc")) / "lib" / "chem_apc" / "chem_apc_study"
+    assert exe.is_file(), f"{exe} missing: rebuild with scripts/setup.sh"
     path = tmp_path / "bad.yaml"
     path.write_text("study: sweep\nmodel: no_such_model\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "chem_apc.studies.cli", "run", str(path)],
+        [str(exe), "run", str(path)],
         capture_output=True,
         text=True,
         timeout=120,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        cwd=tmp_path,
+        env=dict(os.environ),
     )
-    assert proc.returncode == 2
+    assert proc.returncode == 2, proc.stderr
     assert "error: model:" in proc.stderr and "no_such_model" in proc.stderr
 
 
