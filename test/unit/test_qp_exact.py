@@ -25,6 +25,7 @@ import scipy.sparse as sp
 from scipy.optimize import linprog
 
 from chem_apc.control.config import resolve_settings
+from chem_apc.control.exact_qp import QPInstance
 from chem_apc.control.linear_mpc import LinearMPC
 from chem_apc.control.result import SolveStatus
 from chem_apc.control.targets import SOFT_QUADRATIC
@@ -391,3 +392,39 @@ def test_binding_soft_limits_with_default_settings_never_fall_back():
         x = a @ x + b @ u + rng.standard_normal(2) * 0.05
     print(stages, f"limit met where it could be: {met} binding steps; forced: {forced}")
     assert forced >= 1 and met >= 10, (met, forced)  # both situations were exercised
+
+
+# ---------------------------------------------------------------------- one QP, two solvers
+def box_qp() -> tuple[QPInstance, np.ndarray]:
+    """``min |x - c|^2`` over the box ``|x| <= 1``: the solution is ``clip(c, -1, 1)``."""
+    qp = QPInstance(2.0 * np.eye(3), np.zeros((0, 3)), max_iter=4000)
+    c = np.array([0.5, 2.0, -3.0])
+    qp.q[:3] = -2.0 * c
+    qp.l[:3], qp.u[:3] = -1.0, 1.0
+    return qp, c
+
+
+def test_certificate_accepts_the_optimum_and_rejects_near_misses():
+    qp, c = box_qp()
+    sol = qp.solve()
+    assert sol.ok and sol.certified and sol.solver == "osqp"
+    np.testing.assert_allclose(sol.x, np.clip(c, -1, 1), atol=1e-12)
+    x, y = np.append(sol.x, 0.0), sol.y
+    assert qp.certify(x, y)
+    assert not qp.certify(x + np.array([1e-6, 0, 0, 0]), y)  # off the optimum
+    assert not qp.certify(x, -y)  # multipliers of the wrong sign
+    qp.solver.update_settings(max_iter=1)
+    qp.reset_warm_start()
+    rescued = qp.solve()  # OSQP stops after one iteration: DAQP solves the same QP
+    assert rescued.ok and rescued.solver == "daqp" and "maximum iterations" in rescued.note
+    np.testing.assert_allclose(rescued.x, np.clip(c, -1, 1), atol=1e-10)
+
+
+def test_osqp_prints_nothing_when_no_constraint_is_active(capfd):
+    qp = QPInstance(2.0 * np.eye(2), np.zeros((0, 2)), max_iter=4000)
+    qp.q[:2] = [-0.2, 0.4]  # optimum (0.1, -0.2), inside the box
+    qp.l[:2], qp.u[:2] = -1.0, 1.0
+    sol = qp.solve()
+    assert sol.ok and sol.certified
+    np.testing.assert_allclose(sol.x, [0.1, -0.2], atol=1e-12)
+    assert capfd.readouterr().out == ""
