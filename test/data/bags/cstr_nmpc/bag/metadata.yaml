@@ -3,8 +3,28 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      9770dcc260123a1b107832f02c03b411a4f483fa7a60e8e749a3e909db14a197
+      3002c3ead562f9dd7b693d4d0b9bfc8bf7c357362d6ac6c2b7b8ce8c6d782b10
     chem_apc.run_status: complete
+    chem_apc.scenario: "# The chapter's nonlinear MPC example (section 3.5), closed
+      loop over ROS.\n# Start C = 2 kmol/m3, T = 350 K; setpoint C = 5, T = 360 K
+      (the open-loop-unstable\n# middle steady state); inlet concentration 10 -> 12
+      at t = 20 min (step 40). After the\n# disturbance the setpoint is unreachable
+      (Q would have to be about -9285 kJ/min): the loop\n# settles at the best reachable
+      steady state, Q at its -5000 kJ/min limit.\n/cstr/plant_sim_node:\n  ros__parameters:\n\
+      \    model: nonlinear_cstr\n    mode: lockstep\n    lockstep_timeout_s: 10.0\n\
+      \    duration: 50.0                      # min: 100 steps of 0.5 min\n    initial_state:
+      [2.0, 350.0]\n    initial_input: [0.1, 0.0]\n    measurement_noise_std: [0.05,
+      0.5]  # the chapter's noise, applied to the measurements\n    seed: 1\n    disturbance_schedule:\n\
+      \      variables: [C_in]\n      times: [20.0]\n      values: [12.0]\n\n/cstr/mpc_node:\n\
+      \  ros__parameters:\n    model: nonlinear_cstr\n    controller: nonlinear\n\
+      \    prediction_horizon: 20\n    control_horizon: 10\n    estimated_disturbances:
+      [C_in]      # the controller estimates C_in from C and T\n    measurement_noise:
+      [0.05, 0.5]\n    setpoints: [5.0, 360.0]\n    wait_for_setpoints: true     \
+      \       # act only on the setpoint_node's current targets\n    cv_weights: [1.0,
+      78.125]           # = the chapter's raw-unit diag(10, 5) on C/20, T/250\n\n\
+      \    move_weights: [0.1, 0.25]\n    initial_move: [0.1, 0.0]\n\n/cstr/setpoint_node:\n\
+      \  ros__parameters:\n    names: [C, T]\n    setpoints: [5.0, 360.0]\n\nscenario_runner:\n\
+      \  ros__parameters:\n    timeout_s: 600.0\n"
   duration:
     nanoseconds: 3000000000000
   files:
@@ -22,6 +42,29 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
+  - message_count: 1
+    topic_metadata:
+      name: /cstr/setpoints
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: transient_local
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 101
     topic_metadata:
       name: /cstr/mpc/prediction
@@ -91,29 +134,6 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 1
-    topic_metadata:
-      name: /cstr/setpoints
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: transient_local
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: reliable
-      serialization_format: cdr
-      type: std_msgs/msg/Float64MultiArray
-      type_description_hash: 
-        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 101
     topic_metadata:
       name: /clock

@@ -3,8 +3,24 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      8e8671ad9b417f624347fc35084f89ebc239663085582e2757c5a128671c52af
+      7eb5cfe38e3c9e6c202d98ff91266c34d789fcd4ca656986f68f30830eb65f7e
     chem_apc.run_status: complete
+    chem_apc.scenario: "# The chapter's linear MPC example (section 3.4), closed loop
+      over ROS: top temperature\n# setpoint -1.5 K at 10 min, bottom +1.0 K at 30
+      min, process noise 0.05 K per step as in\n# the chapter. The plant plays the
+      operator's setpoint steps in step with its time: the\n# controller sees each
+      change at the step it takes effect, never before.\n/column/plant_sim_node:\n\
+      \  ros__parameters:\n    model: distillation_column\n    mode: lockstep\n  \
+      \  lockstep_timeout_s: 10.0\n    duration: 50.0                      # min:
+      50 steps of 1 min\n    process_noise_std: [0.05, 0.05]\n    seed: 2\n    setpoint_schedule:\n\
+      \      names: [T_top, T_bottom]\n      initial: [0.0, 0.0]\n      variables:
+      [T_top, T_bottom]\n      times: [10.0, 30.0]\n      values: [-1.5, 1.0]\n\n\
+      /column/mpc_node:\n  ros__parameters:\n    model: distillation_column\n    controller:
+      linear\n    prediction_horizon: 10\n    control_horizon: 5\n    process_noise:
+      [0.05, 0.05]\n    measurement_noise: [0.01, 0.01]\n    setpoints: [0.0, 0.0]\n\
+      \    wait_for_setpoints: true            # act only on the published targets\n\
+      \    cv_weights: [10.0, 8.0]\n    move_weights: [1.0, 1.0]\n\nscenario_runner:\n\
+      \  ros__parameters:\n    timeout_s: 300.0\n"
   duration:
     nanoseconds: 3000000000000
   files:
