@@ -10,6 +10,7 @@ NODES = [
     "scenario_runner",
     "rto_node",
     "rl_policy_node",
+    "pid_node",
 ]
 
 setup(
@@ -31,6 +32,7 @@ setup(
     entry_points={
         "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES]
         + [f"chem_apc_study = {PACKAGE}.studies.cli:main"]
-        + [f"chem_apc_train = {PACKAGE}.learning.train:main"],
+        + [f"chem_apc_train = {PACKAGE}.learning.train:main"]
+        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"],
     },
 )

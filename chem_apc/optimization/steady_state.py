@@ -144,6 +144,12 @@ class SteadyStateTarget:
                 "max_iter": int(max_iterations),
                 "tol": 1e-10,
                 "acceptable_tol": 1e-7,
+                # No relaxation of the slacks' s >= 0 (relaxed by 1e-8, rho * s with rho 1e4
+                # outweighs the regularisation), and the objective scaled up so that IPOPT
+                # does not stop while the tiny regularisation term still moves the target
+                # along a valley of equally good steady states (1 CV, 2 MVs).
+                "bound_relax_factor": 0.0,
+                "obj_scaling_factor": 1.0e4,
             },
         }
         self.solver = ca.nlpsol("steady_state_target", "ipopt", nlp, opts)

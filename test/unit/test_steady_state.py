@@ -161,3 +161,19 @@ def test_model_parameters_are_nlp_parameters_of_the_target():
     assert adapted.y == pytest.approx(fresh.y, rel=1e-6)
     nominal = target.solve(*args)
     assert abs(nominal.u[1] - adapted.u[1]) > 0.1
+
+
+def test_regularisation_picks_the_reference_along_a_valley_of_equal_targets():
+    """One CV (conversion) and two MVs: every (T, F) on the 0.85-conversion curve is as
+    good; the target must be the one nearest u_ref (the RTO's MV targets), whatever the
+    start, not wherever IPOPT happens to stop."""
+    from chem_apc.models import create_model
+
+    m = create_model("cstr_rto")
+    target = SteadyStateTarget(m, [m.index("outputs", "conversion")])
+    lo, hi = m.bounds("inputs")
+    for guess in ([379.6, 3.714], [350.0, 2.0]):
+        res = target.solve(
+            m.nominal_disturbance(), [0.85], [1.0], lo, hi, u_ref=[380.0, 3.8118], u_guess=guess
+        )
+        assert res.success and res.u == pytest.approx([380.0, 3.8118], abs=0.01)

@@ -1,0 +1,236 @@
+"""pid_node: the regulatory layer (section 3.1) between a controller and the plant.
+
+PID loops with back-calculation anti-windup and bumpless transfer
+(:mod:`chem_apc.control.pid`), whose setpoints are MVs of the upper controller. Topics,
+relative to the node's namespace (``/cstr``), with the plant's under ``plant_prefix``
+(``/cstr/plant/...``):
+
+* subscribes ``<plant_prefix>measurements`` and ``<plant_prefix>mv_applied`` (the plant),
+  ``mv`` (the upper controller's moves: loop setpoints and pass-through MVs);
+* publishes ``<plant_prefix>mv`` (the loops' outputs and the pass-through values) on every
+  plant step, and, every ``upper_every`` plant steps, ``measurements`` (``upper_outputs``,
+  the upper controller's model outputs) and ``mv_applied`` (each loop setpoint MV as its
+  measured value, pass-through MVs as applied) for the upper controller; ``/diagnostics``.
+
+Lockstep through the layers: on a plant step that is an upper step the node relays the
+measurement and waits for the upper controller's move (at most ``upper_timeout_s`` of
+wall time) before it answers the plant; on the other steps it answers at once. So a plant
+in lockstep mode drives the whole stack step by step. Before the first upper move each
+loop holds its measurement as setpoint and its output where the plant's readback says
+(bumpless start).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from chem_apc.control.pid import PID
+from chem_apc.control.pid_config import PID_NODE_SCHEMA, check_against_model, tunings
+from chem_apc.control.result import DiagnosticLevel
+from chem_apc.errors import MessageError
+from chem_apc.models import create_model
+from chem_apc.ros import qos
+from chem_apc.ros.messages import (
+    diagnostic_array,
+    diagnostic_status,
+    named_array,
+    parse_named_array,
+)
+from chem_apc.ros.node_main import run_node
+from chem_apc.ros.params import ParameterGuard, overrides_of
+
+POLL_S = 0.005
+
+
+class PIDNode(Node):
+    """See the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__("pid_node")
+        values = PID_NODE_SCHEMA.validate(overrides_of(self))
+        self.model = create_model(values["model"], None, values["model_module"])
+        check_against_model(self.model, values)
+        self.guard = ParameterGuard(self, PID_NODE_SCHEMA, values, self._on_change)
+        self.loop_sp = tuple(values["loop_setpoints"])
+        self.loop_pv = [self.model.index("outputs", n) for n in values["loop_measurements"]]
+        self.loop_u = [self.model.index("inputs", n) for n in values["loop_outputs"]]
+        self.passing = tuple(values["pass_through"])
+        self.upper_names = self.loop_sp + self.passing
+        self.upper_out = [self.model.index("outputs", n) for n in values["upper_outputs"]]
+        self.every = int(values["upper_every"])
+        dt = self.model.sample_time
+        self.loops = [PID(t, dt) for t in tunings(self.model, values)]
+        self.setpoints: np.ndarray | None = None
+        self.pass_values = np.array(
+            [self.model.nominal_input()[self.model.index("inputs", n)] for n in self.passing]
+        )
+        self.u_plant = self.model.nominal_input()
+        self.started = False
+        self.upper_received = False
+        self.step = 0
+        self.waiting: tuple[np.ndarray, float] | None = None
+        self.upper_order: tuple[str, ...] = self.upper_names
+        self.notes: list[str] = []
+        prefix = values["plant_prefix"]
+        self.pub_plant = self.create_publisher(Float64MultiArray, f"{prefix}mv", qos.MOVES)
+        self.pub_meas = self.create_publisher(Float64MultiArray, "measurements", qos.MEASUREMENTS)
+        self.pub_applied = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.create_subscription(Float64MultiArray, "mv", self._on_upper, qos.MOVES)
+        self.create_subscription(
+            Float64MultiArray, f"{prefix}mv_applied", self._on_readback, qos.MOVES
+        )
+        self.create_subscription(
+            Float64MultiArray, f"{prefix}measurements", self._on_plant, qos.MEASUREMENTS
+        )
+        self.create_timer(POLL_S, self._on_poll, clock=self._wall_clock())
+        self._set_modes(values["manual"])
+        self.get_logger().info(
+            f"{len(self.loops)} loop(s) {list(self.loop_sp)} -> {list(values['loop_outputs'])}"
+            f" on '{self.model.name}', upper step every {self.every} plant steps"
+        )
+
+    @staticmethod
+    def _wall_clock():
+        from rclpy.clock import Clock, ClockType
+
+        return Clock(clock_type=ClockType.STEADY_TIME)
+
+    # ------------------------------------------------------------------ parameters
+    def _on_change(self, changes: dict) -> str | None:
+        merged = {**self.guard.values, **changes}
+        if any(k in changes for k in ("kp", "ti", "td", "u_min", "u_max", "rate_limit")):
+            for pid, tuning in zip(self.loops, tunings(self.model, merged)):
+                pid.retune(tuning)  # bumpless: the integral absorbs the change
+        if "manual" in changes:
+            self._set_modes(changes["manual"])
+        return None
+
+    def _set_modes(self, manual) -> None:
+        for name, pid in zip(self.loop_sp, self.loops):
+            if name in manual:
+                pid.set_manual()
+            else:
+                pid.set_auto()
+
+    # ------------------------------------------------------------------ inputs
+    def _on_readback(self, msg: Float64MultiArray) -> None:
+        try:
+            u = parse_named_array(msg, self.model.input_names, "plant mv_applied")
+        except MessageError as exc:
+            self.notes.append(str(exc))
+            return
+        if np.all(np.isfinite(u)):
+            self.u_plant = u
+            if not self.upper_received:  # bumpless start: pass the plant's values on
+                self.pass_values = np.array(
+                    [u[self.model.index("inputs", n)] for n in self.passing]
+                )
+            if not self.started:
+                for pid, j in zip(self.loops, self.loop_u):
+                    pid.u = pid.integral = float(u[j])
+
+    def _on_upper(self, msg: Float64MultiArray) -> None:
+        try:
+            values = parse_named_array(msg, self.upper_names, "mv")
+        except MessageError as exc:
+            self.notes.append(f"upper move refused: {exc}")
+            return
+        if not np.all(np.isfinite(values)):
+            self.notes.append(f"upper move {values.tolist()} not finite; setpoints kept")
+        else:
+            n = len(self.loop_sp)
+            self.setpoints, self.pass_values = values[:n].copy(), values[n:].copy()
+            self.upper_received = True
+            self.upper_order = tuple(msg.layout.dim[0].label.split(","))
+        if self.waiting is not None:
+            y, _ = self.waiting
+            self.waiting = None
+            self._answer(y)
+
+    def _on_plant(self, msg: Float64MultiArray) -> None:
+        try:
+            y = parse_named_array(msg, self.model.output_names, "plant measurements")
+        except MessageError as exc:
+            self.notes.append(str(exc))
+            self._diagnostics(DiagnosticLevel.ERROR, "plant measurement refused")
+            return
+        if not self.started:
+            self.started = True
+            for pid, j in zip(self.loops, self.loop_u):
+                pid.u = float(self.u_plant[j])
+        if self.setpoints is None:
+            self.setpoints = y[self.loop_pv].copy()  # bumpless: hold where the plant is
+        upper_step = self.step % self.every == 0
+        self.step += 1
+        if upper_step:
+            self._relay(y)
+            self.waiting = (y, time.monotonic())
+        else:
+            self._answer(y)
+
+    def _on_poll(self) -> None:
+        if self.waiting is None:
+            return
+        y, since = self.waiting
+        if time.monotonic() - since > self.guard.values["upper_timeout_s"]:
+            self.waiting = None
+            self.notes.append("no upper move in time: loops go on with the last setpoints")
+            self._answer(y)
+
+    # ------------------------------------------------------------------ outputs
+    def _relay(self, y: np.ndarray) -> None:
+        # readback first, then the measurement the upper controller answers: a loop's
+        # readback is its setpoint in force (a cascade's SP readback), not its measurement
+        applied = dict(zip(self.loop_sp, self.setpoints))
+        applied.update(zip(self.passing, self.pass_values))
+        order = [n for n in self.upper_order if n in applied]
+        self.pub_applied.publish(named_array(order, [applied[n] for n in order]))
+        names = self.model.output_names
+        self.pub_meas.publish(named_array([names[i] for i in self.upper_out], y[self.upper_out]))
+
+    def _answer(self, y: np.ndarray) -> None:
+        u = self.u_plant.copy()
+        outs = []
+        for pid, sp, i, j in zip(self.loops, self.setpoints, self.loop_pv, self.loop_u):
+            out = pid.step(float(sp), float(y[i]))
+            u[j] = out.u
+            outs.append(out)
+        for name, value in zip(self.passing, self.pass_values):
+            u[self.model.index("inputs", name)] = value
+        self.diag = outs
+        self._diagnostics(DiagnosticLevel.OK, "ok")
+        self.pub_plant.publish(named_array(self.model.input_names, u))
+
+    def _diagnostics(self, level: DiagnosticLevel, message: str) -> None:
+        values: dict[str, object] = {"step": self.step}
+        for name, pid, sp in zip(
+            self.loop_sp,
+            self.loops,
+            self.setpoints if self.setpoints is not None else [np.nan] * len(self.loops),
+        ):
+            values[f"{name}.setpoint"] = float(sp)
+            values[f"{name}.output"] = pid.u
+            values[f"{name}.mode"] = pid.mode
+        outs = getattr(self, "diag", [])
+        values["saturated"] = ",".join(n for n, o in zip(self.loop_sp, outs) if o.saturated)
+        worst = max(int(level), int(DiagnosticLevel.WARN) if self.notes else 0)
+        text = "; ".join([message] + self.notes)
+        status = diagnostic_status(
+            f"{self.get_fully_qualified_name()}: pid", worst, text, self.model.name, values
+        )
+        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
+        self.notes = []
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PIDNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
