@@ -34,6 +34,7 @@ from scipy.optimize import NonlinearConstraint, linprog, minimize
 from benchmarks.report import machine_line, write_section
 from chem_apc.control.config import resolve_settings
 from chem_apc.control.linear_mpc import LinearMPC
+from chem_apc.control.qp import SOFT_STAGE_ADMM_ITERATIONS
 from chem_apc.models.registry import create_model
 
 REPEATS = 5
@@ -438,7 +439,8 @@ def report(data: dict, soft: list[dict], load: tuple[tuple, tuple]) -> str:
         "the CV weights the slack QP is nearly a linear program, slow for ADMM: the "
         "controller first solves without the soft limits, then with them as hard rows "
         "(exact when feasible and no multiplier exceeds the L1 weight), then with slacks; "
-        "OSQP gets 500 iterations in the last two stages before DAQP solves the same QP. "
+        f"OSQP gets {SOFT_STAGE_ADMM_ITERATIONS} iterations in the last two stages before "
+        "DAQP solves the same QP. "
         "'Limit missed' counts steps where a linear program (HiGHS, from the model's own "
         "A, B) finds a plan within the hard limits that meets the soft limits but the "
         "controller's plan violates them by more than 1e-7 of the scale; 'forced' counts "

@@ -30,9 +30,10 @@ targets, projection and the result.
 Measured on the column: OSQP needs 25-75 ADMM iterations without binding soft limits.
 With binding soft limits and ``soft_limit_weight`` far above the CV weights the slack
 problem is nearly a linear program, slow for ADMM; stage 2 settles most steps where a
-limit binds but can be met, and OSQP's budget in stages 2 and 3 is 500 iterations
-before DAQP takes over. ``objective`` in the result is the applied plan's true cost:
-constant terms and the soft-limit penalty of its predicted violations included.
+limit binds but can be met, and OSQP's budget in stages 2 and 3 is 200 iterations
+(``qp.SOFT_STAGE_ADMM_ITERATIONS``) before DAQP takes over. ``objective`` in the result
+is the applied plan's true cost: constant terms and the soft-limit penalty of its
+predicted violations included.
 
 ``y_t, u_t`` come from the target calculation (setpoint per step when
 ``setpoint_preview`` is on and a trajectory is given, else the current setpoint). The L1

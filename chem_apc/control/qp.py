@@ -39,10 +39,13 @@ from chem_apc.control.exact_qp import INF, QPInstance, QPSolution
 from chem_apc.control.targets import SOFT_QUADRATIC
 from chem_apc.estimation.kalman import AugmentedModel
 
-SOFT_STAGE_ADMM_ITERATIONS = 500
+SOFT_STAGE_ADMM_ITERATIONS = 200
 """OSQP's iteration budget in stages 2 and 3 (at most ``max_iterations``): with binding
 soft limits the problem is degenerate or nearly a linear program, where ADMM may need
-thousands of iterations and DAQP, exact, takes tens of microseconds."""
+thousands of iterations and DAQP, exact, takes tens of microseconds. On the binding-soft-
+limit case of ``bench_linear_mpc`` (3 x 50 steps, default weights) budgets of 100, 200 and
+500 let OSQP settle 114, 126 and 129 of the 150 steps, at a median step CPU time of
+0.35, 0.48 and 0.56 ms (shared 2-core machine)."""
 VIOLATION_TOL = 1e-10
 """A stage-1 plan whose largest scaled soft-limit violation is at most this is final."""
 
