@@ -453,7 +453,7 @@ def soft_limit_case(model) -> list[dict]:
     for name in SOFT_VARIANTS:
         make, nc = VARIANTS[name]
         check = ExactPenaltyCheck()
-        log = run_ours(model, make, nc, SOFT_STEPS, check, cv_upper=[20.0, T_LIMIT])
+        log = finish(run_ours(model, make, nc, SOFT_STEPS, check, cv_upper=[20.0, T_LIMIT]))
         x = np.array(log["x"])
         fails = int(np.sum(~np.array(log["ok"])))
         rows.append(
@@ -610,6 +610,7 @@ def main() -> None:
     warnings.filterwarnings("ignore")  # do-mpc warns about optional features
     load = " ".join(f"{v:.1f}" for v in os.getloadavg())
     model = create_model("nonlinear_cstr")
+    soft = soft_limit_case(model)
     runs: dict[str, Callable] = {
         name: (lambda mk=make, nc=nc: run_ours(model, mk, nc))
         for name, (make, nc) in VARIANTS.items()
@@ -626,7 +627,6 @@ def main() -> None:
     rows = [summarize(n, lg, ref, model) for n, lg in logs.items()]
     global STAGE_SIZE
     STAGE_SIZE = NonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
-    soft = soft_limit_case(model)
     chapter = chapter_controller_times(model)
     md = markdown(rows, soft, chapter, args.repeats, load)
     print(md)

@@ -1,89 +1,115 @@
 """ROS overhead: lockstep closed-loop steps per second over ROS against the bare loop.
 
-Both variants run the same scenario YAML in this process's run: first the core loop
-(PlantSimulator + controller.step, no ROS, no bag), then the installed nodes in separate
-processes through the scenario runner (no bag). The ROS rate counts from the plant's
-first step to its last, read from its log's wall-clock stamps.
+For each scenario YAML, in this run, interleaved, ``--repeats`` times each:
 
-Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_ros_overhead``.
+* bare: the core loop (PlantSimulator + controller.step, no ROS, no bag) playing the same
+  setpoints the ROS run sees: the plant's ``setpoint_schedule`` where the scenario has
+  one, else the setpoint_node's setpoints, else the controller's;
+* ROS: the installed nodes in separate processes through the scenario runner (lockstep,
+  no bag); the rate counts from the plant's first step to its last, read from its log's
+  wall-clock stamps;
+* floor: a raw rclpy request/answer ping-pong between two processes
+  (``chem_apc.ros.pingpong``, the same message type, QoS and isolated environment), the
+  least a lockstep step over ROS can cost.
+
+Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_ros_overhead [--repeats 5]``.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from benchmarks.report import machine_line, write_section
 from chem_apc.config.schema import flatten
 from chem_apc.control import controller_from_config
 from chem_apc.control.config import controller_values
-from chem_apc.sim.config import plant_schema_for, simulator_from_config
+from chem_apc.ros.scenario_runner import isolated_env
+from chem_apc.sim.config import (
+    SetpointSchedule,
+    model_from_config,
+    plant_schema_for,
+    simulator_from_config,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 STEPS = 300
+PINGS = 300
+SCENARIOS = ("distillation_mpc", "cstr_nmpc")
 STAMP = re.compile(r"\[(\d+\.\d+)\]")
 
 
-def _blocks(scenario: Path) -> tuple[dict, dict, str]:
-    doc = yaml.safe_load(scenario.read_text())
-    plant_key = next(k for k in doc if k.endswith("plant_sim_node"))
-    mpc_key = next(k for k in doc if k.endswith("mpc_node"))
-    return (
-        flatten(doc[plant_key]["ros__parameters"]),
-        flatten(doc[mpc_key]["ros__parameters"]),
-        plant_key.rpartition("/")[0],
-    )
+def _blocks(doc: dict) -> tuple[dict, dict, dict]:
+    """Flattened parameters of the plant, the mpc_node and the setpoint_node (or {})."""
+
+    def block(suffix: str) -> dict:
+        key = next((k for k in doc if k.endswith(suffix)), None)
+        return flatten(doc[key]["ros__parameters"]) if key else {}
+
+    return block("plant_sim_node"), block("mpc_node"), block("setpoint_node")
 
 
-def bare_rate(scenario: Path) -> float:
-    """Closed-loop steps per second of the core loop, with a long enough run."""
-    plant_values, mpc_values, _ = _blocks(scenario)
+class SetpointPlayer:
+    """The setpoints in force at plant time t, as the ROS run delivers them."""
+
+    def __init__(self, plant_values: dict, setpoint_values: dict, cv_names, default) -> None:
+        self.cv_names, self.default = list(cv_names), np.array(default, float)
+        self.schedule = SetpointSchedule.from_config(plant_values)
+        self.fixed = dict(
+            zip(setpoint_values.get("names", ()), setpoint_values.get("setpoints", ()))
+        )
+
+    def at(self, t: float) -> np.ndarray:
+        sp = self.default.copy()
+        given = self.fixed
+        if self.schedule is not None:
+            given = dict(zip(self.schedule.names, self.schedule.at(t)))
+        for name, value in given.items():
+            if name in self.cv_names:
+                sp[self.cv_names.index(name)] = value
+        return sp
+
+
+def bare_rate(doc: dict) -> float:
+    """Closed-loop steps per second of the core loop, the ROS run's setpoints played."""
+    plant_values, mpc_values, sp_values = _blocks(doc)
     _, values, model = plant_schema_for(plant_values)
     sim = simulator_from_config(model, values)
-    ctrl = controller_from_config(
-        model,
-        controller_values(mpc_values),
-    )
-    setpoints = ctrl.settings.setpoints
+    ctrl = controller_from_config(model, controller_values(mpc_values))
+    player = SetpointPlayer(values, sp_values, ctrl.settings.cv_names, ctrl.settings.setpoints)
     y, u = sim.measure(), sim.u.copy()
     start = time.perf_counter()
     for _ in range(STEPS):
-        result = ctrl.step(y, setpoints, u)
+        result = ctrl.step(y, player.at(sim.t), u)
         step = sim.step(result.u)
         y, u = step.y, step.u_applied
     return STEPS / (time.perf_counter() - start)
 
 
-def ros_rate(scenario: Path) -> float:
+def ros_rate(doc: dict, name: str) -> float:
     """Closed-loop steps per second over ROS (lockstep), from the plant's log."""
-    doc = yaml.safe_load(scenario.read_text())
     plant_key = next(k for k in doc if k.endswith("plant_sim_node"))
-    dt = doc[plant_key]["ros__parameters"].get("sample_time") or None
-    from chem_apc.sim.config import model_from_config
-
-    model = model_from_config(flatten(doc[plant_key]["ros__parameters"]))
-    doc[plant_key]["ros__parameters"]["duration"] = float(STEPS * (dt or model.sample_time))
+    params = doc[plant_key]["ros__parameters"]
+    dt = params.get("sample_time") or model_from_config(flatten(params)).sample_time
+    params["duration"] = float(STEPS * dt)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / scenario.name
+        path = Path(tmp) / f"{name}.yaml"
         path.write_text(yaml.safe_dump(doc))
         out = Path(tmp) / "run"
+        cmd = [sys.executable, "-m", "chem_apc.ros.scenario_runner", str(path)]
         subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "chem_apc.ros.scenario_runner",
-                str(path),
-                "--out",
-                str(out),
-                "--storage",
-                "none",
-            ],
+            [*cmd, "--out", str(out), "--storage", "none"],
             check=True,
             cwd=REPO,
             capture_output=True,
@@ -95,35 +121,93 @@ def ros_rate(scenario: Path) -> float:
     return STEPS / elapsed
 
 
-def main() -> None:
+def ping_pong() -> np.ndarray:
+    """Round trips [s] of a raw rclpy ping-pong between two processes."""
+    env = isolated_env(None)
+    cmd = [sys.executable, "-m", "chem_apc.ros.pingpong"]
+    echo = subprocess.Popen([*cmd, "echo"], env=env, cwd=REPO)
+    try:
+        run = subprocess.run(
+            [*cmd, "ping", "--count", str(PINGS)],
+            env=env,
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=True,
+        )
+    finally:
+        echo.send_signal(signal.SIGINT)
+        echo.wait(timeout=30)
+    return np.array(json.loads(run.stdout.strip().splitlines()[-1])["rtt_s"])
+
+
+def _spread(values) -> str:
+    v = np.asarray(values, float)
+    return f"{np.median(v):.0f} ({v.min():.0f}-{v.max():.0f})"
+
+
+def markdown(rates: dict, floors: list[np.ndarray], repeats: int, load: str) -> str:
+    pooled = np.concatenate(floors) * 1e3
+    floor_med = float(np.median(pooled))
+    per_rep = [float(np.median(f) * 1e3) for f in floors]
     rows = []
-    for name in ("distillation_mpc", "cstr_nmpc"):
-        scenario = REPO / "config" / f"{name}.yaml"
-        bare, ros = bare_rate(scenario), ros_rate(scenario)
-        rows.append(f"| {name} | {bare:.0f} | {ros:.0f} | {1e3 / ros - 1e3 / bare:.2f} |")
-        print(rows[-1], flush=True)
-    write_section(
-        "ros_overhead",
-        "\n".join(
-            [
-                "## ROS overhead: lockstep closed loop over ROS against the bare loop",
-                "",
-                f"`benchmarks/bench_ros_overhead.py`, {machine_line()}.",
-                "",
-                f"Method: {STEPS} closed-loop steps of each scenario YAML. "
-                "Bare: PlantSimulator and "
-                "the controller called in one Python loop. ROS: the installed plant_sim_node "
-                "(lockstep), mpc_node and setpoint_node in separate processes via the scenario "
-                "runner, no bag; rate from the plant's first to last step (its log's wall-clock "
-                "stamps). Overhead per step = 1/ROS rate - 1/bare rate.",
-                "",
-                "| scenario | bare loop [steps/s] | over ROS, lockstep [steps/s] "
-                "| overhead [ms/step] |",
-                "|---|---|---|---|",
-                *rows,
-            ]
-        ),
+    for name, r in rates.items():
+        bare, ros = np.array(r["bare"]), np.array(r["ros"])
+        overhead = 1e3 / np.median(ros) - 1e3 / np.median(bare)
+        rows.append(
+            f"| {name} | {_spread(bare)} | {_spread(ros)} | {overhead:.2f} | "
+            f"{overhead - floor_med:.2f} |"
+        )
+    return "\n".join(
+        [
+            "## ROS overhead: lockstep closed loop over ROS against the bare loop",
+            "",
+            f"`benchmarks/bench_ros_overhead.py`, {machine_line()}; load average {load} at "
+            f"the start. {repeats} repeats of each variant, interleaved; median (lowest-"
+            "highest repeat).",
+            "",
+            f"Method: {STEPS} closed-loop steps of each scenario YAML. Bare: PlantSimulator "
+            "and the controller called in one Python loop, playing the setpoints the ROS run "
+            "sees (the plant's setpoint schedule, else the setpoint_node's). ROS: the "
+            "installed plant_sim_node (lockstep), mpc_node and setpoint_node in separate "
+            "processes via the scenario runner, no bag; rate from the plant's first to last "
+            "step (its log's wall-clock stamps). Overhead per step = 1/median ROS rate - "
+            "1/median bare rate. Floor: a raw rclpy ping-pong between two processes "
+            f"(`chem_apc.ros.pingpong`, Float64MultiArray, the measurement/move QoS, the "
+            f"runner's isolated environment), {PINGS} round trips per repeat.",
+            "",
+            "| scenario | bare loop [steps/s] | over ROS, lockstep [steps/s] "
+            "| overhead [ms/step] | overhead above the floor [ms/step] |",
+            "|---|---|---|---|---|",
+            *rows,
+            "",
+            f"Floor, raw rclpy round trip between two processes: median {floor_med:.2f} ms "
+            f"(repeat medians {min(per_rep):.2f}-{max(per_rep):.2f} ms), p90 "
+            f"{np.percentile(pooled, 90):.2f} ms, over {pooled.size} round trips.",
+        ]
     )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-write", action="store_true", help="print only")
+    args = parser.parse_args()
+    load = " ".join(f"{v:.1f}" for v in os.getloadavg())
+    docs = {n: (REPO / "config" / f"{n}.yaml").read_text() for n in SCENARIOS}
+    rates = {n: {"bare": [], "ros": []} for n in SCENARIOS}
+    floors = []
+    for rep in range(args.repeats):
+        floors.append(ping_pong())
+        for name, text in docs.items():
+            rates[name]["bare"].append(bare_rate(yaml.safe_load(text)))
+            rates[name]["ros"].append(ros_rate(yaml.safe_load(text), name))
+        print(f"repeat {rep + 1}: {rates}", flush=True)
+    md = markdown(rates, floors, args.repeats, load)
+    print(md)
+    if not args.no_write:
+        write_section("ros_overhead", md)
 
 
 if __name__ == "__main__":

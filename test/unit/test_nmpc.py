@@ -318,3 +318,30 @@ def test_other_estimators_run(model, estimator):
     assert r.status is SolveStatus.OPTIMAL and r.target_reachable
     np.testing.assert_allclose(r.x_hat, y)
     assert abs(r.u[1] - u[1]) < 20.0  # at the steady state: (almost) nothing to do
+
+
+# ---------------------------------------------------------------------- solver settings
+def test_solver_choice_and_options_come_from_the_settings(model):
+    default = NonlinearMPC(model, settings(model))
+    assert default.solver.name == "rti/hpipm" and default.substeps == 2
+    s = settings(
+        model, nlp_solver="ipopt", nlp_solver_options="{tol: 1.0e-10}", integrator_substeps=4
+    )
+    assert s.nlp_solver_options == {"tol": 1.0e-10}
+    mpc = NonlinearMPC(model, s)
+    assert mpc.solver.name == "ipopt" and mpc.substeps == 4
+    y, u = np.array([5.0, 360.0]), np.array([0.131, 105.0])
+    mpc.initialize(y, u)
+    r = mpc.step(y, s.setpoints, u)
+    assert r.status is SolveStatus.OPTIMAL and r.solver_status == "Solve_Succeeded"
+
+
+def test_bad_solver_settings_are_refused(model):
+    from chem_apc.errors import SolverError
+
+    with pytest.raises(ConfigError, match="nlp_solver_options"):
+        settings(model, nlp_solver_options="[1, 2]")
+    with pytest.raises(ConfigError, match="nlp_solver"):
+        settings(model, nlp_solver="acados")
+    with pytest.raises(SolverError, match="No such IPOPT option"):
+        NonlinearMPC(model, settings(model, nlp_solver="ipopt", nlp_solver_options="{bad: 1}"))
