@@ -85,9 +85,14 @@ def declare_schema(node: Node, schema: Schema, values: Mapping[str, Any]) -> Non
         ptype = _TYPES[spec.kind]
         value = _to_ros(spec, values[spec.name])
         if value == []:
-            # rclpy infers BYTE_ARRAY from an empty list: declare the type, then the value
-            node.declare_parameter(spec.name, ptype, _descriptor(spec), ignore_override=True)
-            node.set_parameters([Parameter(spec.name, ptype, value)])
+            # rclpy infers BYTE_ARRAY from an empty list, and a parameter declared typed but
+            # unset cannot be given its value afterwards when it is read-only (it would stay
+            # unset: `ros2 param get` answers nothing). Declare the explicitly typed empty
+            # value through the path declare_parameters() itself takes.
+            descriptor = _descriptor(spec)
+            node._declare_parameter_common(  # noqa: SLF001
+                [Parameter(spec.name, ptype, value)], {spec.name: descriptor}
+            )
         else:
             node.declare_parameter(spec.name, value, _descriptor(spec), ignore_override=True)
 

@@ -149,7 +149,7 @@ class PlantSimNode(Node):
                 f"implausible input refused ({'; '.join(problems)}); last valid input kept",
                 DiagnosticLevel.WARN,
             )
-            u = self.sim.u.copy()
+            u = self.u_latest.copy()
         self.u_latest = u
         if self.guard.values["mode"] == "lockstep" and self.awaiting_since is not None:
             self._advance(u)

@@ -93,3 +93,134 @@ def test_explicit_empty_list_is_the_documented_default(tmp_path, launch):
     code, out = _run(launch, path)
     assert code == 0, out
     assert "ready" in out
+
+
+MPC = """/column/mpc_node:
+  ros__parameters:
+    model: distillation_column
+    prediction_horizon: 5
+    control_horizon: 2
+{extra}"""
+
+WRONG_EQUATIONS = """import casadi as ca
+
+from chem_apc.models import ProcessModel, Variable, register_model
+
+
+@register_model
+class TwoStatesOneEquation(ProcessModel):
+    name = "two_states_one_equation"
+    states = (Variable("a", "m", 0.0, 1.0, 0.5), Variable("b", "m", 0.0, 1.0, 0.5))
+    inputs = (Variable("u", "m/min", 0.0, 1.0, 0.5, rate_limit=1.0),)
+    outputs = states
+    time_unit = "min"
+    seconds_per_time_unit = 60.0
+    sample_time = 1.0
+
+    def dynamics(self, x, u, d):
+        return [u["u"] - x["a"]]  # b's equation forgotten
+"""
+
+
+@pytest.mark.parametrize(
+    "case, node, text, needle",
+    [
+        (
+            "duplicated_cv_names",
+            "mpc_node",
+            MPC.format(extra="    cv_names: [T_top, T_top]\n"),
+            "'cv_names'",
+        ),
+        (
+            "infinite_setpoint",
+            "mpc_node",
+            MPC.format(extra="    setpoints: [.inf, 0.0]\n"),
+            "'setpoints'",
+        ),
+        (
+            "infinite_weight",
+            "mpc_node",
+            MPC.format(extra="    cv_weights: [.inf, 8.0]\n"),
+            "'cv_weights'",
+        ),
+        (
+            "absurd_weight",
+            "mpc_node",
+            MPC.format(extra="    cv_weights: [1.0e300, 8.0]\n"),
+            "'cv_weights'",
+        ),
+        (
+            "initial_move_length",
+            "mpc_node",
+            MPC.format(extra="    initial_move: [0.0]\n"),
+            "'initial_move'",
+        ),
+        (
+            "initial_move_range",
+            "mpc_node",
+            MPC.format(extra="    initial_move: [1.0e6, 0.0]\n"),
+            "'initial_move'",
+        ),
+        (
+            "schedule_unknown_cv",
+            "plant_sim_node",
+            PLANT.format(extra="    setpoint_schedule:\n      names: [X]\n      initial: [1.0]\n"),
+            "'setpoint_schedule.names'",
+        ),
+        (
+            "duplicated_schedule_names",
+            "plant_sim_node",
+            PLANT.format(
+                extra="    setpoint_schedule:\n      names: [C, C]\n      initial: [1.0, 2.0]\n"
+            ),
+            "'setpoint_schedule.names'",
+        ),
+        (
+            "initial_state_range",
+            "plant_sim_node",
+            PLANT.format(extra="    initial_state: [2.0, 1.0e9]\n"),
+            "'initial_state'",
+        ),
+        (
+            "initial_input_length",
+            "plant_sim_node",
+            PLANT.format(extra="    initial_input: [0.1]\n"),
+            "'initial_input'",
+        ),
+        (
+            "absurd_process_noise",
+            "plant_sim_node",
+            PLANT.format(extra="    process_noise_std: [1.0e300, 0.0]\n"),
+            "'process_noise_std'",
+        ),
+    ],
+)
+def test_bad_values_exit_2_naming_the_key(tmp_path, launch, case, node, text, needle):
+    path = write_yaml(tmp_path / "bad.yaml", text)
+    ns = "/column" if node == "mpc_node" else "/cstr"
+    proc = launch(node, path, namespace=ns)
+    _assert_one_fatal_line(proc.wait(60.0), proc.output(), needle)
+
+
+def test_model_with_the_wrong_number_of_equations_exits_2_naming_it(tmp_path, launch):
+    module = tmp_path / "two_states.py"
+    module.write_text(WRONG_EQUATIONS)
+    text = PLANT.format(extra=f"    model_module: {module}\n").replace(
+        "model: nonlinear_cstr", "model: two_states_one_equation"
+    )
+    code, out = _run(launch, write_yaml(tmp_path / "plant.yaml", text))
+    _assert_one_fatal_line(code, out, "two_states_one_equation", "dynamics()", "1 equations")
+
+
+def test_infinite_soft_limits_mean_none_and_are_accepted(tmp_path, launch):
+    text = MPC.format(extra="    cv_upper: [.inf, 1.0]\n    cv_lower: [-.inf, -.inf]\n")
+    proc = launch("mpc_node", write_yaml(tmp_path / "soft.yaml", text), namespace="/column")
+    deadline = 60.0
+    import time
+
+    start = time.monotonic()
+    while "ready" not in proc.output() and time.monotonic() - start < deadline:
+        assert proc.proc.poll() is None, proc.output()
+        time.sleep(0.2)
+    assert "ready" in proc.output(), proc.output()
+    assert proc.signal() == 0
