@@ -28,6 +28,9 @@ from chem_apc.config.schema import ParamSpec, Schema
 NODE_SCHEMAS: dict[str, str] = {
     "plant_sim_node": "chem_apc.sim.config:PLANT_SCHEMA",
     "mpc_node": "chem_apc.control.config:MPC_DOC_SCHEMA",
+    "setpoint_node": "chem_apc.config.setpoint:SETPOINT_SCHEMA",
+    "rto_node": "chem_apc.optimization.config:RTO_DOC_SCHEMA",
+    "rl_policy_node": "chem_apc.learning.controller:rl_policy_schema",
 }
 """Node name -> ``module:attribute`` of its schema (a Schema, or a callable returning one)."""
 

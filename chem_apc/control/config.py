@@ -565,6 +565,11 @@ CONTROLLER_NODE_SPECS = (
 MPC_NODE_SPECS = CONTROLLER_NODE_SPECS
 
 
+MPC_DOC_SCHEMA = Schema("mpc_node", MPC_SPECS + MPC_NODE_SPECS, MPC_SCHEMA.cross_checks)
+"""mpc_node's parameters for the documentation (the model's constants, one group of
+``model_parameters.<name>`` per model, are added by :func:`mpc_node_schema`)."""
+
+
 def controller_values(values: Mapping[str, Any]) -> dict:
     """The controller's share of mpc_node parameters (node-only ones left out)."""
     return {

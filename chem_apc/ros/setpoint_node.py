@@ -11,49 +11,15 @@ plant_sim_node's ``setpoint_schedule``, in step with the plant's time.)
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from chem_apc.config.schema import REQUIRED, ParamSpec, Schema
+from chem_apc.config.setpoint import SETPOINT_SCHEMA
 from chem_apc.ros import qos
 from chem_apc.ros.messages import named_array
 from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
-
-
-def _consistent(values) -> str | None:
-    if len(values["setpoints"]) != len(values["names"]):
-        return f"'setpoints' needs one value per name in {list(values['names'])}"
-    if not all(math.isfinite(v) for v in values["setpoints"]):
-        return "'setpoints' must be finite"
-    return None
-
-
-SETPOINT_SCHEMA = Schema(
-    "setpoint_node",
-    (
-        ParamSpec(
-            "names",
-            "string_array",
-            REQUIRED,
-            "variables (CVs, and MVs on 'targets/operator'), in message order",
-            read_only=True,
-        ),
-        ParamSpec("setpoints", "double_array", REQUIRED, "current targets (settable at run time)"),
-        ParamSpec(
-            "topic",
-            "string",
-            "setpoints",
-            "'targets/operator' (the operator's source) or 'setpoints' (the shared topic)",
-            choices=("setpoints", "targets/operator"),
-            read_only=True,
-        ),
-    ),
-    (_consistent,),
-)
 
 
 class SetpointNode(Node):
