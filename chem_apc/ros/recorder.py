@@ -24,6 +24,7 @@ from __future__ import annotations
 import bisect
 import importlib
 import itertools
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -118,6 +119,7 @@ class BagRecorder(Node):
         self.received: dict[str, int] = {}
         self.notes: list[str] = []
         self._seq = itertools.count()
+        self._lock = threading.Lock()  # pending and the flush: executor vs close()
         self._refused: set[str] = set()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
@@ -218,12 +220,17 @@ class BagRecorder(Node):
 
     def _queue_for(self, topic: str):
         def queue(raw: bytes, info: dict) -> None:
-            self.received[topic] += 1
-            self.pending.append((int(info["source_timestamp"]), next(self._seq), topic, raw))
+            with self._lock:
+                self.received[topic] += 1
+                self.pending.append((int(info["source_timestamp"]), next(self._seq), topic, raw))
 
         return queue
 
     def _on_clock(self, raw: bytes, info: dict) -> None:
+        with self._lock:
+            self._add_clock(raw, info)
+
+    def _add_clock(self, raw: bytes, info: dict) -> None:
         self.received["/clock"] += 1
         source = int(info["source_timestamp"])
         try:
@@ -255,8 +262,9 @@ class BagRecorder(Node):
         Raises:
             BagError: recording failed somewhere; the message says why.
         """
-        if not self.writer.is_open:
-            return
-        self._flush()
-        self.writer.set_custom_data(RUN_STATUS_KEY, run_status)
-        self.writer.close()
+        with self._lock:
+            if not self.writer.is_open:
+                return
+            self._flush()
+            self.writer.set_custom_data(RUN_STATUS_KEY, run_status)
+            self.writer.close()

@@ -297,8 +297,10 @@ class Recording:
         from chem_apc.bags.reader import BagError
 
         problems = [self.failure] if self.failure else []
-        self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=10.0)
+        self.thread.join(timeout=30.0)
+        if self.thread.is_alive():
+            problems.append("the recorder's executor did not stop within 30 s")
         received = dict(self.node.received)
         try:
             self.node.close(run_status)

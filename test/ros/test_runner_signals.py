@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosharness import CONFIG, REPO, processes_with
 
@@ -76,13 +77,18 @@ def test_a_signal_cuts_the_run_short_in_order(sig, tmp_path):
     assert proc.returncode == EXIT_SIGNAL_BASE + sig, stdout + stderr
     name = signal.Signals(sig).name
     assert f"CUT SHORT: cut short by {name}" in stderr
+    assert "FAILED" not in stderr  # no node failed, the recording lost nothing
     assert _no_orphans(str(tmp_path / "scenario_")) == []
     data = read_bag(out / "bag")  # metadata written, counts and digest check out
     assert data.run_status == f"cut short by {name}"
     steps = len(data["/column/measurements"])
     assert 2 <= steps < 100_001
-    assert len(data["/column/mv"]) == steps  # the controller answered the last step
-    assert len(data.clock) == len(data["/column/mv_applied"]) == steps
+    mv = data["/column/mv"]
+    assert len(mv) == steps  # one answer per step, the last step's included
+    assert np.array_equal(mv.t_ns, data["/column/measurements"].t_ns)
+    assert len(data["/column/mv_applied"]) == steps
+    # the plant may have been stopped between a step's /clock and its measurement
+    assert steps <= len(data.clock) <= steps + 1
     report = (out / "report_column" / "report.md").read_text()
     assert f"**Cut short**: cut short by {name}" in report
 

@@ -71,6 +71,7 @@ def test_a_run_cut_short_by_the_timeout_says_so(tmp_path):
     proc = run_scenario(long_run, out, "--timeout", "10")
     assert proc.returncode == EXIT_TIMEOUT, proc.stdout + proc.stderr
     assert "CUT SHORT: cut short: the plant did not finish within 10 s" in proc.stderr
+    assert "FAILED" not in proc.stderr
     data = read_bag(out / "bag")
     assert data.cut_short and "did not finish within 10 s" in data.run_status
     steps = len(data["/column/measurements"])
