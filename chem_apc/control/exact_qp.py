@@ -43,6 +43,8 @@ _DAQP_FLAGS = {
     -4: "iteration limit",
     -5: "nonconvex",
     -6: "overdetermined initial active set",
+    -98: "refused the data",
+    -99: "not available (its set-up or update raised)",
 }
 
 
@@ -228,7 +230,8 @@ class QPInstance:
         if not self._daqp_ready:
             return -99, 0, np.zeros(self.nt), np.zeros(self.m)
         try:
-            self.daqp.update(f=self.q, bupper=self.u, blower=self.l)
+            if self.daqp.update(f=self.q, bupper=self.u, blower=self.l) < 0:
+                return -98, 0, np.zeros(self.nt), np.zeros(self.m)
             x, _, flag, info = self.daqp.solve()
         except (ValueError, RuntimeError):
             return -99, 0, np.zeros(self.nt), np.zeros(self.m)
