@@ -428,3 +428,12 @@ def test_osqp_prints_nothing_when_no_constraint_is_active(capfd):
     assert sol.ok and sol.certified
     np.testing.assert_allclose(sol.x, [0.1, -0.2], atol=1e-12)
     assert capfd.readouterr().out == ""
+
+
+def test_bounds_that_cross_are_a_failed_solve_not_the_old_data_solved_again():
+    qp, _ = box_qp()
+    assert qp.solve().ok
+    qp.l[0], qp.u[0] = 2.0, 1.0  # l > u: both solvers refuse the update
+    sol = qp.solve()
+    assert not sol.ok
+    assert "data rejected" in sol.note and "refused the data" in sol.note, sol.note
