@@ -190,6 +190,14 @@ RTO_SPECS = MODEL_SELECTION_SPECS + (
         read_only=True,
     ),
     ParamSpec(
+        "drive_plant",
+        "bool",
+        False,
+        "RTO-to-plant (a steady-state plant with no MPC): also publish the targets on 'mv' "
+        "in answer to every measurement; target_names must hold every model input",
+        read_only=True,
+    ),
+    ParamSpec(
         "multistart",
         "integer",
         0,

@@ -5,8 +5,9 @@
 1. :meth:`observe` feeds the steady-state detector and says whether an execution is due
    (every ``period_steps`` measurements, or on steady state at most once every
    ``min_steps_between`` measurements).
-2. :meth:`execute` adapts the model (two-step: parameter estimation from the steady-state
-   measurements, if configured and the plant is at steady state), optimises, and turns the
+2. :meth:`execute` adapts the model (two-step: parameter estimation from the mean of the
+   measurements over the steady window, if configured and the plant is at steady
+   state), optimises, and turns the
    optimum into targets, each moved at most ``max_move`` from the previous target.
    An infeasible or failed optimisation keeps the previous targets and says why.
 3. :meth:`reoptimize` (a price or limit change) optimises at once on the model as last
@@ -15,6 +16,7 @@
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -104,6 +106,7 @@ class RealTimeOptimizer:
             else None
         )
         self.detector = self._detector(settings)
+        self._recent: deque[np.ndarray] = deque(maxlen=settings.ss.window)
         self.base_parameters: dict[str, float] = {}
         self.adapted: dict[str, float] = {}
         self.targets: dict[str, float] = {}
@@ -157,6 +160,7 @@ class RealTimeOptimizer:
     def observe(self, y) -> bool:
         """Feed one measurement (every model output); True when an execution is due."""
         y = np.asarray(y, float).ravel()
+        self._recent.append(y.copy())
         status = self.detector.update(y[self.ss_index])
         self.steady = status.steady
         self.ss_reason = status.reason
@@ -185,9 +189,11 @@ class RealTimeOptimizer:
         return self._optimise(d, None)
 
     def _adapt(self, y, u_applied, d) -> EstimationResult:
+        """Estimate from the mean of the steady window's measurements (noise / sqrt(n))."""
         m = self.model
         idx = [m.index("outputs", n) for n in self.settings.measured]
-        est = self.estimator.estimate(u_applied, y[idx], d)
+        mean = np.mean(np.array(self._recent), axis=0) if self._recent else y
+        est = self.estimator.estimate(u_applied, mean[idx], d)
         if est.success:
             self.adapted = dict(est.parameters)
         return est

@@ -7,7 +7,8 @@ configured), optimises, and publishes:
 
 * ``targets/rto``: the rate-limited targets, a named array of model inputs and/or outputs
   (reliable, transient-local depth 1: a controller that starts late gets them at once);
-* ``rto/economics`` (latched, as the targets): a named array of ``profit``, ``status`` (0 optimal, 1 infeasible,
+* ``rto/economics`` (latched, as the targets): a named array of ``profit``, ``status``
+  (0 optimal, 1 infeasible,
   2 failed), ``held`` (1: previous targets kept), ``steady``, ``executions``,
   ``solve_time_s``, ``iterations`` and ``margin.<name>`` of every limit;
 * ``/diagnostics``: status, IPOPT's status, active limits, adapted parameters, reasons.
@@ -16,6 +17,10 @@ Every model parameter is ``model_parameters.<name>``; setting a price, a cost or
 with ``ros2 param set`` re-optimises at once on the model as last adapted (same NLP); a
 bad value is refused with its reason. An infeasible or failed optimisation keeps the
 previous targets and says so.
+
+With ``drive_plant`` (a steady-state plant such as ``multiproduct``, no MPC between) it
+also publishes the targets on ``mv`` in answer to every measurement: RTO-to-plant, in
+lockstep with the plant.
 """
 
 from __future__ import annotations
@@ -70,6 +75,14 @@ class RTONode(Node):
         self.pub_targets = self.create_publisher(Float64MultiArray, "targets/rto", qos.SETPOINTS)
         self.pub_econ = self.create_publisher(Float64MultiArray, "rto/economics", qos.SETPOINTS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.drive_plant = bool(values["drive_plant"])
+        if self.drive_plant:
+            missing = [n for n in self.model.input_names if n not in self.rto.settings.target_names]
+            if missing:
+                raise ConfigError(
+                    f"drive_plant needs every model input among target_names; missing {missing}"
+                )
+            self.pub_mv = self.create_publisher(Float64MultiArray, "mv", qos.MOVES)
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
         self.create_subscription(
             Float64MultiArray, "measurements", self._on_measurement, qos.MEASUREMENTS
@@ -131,16 +144,33 @@ class RTONode(Node):
         except MessageError as exc:
             self._note(f"measurement refused: {exc}")
             self._publish_diagnostics(DiagnosticLevel.ERROR, "measurement refused")
+            self._hold_plant()
             return
         if not np.all(np.isfinite(y)):
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
             self._note(f"measurement of {bad} is not finite; ignored")
             self._publish_diagnostics(DiagnosticLevel.WARN, "measurement not finite")
+            self._hold_plant()
             return
         self.y = y
         due = self.rto.observe(y)
-        if not due:
-            return
+        if due:
+            self._execute(y)
+        if self.drive_plant:
+            self._move_plant()
+
+    def _hold_plant(self) -> None:
+        if self.drive_plant:
+            self._move_plant()  # a lockstep plant waits for an answer: hold the targets
+
+    def _move_plant(self) -> None:
+        """RTO-to-plant: the targets are the plant's inputs, answered on every step."""
+        t = self.rto.targets
+        u = self.u if self.u is not None else self.model.nominal_input()
+        moves = [t.get(n, u[i]) for i, n in enumerate(self.model.input_names)]
+        self.pub_mv.publish(named_array(self.model.input_names, moves))
+
+    def _execute(self, y: np.ndarray) -> None:
         u = self.u if self.u is not None else self.model.nominal_input()
         if self.u is None:
             self._note("no mv_applied received yet: the nominal inputs stand for the plant's")

@@ -10,14 +10,13 @@
 
 from __future__ import annotations
 
-import math
 import signal
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rosharness import CONFIG, diag_values, write_yaml
-from scipy.optimize import minimize_scalar
+from scipy.optimize import brentq, minimize_scalar
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.ros import qos
@@ -71,14 +70,15 @@ def test_adapted_rto_drives_the_plant_to_its_own_optimum(launch, probe):
     mpc = launch("mpc_node", SCENARIO, extra=SIM)
     plant = launch("plant_sim_node", SCENARIO, extra=["-p", "min_subscribers:=3"])
     # spin while the plant runs: the probe's readers keep only the last 100 samples
-    assert probe.spin_until(lambda: len(meas) >= 121 and len(applied) >= 121, 300.0), (
+    assert probe.spin_until(lambda: len(meas) >= 161 and len(applied) >= 161, 300.0), (
         plant.output() + rto.output() + mpc.output()
     )
     assert plant.wait(60.0) == 0, plant.output()
     u = np.array([list(m.data) for m in applied])  # [T, F] in force at each step
-    # before adaptation (the plant settled on the unadapted targets, steps 80-89)
-    before = plant_profit(u[85, 0], u[85, 1])[0]
-    assert (p_star - before) / p_star > 0.05
+    # unadapted, the RTO would send the model's optimum (conversion 0.85 at 380 K): held
+    # by the MPC, that costs this plant more than 5 % (closed form, bisection on F)
+    f_unadapted = brentq(lambda f: plant_profit(380.0, f)[1] - 0.85, 0.5, 5.0)
+    assert (p_star - plant_profit(380.0, f_unadapted)[0]) / p_star > 0.05
     # at the end: within 1 % of the plant's true optimum, and feasible on the plant
     T_end, F_end = u[-10:].mean(axis=0)
     profit_end, conversion_end = plant_profit(T_end, F_end)
@@ -90,9 +90,10 @@ def test_adapted_rto_drives_the_plant_to_its_own_optimum(launch, probe):
     # predicts the plant's optimum profit to within 3 %
     assert probe.spin_until(lambda: len(econ) >= 1 and len(targets) >= 1, 10.0)
     last = _named(econ[-1])
-    assert last["status"] == 0.0 and last["executions"] == 5.0
+    assert last["status"] == 0.0 and last["steady"] == 1.0 and last["executions"] >= 2.0
     assert last["profit"] == pytest.approx(p_star, rel=0.03)
-    assert _named(targets[-1])["conversion"] > 0.87  # no longer the model's 0.85 limit
+    assert _named(targets[-1])["conversion"] > 0.87  # not the model's 0.85 limit
+    assert _named(targets[-1])["F"] == pytest.approx(f_star, rel=0.01)
     for node in (rto, mpc):
         assert node.signal(signal.SIGINT) == 0
 
@@ -154,17 +155,25 @@ def test_late_controller_takes_the_active_sources_targets_only(tmp_path, launch,
         extra=[*SIM, "-r", "mv:=mv_late"],  # its moves do not reach the plant
     )
 
-    def setpoints_seen():
-        for m in diags:
-            for s in m.status:
-                if "mpc_node" in s.name and diag_values(s).get("setpoints"):
-                    return [float(v) for v in diag_values(s)["setpoints"].split(",")]
-        return None
+    def setpoints_seen() -> list[list[float]]:
+        return [
+            [float(v) for v in diag_values(s)["setpoints"].split(",")]
+            for m in diags
+            for s in m.status
+            if "mpc_node" in s.name and diag_values(s).get("setpoints")
+        ]
 
-    assert probe.spin_until(lambda: setpoints_seen() is not None, 60.0), mpc.output()
-    seen = setpoints_seen()
-    assert seen == pytest.approx([rto_targets["conversion"], rto_targets["selectivity"]], rel=1e-5)
-    assert not math.isclose(seen[0], 0.5)
+    expected = [rto_targets["conversion"], rto_targets["selectivity"]]
+
+    def rto_taken() -> bool:
+        return any(np.allclose(sp, expected, rtol=1e-5) for sp in setpoints_seen())
+
+    assert probe.spin_until(rto_taken, 60.0), mpc.output()
+    # before the RTO's targets it shows its YAML setpoints (it holds, waiting); never the
+    # operator's, which setpoint_node publishes on the topic it does not read
+    seen = setpoints_seen()[-1]
+    assert not any(np.allclose(sp, [0.5, 0.1]) for sp in setpoints_seen())
+    assert seen == pytest.approx(expected, rel=1e-5)
 
 
 def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe):
@@ -227,14 +236,11 @@ def test_full_hierarchy_rto_mpc_pid_plant(launch, probe):
     F_end = float(np.mean([_named(m)["F"] for m in upper[-4:]]))
     T_end = end[names.index("T")]
     # the RTO's optimum is 380 K, 3.812 m3/h, 35.99 k$/h (closed form: test_rto_node.py);
-    # the MPC's steady-state target settles below the RTO's MV target T along the
-    # conversion curve (379.6 K, 3.71 m3/h, 2.7 % less profit, in the runs so far): a
-    # known shortfall of the MPC layer, bounded here, not hidden
-    assert T_end == pytest.approx(380.0, abs=0.6)
+    assert T_end == pytest.approx(380.0, abs=0.1)
     assert end[names.index("conversion")] == pytest.approx(0.85, abs=0.003)
-    assert F_end == pytest.approx(3.812, rel=0.035)
+    assert F_end == pytest.approx(3.812, rel=0.01)
     p_end = float(plant_profit(T_end, F_end, 1.2e10, 3.5e9)[0])
-    assert (35993.2 - p_end) / 35993.2 < 0.035
+    assert (35993.2 - p_end) / 35993.2 < 0.01
     assert Q.max() == pytest.approx(1000.0)  # saturated on the way up...
     assert T.max() < 380.0 + 1.0  # ...and no windup overshoot past the limit
     pid_status = [s for m in diags for s in m.status if "pid_node" in s.name]
@@ -242,3 +248,32 @@ def test_full_hierarchy_rto_mpc_pid_plant(launch, probe):
     assert all(s.level == b"\x00" for s in pid_status[-50:])
     for node in nodes:
         assert node.signal(signal.SIGINT) == 0
+
+
+def test_multiproduct_rto_to_plant(launch, probe):
+    """Section 3.3 as RTO-to-plant (config/multiproduct_rto.yaml): rto_node writes the
+    steady-state plant's inputs, rate-limited, and ends on the optimum that
+    test_economic.py checks on a dense grid (100 t/h, 400 K, 40 bar, 38.3 k$/h)."""
+    scenario = CONFIG / "multiproduct_rto.yaml"
+    mv = probe.subscribe(Float64MultiArray, "/plant/mv", qos.MOVES)
+    meas = probe.subscribe(Float64MultiArray, "/plant/measurements", qos.MEASUREMENTS)
+    rto = launch("rto_node", scenario, namespace="/plant", extra=SIM)
+    plant = launch(
+        "plant_sim_node", scenario, namespace="/plant", extra=["-p", "min_subscribers:=2"]
+    )
+    assert probe.spin_until(lambda: len(mv) >= 9 and len(meas) >= 9, 120.0), rto.output()
+    assert plant.wait(60.0) == 0
+    feed = [_named(m)["feed_rate"] for m in mv]
+    assert feed[:4] == pytest.approx([70.0, 80.0, 90.0, 100.0])  # 10 t/h per execution
+    last = _named(mv[-1])
+    assert last["feed_rate"] == pytest.approx(100.0, abs=1e-6)
+    assert last["pressure"] == pytest.approx(40.0, abs=1e-6)
+    T = np.linspace(350.0, 450.0, 20001)  # independent: the yield model on a dense grid
+    from chem_apc.models import create_model
+
+    model = create_model("multiproduct")
+    n = T.size
+    U = np.stack([np.full(n, 100.0), T, np.full(n, 40.0)])
+    profit = np.asarray(model.profit.map(n)(np.zeros((0, n)), U, np.zeros((0, n)))).ravel()
+    assert last["temperature"] == pytest.approx(T[np.argmax(profit)], abs=0.01)
+    assert rto.signal(signal.SIGINT) == 0
