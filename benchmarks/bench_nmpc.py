@@ -346,6 +346,12 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
     "IPOPT (converged), cached target": (staged(NLPBackendSettings("ipopt")), NP),
 }
 FULL, FAST, BEFORE = list(VARIANTS)[1], list(VARIANTS)[2], list(VARIANTS)[0]
+KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)")
+"""Group 1, with do-mpc: the comparison the targets are about. Group 2: the other solvers,
+with the fast default again as the yardstick (each group round-robin on its own, so the
+slow variants do not crowd the key comparison's steps)."""
+OTHERS = (FAST, *(n for n in VARIANTS if n not in KEY))
+DOMPC = ("do-mpc, default IPOPT options", "do-mpc, chem_apc's IPOPT options")
 STAGE_SIZE = ""
 
 
@@ -503,7 +509,28 @@ def summarize(name: str, logs: list[dict], ref_cost: float | None, model) -> dic
     }
 
 
-def markdown(rows, soft, chapter, repeats, load) -> str:
+def _table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| variant | NLP: variables x constraints | median solve [ms] "
+        "| median optimisation [ms] (spread) "
+        "| median step [ms] (spread) | p90 / mean step [ms] | iterations median (max) "
+        "| failed solves | target solves per run | closed-loop cost (gap) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        gap = "" if r["gap"] is None else f" ({r['gap']:+.3f} %)"
+        lines.append(
+            f"| {r['name']} | {r['size']} | {r['solve']:.3f} | {r['opt']:.3f} "
+            f"({r['opt_spread'][0]:.3f}-{r['opt_spread'][1]:.3f}) | {r['step']:.3f} "
+            f"({r['step_spread'][0]:.3f}-{r['step_spread'][1]:.3f}) | "
+            f"{r['step_p90']:.2f} / {r['step_mean']:.2f} | {r['iters'][0]:.0f} "
+            f"({r['iters'][1]}) | {r['fails'][0]} of {r['fails'][1]} | "
+            f"{r['target_solves']} | {r['cost']:.5f}{gap} |"
+        )
+    return lines
+
+
+def markdown(rows, others, soft, chapter, repeats, load) -> str:
     by = {r["name"]: r for r in rows}
     fast, before = by[FAST], by[BEFORE]
     d_same = by["do-mpc, chem_apc's IPOPT options"]
@@ -513,8 +540,9 @@ def markdown(rows, soft, chapter, repeats, load) -> str:
         "",
         f"Machine: {machine_line()}; load average {load} at the start (the machine is "
         f"shared: compare only ratios within this table). Script: `benchmarks/bench_nmpc.py`, "
-        f"{repeats} repeats of every closed loop, interleaved; times, iterations and "
-        "failures pooled over all repeats; spread = the lowest and highest per-repeat median.",
+        f"{repeats} repeats of every closed loop; within a group all loops advance one step in "
+        "turn; times, iterations and failures pooled over all repeats; spread = the lowest "
+        "and highest per-repeat median.",
         "",
         "Scenario: the chapter's, 100 steps of 0.5 min from C=2 kmol/m3, T=350 K, "
         "u=(0.1 m3/min, 0 kJ/min); setpoint C=5, T=360 K (the open-loop-unstable middle "
@@ -533,29 +561,22 @@ def markdown(rows, soft, chapter, repeats, load) -> str:
         "`chem_apc/control/nlp_backends.py`; from a cold start iterated to convergence), "
         "the steady-state target solved again only when the estimated disturbances, bias "
         "or setpoints move by more than 0.3 % of their scale, and the EKF as one CasADi "
-        "call (`chem_apc/estimation/ekf_fused.py`).",
+        "call (`ExtendedKalmanFilter.step`).",
         "- do-mpc 5.1.2: orthogonal collocation (Radau, degree 3), IPOPT (MUMPS), behind the "
         "fast default's estimator and cached target.",
         "- Closed-loop cost: sum over the run of the stage cost at the true plant state "
         "against the true best reachable steady state, plus the move terms; gap: against "
         "the full NLP solved to convergence.",
         "",
-        "| variant | NLP: variables x constraints | median solve [ms] "
-        "| median optimisation [ms] (spread) "
-        "| median step [ms] (spread) | p90 / mean step [ms] | iterations median (max) "
-        "| failed solves | target solves per run | closed-loop cost (gap) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Group 1 (round-robin among these six):",
+        "",
+        *_table(rows),
+        "",
+        "Group 2, the other solvers measured (round-robin among these, the fast default "
+        "again as the yardstick):",
+        "",
+        *_table(others),
     ]
-    for r in rows:
-        gap = "" if r["gap"] is None else f" ({r['gap']:+.3f} %)"
-        lines.append(
-            f"| {r['name']} | {r['size']} | {r['solve']:.3f} | {r['opt']:.3f} "
-            f"({r['opt_spread'][0]:.3f}-{r['opt_spread'][1]:.3f}) | {r['step']:.3f} "
-            f"({r['step_spread'][0]:.3f}-{r['step_spread'][1]:.3f}) | "
-            f"{r['step_p90']:.2f} / {r['step_mean']:.2f} | {r['iters'][0]:.0f} "
-            f"({r['iters'][1]}) | {r['fails'][0]} of {r['fails'][1]} | "
-            f"{r['target_solves']} | {r['cost']:.5f}{gap} |"
-        )
     lines += [
         "",
         f"Fast default against do-mpc given chem_apc's IPOPT options, median optimisation "
@@ -615,20 +636,23 @@ def main() -> None:
         name: (lambda mk=make, nc=nc: run_ours(model, mk, nc))
         for name, (make, nc) in VARIANTS.items()
     }
-    runs["do-mpc, default IPOPT options"] = lambda: run_dompc(model, {})
-    runs["do-mpc, chem_apc's IPOPT options"] = lambda: run_dompc(model, OUR_IPOPT)
-    logs: dict[str, list[dict]] = {k: [] for k in runs}
+    runs[DOMPC[0]] = lambda: run_dompc(model, {})
+    runs[DOMPC[1]] = lambda: run_dompc(model, OUR_IPOPT)
+    groups = ((*KEY, *DOMPC), OTHERS)
+    logs: list[dict[str, list[dict]]] = [{k: [] for k in g} for g in groups]
     for rep in range(args.repeats):
-        done = round_robin({name: run() for name, run in runs.items()})
-        for name in runs:
-            logs[name].append(done[name])
+        for group, group_logs in zip(groups, logs):
+            done = round_robin({name: runs[name]() for name in group})
+            for name in group:
+                group_logs[name].append(done[name])
         print(f"repeat {rep + 1} of {args.repeats} done", flush=True)
-    ref = closed_loop_cost(model, logs[FULL][0])
-    rows = [summarize(n, lg, ref, model) for n, lg in logs.items()]
+    ref = closed_loop_cost(model, logs[0][FULL][0])
+    rows = [summarize(n, lg, ref, model) for n, lg in logs[0].items()]
+    others = [summarize(n, lg, ref, model) for n, lg in logs[1].items()]
     global STAGE_SIZE
     STAGE_SIZE = NonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
     chapter = chapter_controller_times(model)
-    md = markdown(rows, soft, chapter, args.repeats, load)
+    md = markdown(rows, others, soft, chapter, args.repeats, load)
     print(md)
     if not args.no_write:
         write_section("nmpc", md)

@@ -222,6 +222,7 @@ class NonlinearMPC(PredictiveController):
         backend = build_nlp_backend(
             "nmpc", {**t.nlp, "residual": t.residual, "equality": t.equality}, self.solver_settings
         )
+        self._stage0_rows = np.concatenate([t.w.rows(n, slice(0, 1)) for n in ("x", "u", "s")])
         return _Problem(backend, t.w, t.g, _Blocks(t.p_names), t.outputs)
 
     # ------------------------------------------------------------------ settings
@@ -265,12 +266,8 @@ class NonlinearMPC(PredictiveController):
         if self._bounds_cache is None:
             self._bounds_cache = self._static_bounds()
         lbx, ubx, lbg, ubg = (a.copy() for a in self._bounds_cache)
-        rows = self._stage0_rows()
-        lbx[rows] = ubx[rows] = self._stage0(u_prev)
+        lbx[self._stage0_rows] = ubx[self._stage0_rows] = self._stage0(u_prev)
         return lbx, ubx, lbg, ubg
-
-    def _stage0_rows(self) -> np.ndarray:
-        return np.concatenate([self.problem.w.rows(n, slice(0, 1)) for n in ("x", "u", "s")])
 
     def _stage0(self, u_prev: np.ndarray) -> np.ndarray:
         zx = (self.estimator.x_hat - self.x_nom) / self.sx

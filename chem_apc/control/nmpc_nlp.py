@@ -46,6 +46,11 @@ class StageLayout:
 
     def __init__(self, index: dict[str, np.ndarray], size: int) -> None:
         self.index, self.size = index, size
+        source = np.arange(size)  # where each entry comes from when shifted
+        for idx in index.values():
+            if idx.shape[1] > 1:
+                source[idx[:, :-1]] = idx[:, 1:]
+        self._source = source
 
     def get(self, vec: np.ndarray, name: str) -> np.ndarray:
         return np.asarray(vec)[self.index[name]]
@@ -56,11 +61,7 @@ class StageLayout:
         return idx.ravel(order="F")
 
     def shift(self, vec: np.ndarray) -> np.ndarray:
-        out = np.array(vec, float)
-        for idx in self.index.values():
-            if idx.shape[1] > 1:
-                out[idx[:, :-1]] = out[idx[:, 1:]]
-        return out
+        return np.asarray(vec, float)[self._source]
 
 
 @dataclass
