@@ -27,7 +27,7 @@ from chem_apc.studies.problem import ModelSpec
 from chem_apc.studies.sweep import SweepSpec, run_sweep
 
 WORKERS = 2
-REPEATS = 3
+REPEATS = 5
 POINTS = (16, 64, 256)
 MULTISTARTS = (0, 4, 16, 64)
 COST_POINTS = 32
@@ -53,13 +53,16 @@ def _overhead(executor, tasks: int = 100) -> float:
     return 1000 * float(np.median(times))
 
 
-def _time(spec: SweepSpec, executor) -> list[float]:
-    out = []
+def _time_all(spec: SweepSpec, executors: dict) -> dict[str, list[float]]:
+    """Wall times of ``spec`` on every executor, the executors interleaved in each repeat
+    so that a burst of load from other users falls on all of them alike."""
+    out: dict[str, list[float]] = {k: [] for k in executors}
     for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        rows = run_sweep(spec, executor).rows
-        out.append(time.perf_counter() - t0)
-        assert all(r["status"] == "optimal" for r in rows)
+        for name, executor in executors.items():
+            t0 = time.perf_counter()
+            rows = run_sweep(spec, executor).rows
+            out[name].append(time.perf_counter() - t0)
+            assert all(r["status"] == "optimal" for r in rows)
     return out
 
 
@@ -82,11 +85,9 @@ def main() -> None:
     for ex, _ in started.values():
         run_sweep(_spec(16, 4), ex)  # warm: every worker builds its optimiser
     overhead = {k: _overhead(ex) for k, (ex, _) in started.items()}
-    growth = {n: {k: _time(_spec(n), ex) for k, (ex, _) in started.items()} for n in POINTS}
-    cost = {
-        m: {k: _time(_spec(COST_POINTS, m), ex) for k, (ex, _) in started.items()}
-        for m in MULTISTARTS
-    }
+    executors = {k: ex for k, (ex, _) in started.items()}
+    growth = {n: _time_all(_spec(n), executors) for n in POINTS}
+    cost = {m: _time_all(_spec(COST_POINTS, m), executors) for m in MULTISTARTS}
     for ex, _ in started.values():
         ex.close()
     text = _report(started, overhead, growth, cost, load)
@@ -101,7 +102,9 @@ def _report(started, overhead, growth, cost, load) -> str:
         "",
         f"Machine: {machine_line()}; load average {load:.1f} at the start (the 2 cores are "
         f"shared with other agents). Script: `benchmarks/bench_sweep.py`; {WORKERS} workers "
-        f"for the pool and for Ray; {REPEATS} repeats, median (min-max) wall time in s. "
+        f"for the pool and for Ray; {REPEATS} repeats with the executors interleaved, median "
+        "(min-max) wall time in s; speed-ups and cost per point from the fastest repeat "
+        "(the least disturbed by other users). "
         "Executors started once and warmed; start-up: pool "
         f"{started['pool'][1]:.2f} s, local Ray {started['ray'][1]:.2f} s. Cost of an empty "
         "task (median of 100): "
@@ -126,15 +129,17 @@ def _report(started, overhead, growth, cost, load) -> str:
     ]
     speedups = []
     for m, by in cost.items():
-        med = {k: float(np.median(by[k])) for k in names}
-        per_point = 1000 * med["inprocess"] / COST_POINTS
-        s_pool, s_ray = med["inprocess"] / med["pool"], med["inprocess"] / med["ray"]
+        best = {k: float(np.min(by[k])) for k in names}
+        per_point = 1000 * best["inprocess"] / COST_POINTS
+        s_pool, s_ray = best["inprocess"] / best["pool"], best["inprocess"] / best["ray"]
         speedups.append((per_point, s_ray))
         lines.append(
             f"| {m} | {per_point:.1f} | "
             + " | ".join(_cell(by[k]) for k in names)
             + f" | {s_pool:.2f} | {s_ray:.2f} |"
         )
+    per_solve = 1000 * float(np.min(growth[POINTS[-1]]["inprocess"])) / POINTS[-1]
+    chunk_share = overhead["ray"] / (per_solve * POINTS[0] / 10)
     # Ray pays off from the cheapest cost from which it is faster at every higher cost.
     payoff = None
     for per_point, s_ray in sorted(speedups, reverse=True):
@@ -149,9 +154,23 @@ def _report(started, overhead, growth, cost, load) -> str:
             if payoff is not None
             else "Ray was not faster than in-process at the highest cost tested in this run."
         )
-        + " With two shared cores the best possible speed-up is 2; on a cluster it is the "
-        "number of CPUs. The break-even cost is where a chunk's solves outweigh the per-task "
-        "cost above (and, for a short study, Ray's start-up).",
+        + f" With {os.cpu_count()} cores at a load average of {load:.1f} (other agents) the "
+        "parallel timings above are dominated by the other users' load and can show "
+        "speed-ups above the worker count or below 1 by chance: read them as noise, not as "
+        "scaling, unless the load average is below the core count.",
+        "",
+        f"What the measured costs say: one IPOPT solve of this sweep takes {per_solve:.1f} ms "
+        f"(in-process, {POINTS[-1]} points); a sweep sends one task per chunk (10 chunks, so "
+        f"{POINTS[0] / 10:.1f} points a task at {POINTS[0]} points), and Ray's "
+        f"{overhead['ray']:.2f} ms a task is {100 * chunk_share:.0f} % of that chunk's "
+        "solving. What Ray must earn back is its start-up "
+        f"({started['ray'][1]:.1f} s here): with n workers and an in-process time T it takes "
+        "about start-up + T / n, so on a machine with n free cores a study started from "
+        f"scratch pays off once T > start-up x n / (n - 1) (about {2 * started['ray'][1]:.0f} "
+        "s of solving for n = 2); on an already running cluster (`ray:<address>`) there is no "
+        "start-up to earn back. The process pool starts in "
+        f"{1000 * started['pool'][1]:.0f} ms and costs {overhead['pool']:.2f} ms a task: the "
+        "default for one machine.",
     ]
     return "\n".join(lines)
 

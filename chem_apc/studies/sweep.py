@@ -204,7 +204,7 @@ def plot_sweep(result: SweepResult, path: Path, title: str = "") -> None:
         ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
         ax.set_ylabel(f"{name}\n[{u.get(name, '')}]")
     axes[-2].plot(xs[ok], result.column("profit")[ok], "o-", ms=4, color="tab:green")
-    axes[-2].set_ylabel("profit")
+    axes[-2].set_ylabel("profit\n[$/h]")
     if np.any(~ok):
         axes[-2].plot(xs[~ok], np.zeros(int((~ok).sum())), "x", color="red", label="not optimal")
         axes[-2].legend(fontsize=8)
