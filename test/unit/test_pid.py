@@ -86,3 +86,30 @@ def test_rate_limit_and_hold_on_bad_measurement_and_bad_tuning():
         PIDTuning(kp=1.0, u_min=1.0, u_max=0.0)
     with pytest.raises(ConfigError):
         PID(PIDTuning(kp=1.0), 0.0)
+
+
+def test_pid_node_schema_checks_loops_against_the_plant_model():
+    from chem_apc.control.pid_config import PID_NODE_SCHEMA, check_against_model, tunings
+    from chem_apc.models import create_model
+
+    model = create_model("cstr_rto_jacket")
+    given = {
+        "model": "cstr_rto_jacket",
+        "loop_setpoints": ["T"],
+        "loop_measurements": ["T"],
+        "loop_outputs": ["Q"],
+        "pass_through": ["F"],
+        "upper_outputs": ["conversion", "selectivity"],
+        "kp": [230.0],
+        "ti": [2.6],
+    }
+    values = PID_NODE_SCHEMA.validate(given)
+    check_against_model(model, values)
+    (tuning,) = tunings(model, values)
+    assert (tuning.kp, tuning.ti, tuning.u_min, tuning.u_max) == (230.0, 2.6, 0.0, 1000.0)
+    with pytest.raises(ConfigError, match="one value per loop"):
+        PID_NODE_SCHEMA.validate({**given, "kp": [1.0, 2.0]})
+    with pytest.raises(ConfigError, match="exactly once"):
+        check_against_model(model, PID_NODE_SCHEMA.validate({**given, "pass_through": []}))
+    with pytest.raises(ConfigError, match="no output 'flow'"):
+        check_against_model(model, PID_NODE_SCHEMA.validate({**given, "upper_outputs": ["flow"]}))
