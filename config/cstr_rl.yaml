@@ -19,6 +19,7 @@
       times: [45.0]
       values: [8.5]
     setpoint_schedule:
+      topic: targets/schedule           # any subset of a controller's CVs
       names: [C]
       initial: [5.0]
       variables: [C]
@@ -30,6 +31,7 @@
     model: rl_cstr
     policy: cstr_ppo
     setpoints: [5.0]
+    target_source: schedule
     wait_for_setpoints: true
     initial_move: [0.1, 350.0]
 

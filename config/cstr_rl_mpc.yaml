@@ -16,6 +16,7 @@
       times: [45.0]
       values: [8.5]
     setpoint_schedule:
+      topic: targets/schedule           # any subset of a controller's CVs
       names: [C]
       initial: [5.0]
       variables: [C]
@@ -28,12 +29,14 @@
     controller: nonlinear
     prediction_horizon: 20
     control_horizon: 10
-    cv_names: [C]
-    setpoints: [5.0]
+    cv_names: [C, T_measured]           # T_measured unweighted (see evaluate.CSTR_MPC_CONFIG)
+    setpoints: [5.0, 368.0]
+    cv_weights: [1.0, 0.0]
     estimated_disturbances: [C_in]
     measurement_noise: [0.05, 0.5]
     move_weights: [0.1, 0.1]
     mv_upper: [0.15, 375.0]             # T_measured = T: the CV limit is an MV limit here
+    target_source: schedule
     wait_for_setpoints: true
     initial_move: [0.1, 350.0]
 

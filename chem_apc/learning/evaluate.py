@@ -42,15 +42,18 @@ CSTR_MPC_CONFIG = {
     "controller": "nonlinear",
     "prediction_horizon": 20,
     "control_horizon": 10,
-    "cv_names": ["C"],
-    "setpoints": [5.0],
+    "cv_names": ["C", "T_measured"],
+    "setpoints": [5.0, 368.0],
+    "cv_weights": [1.0, 0.0],
     "estimated_disturbances": ["C_in"],
     "measurement_noise": [0.05, 0.5],
     "move_weights": [0.1, 0.1],
     "mv_upper": [0.15, 375.0],
 }
 """The NMPC oracle: tracks C, estimates C_in with its EKF; T_measured equals the T move, so
-the CV limit of 375 K is a hard MV limit for it."""
+the CV limit of 375 K is a hard MV limit for it. T_measured is a second CV with weight 0
+only because the NMPC's NLP (nmpc_nlp.build_tracking_nlp) fails to build with a single CV
+and no soft state bounds (a 1x0 against 0x1 slack slice); its setpoint has no effect."""
 
 
 @dataclass
@@ -134,7 +137,7 @@ def _run_cstr(env: CSTRTrackingEnv, seed: int, controller) -> Episode:
             times.append(time.perf_counter() - start)
             result = env.step(step.action)
         else:
-            u = controller.step(env._y, [sp], env.sim.u.copy()).u
+            u = controller.step(env._y, [sp, 368.0], env.sim.u.copy()).u
             times.append(time.perf_counter() - start)
             result = env.step_mv(u)
         _, _, terminated, truncated, info = result
