@@ -258,10 +258,17 @@ def test_multiproduct_rto_to_plant(launch, probe):
     mv = probe.subscribe(Float64MultiArray, "/plant/mv", qos.MOVES)
     meas = probe.subscribe(Float64MultiArray, "/plant/measurements", qos.MEASUREMENTS)
     rto = launch("rto_node", scenario, namespace="/plant", extra=SIM)
+    # the whole run takes well under a second: the probe must read rto_node's moves first
+    assert probe.spin_until(lambda: probe.node.count_publishers("/plant/mv") >= 1, 60.0)
+    probe.spin_for(1.0)
     plant = launch(
         "plant_sim_node", scenario, namespace="/plant", extra=["-p", "min_subscribers:=2"]
     )
-    assert probe.spin_until(lambda: len(mv) >= 9 and len(meas) >= 9, 120.0), rto.output()
+    assert probe.spin_until(lambda: len(mv) >= 9 and len(meas) >= 9, 60.0), (
+        len(mv),
+        len(meas),
+        rto.output(),
+    )
     assert plant.wait(60.0) == 0
     feed = [_named(m)["feed_rate"] for m in mv]
     assert feed[:4] == pytest.approx([70.0, 80.0, 90.0, 100.0])  # 10 t/h per execution
