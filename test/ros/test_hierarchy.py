@@ -112,7 +112,7 @@ FREE_PLANT = """
     mode: free_running
     real_time_factor: 18000.0
     startup_timeout_s: 20.0
-    min_subscribers: 2
+    min_subscribers: 1                  # rto_node
     duration: 100.0
 """
 
