@@ -122,8 +122,11 @@ class RTONode(Node):
         self.rto.settings.trigger = new.trigger
         self.d = d
         if prices or any(k in changes for k in REOPTIMIZE_ON):
-            self.notes.append(f"re-optimised after a change of {sorted(changes)}")
-            self._publish(self.rto.reoptimize(self.d))
+            execution = self.rto.reoptimize(self.d)
+            execution.reason = f"re-optimised after a change of {sorted(changes)}: " + (
+                execution.reason
+            )
+            self._publish(execution)
         return None
 
     # ------------------------------------------------------------------ inputs
