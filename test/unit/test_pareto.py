@@ -11,7 +11,7 @@ from pymoo.indicators.hv import HV
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import Objective, ProcessModel, Variable
 from chem_apc.models.registry import register_model
-from chem_apc.studies.choose import knee_index, parse_rule, weighted_index
+from chem_apc.studies.choose import choose_point, knee_index, parse_rule, weighted_index
 from chem_apc.studies.hypervolume import (
     hypervolume_2d,
     hypervolume_continuous,
@@ -220,3 +220,17 @@ def test_front_of_a_model_with_a_state_and_a_constraint():
         g = result.problem.natural(front.F.T)
         assert np.all(g[0] <= _analytic_output(g[1]) + 1e-6), key  # nothing beats the front
     assert result.row("NSGA-II + IPOPT refinement").ratio > 0.98
+
+
+def test_weights_choose_the_ends_and_a_balance(study):
+    spec, result = study
+    problem = build_problem(spec)
+    a, b = problem.names
+    first = choose_point(problem, result.exact, {"weights": {a: 1.0, b: 0.0}})
+    second = choose_point(problem, result.exact, {"weights": {a: 0.0, b: 1.0}})
+    both = choose_point(problem, result.exact, {"weights": {a: 1.0, b: 1.0}})
+    f = problem.natural(result.exact.F.T)
+    best = [np.max if o.sense == "max" else np.min for o in problem.objectives]
+    assert first.objectives[a] == pytest.approx(best[0](f[0]))
+    assert second.objectives[b] == pytest.approx(best[1](f[1]))
+    assert 0 < both.index < result.exact.F.shape[0] - 1
