@@ -27,7 +27,15 @@ from chem_apc.bags.reader import BagError, read_bag
 
 REPO = Path(__file__).resolve().parents[2]
 GOLDEN_ROOT = REPO / "test" / "data" / "bags"
-GOLDEN_SCENARIOS = ("cstr_nmpc", "distillation_mpc")
+GOLDEN_SCENARIOS = (
+    "cstr_nmpc",
+    "distillation_mpc",
+    "cstr_rl",
+    "cstr_rl_mpc",
+    "batch_rl",
+    "cstr_rto_hierarchy",
+    "reactor_column_hierarchy",
+)
 """Scenarios of config/ with a controller: each gets a golden bag."""
 RUN_TIMEOUT_S = 600
 

@@ -234,7 +234,7 @@ def compare_status(where: str, golden: Any, new: Any, out: RegressionResult) -> 
         if not np.all(ok):
             out.add(
                 f"{where}: {key} is {n_text}, golden {g_text}: differs by "
-                f"{float(np.nanmax(np.where(ok, 0.0, diff))):.3g} "
+                f"{float(np.max(np.where(ok, 0.0, np.nan_to_num(diff, nan=np.inf)))):.3g} "
                 f"(tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
             )
 

@@ -6,12 +6,13 @@ The controller nodes of the scenario YAML (``mpc_node`` now, any node of role
 'controller' in the runner's ``NODE_ROLES`` later) are started as the installed
 executables with that YAML, on sim time. For each recorded step the replay publishes what
 the plant side published at that step, in the plant's order (``/clock``, targets and
-readbacks, then ``measurements`` a moment later), each with the QoS its recorder saw
-offered (latched targets latched); then it waits for as many answers as the golden bag
-holds for the step (``mv``, ``mpc/prediction``, the controller's ``/diagnostics``) and
-stamps them with the step's time; :func:`chem_apc.bags.regression.compare_answers`
-compares them with the recorded ones. Exit code of the command: 0 same answers,
-1 different, 2 bad input.
+readbacks, then ``measurements`` a moment later; what the plant side published after the
+measurement, such as an RTO's new targets, only once the controller has answered), each
+with the QoS its recorder saw offered (latched targets latched); it waits for as many
+answers as the golden bag holds for the step (``mv``, ``mpc/prediction``, the
+controller's ``/diagnostics``) and stamps them with the step's time;
+:func:`chem_apc.bags.regression.compare_answers` compares them with the recorded ones.
+Exit code of the command: 0 same answers, 1 different, 2 bad input.
 """
 
 from __future__ import annotations
@@ -144,19 +145,26 @@ class _Replayer:
             self.publishers[t].get_subscription_count() >= 1 for t in meas if t in self.publishers
         ) and all(self.subs[t].get_publisher_count() >= 1 for t in mv)
 
-    def publish(self, step: list[RawMessage]) -> None:
-        """The step's plant side; the measurements once the rest is acknowledged."""
-        first = [m for m in step if not m.topic.endswith("/measurements")]
-        last = [m for m in step if m.topic.endswith("/measurements")]
-        for m in first:
-            if m.topic == "/clock":
-                self.stamp = m.stamp
-            self.publishers[m.topic].publish(m.data)
+    def publish(self, step: list[RawMessage]) -> list[RawMessage]:
+        """The step's plant side up to its measurements; returns what the plant side
+        published after them (a target computed from this step's measurement, say), which
+        goes out once the controller has answered, as it did in the recorded run."""
+        cut = max((i for i, m in enumerate(step) if m.topic.endswith("/measurements")), default=-1)
+        upto, after = step[: cut + 1], step[cut + 1 :]
+        first = [m for m in upto if not m.topic.endswith("/measurements")]
+        last = [m for m in upto if m.topic.endswith("/measurements")]
+        self.send(first)
         if first and last:
             # Give the step's inputs a head start, as the plant's own publishing order does.
             # (wait_for_all_acked is no use here: Fast DDS acknowledges on its 3 s heartbeat.)
             time.sleep(INPUT_LEAD_S)
-        for m in last:
+        self.send(last)
+        return after
+
+    def send(self, messages: list[RawMessage]) -> None:
+        for m in messages:
+            if m.topic == "/clock":
+                self.stamp = m.stamp
             self.publishers[m.topic].publish(m.data)
 
     def close(self) -> None:
@@ -264,13 +272,16 @@ def _run_steps(
     replayer: _Replayer, steps, expected, timeout_s: float, outcome: ReplayOutcome
 ) -> None:
     for k, (step, want) in enumerate(zip(steps, expected)):
-        replayer.publish(step)
+        after = replayer.publish(step)
         if not replayer.spin_until(lambda w=want: _answered(replayer, w), timeout_s):
             outcome.result.add(
                 f"step {k} (t={replayer.stamp * 1e-9:g} s): no full answer within "
                 f"{timeout_s:g} s (expected {want}); see the logs {outcome.logs}"
             )
             return
+        if after:
+            replayer.send(after)
+            time.sleep(INPUT_LEAD_S)
         outcome.steps = k + 1
 
 

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      3002c3ead562f9dd7b693d4d0b9bfc8bf7c357362d6ac6c2b7b8ce8c6d782b10
+      fd0c3bb94d5e7cc979f22a59a931b42b7e6ed5d2b35815ee50d5dc86fc78b4c1
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's nonlinear MPC example (section 3.5), closed
       loop over ROS.\n# Start C = 2 kmol/m3, T = 350 K; setpoint C = 5, T = 360 K

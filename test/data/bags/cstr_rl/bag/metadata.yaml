@@ -1,0 +1,180 @@
+rosbag2_bagfile_information:
+  compression_format: ''
+  compression_mode: ''
+  custom_data:
+    chem_apc.message_digest: 
+      9a1f29898bd8cd4dd11847d65e09fe38adff8e730769725290dbb290f919d090
+    chem_apc.run_status: complete
+    chem_apc.scenario: "# The chapter's PPO example (section 3.7), closed loop over
+      ROS: rl_policy_node runs the\n# shipped PPO policy (chem_apc/learning/policies/cstr_ppo).
+      The chapter's C = 3 mol/L is\n# reachable only at T >= 373 K, so the scenario
+      tracks 5.0 -> 4.5 mol/L (T of about 368 K\n# at F = 0.1 m3/min; CV limit T <=
+      375 K) with an inlet step C_in 8.0 -> 8.5 at 45 min:\n# the evaluation scenario
+      of docs/learning.md. config/cstr_rl_mpc.yaml runs the NMPC on\n# the same plant
+      block.\n/cstr/plant_sim_node:\n  ros__parameters:\n    model: rl_cstr\n    mode:
+      lockstep\n    lockstep_timeout_s: 10.0\n    duration: 60.0                 \
+      \     # min: 120 steps of 0.5 min\n    initial_state: [6.78]\n    initial_input:
+      [0.1, 350.0]\n    measurement_noise_std: [0.05, 0.5]\n    seed: 1000\n    disturbance_schedule:\n\
+      \      variables: [C_in]\n      times: [45.0]\n      values: [8.5]\n    setpoint_schedule:\n\
+      \      topic: targets/schedule           # any subset of a controller's CVs\n\
+      \      names: [C]\n      initial: [5.0]\n      variables: [C]\n      times:
+      [30.0]\n      values: [4.5]\n\n/cstr/rl_policy_node:\n  ros__parameters:\n \
+      \   model: rl_cstr\n    policy: cstr_ppo\n    setpoints: [5.0]\n    target_source:
+      schedule\n    wait_for_setpoints: true\n    initial_move: [0.1, 350.0]\n\nscenario_runner:\n\
+      \  ros__parameters:\n    timeout_s: 600.0\n"
+  duration:
+    nanoseconds: 3600000000000
+  files:
+  - duration:
+      nanoseconds: 3600000000000
+    message_count: 728
+    path: bag.mcap
+    starting_time:
+      nanoseconds_since_epoch: 0
+  message_count: 728
+  relative_file_paths:
+  - bag.mcap
+  ros_distro: jazzy
+  starting_time:
+    nanoseconds_since_epoch: 0
+  storage_identifier: mcap
+  topics_with_message_count:
+  - message_count: 121
+    topic_metadata:
+      name: /cstr/mv
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 242
+    topic_metadata:
+      name: /diagnostics
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 121
+    topic_metadata:
+      name: /clock
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: rosgraph_msgs/msg/Clock
+      type_description_hash: 
+        RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
+  - message_count: 121
+    topic_metadata:
+      name: /cstr/mv_applied
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 2
+    topic_metadata:
+      name: /cstr/targets/schedule
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: transient_local
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 121
+    topic_metadata:
+      name: /cstr/measurements
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  version: 9

@@ -1,0 +1,230 @@
+rosbag2_bagfile_information:
+  compression_format: ''
+  compression_mode: ''
+  custom_data:
+    chem_apc.message_digest: 
+      ed48acea64adc9ba4660af40bfe64182129c517ef7daf4ae25a3f6feb15fe8d3
+    chem_apc.run_status: complete
+    chem_apc.scenario: "# The chapter's integrated RTO + APC example (section 3.9)
+      over ROS:\n# rto_node -> mpc_node (the real linear MPC on the reactor + column
+      model, not the\n# chapter's proportional control) -> plant_sim_node.\n# The
+      RTO runs every 30 MPC cycles (30 min), with the reactor heat costed: its optimum
+      is\n# T_reactor = 373.1 K, reflux ratio = 3.44 (the chapter's, uncosted, sits
+      on the 390 K\n# bound). Each execution moves a target by at most 2 K and 0.2
+      (max_target_move), so the\n# plant walks there from the chapter's operating
+      point (370 K, 3.5) in two executions.\n/unit/plant_sim_node:\n  ros__parameters:\n\
+      \    model: reactor_column\n    mode: lockstep\n    lockstep_timeout_s: 20.0\n\
+      \    duration: 120.0                     # min: 120 APC cycles of 1 min\n  \
+      \  initial_state: [370.0, 3.5]\n    initial_input: [0.0, 0.0]\n    measurement_noise_std:
+      [0.05, 0.005, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n    seed: 4\n\n/unit/rto_node:\n\
+      \  ros__parameters:\n    model: reactor_column\n    target_names: [T_reactor,
+      reflux_ratio]\n    max_target_move: [2.0, 0.2]\n    trigger: period\n    period_steps:
+      30                    # the chapter: every 30 APC cycles\n\n/unit/mpc_node:\n\
+      \  ros__parameters:\n    model: reactor_column\n    controller: linear\n   \
+      \ target_source: rto\n    wait_for_setpoints: true\n    prediction_horizon:
+      10\n    control_horizon: 5\n    cv_names: [T_reactor, reflux_ratio]\n    setpoints:
+      [370.0, 3.5]\n    cv_weights: [1.0, 1.0]\n    move_weights: [0.1, 0.1]\n   \
+      \ measurement_noise: [0.05, 0.005, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01]\n\nscenario_runner:\n\
+      \  ros__parameters:\n    timeout_s: 600.0\n"
+  duration:
+    nanoseconds: 7200000000000
+  files:
+  - duration:
+      nanoseconds: 7200000000000
+    message_count: 860
+    path: bag.mcap
+    starting_time:
+      nanoseconds_since_epoch: 0
+  message_count: 860
+  relative_file_paths:
+  - bag.mcap
+  ros_distro: jazzy
+  starting_time:
+    nanoseconds_since_epoch: 0
+  storage_identifier: mcap
+  topics_with_message_count:
+  - message_count: 247
+    topic_metadata:
+      name: /diagnostics
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 5
+    topic_metadata:
+      name: /unit/rto/economics
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: transient_local
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 5
+    topic_metadata:
+      name: /unit/targets/rto
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: transient_local
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 119
+    topic_metadata:
+      name: /unit/mpc/prediction
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 121
+    topic_metadata:
+      name: /unit/mv
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 121
+    topic_metadata:
+      name: /clock
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: rosgraph_msgs/msg/Clock
+      type_description_hash: 
+        RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
+  - message_count: 121
+    topic_metadata:
+      name: /unit/mv_applied
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 121
+    topic_metadata:
+      name: /unit/measurements
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  version: 9
