@@ -11,9 +11,10 @@ optimum (and the other way round), so neither end is a weakly dominated point.
 
 One NLP is built per problem and process; the weights of the objective and the bounds of
 ``F1`` and ``F2`` are per-call parameters and bounds, so no solve rebuilds it. The grid is
-cut into contiguous chunks (at least ten, and one per worker); each chunk is swept forwards
-and backwards, warm-started from its neighbour, and keeps the better of the two answers at
-every point, which guards against a local optimum carried along one direction.
+cut into contiguous chunks (up to ten, or one per worker if more); each chunk is swept
+forwards and backwards, each sweep starting from the nearer end's solution and
+warm-starting every point from the one before, and keeps the better of the two answers
+at every point, which guards against a local optimum carried along one direction.
 """
 
 from __future__ import annotations

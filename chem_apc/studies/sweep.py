@@ -3,7 +3,7 @@
 For each value of the swept quantity the study solves the model's economic optimum
 (:class:`~chem_apc.optimization.economic.EconomicOptimizer`, built once per process; a
 price or constant is an NLP parameter, so nothing is rebuilt between points). The values
-are cut into contiguous chunks (at least ten, and one per worker); each chunk starts from
+are cut into contiguous chunks (up to ten, or one per worker if more); each chunk starts from
 the model's nominal point and warm-starts every later point from the previous optimum.
 A point whose solve fails is kept in the table with its status; the sweep goes on.
 
