@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from benchmarks.report import machine_line, write_section
+from chem_apc.ros.isolation import DomainLease
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "config" / "distillation_mpc.yaml"
@@ -125,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--every", type=float, default=2.0, help="sampling period [s]")
     parser.add_argument("--no-doc", action="store_true", help="print, do not write the doc")
     args = parser.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix="chem_apc_soak_") as tmp:
+    # a domain no other chem_apc run on this host holds (or the caller's ROS_DOMAIN_ID)
+    with DomainLease() as lease, tempfile.TemporaryDirectory(prefix="chem_apc_soak_") as tmp:
         folder = Path(tmp)
         out = folder / "run"
         cmd = [
@@ -134,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             "chem_apc.ros.scenario_runner",
             str(_scenario(args.cycles, folder)),
         ]
-        cmd += ["--out", str(out), "--no-report"]
+        cmd += ["--out", str(out), "--no-report", "--domain", str(lease.domain)]
         start = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         sampler = Sampler(proc.pid, args.every)

@@ -46,3 +46,20 @@ def test_readback_outside_the_valve_travel_is_refused():
     assert implausible(upper, model.inputs, READBACK_MARGIN) == []
     over = upper + 1e-3 * (upper - lower)
     assert len(implausible(over, model.inputs, READBACK_MARGIN)) == model.nu
+
+
+def test_notebook_counts_repeats_and_bounds_a_flood():
+    from chem_apc.ros.messages import NoteBook
+
+    notes = NoteBook(max_notes=3, max_chars=50)
+    for i in range(1000):
+        notes.add("mv refused: not finite")
+        notes.add(f"value {i} outside its range")
+    notes.add("x" * 500)
+    lines = notes.lines()
+    assert lines[0] == "mv refused: not finite (x1000)"
+    assert lines[1:3] == ["value 0 outside its range", "value 1 outside its range"]
+    assert lines[3] == "... and 999 more notes"
+    assert len("; ".join(lines)) < 200
+    notes.clear()
+    assert not notes and notes.lines() == []
