@@ -36,6 +36,7 @@ from benchmarks.report import machine_line, write_section
 from chem_apc.control.config import resolve_settings
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend
 from chem_apc.control.nmpc import NonlinearMPC, TargetCache
+from chem_apc.control.nmpc_target import SQPSteadyStateTarget
 from chem_apc.estimation.factory import nonlinear_estimator
 from chem_apc.models import create_model
 from chem_apc.optimization import SteadyStateTarget
@@ -361,7 +362,7 @@ def run_dompc(model, ipopt_overrides: dict) -> dict:
     s = settings(model, NP)
     mpc, current, timed = build_dompc(model, ipopt_overrides)
     ekf = nonlinear_estimator(model, s)
-    target = SteadyStateTarget(model, s.cv_index)
+    target = SQPSteadyStateTarget(model, s.cv_index)
     cache = TargetCache(s.target_tolerance)
     key_scale = np.concatenate(
         [[v.scale for v in model.disturbances], [v.scale for v in model.outputs], X_SCALE]

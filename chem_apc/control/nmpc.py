@@ -7,7 +7,9 @@ Each :meth:`NonlinearMPC.step` runs
 2. the steady-state target (:class:`chem_apc.optimization.SteadyStateTarget`): the
    reachable steady state closest to the setpoint for the estimated disturbances, solved
    again only when its inputs (estimated disturbances, output bias, setpoints, MV
-   references) move by more than ``target_tolerance`` of their scale;
+   references) move by more than ``target_tolerance`` of their scale, by SQP from the
+   previous target (:mod:`chem_apc.control.nmpc_target`; IPOPT where SQP does not
+   converge);
 3. the dynamic NLP of :mod:`chem_apc.control.nmpc_nlp` (multiple shooting over ``Np`` RK4
    intervals of ``integrator_substeps`` steps, in stage order, all variables scaled),
    solved by the backend ``nlp_solver`` names (:mod:`chem_apc.control.nlp_backends`):
@@ -37,6 +39,7 @@ from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
+from chem_apc.control.nmpc_target import SQPSteadyStateTarget
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import Estimator
@@ -100,9 +103,9 @@ class TargetCache:
 def nonlinear_parts(
     model: ProcessModel, settings: MPCSettings
 ) -> tuple[Estimator, SteadyStateTarget]:
-    """The estimator (EKF, bias or measured states) and the IPOPT steady-state target of a
-    :class:`NonlinearMPC`, from the settings."""
-    return nonlinear_estimator(model, settings), SteadyStateTarget(
+    """The estimator (EKF, bias or measured states) and the steady-state target (SQP from
+    the previous target, IPOPT where that does not converge) of a :class:`NonlinearMPC`."""
+    return nonlinear_estimator(model, settings), SQPSteadyStateTarget(
         model, np.asarray(settings.cv_index, int)
     )
 

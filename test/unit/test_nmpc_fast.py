@@ -259,3 +259,31 @@ def test_unknown_solver_names_are_config_errors(model):
         NonlinearMPC(model, s, solver=NLPBackendSettings("acados"))
     with pytest.raises(ConfigError, match="qp_solver 'gurobi'"):
         NonlinearMPC(model, s, solver=NLPBackendSettings("rti", "gurobi"))
+
+
+def test_sqp_target_equals_ipopts_target(model):
+    """The SQP-first target against IPOPT on the same NLP (a different algorithm), random
+    disturbances and setpoints, soft limits binding at every third instance, warm-started
+    from one instance to the next as in a control loop."""
+    from chem_apc.control.nmpc_target import SQPSteadyStateTarget
+    from chem_apc.optimization import SteadyStateTarget
+
+    ipopt, sqp = SteadyStateTarget(model), SQPSteadyStateTarget(model)
+    rng = np.random.default_rng(1)
+    scale = np.array([20.0, 250.0, 0.18, 1.0e4])
+    for k in range(30):
+        d = model.nominal_disturbance()
+        d[0] = 10.0 + 2.5 * rng.random()
+        sp = np.array([5.0 + 0.3 * rng.normal(), 360.0 + rng.normal()])
+        kw = {
+            "cv_upper": [np.inf, 359.0 if k % 3 == 0 else np.inf],
+            "u_ref": model.nominal_input(),
+            "x_guess": [5.0, 360.0] if k == 0 else None,
+            "u_guess": [0.13, 0.0] if k == 0 else None,
+        }
+        args = (d, sp, [1.0, 78.125], [0.02, -5000.0], [0.2, 5000.0])
+        a, b = ipopt.solve(*args, **kw), sqp.solve(*args, **kw)
+        assert a.success and b.success
+        diff = np.concatenate([a.x - b.x, a.u - b.u]) / scale
+        assert np.max(np.abs(diff)) < 1e-6
+    assert sqp.solver.sqp_solves >= 25  # SQP, not the IPOPT fallback, did the work

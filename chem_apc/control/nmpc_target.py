@@ -1,0 +1,86 @@
+"""The nonlinear MPC's steady-state target, solved by SQP from the previous target.
+
+:class:`SQPSteadyStateTarget` is :class:`chem_apc.optimization.SteadyStateTarget` (the same
+NLP, arguments, result and statuses) with the NLP solved first by CasADi's ``sqpmethod``
+(exact Hessian, CasADi's active-set QP ``qrqp``) warm-started from the previous target:
+between control steps the target moves little, and a few Newton-type steps from the last
+one cost a fraction of an interior-point solve. Where SQP does not converge to
+``tol`` within ``sqp_iterations`` (a cold start far away, an indefinite QP), IPOPT solves
+the same NLP as before, so the result is never worse than IPOPT's.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from chem_apc.optimization.steady_state import SteadyStateTarget
+
+
+class _SQPThenIPOPT:
+    """Called like an ``nlpsol``: SQP first, IPOPT where SQP did not succeed; ``stats()``
+    are those of the solver that gave the result (``solved_by`` names it)."""
+
+    def __init__(self, sqp: ca.Function, ipopt: ca.Function) -> None:
+        self.sqp, self.ipopt = sqp, ipopt
+        self.solved_by, self._stats = "", {}
+        self.sqp_solves = self.ipopt_solves = 0
+
+    def __call__(self, **kwargs):
+        try:
+            sol = self.sqp(**kwargs)
+            stats = self.sqp.stats()
+            ok = stats.get("return_status") == "Solve_Succeeded" and np.all(
+                np.isfinite(np.asarray(sol["x"], float))
+            )
+        except RuntimeError:
+            ok = False
+        if ok:
+            self.solved_by, self._stats = "sqp", stats
+            self.sqp_solves += 1
+            return sol
+        sol = self.ipopt(**kwargs)
+        self.solved_by, self._stats = "ipopt", self.ipopt.stats()
+        self.ipopt_solves += 1
+        return sol
+
+    def stats(self) -> dict:
+        return self._stats
+
+
+class SQPSteadyStateTarget(SteadyStateTarget):
+    """See the module docstring; the arguments of ``SteadyStateTarget`` plus
+
+    Args:
+        sqp_iterations: SQP iteration limit before IPOPT takes over.
+        tol: SQP's primal and dual infeasibility tolerance (IPOPT's is 1e-10).
+    """
+
+    def __init__(self, *args, sqp_iterations: int = 15, tol: float = 1e-10, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        oracle = self.solver.oracle()
+        x = ca.SX.sym("x", oracle.size1_in(0))
+        p = ca.SX.sym("p", oracle.size1_in(1))
+        f, g = oracle(x, p)
+        opts = {
+            "qpsol": "qrqp",
+            "qpsol_options": {
+                "print_iter": False,
+                "print_header": False,
+                "print_info": False,
+                "error_on_fail": False,
+            },
+            "hessian_approximation": "exact",
+            "max_iter": int(sqp_iterations),
+            "tol_pr": float(tol),
+            "tol_du": float(tol),
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "print_time": False,
+            "error_on_fail": False,
+        }
+        sqp = ca.nlpsol(
+            "steady_state_target_sqp", "sqpmethod", {"x": x, "p": p, "f": f, "g": g}, opts
+        )
+        self.solver = _SQPThenIPOPT(sqp, self.solver)
