@@ -308,6 +308,10 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict[str, Any]) -> str | None:
         values = {**self.guard.values, **changes}
+        if len(changes.get("setpoints", ())) == len(self.cv_names):
+            problems = self.target_problems(changes["setpoints"])
+            if problems:
+                return f"'setpoints' refused: {'; '.join(problems)}"
         modes = None
         if any(k in changes for k in MODE_PARAMETERS):
             modes = self._modes_of(values)  # ConfigError: refused with its reason

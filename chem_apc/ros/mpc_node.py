@@ -67,10 +67,6 @@ class MPCNode(ControllerNode):
         )
 
     def apply_changes(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
-        if len(changes.get("setpoints", ())) == len(self.cv_names):
-            problems = self.target_problems(changes["setpoints"])
-            if problems:
-                return f"'setpoints' refused: {'; '.join(problems)}"
         if controller_values(changes):
             new = resolve_settings(self.model, controller_values(values))
             self.controller.update_settings(new)
