@@ -6,7 +6,9 @@
 # (anti-windup by back-calculation: Q saturates at 1000 kW on the way up from 350 K).
 # The RTO runs every 30 MPC steps and takes the plant from T = 350 K, F = 2 m3/h to the
 # economic optimum, 380 K and 3.81 m3/h (36.0 k$/h, conversion 0.85 active).
-# Run it with: scenario_runner config/cstr_pid_hierarchy.yaml --out runs/cstr_pid_hierarchy
+# Lockstep through every layer: on each MPC step pid_node gives the RTO the measurement
+# first and waits for its answer, then the MPC, then answers the plant: the same run twice
+# gives the same moves.
 /cstr/plant/plant_sim_node:
   ros__parameters:
     model: cstr_rto_jacket
@@ -28,6 +30,8 @@
     pass_through: [F]
     upper_outputs: [conversion, selectivity, product_rate, byproduct_rate, heating_power]
     upper_every: 10                        # 10 x 1.5 min = the MPC's 0.25 h
+    rto_measurement_topic: rto/measurements  # the RTO answers each step first:
+    rto_ack_topic: rto/ack                 # deterministic lockstep through every layer
     kp: [230.0]                            # kW/K: closed loop about 3 min
     ti: [2.6]                              # h: the residence time
     u_min: [0.0]
@@ -58,6 +62,8 @@
     target_names: [conversion, T, F]       # a CV setpoint and two MV targets
     trigger: period
     period_steps: 30
+    measurement_topic: rto/measurements    # from pid_node, before the MPC's
+    ack_topic: rto/ack
 
 scenario_runner:
   ros__parameters:

@@ -95,6 +95,22 @@ PID_NODE_SPECS = MODEL_SELECTION_SPECS + (
         upper=3600.0,
     ),
     ParamSpec(
+        "rto_measurement_topic",
+        "string",
+        "",
+        "if set (with rto_ack_topic): on an upper step relay the measurement here first and "
+        "wait for the RTO's acknowledgement before the upper controller's measurement "
+        "(deterministic lockstep through the RTO)",
+        read_only=True,
+    ),
+    ParamSpec(
+        "rto_ack_topic",
+        "string",
+        "",
+        "the RTO's acknowledgement topic (rto_node ack_topic)",
+        read_only=True,
+    ),
+    ParamSpec(
         "kp", "double_array", REQUIRED, "proportional gain per loop [output/measurement unit]"
     ),
     ParamSpec(

@@ -190,6 +190,21 @@ RTO_SPECS = MODEL_SELECTION_SPECS + (
         read_only=True,
     ),
     ParamSpec(
+        "measurement_topic",
+        "string",
+        "measurements",
+        "topic of the plant's measurements (a regulatory layer may give the RTO its own)",
+        read_only=True,
+    ),
+    ParamSpec(
+        "ack_topic",
+        "string",
+        "",
+        "if set, a named array [step, executed] published after each measurement is "
+        "handled (targets first): lets a lockstep layer wait for the RTO's answer",
+        read_only=True,
+    ),
+    ParamSpec(
         "drive_plant",
         "bool",
         False,

@@ -14,7 +14,11 @@ relative to the node's namespace (``/cstr``), with the plant's under ``plant_pre
 
 Lockstep through the layers: on a plant step that is an upper step the node relays the
 measurement and waits for the upper controller's move (at most ``upper_timeout_s`` of
-wall time) before it answers the plant; on the other steps it answers at once. So a plant
+wall time) before it answers the plant; on the other steps it answers at once. With
+``rto_measurement_topic`` and ``rto_ack_topic`` it first gives the RTO the measurement
+and waits for its acknowledgement (rto_node's ``ack_topic``, published after its
+targets), and only then gives the upper controller the same measurement, so the
+controller solves each step with the targets the RTO computed on it. So a plant
 in lockstep mode drives the whole stack step by step. Before the first upper move each
 loop holds its measurement as setpoint and its output where the plant's readback says
 (bumpless start).
@@ -82,6 +86,15 @@ class PIDNode(Node):
         self.pub_applied = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "mv", self._on_upper, qos.MOVES)
+        self.waiting_rto: tuple[np.ndarray, float] | None = None
+        self.pub_rto = None
+        if values["rto_measurement_topic"] and values["rto_ack_topic"]:
+            self.pub_rto = self.create_publisher(
+                Float64MultiArray, values["rto_measurement_topic"], qos.MEASUREMENTS
+            )
+            self.create_subscription(
+                Float64MultiArray, values["rto_ack_topic"], self._on_rto_ack, qos.MOVES
+            )
         self.create_subscription(
             Float64MultiArray, f"{prefix}mv_applied", self._on_readback, qos.MOVES
         )
@@ -168,13 +181,31 @@ class PIDNode(Node):
             self.setpoints = y[self.loop_pv].copy()  # bumpless: hold where the plant is
         upper_step = self.step % self.every == 0
         self.step += 1
-        if upper_step:
+        if upper_step and self.pub_rto is not None:
+            self._relay_applied()
+            self.pub_rto.publish(self._upper_measurement(y))
+            self.waiting_rto = (y, time.monotonic())
+        elif upper_step:
             self._relay(y)
             self.waiting = (y, time.monotonic())
         else:
             self._answer(y)
 
+    def _on_rto_ack(self, msg: Float64MultiArray) -> None:
+        if self.waiting_rto is None:
+            return
+        y, _ = self.waiting_rto
+        self.waiting_rto = None
+        self.pub_meas.publish(self._upper_measurement(y))  # the RTO's targets went first
+        self.waiting = (y, time.monotonic())
+
     def _on_poll(self) -> None:
+        if self.waiting_rto is not None:
+            _, since = self.waiting_rto
+            if time.monotonic() - since > self.guard.values["upper_timeout_s"]:
+                self.notes.append("no RTO acknowledgement in time: going on without it")
+                self._on_rto_ack(Float64MultiArray())
+            return
         if self.waiting is None:
             return
         y, since = self.waiting
@@ -185,14 +216,20 @@ class PIDNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _relay(self, y: np.ndarray) -> None:
-        # readback first, then the measurement the upper controller answers: a loop's
-        # readback is its setpoint in force (a cascade's SP readback), not its measurement
+        # readback first, then the measurement the upper controller answers
+        self._relay_applied()
+        self.pub_meas.publish(self._upper_measurement(y))
+
+    def _relay_applied(self) -> None:
+        """A loop's readback is its setpoint in force (a cascade's SP readback)."""
         applied = dict(zip(self.loop_sp, self.setpoints))
         applied.update(zip(self.passing, self.pass_values))
         order = [n for n in self.upper_order if n in applied]
         self.pub_applied.publish(named_array(order, [applied[n] for n in order]))
+
+    def _upper_measurement(self, y: np.ndarray) -> Float64MultiArray:
         names = self.model.output_names
-        self.pub_meas.publish(named_array([names[i] for i in self.upper_out], y[self.upper_out]))
+        return named_array([names[i] for i in self.upper_out], y[self.upper_out])
 
     def _answer(self, y: np.ndarray) -> None:
         u = self.u_plant.copy()

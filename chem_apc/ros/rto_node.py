@@ -85,8 +85,14 @@ class RTONode(Node):
             self.pub_mv = self.create_publisher(Float64MultiArray, "mv", qos.MOVES)
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
         self.create_subscription(
-            Float64MultiArray, "measurements", self._on_measurement, qos.MEASUREMENTS
+            Float64MultiArray, values["measurement_topic"], self._on_measurement, qos.MEASUREMENTS
         )
+        self.pub_ack = (
+            self.create_publisher(Float64MultiArray, values["ack_topic"], qos.MOVES)
+            if values["ack_topic"]
+            else None
+        )
+        self.handled = 0
         s = self.rto.settings
         self.get_logger().info(
             f"RTO of '{self.model.name}' ready: targets {list(s.target_names)}, trigger "
@@ -148,12 +154,14 @@ class RTONode(Node):
             self._note(f"measurement refused: {exc}")
             self._publish_diagnostics(DiagnosticLevel.ERROR, "measurement refused")
             self._hold_plant()
+            self._ack(False)
             return
         if not np.all(np.isfinite(y)):
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
             self._note(f"measurement of {bad} is not finite; ignored")
             self._publish_diagnostics(DiagnosticLevel.WARN, "measurement not finite")
             self._hold_plant()
+            self._ack(False)
             return
         self.y = y
         due = self.rto.observe(y)
@@ -161,6 +169,13 @@ class RTONode(Node):
             self._execute(y)
         if self.drive_plant:
             self._move_plant()
+        self._ack(due)
+
+    def _ack(self, executed: bool) -> None:
+        """Tell a waiting lockstep layer that this measurement is handled (after the targets)."""
+        if self.pub_ack is not None:
+            self.pub_ack.publish(named_array(["step", "executed"], [self.handled, float(executed)]))
+        self.handled += 1
 
     def _hold_plant(self) -> None:
         if self.drive_plant:

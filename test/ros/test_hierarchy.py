@@ -207,27 +207,48 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
         assert node.signal(signal.SIGINT) == 0
 
 
-def test_full_hierarchy_rto_mpc_pid_plant(launch, probe):
-    """RTO -> MPC -> PID (temperature loop on the heating duty) -> plant with the heating
-    dynamics (config/cstr_pid_hierarchy.yaml): the plant reaches the RTO's optimum, 380 K
-    and 3.81 m3/h (the closed form of test_rto_node.py), the loop saturates on the way up
-    and leaves saturation without windup (T does not overshoot the 380 K limit)."""
+FULL_TOPICS = (
+    ("/cstr/plant/measurements", Float64MultiArray, qos.MEASUREMENTS),
+    ("/cstr/plant/mv", Float64MultiArray, qos.MOVES),
+    ("/cstr/mv", Float64MultiArray, qos.MOVES),
+    ("/diagnostics", DiagnosticArray, qos.DIAGNOSTICS),
+)
+
+
+def _run_full_hierarchy(launch, probe, box: dict):
     scenario = CONFIG / "cstr_pid_hierarchy.yaml"
-    meas = probe.subscribe(Float64MultiArray, "/cstr/plant/measurements", qos.MEASUREMENTS)
-    upper = probe.subscribe(Float64MultiArray, "/cstr/mv", qos.MOVES)
-    diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+    for lst in box.values():
+        lst.clear()
     nodes = [launch(n, scenario, extra=SIM) for n in ("rto_node", "mpc_node", "pid_node")]
     # the plant waits for its own reader (pid_node); the upper readers must be there too
-    assert probe.spin_until(lambda: probe.node.count_subscribers("/cstr/measurements") >= 2, 60.0)
-    assert probe.spin_until(lambda: probe.node.count_publishers("/cstr/measurements") >= 1, 60.0)
+    assert probe.spin_until(lambda: probe.node.count_subscribers("/cstr/measurements") >= 1, 60.0)
+    assert probe.spin_until(
+        lambda: probe.node.count_subscribers("/cstr/rto/measurements") >= 1, 60.0
+    )
+    probe.spin_for(0.5)
     plant = launch(
         "plant_sim_node", scenario, namespace="/cstr/plant", extra=["-p", "min_subscribers:=2"]
     )
+    meas = box["/cstr/plant/measurements"]
     assert probe.spin_until(lambda: len(meas) >= 801, 300.0), plant.output() + "".join(
         n.output() for n in nodes
     )
     assert plant.wait(60.0) == 0
     probe.spin_for(0.5)
+    for node in nodes:
+        assert node.signal(signal.SIGINT) == 0
+    return {k: list(v) for k, v in box.items()}
+
+
+def test_full_hierarchy_rto_mpc_pid_plant(launch, probe):
+    """RTO -> MPC -> PID (temperature loop on the heating duty) -> plant with the heating
+    dynamics (config/cstr_pid_hierarchy.yaml): the plant reaches the RTO's optimum, 380 K
+    and 3.81 m3/h (the closed form of test_rto_node.py), the loop saturates on the way up
+    and leaves saturation without windup (T does not overshoot the 380 K limit); lockstep
+    through every layer makes a second run give the same moves."""
+    box = {t: probe.subscribe(msgtype, t, q) for t, msgtype, q in FULL_TOPICS}
+    first = _run_full_hierarchy(launch, probe, box)
+    meas, upper = first["/cstr/plant/measurements"], first["/cstr/mv"]
     names = names_of(meas[0])
     y = np.array([list(m.data) for m in meas])
     T, Q = y[:, names.index("T")], y[:, names.index("Q")]
@@ -235,7 +256,6 @@ def test_full_hierarchy_rto_mpc_pid_plant(launch, probe):
     end = y[-40:].mean(axis=0)
     F_end = float(np.mean([_named(m)["F"] for m in upper[-4:]]))
     T_end = end[names.index("T")]
-    # the RTO's optimum is 380 K, 3.812 m3/h, 35.99 k$/h (closed form: test_rto_node.py);
     assert T_end == pytest.approx(380.0, abs=0.1)
     assert end[names.index("conversion")] == pytest.approx(0.85, abs=0.003)
     assert F_end == pytest.approx(3.812, rel=0.01)
@@ -243,11 +263,13 @@ def test_full_hierarchy_rto_mpc_pid_plant(launch, probe):
     assert (35993.2 - p_end) / 35993.2 < 0.01
     assert Q.max() == pytest.approx(1000.0)  # saturated on the way up...
     assert T.max() < 380.0 + 1.0  # ...and no windup overshoot past the limit
-    pid_status = [s for m in diags for s in m.status if "pid_node" in s.name]
+    pid_status = [s for m in first["/diagnostics"] for s in m.status if "pid_node" in s.name]
     assert any(diag_values(s).get("saturated") == "T" for s in pid_status)
     assert all(s.level == b"\x00" for s in pid_status[-50:])
-    for node in nodes:
-        assert node.signal(signal.SIGINT) == 0
+    second = _run_full_hierarchy(launch, probe, box)
+    moves = [np.array([list(m.data) for m in run["/cstr/plant/mv"]]) for run in (first, second)]
+    assert moves[0].shape == moves[1].shape == (801, 2)
+    assert np.array_equal(moves[0], moves[1])  # bit for bit
 
 
 def test_multiproduct_rto_to_plant(launch, probe):
