@@ -1,7 +1,7 @@
 """chem_apc's nonlinear MPC as it was before the fast NMPC: chem_apc/control/nmpc.py at commit
 7a24ef4 (block-ordered NLP, IPOPT, the EKF and the steady-state target every step), frozen
 here so that benchmarks/bench_nmpc.py compares the new controller with the old one in the
-same run. Not part of the package.
+same run (with the EKF of that commit too). Not part of the package.
 """
 
 from __future__ import annotations
@@ -65,10 +65,12 @@ def nonlinear_parts(
     model: ProcessModel, settings: MPCSettings
 ) -> tuple[Estimator, SteadyStateTarget]:
     """The estimator (EKF, bias or measured states) and the IPOPT steady-state target of a
-    :class:`NonlinearMPC`, from the settings."""
-    return nonlinear_estimator(model, settings), SteadyStateTarget(
-        model, np.asarray(settings.cv_index, int)
-    )
+    :class:`NonlinearMPC`, from the settings. The EKF takes its general path (predict, then
+    update: the code of commit 7a24ef4), not the one-call step added since."""
+    estimator = nonlinear_estimator(model, settings)
+    if hasattr(estimator, "_fused"):
+        estimator._fused = None
+    return estimator, SteadyStateTarget(model, np.asarray(settings.cv_index, int))
 
 
 class NonlinearMPCBefore(PredictiveController):
