@@ -3,7 +3,9 @@
     python -m chem_apc.bags.golden regenerate [SCENARIO ...]   # all of GOLDEN_SCENARIOS
     python -m chem_apc.bags.golden list
 
-Each golden directory ``test/data/bags/<scenario>/`` holds ``bag/`` (a lockstep run of
+Run it after ``scripts/setup.sh``: the runs use the installed nodes, and the command
+refuses to run while the installed package differs from the source tree. Each golden
+directory ``test/data/bags/<scenario>/`` holds ``bag/`` (a lockstep run of
 ``config/<scenario>.yaml`` recorded by the scenario runner) and ``scenario.yaml`` (the YAML
 it ran with, which the regression test starts the controllers with). Regenerating runs
 the scenario through the scenario runner (separate node processes, as a user runs it),
@@ -60,6 +62,27 @@ def _check_run(bag: Path) -> None:
         )
 
 
+def stale_install() -> list[str]:
+    """Package files whose installed copy (what the runner and the replay start) differs
+    from the source tree: a golden bag made from them would not be the code's."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = Path(get_package_prefix("chem_apc"))
+    except PackageNotFoundError:
+        return ["chem_apc is not installed (run scripts/setup.sh)"]
+    installed = next(prefix.glob("lib/python3*/site-packages/chem_apc"), None)
+    if installed is None:
+        return [f"no installed chem_apc package under {prefix}"]
+    source = REPO / "chem_apc"
+    stale = []
+    for path in sorted(source.rglob("*.py")):
+        copy = installed / path.relative_to(source)
+        if not copy.is_file() or copy.read_bytes() != path.read_bytes():
+            stale.append(str(path.relative_to(REPO)))
+    return stale
+
+
 def regenerate(scenario: str, config_dir: Path = REPO / "config") -> Path:
     """Run ``config/<scenario>.yaml`` and make it the golden bag; return its directory."""
     yaml_path = config_dir / f"{scenario}.yaml"
@@ -95,6 +118,11 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     regen = sub.add_parser("regenerate", help="run the scenarios and replace their golden bags")
     regen.add_argument("scenarios", nargs="*", default=list(GOLDEN_SCENARIOS))
+    regen.add_argument(
+        "--stale-install-ok",
+        action="store_true",
+        help="regenerate although the installed package differs from the source tree",
+    )
     sub.add_parser("list", help="the golden directories and their sizes")
     args = parser.parse_args(argv)
     if args.command == "list":
@@ -103,6 +131,15 @@ def main(argv: list[str] | None = None) -> int:
             size = sum(f.stat().st_size for f in d.rglob("*") if f.is_file()) if d.exists() else 0
             print(f"{d.relative_to(REPO)}: {size / 1024:.0f} kB" if d.exists() else f"{d}: missing")
         return 0
+    stale = stale_install()
+    if stale and not args.stale_install_ok:
+        print(
+            f"error: the installed package differs from the source tree in {len(stale)} "
+            f"file(s) ({', '.join(stale[:5])}{', ...' if len(stale) > 5 else ''}): run "
+            "scripts/setup.sh first (the golden runs use the installed nodes)",
+            file=sys.stderr,
+        )
+        return 2
     try:
         for name in args.scenarios:
             target = regenerate(name)

@@ -19,6 +19,7 @@ import yaml
 from chem_apc.bags.golden import GOLDEN_SCENARIOS, golden_dir
 from chem_apc.bags.reader import read_bag
 from chem_apc.ros.replay import replay
+from chem_apc.ros.scenario_runner import NODE_ROLES, parse_scenario
 
 pytestmark = pytest.mark.ros
 DIFFERENCE = re.compile(r"^/\w+/mv at t=[0-9.e+]+ s: \w+ is \S+, golden \S+: differs by (\S+)")
@@ -28,14 +29,15 @@ DIFFERENCE = re.compile(r"^/\w+/mv at t=[0-9.e+]+ s: \w+ is \S+, golden \S+: dif
 def test_controller_matches_its_golden_bag(scenario, tmp_path):
     outcome = replay(golden_dir(scenario), log_dir=tmp_path)
     assert outcome.result.passed, outcome.result.summary()
-    steps = len(read_bag(golden_dir(scenario) / "bag")["/" + _unit(scenario) + "/measurements"])
-    assert outcome.steps == steps
-    assert outcome.result.compared[f"/{_unit(scenario)}/mv"] == steps
+    golden = read_bag(golden_dir(scenario) / "bag")
+    assert outcome.steps == len(golden.clock)  # every recorded step replayed
+    for ns in _controller_units(scenario):
+        assert outcome.result.compared[f"{ns}/mv"] == len(golden[f"{ns}/mv"]) > 0
 
 
-def _unit(scenario: str) -> str:
-    doc = yaml.safe_load((golden_dir(scenario) / "scenario.yaml").read_text())
-    return next(k for k in doc if k.endswith("/mpc_node")).strip("/").split("/")[0]
+def _controller_units(scenario: str) -> list[str]:
+    spec = parse_scenario(golden_dir(scenario) / "scenario.yaml")
+    return sorted({n.namespace for n in spec.nodes if NODE_ROLES[n.executable] == "controller"})
 
 
 def _changed(tmp_path: Path, scenario: str, key: str, value) -> Path:
