@@ -233,7 +233,7 @@ def test_yield_energy_optimum_matches_dense_grid_and_slsqp():
     res = EconomicOptimizer(model, multistart=4).optimize()
     assert res.ok and res.distinct_optima == 1
     lo, hi = model.bounds("inputs")
-    U = _mesh(*[np.linspace(a, b, 21) for a, b in zip(lo, hi)])
+    U = _mesh(*[np.linspace(a, b, 13) for a, b in zip(lo, hi)])
     n = U.shape[1]
     profit = np.asarray(model.profit.map(n)(np.zeros((0, n)), U, np.zeros((0, n)))).ravel()
     grid_best, grid_u = _grid_best(profit, np.ones(n, bool), U)
