@@ -105,3 +105,22 @@ def test_generic_steady_state_discrete_and_the_three_cstr_states():
         assert np.abs(nl.evaluate_rhs(x, u, d)).max() < 1e-8
     with pytest.raises(SolverError, match="no steady state"):
         create_model("cstr_rto").solve_steady_state([380.0, 5.0], [1e9, 298.0])
+
+
+def test_jacket_model_has_the_steady_states_and_optimum_of_cstr_rto():
+    """cstr_rto_jacket (T a state heated by Q) against cstr_rto's closed form (T an MV)."""
+    from chem_apc.optimization import EconomicOptimizer
+
+    jacket, base = create_model("cstr_rto_jacket"), create_model("cstr_rto")
+    d = base.nominal_disturbance()
+    for T, F in ((350.0, 2.0), (380.0, 3.8)):
+        q = F * 1000.0 * 4.18 * (T - 298.0) / 3600.0  # the duty that holds T
+        x = jacket.solve_steady_state([q, F], d)
+        assert x[3] == pytest.approx(T, abs=1e-8)
+        assert x[:3] == pytest.approx(base.steady_state([T, F], d), rel=1e-8)
+        y_j = jacket.evaluate_outputs(x, [q, F], d)
+        y_b = base.evaluate_outputs(x[:3], [T, F], d)
+        assert y_j[:5] == pytest.approx(y_b, rel=1e-9)  # heating_power = Q at steady state
+    a, b = EconomicOptimizer(jacket).optimize(), EconomicOptimizer(base).optimize()
+    assert a.ok and a.profit == pytest.approx(b.profit, rel=1e-7)
+    assert a.x[3] == pytest.approx(b.u[0], abs=1e-4) and a.u[1] == pytest.approx(b.u[1], rel=1e-6)
