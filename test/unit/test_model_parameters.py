@@ -122,5 +122,5 @@ def test_jacket_model_has_the_steady_states_and_optimum_of_cstr_rto():
         y_b = base.evaluate_outputs(x[:3], [T, F], d)
         assert y_j[:5] == pytest.approx(y_b, rel=1e-9)  # heating_power = Q at steady state
     a, b = EconomicOptimizer(jacket).optimize(), EconomicOptimizer(base).optimize()
-    assert a.ok and a.profit == pytest.approx(b.profit, rel=1e-7)
+    assert a.ok and a.profit == pytest.approx(b.profit, rel=1e-6)  # T <= 380 to 1e-8 of 380
     assert a.x[3] == pytest.approx(b.u[0], abs=1e-4) and a.u[1] == pytest.approx(b.u[1], rel=1e-6)
