@@ -43,7 +43,8 @@ from rosbags.interfaces import (
 )
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from chem_apc.bags.reader import RUN_STATUS_KEY, typestore
+from chem_apc.bags.kpis import SCENARIO_KEY
+from chem_apc.bags.reader import RUN_STATUS_KEY, BagError, typestore
 from chem_apc.bags.writer_thread import BagWriterThread
 from chem_apc.ros import qos
 
@@ -268,3 +269,58 @@ class BagRecorder(Node):
             self._flush()
             self.writer.set_custom_data(RUN_STATUS_KEY, run_status)
             self.writer.close()
+
+
+class Recording:
+    """The runner's recorder node, spun in a thread; rclpy installs no signal handlers,
+    so a signal to the runner never shuts the recording down under it."""
+
+    def __init__(
+        self, bag_path: Path, namespaces: Sequence[str], storage: str, scenario_path: Path
+    ) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        self.path = bag_path
+        self.node = BagRecorder(bag_path, namespaces, storage)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.failure: str | None = None
+        self.thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
+        self.thread.start()
+        # The report finds the model (units, limits, time unit) in the bag's own copy.
+        self.node.writer.set_custom_data(SCENARIO_KEY, scenario_path.read_text())
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception as exc:  # noqa: BLE001 - reported by the runner
+            self.failure = f"the recorder stopped: {type(exc).__name__}: {exc}"
+
+    def count(self, topic: str) -> int:
+        return self.node.received.get(topic, 0)
+
+    def close(self, run_status: str) -> list[str]:
+        """Stop spinning, close the bag; return what went wrong with the recording."""
+        import rclpy
+
+        problems = [self.failure] if self.failure else []
+        self.executor.shutdown(timeout_sec=10.0)
+        self.thread.join(timeout=30.0)
+        if self.thread.is_alive():
+            problems.append("the recorder's executor did not stop within 30 s")
+        received = dict(self.node.received)
+        try:
+            self.node.close(run_status)
+        except BagError as exc:
+            problems.append(str(exc))
+        written = self.node.writer.writer.counts
+        lost = {t: (n, written.get(t, 0)) for t, n in received.items() if written.get(t, 0) != n}
+        problems += [f"{t}: {n} messages received but {w} written" for t, (n, w) in lost.items()]
+        if self.node.writer.writer.skipped:
+            problems += self.node.writer.writer.errors[:5]
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+        return problems

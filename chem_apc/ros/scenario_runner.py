@@ -37,6 +37,7 @@ from pathlib import Path
 import yaml
 
 from chem_apc.errors import ConfigError
+from chem_apc.ros.recorder import Recording
 
 NODE_ROLES = {
     "setpoint_node": "targets",
@@ -258,64 +259,6 @@ def isolated_env(domain: int | None) -> dict:
     return env
 
 
-class Recording:
-    """The runner's recorder node, spun in a thread; rclpy installs no signal handlers,
-    so a signal to the runner never shuts the recording down under it."""
-
-    def __init__(self, scenario: Scenario, bag_path: Path, storage: str) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from chem_apc.bags.kpis import SCENARIO_KEY
-        from chem_apc.ros.recorder import BagRecorder
-
-        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-        self.path = bag_path
-        self.node = BagRecorder(bag_path, scenario.namespaces, storage)
-        self.executor = SingleThreadedExecutor()
-        self.executor.add_node(self.node)
-        self.failure: str | None = None
-        self.thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
-        self.thread.start()
-        # The report finds the model (units, limits, time unit) in the bag's own copy.
-        self.node.writer.set_custom_data(SCENARIO_KEY, scenario.path.read_text())
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception as exc:  # noqa: BLE001 - reported by the runner
-            self.failure = f"the recorder stopped: {type(exc).__name__}: {exc}"
-
-    def count(self, topic: str) -> int:
-        return self.node.received.get(topic, 0)
-
-    def close(self, run_status: str) -> list[str]:
-        """Stop spinning, close the bag; return what went wrong with the recording."""
-        import rclpy
-
-        from chem_apc.bags.reader import BagError
-
-        problems = [self.failure] if self.failure else []
-        self.executor.shutdown(timeout_sec=10.0)
-        self.thread.join(timeout=30.0)
-        if self.thread.is_alive():
-            problems.append("the recorder's executor did not stop within 30 s")
-        received = dict(self.node.received)
-        try:
-            self.node.close(run_status)
-        except BagError as exc:
-            problems.append(str(exc))
-        written = self.node.writer.writer.counts
-        lost = {t: (n, written.get(t, 0)) for t, n in received.items() if written.get(t, 0) != n}
-        problems += [f"{t}: {n} messages received but {w} written" for t, (n, w) in lost.items()]
-        if self.node.writer.writer.skipped:
-            problems += self.node.writer.writer.errors[:5]
-        self.node.destroy_node()
-        rclpy.try_shutdown()
-        return problems
-
-
 class StopRequest:
     """SIGINT and SIGTERM handled alike: the first one asks for an orderly stop."""
 
@@ -524,7 +467,11 @@ def _run(
     env: dict,
     stop: StopRequest,
 ) -> Outcome:
-    recording = Recording(scenario, bag_path, storage) if storage != "none" else None
+    recording = (
+        Recording(bag_path, scenario.namespaces, storage, scenario.path)
+        if storage != "none"
+        else None
+    )
     procs: list[NodeProcess] = []
     outcome = Outcome()
     timed_out = False
