@@ -25,6 +25,7 @@ REQUIRED = (
     "builtin_interfaces.msg",
     "ament_index_python.packages",
     "osqp",
+    "daqp",
     "casadi",
     "rosbags.rosbag2",
     "mcap_ros2.decoder",
@@ -57,6 +58,7 @@ def test_required_solvers_are_present():
     import osqp
 
     assert casadi.has_nlpsol("ipopt"), "CasADi lacks IPOPT: the nonlinear MPC cannot run"
+    assert casadi.has_conic("qrqp"), "CasADi lacks qrqp: the NMPC's SQP target cannot run"
     assert hasattr(osqp, "OSQP")
 
 
