@@ -28,19 +28,21 @@ from chem_apc.learning.policy import LearnedPolicy
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "learning_results.json"
 
 
-def _time_policy(policy: LearnedPolicy, y, u, sp, repeats: int = 2000) -> np.ndarray:
+def _time_policy(policy: LearnedPolicy, y, u, sp, repeats: int = 2000):
+    """Wall and thread-CPU time of ``act`` [ms] (CPU time leaves out preemption)."""
     for _ in range(50):
         policy.act(y, u, sp, 0.0)
-    out = np.empty(repeats)
+    wall, cpu = np.empty(repeats), np.empty(repeats)
     for i in range(repeats):
-        start = time.perf_counter()
+        c0, start = time.thread_time(), time.perf_counter()
         policy.act(y, u, sp, 0.0)
-        out[i] = time.perf_counter() - start
-    return out * 1e3
+        wall[i], cpu[i] = time.perf_counter() - start, time.thread_time() - c0
+    return wall * 1e3, cpu * 1e3
 
 
 def _stats(ms: np.ndarray) -> str:
-    return f"{np.median(ms):.3f} / {np.percentile(ms, 99):.3f} / {ms.max():.3f}"
+    under = 100.0 * np.mean(ms < 1.0)
+    return f"{np.median(ms):.3f} / {np.percentile(ms, 99):.3f} / {ms.max():.3f} | {under:.1f} %"
 
 
 def _fmt(s: dict, scale: float = 1.0, digits: int = 3) -> str:
@@ -63,8 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     batch = evaluate_batch(dqn, seeds)
     cstr = evaluate_cstr(ppo, seeds)
     eval_s = time.perf_counter() - t0
-    t_dqn = _time_policy(dqn, [10.0, 0.5, 0.0, 340.0], [340.0], 0.0)
-    t_ppo = _time_policy(ppo, [5.2, 360.0], [0.1, 360.0], 5.0)
+    t_dqn, c_dqn = _time_policy(dqn, [10.0, 0.5, 0.0, 340.0], [340.0], 0.0)
+    t_ppo, c_ppo = _time_policy(ppo, [5.2, 360.0], [0.1, 360.0], 5.0)
     t_mpc = np.concatenate([r["mpc_step_times_s"] for r in cstr]) * 1e3
     t_ppo_loop = np.concatenate([r["step_times_s"] for r in cstr]) * 1e3
     t_dqn_loop = np.concatenate([r["step_times_s"] for r in batch]) * 1e3
@@ -104,12 +106,16 @@ Mean ± standard deviation over seeds (min .. max).
 | CV-limit violations (T > 375 K), policy / NMPC | {viol_c} |
 | trained | {train["cstr_ppo"]} |
 
-Time per control step [ms], median / p99 / max (one torch thread):
+Time per control step [ms], median / p99 / max, and the share of steps under 1 ms (one
+torch thread). Wall time includes preemption by the other jobs on the 2 cores; thread CPU
+time (`time.thread_time`) leaves it out.
 
-| step | time |
-|---|---|
-| DQN `act` (features + network + action map), 2000 calls | {_stats(t_dqn)} |
-| PPO `act`, 2000 calls | {_stats(t_ppo)} |
+| step | time [ms] | under 1 ms |
+|---|---|---|
+| DQN `act` (features + network + action map), 2000 calls, wall | {_stats(t_dqn)} |
+| DQN `act`, same calls, thread CPU time | {_stats(c_dqn)} |
+| PPO `act`, 2000 calls, wall | {_stats(t_ppo)} |
+| PPO `act`, same calls, thread CPU time | {_stats(c_ppo)} |
 | DQN in the evaluation loops | {_stats(t_dqn_loop)} |
 | PPO in the evaluation loops | {_stats(t_ppo_loop)} |
 | NMPC `step` (CasADi + IPOPT, EKF, target) in the same loops | {_stats(t_mpc)} |

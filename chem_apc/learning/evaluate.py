@@ -40,6 +40,7 @@ CSTR_EVALUATION_SCENARIO = {
 CSTR_MPC_CONFIG = {
     "model": "rl_cstr",
     "controller": "nonlinear",
+    "nlp_solver": "ipopt",
     "prediction_horizon": 20,
     "control_horizon": 10,
     "cv_names": ["C", "T_measured"],
@@ -50,8 +51,9 @@ CSTR_MPC_CONFIG = {
     "move_weights": [0.1, 0.1],
     "mv_upper": [0.15, 375.0],
 }
-"""The NMPC oracle: tracks C, estimates C_in with its EKF; T_measured equals the T move, so
-the CV limit of 375 K is a hard MV limit for it. T_measured is a second CV with weight 0
+"""The NMPC oracle (IPOPT to convergence every step, not the real-time iteration): tracks
+C, estimates C_in with its EKF; T_measured equals the T move, so the CV limit of 375 K is
+a hard MV limit for it. T_measured is a second CV with weight 0
 only because the NMPC's NLP (nmpc_nlp.build_tracking_nlp) fails to build with a single CV
 and no soft state bounds (a 1x0 against 0x1 slack slice); its setpoint has no effect."""
 

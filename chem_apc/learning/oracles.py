@@ -25,6 +25,7 @@ IPOPT, EKF estimating C_in) on the same scenario, disturbances and noise seeds
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -76,22 +77,23 @@ class BatchTransitions:
 
     def final_state(self, x0: np.ndarray, temperatures: np.ndarray) -> np.ndarray:
         x = np.asarray(x0, float)
-        for T in temperatures:
-            x = self.phi(T) @ x
+        for phi in [self.phi(T) for T in temperatures]:
+            x = phi @ x
         return x
 
 
-def _relaxed_ocp(model: BatchReactor, n: int, T0: float, t_hi: float, x0: np.ndarray):
+@functools.lru_cache(maxsize=8)
+def _relaxed_problem(n: int, t_lo: float, t_hi: float, step: float):
+    """The relaxed OCP, built once per size and limits; start (T0, x0) are parameters."""
+    model = BatchReactor()
     opti = ca.Opti()
-    T = opti.variable(n + 1)
-    X = opti.variable(3, n + 1)
+    T, X = opti.variable(n + 1), opti.variable(3, n + 1)
+    T0, x0 = opti.parameter(), opti.parameter(3)
     x_sym, u_sym, _ = model.symbols
     rhs = ca.Function("rhs", [x_sym, u_sym], [model.f(x_sym, u_sym, ca.SX(0, 1))])
     h, sub = model.sample_time / 4, 4
     opti.subject_to(X[:, 0] == x0)
     opti.subject_to(T[0] == T0)
-    step = max(abs(m) for m in model.temperature_moves)
-    lo = model.inputs[0].lower
     for k in range(n):
         x = X[:, k]
         for _ in range(sub):
@@ -102,11 +104,19 @@ def _relaxed_ocp(model: BatchReactor, n: int, T0: float, t_hi: float, x0: np.nda
             x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         opti.subject_to(X[:, k + 1] == x)
         opti.subject_to(opti.bounded(-step, T[k + 1] - T[k], step))
-        opti.subject_to(opti.bounded(lo, T[k + 1], t_hi))
-    opti.set_initial(T, T0)
-    opti.set_initial(X, np.repeat(np.asarray(x0, float)[:, None], n + 1, axis=1))
+        opti.subject_to(opti.bounded(t_lo, T[k + 1], t_hi))
     opti.minimize(-X[1, n])
     opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-10})
+    return opti, T, X, T0, x0
+
+
+def _relaxed_ocp(model: BatchReactor, n: int, T0: float, t_hi: float, x0: np.ndarray):
+    step = max(abs(m) for m in model.temperature_moves)
+    opti, T, X, p_T0, p_x0 = _relaxed_problem(n, model.inputs[0].lower, t_hi, step)
+    opti.set_value(p_T0, T0)
+    opti.set_value(p_x0, x0)
+    opti.set_initial(T, T0)
+    opti.set_initial(X, np.repeat(np.asarray(x0, float)[:, None], n + 1, axis=1))
     try:
         sol = opti.solve()
     except RuntimeError as exc:

@@ -72,6 +72,7 @@ RECIPES = {
             "train_freq": 4,
             "gradient_steps": 2,
             "target_update_interval": 2_000,
+            "n_steps": 8,
             "exploration_fraction": 0.5,
             "exploration_final_eps": 0.02,
         },
@@ -227,9 +228,9 @@ def train(
     if recipe.select_every and steps >= 2 * recipe.select_every:
         keeper = _best_keeper(recipe, recipe.env(**env_settings))
         callbacks.append(keeper)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps, progress_bar=progress_bar, callback=callbacks)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     selection = {"select_every": recipe.select_every, "validation_seeds": list(VALIDATION_SEEDS)}
     if keeper is not None:
         selection["last_score"] = validation_score(model, recipe.env(**env_settings))
@@ -249,6 +250,7 @@ def train(
         "net_arch": list(recipe.net_arch),
         "checkpoint_selection": selection,
         "wall_time_s": round(wall, 1),
+        "cpu_time_s": round(cpu, 1),
         "cpu_load_1min_at_end": round(os.getloadavg()[0], 2),
         "gymnasium": gymnasium.__version__,
         "stable_baselines3": stable_baselines3.__version__,
