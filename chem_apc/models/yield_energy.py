@@ -87,7 +87,7 @@ class YieldEnergyReactor(ProcessModel):
         """The chapter's unbounded yield score g [-]."""
         p = self.p
         f_t = 1.0 / (1.0 + ca.exp(-(u["T"] - p["T_mid"]) / p["T_width"]))
-        f_p = ca.log(u["P"] / p["P_low"]) / math.log(p["P_span"])
+        f_p = ca.log(u["P"] / p["P_low"]) / ca.log(p["P_span"])
         f_w = ca.sqrt(u["catalyst"] / p["catalyst_ref"])
         return 0.5 + 0.4 * f_t + 0.2 * f_p + 0.15 * f_w
 
