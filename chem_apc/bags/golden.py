@@ -29,16 +29,11 @@ from chem_apc.bags.reader import BagError, read_bag
 
 REPO = Path(__file__).resolve().parents[2]
 GOLDEN_ROOT = REPO / "test" / "data" / "bags"
-GOLDEN_SCENARIOS = (
-    "cstr_nmpc",
-    "distillation_mpc",
-    "cstr_rl",
-    "cstr_rl_mpc",
-    "batch_rl",
-    "cstr_rto_hierarchy",
-    "reactor_column_hierarchy",
-)
-"""Scenarios of config/ with a controller: each gets a golden bag."""
+GOLDEN_SCENARIOS = ("cstr_nmpc", "distillation_mpc", "cstr_rl", "cstr_rl_mpc", "batch_rl")
+"""Scenarios of config/ with a controller whose lockstep run is deterministic: each gets a
+golden bag. Not (yet): ``cstr_rto_hierarchy`` and ``reactor_column_hierarchy`` (the plant
+advances on the MPC's move without waiting for the RTO, so the step at which the MPC sees
+new RTO targets depends on timing) and ``cstr_pid_hierarchy`` (a 1.1 MB bag)."""
 RUN_TIMEOUT_S = 600
 
 

@@ -27,6 +27,7 @@
   ros__parameters:
     model: rl_cstr
     controller: nonlinear
+    nlp_solver: ipopt                   # the full NLP to convergence: the oracle
     prediction_horizon: 20
     control_horizon: 10
     cv_names: [C, T_measured]           # T_measured unweighted (see evaluate.CSTR_MPC_CONFIG)

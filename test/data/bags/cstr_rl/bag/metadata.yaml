@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      9a1f29898bd8cd4dd11847d65e09fe38adff8e730769725290dbb290f919d090
+      12273ace4f66d2dac1c94957a3a60d05be854a6e41c59a43e531f2c17717a0ba
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's PPO example (section 3.7), closed loop over
       ROS: rl_policy_node runs the\n# shipped PPO policy (chem_apc/learning/policies/cstr_ppo).

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      18df75a82b838c2621eeb0fb2887aa6af85e6986996592fcf9eb76d125f71dbc
+      32a2b5f84c8ce23321c8c935a52be319f97aec34cd9ccc62babbda929955c5fa
     chem_apc.run_status: complete
     chem_apc.scenario: "# The NMPC on the plant block of config/cstr_rl.yaml (identical,
       checked by\n# test/ros/test_rl_policy_node.py): the oracle the PPO policy is
@@ -16,7 +16,8 @@ rosbag2_bagfile_information:
       targets/schedule           # any subset of a controller's CVs\n      names:
       [C]\n      initial: [5.0]\n      variables: [C]\n      times: [30.0]\n     \
       \ values: [4.5]\n\n/cstr/mpc_node:\n  ros__parameters:\n    model: rl_cstr\n\
-      \    controller: nonlinear\n    prediction_horizon: 20\n    control_horizon:
+      \    controller: nonlinear\n    nlp_solver: ipopt                   # the full
+      NLP to convergence: the oracle\n    prediction_horizon: 20\n    control_horizon:
       10\n    cv_names: [C, T_measured]           # T_measured unweighted (see evaluate.CSTR_MPC_CONFIG)\n\
       \    setpoints: [5.0, 368.0]\n    cv_weights: [1.0, 0.0]\n    estimated_disturbances:
       [C_in]\n    measurement_noise: [0.05, 0.5]\n    move_weights: [0.1, 0.1]\n \
@@ -43,7 +44,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 121
     topic_metadata:
-      name: /cstr/mv
+      name: /cstr/mpc/prediction
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -66,7 +67,7 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 121
     topic_metadata:
-      name: /cstr/mpc/prediction
+      name: /cstr/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:

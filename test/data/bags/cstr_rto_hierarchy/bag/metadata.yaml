@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      752f9331f7dffa2424cebbe1052bf450ace0c77340f263eed724a2b606544d55
+      cb502bf3650d67acb305b14be5c1a5aecd8f02f8da2d55deae00ed025f7ca36a
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's CSTR online optimisation (section 3.2) as
       a hierarchy over ROS:\n# rto_node -> mpc_node (nonlinear MPC, targets from the
@@ -43,11 +43,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 144000000000000
-    message_count: 1115
+    message_count: 1113
     path: bag.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 1115
+  message_count: 1113
   relative_file_paths:
   - bag.mcap
   ros_distro: jazzy
@@ -57,7 +57,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 4
     topic_metadata:
-      name: /cstr/rto/economics
+      name: /cstr/targets/rto
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -80,7 +80,7 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 4
     topic_metadata:
-      name: /cstr/targets/rto
+      name: /cstr/rto/economics
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -124,9 +124,9 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 161
+  - message_count: 135
     topic_metadata:
-      name: /cstr/mv
+      name: /cstr/mpc/prediction
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -147,9 +147,9 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 137
+  - message_count: 161
     topic_metadata:
-      name: /cstr/mpc/prediction
+      name: /cstr/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:

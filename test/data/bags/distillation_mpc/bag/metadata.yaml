@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      0c6f5847dc82ec5db60da10d87e52c08b568eaa0fba088ba3ef4b70739c28c63
+      8f4ac841ec650dafbb9b37e6d7e1761e8d08afd93a53111700a76be9c1850a4c
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's linear MPC example (section 3.4), closed loop
       over ROS: top temperature\n# setpoint -1.5 K at 10 min, bottom +1.0 K at 30
@@ -40,7 +40,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 51
     topic_metadata:
-      name: /column/mv
+      name: /column/mpc/prediction
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -63,7 +63,7 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 51
     topic_metadata:
-      name: /column/mpc/prediction
+      name: /column/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:

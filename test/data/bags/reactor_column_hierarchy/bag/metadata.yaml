@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      ed48acea64adc9ba4660af40bfe64182129c517ef7daf4ae25a3f6feb15fe8d3
+      7b96b462d2a7ea970431d895f76f5047d5aca2cd92f42d8c2368252437550c2e
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's integrated RTO + APC example (section 3.9)
       over ROS:\n# rto_node -> mpc_node (the real linear MPC on the reactor + column
