@@ -409,7 +409,7 @@ def test_failing_osqp_instance_shifts_the_last_good_plan():
     good = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), u)
     assert good.status is SolveStatus.OPTIMAL
     for qp in mpc.qps.values():
-        qp.solver.update_settings(max_iter=1)  # the live OSQP instances now fail
+        qp.limit_iterations(1)  # the live OSQP instances now fail
     u = good.u
     res1 = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), u)
     res2 = mpc.step(np.zeros(2), np.array([-1.5, 1.0]), res1.u)
@@ -424,7 +424,7 @@ def test_failing_osqp_instance_shifts_the_last_good_plan():
     np.testing.assert_allclose(res3.u, res2.u)
     assert res3.level is DiagnosticLevel.ERROR
     for qp in mpc.qps.values():
-        qp.solver.update_settings(max_iter=4000)
+        qp.limit_iterations(4000)
     assert mpc.step(np.zeros(2), np.array([-1.5, 1.0]), res3.u).status is SolveStatus.OPTIMAL
 
 
