@@ -137,11 +137,15 @@ class PolicyController:
 
 @register_controller("learned_policy")
 def learned_policy(model: ProcessModel, settings) -> PolicyController:
-    """Factory: ``settings`` is a :class:`PolicySettings` (or has ``policy``)."""
+    """Factory: ``settings`` is a :class:`PolicySettings` (or has ``policy``); a ConfigError
+    for settings without one (mpc_node's)."""
     if not isinstance(settings, PolicySettings):
-        settings = PolicySettings(
-            str(settings.policy), float(getattr(settings, "sample_time", 0.0))
-        )
+        if not hasattr(settings, "policy"):
+            raise ConfigError(
+                "controller 'learned_policy' needs a 'policy' artifact: run it in "
+                "rl_policy_node (parameter 'policy'), not mpc_node"
+            )
+        settings = PolicySettings(str(settings.policy), float(getattr(settings, "sample_time", 0)))
     return PolicyController(model, settings)
 
 

@@ -91,6 +91,8 @@ def test_configuration_errors_say_what_to_fix(cstr, tmp_path):
         create_controller("learned_policy", cstr, PolicySettings("cstr_ppo", 1.0))
     with pytest.raises(ConfigError, match="not found"):
         create_controller("learned_policy", cstr, PolicySettings(str(tmp_path / "none")))
+    with pytest.raises(ConfigError, match="rl_policy_node"):
+        create_controller("learned_policy", cstr, object())  # e.g. mpc_node's MPCSettings
 
 
 def test_deployed_path_equals_the_evaluated_environment(cstr):
