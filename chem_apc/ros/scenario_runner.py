@@ -4,7 +4,7 @@
 
 Each top-level key of the scenario YAML that names a chem_apc node (``/cstr/mpc_node``)
 is started as that installed executable, in that namespace, with the same YAML as its
-``--params-file``, on a ROS domain of its own with localhost-only discovery. The runner
+``--params-file``, on a ROS domain of its own with DDS on the loopback (see below). The runner
 records the units' topics into a bag (sim-time stamps), waits until the plant finishes,
 stops the other nodes with SIGINT, writes a plot and KPIs, and exits non-zero if any node
 failed. An optional ``scenario_runner: {ros__parameters: {...}}`` block holds runner
@@ -17,6 +17,14 @@ report is written and marked, and the runner exits 128 + the signal number. Ever
 started with ``PR_SET_PDEATHSIG`` = SIGTERM (Linux), so a runner killed with SIGKILL
 leaves no node behind; its MCAP bag lacks metadata.yaml and is rebuilt with
 ``chem_apc_bag recover``. Exit codes: see ``EXIT_CODES``.
+
+Isolation (:mod:`chem_apc.ros.isolation`): the domain is ``--domain``, else the caller's
+``ROS_DOMAIN_ID``, else one in 1..101 that no other chem_apc run on the host holds (an
+``flock`` held for the run, freed when it ends or dies); every node, and the runner's
+recorder, runs with the Fast DDS loopback profile (``loopback_env``): every unicast socket
+on 127.0.0.1, the discovery multicast socket (group 239.255.0.1, joined on the loopback)
+the one exception. A ``/**`` block holds parameters for every node, as in ROS parameter
+files (each node reads it from the same ``--params-file``).
 """
 
 from __future__ import annotations
@@ -24,7 +32,6 @@ from __future__ import annotations
 import argparse
 import ctypes
 import os
-import random
 import re
 import signal
 import subprocess
@@ -37,6 +44,7 @@ from pathlib import Path
 import yaml
 
 from chem_apc.errors import ConfigError
+from chem_apc.ros.isolation import DomainLease, loopback_env
 from chem_apc.ros.recorder import Recording
 
 NODE_ROLES = {
@@ -79,6 +87,21 @@ _DURATION_REACHED = re.compile(r"duration reached after (\d+) steps")
 class NodeSpec:
     executable: str
     namespace: str
+    parameters: dict = field(default_factory=dict)
+    """The node's ``ros__parameters`` block as written in the scenario (unvalidated)."""
+
+    def reads_measurements_of(self) -> str | None:
+        """The namespace whose ``measurements`` this node subscribes to, if any."""
+        role = NODE_ROLES[self.executable]
+        if role == "controller":
+            return self.namespace
+        if role == "targets":  # rto_node, unless a regulatory layer relays to it
+            topic = str(self.parameters.get("measurement_topic", "measurements"))
+            return self.namespace if topic == "measurements" else None
+        if role == "regulatory":  # pid_node reads its plant under ``plant_prefix``
+            prefix = str(self.parameters.get("plant_prefix", "plant/")).strip("/")
+            return f"{self.namespace.rstrip('/')}/{prefix}" if prefix else self.namespace
+        return None
 
     @property
     def label(self) -> str:
@@ -106,8 +129,17 @@ def parse_scenario(path: Path) -> Scenario:
         raise ConfigError(f"scenario '{path}' must map node names to ros__parameters")
     nodes, settings = [], {}
     for key, block in doc.items():
+        if key == "/**":  # parameters for every node: each reads them from the same file
+            if not isinstance(block, dict) or "ros__parameters" not in block:
+                raise ConfigError(f"scenario '{path}': '/**' must contain 'ros__parameters'")
+            continue
         namespace, _, name = str(key).rpartition("/")
         namespace = namespace or "/"
+        if "*" in namespace:
+            raise ConfigError(
+                f"scenario '{path}': '{key}': the runner starts each node in one namespace; "
+                f"name it as '/<namespace>/{name}' (a '/**' block may hold shared parameters)"
+            )
         if name == "scenario_runner":
             settings = (block or {}).get("ros__parameters", {}) or {}
             continue
@@ -116,7 +148,14 @@ def parse_scenario(path: Path) -> Scenario:
                 f"scenario '{path}': '{key}' is not a chem_apc node; "
                 f"nodes are {list(NODE_EXECUTABLES)}"
             )
-        nodes.append(NodeSpec(name, namespace if namespace.startswith("/") else f"/{namespace}"))
+        given = (block or {}).get("ros__parameters", {}) if isinstance(block, dict) else {}
+        nodes.append(
+            NodeSpec(
+                name,
+                namespace if namespace.startswith("/") else f"/{namespace}",
+                dict(given or {}),
+            )
+        )
     if not any(n.executable == "plant_sim_node" for n in nodes):
         raise ConfigError(f"scenario '{path}' has no plant_sim_node: nothing would end the run")
     unknown = set(settings) - {"timeout_s", "storage"}
@@ -130,10 +169,7 @@ def parse_scenario(path: Path) -> Scenario:
 
 def _measurement_readers(scenario: Scenario, namespace: str) -> int:
     """How many of the scenario's nodes subscribe to ``<namespace>/measurements``."""
-    return sum(
-        NODE_ROLES[n.executable] == "controller" and n.namespace == namespace
-        for n in scenario.nodes
-    )
+    return sum(n.reads_measurements_of() == namespace for n in scenario.nodes)
 
 
 def executable_path(name: str) -> Path:
@@ -249,12 +285,19 @@ class NodeProcess:
         return self.proc.returncode
 
 
-def isolated_env(domain: int | None) -> dict:
-    """The environment for the scenario: own domain, localhost-only discovery."""
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain if domain is not None else random.randint(30, 99))
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.pop("ROS_LOCALHOST_ONLY", None)
+ISOLATION_KEYS = (
+    "ROS_DOMAIN_ID",
+    "ROS_AUTOMATIC_DISCOVERY_RANGE",
+    "FASTRTPS_DEFAULT_PROFILES_FILE",
+    "FASTDDS_DEFAULT_PROFILES_FILE",
+)
+"""What the runner's own process (its recorder) takes from the scenario's environment."""
+
+
+def isolated_env(domain: int) -> dict:
+    """The environment for the scenario: its domain, DDS on the loopback only."""
+    env = loopback_env(dict(os.environ))
+    env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -437,8 +480,9 @@ def run_scenario(
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "logs").mkdir(exist_ok=True)
     bag_path = out_dir / "bag"
-    env = isolated_env(domain)
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    lease = DomainLease(domain)
+    env = isolated_env(lease.acquire())  # ConfigError (exit 2): no free or an unsafe domain
+    os.environ.update({k: env[k] for k in ISOLATION_KEYS})
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     print(f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, output {out_dir}", flush=True)
     stop = StopRequest()
@@ -447,6 +491,7 @@ def run_scenario(
         outcome = _run(scenario, path, out_dir, bag_path, storage, timeout_s, env, stop)
     finally:
         stop.restore()
+        lease.release()
     for text in outcome.failures + outcome.recording:
         print(f"FAILED: {text}", file=sys.stderr, flush=True)
     if outcome.cut_short:

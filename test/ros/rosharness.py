@@ -16,10 +16,14 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
 
-# One domain for this pytest run, fixed before rclpy initialises; localhost only.
-os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.pop("ROS_LOCALHOST_ONLY", None)
+from chem_apc.ros.isolation import DomainLease, loopback_env  # noqa: E402 - no rclpy in it
+
+# One domain for this pytest run, fixed before rclpy initialises: the caller's
+# ROS_DOMAIN_ID, else one in 1..101 that no other chem_apc run on the host holds (locked
+# until this process ends); DDS on the loopback only, as the scenario runner does.
+DOMAIN_LEASE = DomainLease()
+os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_LEASE.acquire())
+os.environ.update(loopback_env())
 
 # A plain import: without rclpy the ROS tests must fail, never be skipped (CI stays red).
 import rclpy  # noqa: E402

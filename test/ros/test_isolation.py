@@ -109,3 +109,31 @@ def test_a_domain_held_by_another_process_is_not_taken():
     probe._try_lock(theirs)
     assert probe._fh is not None
     probe.release()
+
+
+def test_two_concurrent_runs_get_different_domains(tmp_path):
+    """Two runner processes started at once without a domain: each leases its own."""
+    import re
+
+    from rosharness import REPO
+
+    path = write_yaml(tmp_path / "short.yaml", LOOP.replace("duration: 30.0", "duration: 10.0"))
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "chem_apc.ros.scenario_runner", str(path)]
+            + ["--out", str(tmp_path / f"run{i}"), "--storage", "none", "--no-report"],
+            cwd=REPO,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outputs = [run.communicate(timeout=240)[0] for run in runs]
+    for run, out in zip(runs, outputs):
+        assert run.returncode == 0, out
+    domains = [int(re.search(r"ROS_DOMAIN_ID=(\d+)", out).group(1)) for out in outputs]
+    assert domains[0] != domains[1], outputs
+    assert all(1 <= d <= 101 for d in domains)

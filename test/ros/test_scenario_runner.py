@@ -80,3 +80,35 @@ def test_a_run_cut_short_by_the_timeout_says_so(tmp_path):
     assert "**Cut short**: cut short: the plant did not finish within 10 s" in report
     kpis = (out / "report_column" / "kpis.json").read_text()
     assert '"cut_short": true' in kpis and '"time_unit": "min"' in kpis
+
+
+WILDCARD = """/**:
+  ros__parameters:
+    model: distillation_column
+/column/plant_sim_node:
+  ros__parameters:
+    mode: lockstep
+    duration: 5.0
+/column/mpc_node:
+  ros__parameters:
+    controller: linear
+    setpoints: [-1.0, 0.5]
+"""
+
+
+def test_a_wildcard_block_gives_every_node_its_parameters(tmp_path):
+    proc = run_scenario(
+        write_yaml(tmp_path / "wild.yaml", WILDCARD), tmp_path / "out", "--storage", "none"
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for node in ("column_plant_sim_node", "column_mpc_node"):
+        assert "distillation_column" in (tmp_path / "out" / "logs" / f"{node}.log").read_text()
+
+
+def test_a_wildcard_namespace_is_refused_with_one_line(tmp_path):
+    text = WILDCARD.replace("/column/mpc_node:", "/**/mpc_node:")
+    proc = run_scenario(write_yaml(tmp_path / "wild.yaml", text), tmp_path / "out")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    fatal = [line for line in proc.stderr.splitlines() if line.startswith("[FATAL]")]
+    assert len(fatal) == 1 and "'/**/mpc_node'" in fatal[0], proc.stderr
