@@ -50,6 +50,7 @@ the :class:`~chem_apc.control.result.FallbackPolicy`.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,10 +72,12 @@ ACTIVE_TOL = 1e-5
 @dataclass
 class _Solved:
     """A solved step: projected plan (Nc x nu), CV prediction (Np x ncv, model units), the
-    plan's true cost and how the QP was solved (:class:`~chem_apc.control.qp.MoveQP`)."""
+    plan's hard-limit gaps (:meth:`LinearMPC._gaps`), its true cost and how the QP was
+    solved (:class:`~chem_apc.control.qp.MoveQP`)."""
 
     plan: np.ndarray
     y_pred: np.ndarray
+    gaps: np.ndarray
     status: str
     objective: float
     iterations: int
@@ -170,7 +173,8 @@ class LinearMPC(PredictiveController):
         self.qp = MoveQP(self.pred, self.np_, self.nc, self.su, self.sy, self.ycv0, settings)
         self.qps = self.qp.instances
         self._cache_settings()
-        self._u_ref = np.zeros(model.nu)
+        self._zero_u = np.zeros(model.nu)
+        self._u_ref = self._zero_u
         self._u_last = self.u0.copy()
         self._last_iterations = 0
 
@@ -181,17 +185,19 @@ class LinearMPC(PredictiveController):
     def _cache_settings(self) -> None:
         """Arrays derived from the tunable settings."""
         s = self.settings
-        self._cv_active = self.modes.cv_active(s.cv_names)
+        self._cv_active = np.asarray(self.modes.cv_active(s.cv_names), bool)
         self._rate = np.asarray(s.mv_rate_limits, float)
         self._reach = np.arange(1, self.nc + 1)[:, None] * self._rate
-        ycv0 = self.ycv0
-        self._soft_dev = (s.cv_lower - ycv0, s.cv_upper - ycv0)
-        self._soft = bool(np.any(np.isfinite(s.cv_lower)) or np.any(np.isfinite(s.cv_upper)))
+        self._mv_lo, self._mv_hi = np.asarray(s.mv_lower, float), np.asarray(s.mv_upper, float)
+        self._cv_lo, self._cv_hi = np.asarray(s.cv_lower, float), np.asarray(s.cv_upper, float)
+        self._soft = bool(np.isfinite(self._cv_lo).any() or np.isfinite(self._cv_hi).any())
         self._tol_u = -np.tile(ACTIVE_TOL * self.su, 3)
         self._tol_y = -np.tile(ACTIVE_TOL * self.sy, 2)
         self._constraint_names = [
             f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names
         ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
+        self._whole = np.array([self.np_])
+        self._segments = (b"", np.zeros(1, int), self._whole)
 
     # ------------------------------------------------------------------ hooks of the base
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
@@ -220,7 +226,10 @@ class LinearMPC(PredictiveController):
 
     def _solve_step(self, r, u_prev, trajectory, mv_targets) -> MPCResult:
         # the target's stated reference: the MV targets where given, else the nominal input
-        self._u_ref = np.where(np.isfinite(mv_targets), mv_targets - self.u0, 0.0)
+        if mv_targets is self._no_mv_targets:
+            self._u_ref = self._zero_u
+        else:
+            self._u_ref = np.where(np.isfinite(mv_targets), mv_targets - self.u0, 0.0)
         rows = self._reference_rows(trajectory)
         if rows is not None and not np.isfinite(rows).all():
             return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
@@ -251,29 +260,42 @@ class LinearMPC(PredictiveController):
         active = self._cv_active
         current = self.target.compute(p, r - ycv0, self._u_ref, active)
         if rows is None:
-            return current, [current], np.array([self.np_])
-        starts = np.flatnonzero(np.concatenate([[True], (rows[1:] != rows[:-1]).any(axis=1)]))
+            return current, [current], self._whole
+        starts, runs = self._runs(rows)
         found = [
             current
             if (rows[i] == r).all()
             else self.target.compute(p, rows[i] - ycv0, self._u_ref, active)
-            for i in starts
+            for i in starts.tolist()
         ]
-        return current, found, np.diff(np.append(starts, self.np_))
+        return current, found, runs
+
+    def _runs(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First row and length of each run of equal rows (kept for the last trajectory)."""
+        key = rows.tobytes()
+        if key != self._segments[0]:
+            change = np.concatenate([[True], (rows[1:] != rows[:-1]).any(axis=1)])
+            starts = np.flatnonzero(change)
+            self._segments = (key, starts, np.diff(np.append(starts, self.np_)))
+        return self._segments[1], self._segments[2]
 
     def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:
+        timing, t0 = self._timing, time.perf_counter()
         try:
-            with self._timed("target"):
-                current, found, runs = self._targets(r, rows)
+            current, found, runs = self._targets(r, rows)
         except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
             return self._fail(u_prev, f"target calculation raised {exc!r}", None)
-        bad = [t for t in [current, *found] if not t.ok]
-        if bad:
-            return self._fail(u_prev, bad[0].message, current)
+        finally:
+            t1 = time.perf_counter()
+            timing.target += t1 - t0
+        if not current.ok or not all(t.ok for t in found):
+            bad = current if not current.ok else next(t for t in found if not t.ok)
+            return self._fail(u_prev, bad.message, current)
         box = self._box(u_prev)
-        data = (found, runs, box)
-        with self._timed("optimisation"):
-            solved = self._run_qp(u_prev, data)
+        try:
+            solved = self._run_qp(u_prev, (found, runs, box))
+        finally:
+            timing.optimisation += time.perf_counter() - t1
         if not isinstance(solved, _Solved):
             return self._fail(u_prev, solved, current)
         return self._success(solved, u_prev, box, current)
@@ -293,10 +315,11 @@ class LinearMPC(PredictiveController):
             return sol.reason
         moves = sol.v.reshape(self.nc, -1) * self.su
         plan = u_prev + np.cumsum(moves, axis=0)
-        lo, hi = box
-        if not (((plan >= lo) & (plan <= hi)).all() and (np.abs(moves) <= self._rate).all()):
+        gaps = self._gaps(plan, moves, box)
+        if not gaps.max() <= 0.0:
             plan = self._project(plan, u_prev, box)  # (by rounding, or an uncertified plan)
             moves = self._moves(plan, u_prev)
+            gaps = self._gaps(plan, moves, box)
         v = (moves / self.su).ravel()
         gv = self.pred.g @ v
         y_pred = (step.free + gv).reshape(self.np_, -1) * self.sy + self.ycv0
@@ -306,6 +329,7 @@ class LinearMPC(PredictiveController):
         return _Solved(
             plan,
             y_pred,
+            gaps,
             status,
             self.qp.cost(v, step, gv),
             sol.iterations,
@@ -356,7 +380,7 @@ class LinearMPC(PredictiveController):
             iterations=sol.iterations,
             solve_time_s=sol.solve_time,
             consecutive_failures=0,
-            active_constraints=self._active(plan, u_prev, box, sol.y_pred),
+            active_constraints=self._active(sol.gaps, sol.y_pred),
             soft_violation=self._violation(sol.y_pred),
             **self._estimates(current),
         )
@@ -388,23 +412,27 @@ class LinearMPC(PredictiveController):
             )
         return out
 
-    def _active(self, plan, u_prev, box, y_pred) -> list[str]:
-        """Names of the limits that the plan or the prediction touches."""
-        s = self.settings
-        moves = np.abs(self._moves(plan, u_prev))
-        gaps = np.hstack([plan - box[1], box[0] - plan, moves - self._rate]) >= self._tol_u
-        flags = gaps.any(axis=0).tolist()
+    def _gaps(self, plan: np.ndarray, moves: np.ndarray, box) -> np.ndarray:
+        """Largest excess over each hard limit along the plan (``3 nu``: upper, lower,
+        rate; model units, negative where the limit is not reached)."""
+        lo, hi = box
+        rows = np.concatenate([plan - hi, lo - plan, np.abs(moves) - self._rate], axis=1)
+        return rows.max(axis=0)
+
+    def _active(self, gaps: np.ndarray, y_pred: np.ndarray) -> list[str]:
+        """Names of the limits that the plan (its ``gaps``) or the prediction touches."""
+        flags = gaps >= self._tol_u
         if self._soft:
-            cv = np.hstack([y_pred - s.cv_upper, s.cv_lower - y_pred]) >= self._tol_y
-            flags += cv.any(axis=0).tolist()
-        return [name for name, on in zip(self._constraint_names, flags) if on]
+            cv = np.concatenate([y_pred - self._cv_hi, self._cv_lo - y_pred], axis=1)
+            flags = np.concatenate([flags, cv.max(axis=0) >= self._tol_y])
+        names = self._constraint_names
+        return [names[i] for i in np.flatnonzero(flags).tolist()]
 
     def _violation(self, y_pred: np.ndarray) -> float:
         """Largest predicted soft-limit violation, as a fraction of the CV's scale."""
-        s = self.settings
         if not self._soft:
             return 0.0
-        over = np.maximum(y_pred - s.cv_upper, s.cv_lower - y_pred) / self.sy
+        over = np.maximum(y_pred - self._cv_hi, self._cv_lo - y_pred) / self.sy
         return float(max(over.max(initial=0.0), 0.0))
 
     # ------------------------------------------------------------------ failure paths
@@ -435,8 +463,8 @@ class LinearMPC(PredictiveController):
         what the rate allows, so the plan returns at the rate limit and the QP stays
         feasible.
         """
-        s, reach = self.settings, self._reach
-        return np.minimum(s.mv_lower, u_prev + reach), np.maximum(s.mv_upper, u_prev - reach)
+        reach = self._reach
+        return np.minimum(self._mv_lo, u_prev + reach), np.maximum(self._mv_hi, u_prev - reach)
 
     def _hold_prediction(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """CV prediction with ``u`` held over the horizon (model units)."""

@@ -44,6 +44,10 @@ class PredictiveController:
         self._timing = StepTiming()
         self._init_sample: np.ndarray | None = None
         self._initialized = False
+        self._no_mv_targets = np.full(model.nu, np.nan)
+        self._no_mv_targets.flags.writeable = False
+        """``mv_targets`` of a step that gave none (one read-only array: a subclass may
+        test ``mv_targets is self._no_mv_targets`` to skip the work)."""
 
     @property
     def cv_names(self) -> tuple[str, ...]:
@@ -171,9 +175,7 @@ class PredictiveController:
         y = vector(y, m.ny, "y")
         sp = vector(setpoints, len(self.settings.cv_index), "setpoints")
         u_prev = vector(u_prev, m.nu, "u_prev")
-        mvt = (
-            np.full(m.nu, np.nan) if mv_targets is None else vector(mv_targets, m.nu, "mv_targets")
-        )
+        mvt = self._no_mv_targets if mv_targets is None else vector(mv_targets, m.nu, "mv_targets")
         result = self._checked_step(y, sp, u_prev, setpoint_trajectory, mvt)
         result.timing = self._timing
         result.timing.step = time.perf_counter() - start
@@ -189,8 +191,9 @@ class PredictiveController:
             sample, self._init_sample = y, None
         if self._initialized:
             fresh = sample is None or not np.array_equal(sample, y)
-            with self._timed("estimator"):
-                self._estimate(y, u_prev, fresh)
+            t0 = time.perf_counter()  # (inline: a context manager costs microseconds)
+            self._estimate(y, u_prev, fresh)
+            self._timing.estimator += time.perf_counter() - t0
         if not finite_y:
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
             return self._not_solved(u_prev, f"non-finite measurement of {bad}; holding u_prev")

@@ -12,11 +12,19 @@ Two paths, both built once:
   pre-computed weighted pseudo-inverse (closest, in scaled units, to the stated
   reference: the nominal state and ``u_ref``, the MV targets or the nominal input);
   taken when the system has full row rank and the solution is within every limit;
-* otherwise a small OSQP QP over scaled ``[x_s, u_s, e, s]`` (``e``: scaled CV error,
-  ``s``: scaled soft-limit violation), updated in place each call.
+* otherwise a small QP over scaled ``[x_s, u_s, e, s]`` (``e``: scaled CV error,
+  ``s``: scaled soft-limit violation), updated in place each call, solved by
+  :class:`~chem_apc.control.exact_qp.QPInstance`: OSQP (polished, warm-started), its
+  solution accepted only with a KKT certificate to 1e-8, else DAQP (dual active set,
+  exact) on the same QP.
 
 The exact path makes a reachable target exact to rounding, which offset-free tracking
-to 1e-6 needs; the QP path is only as exact as OSQP's tolerances (polished).
+to 1e-6 needs; the QP path is certified to the same order.
+
+A target is computed again only when its inputs change: the last few results are kept
+with their inputs (disturbance estimate, setpoints, reference, active CVs) and reused
+while every input is within :data:`CACHE_TOL` of the cached one, in scaled units; a
+change of limits or weights (:meth:`SteadyStateTarget.update_limits`) empties the cache.
 """
 
 from __future__ import annotations
@@ -24,9 +32,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 
+from chem_apc.control.exact_qp import INF, QPInstance
 from chem_apc.estimation.kalman import AugmentedModel
 
 REGULARISATION = 1e-6
@@ -38,9 +45,15 @@ SOFT_QUADRATIC = 0.1
 """Quadratic soft-limit weight, as a fraction of the L1 weight (scaled violation)."""
 REACHED_TOL = 1e-6
 """Largest scaled CV error still counted as 'setpoint reached'."""
-ACCEPTED = ("solved", "solved inaccurate")
-"""OSQP outcomes of the target QP that are used (polishing is off: OSQP 1.1 prints when it
-has nothing to polish, and the exact path covers the reachable case)."""
+TARGET_ADMM_ITERATIONS = 500
+"""OSQP's budget on the target QP before DAQP takes over (it finds the active set in
+tens of iterations when it finds it at all)."""
+CACHE_TOL = 1e-10
+"""Largest change of an input (scaled: setpoints by the CV scale, the reference by the
+MV scale, each disturbance by its largest effect on a scaled steady-state equation)
+that reuses a cached target."""
+CACHE_SIZE = 4
+"""Targets kept (a previewed setpoint trajectory needs one per distinct row)."""
 
 
 @dataclass
@@ -82,7 +95,8 @@ class SteadyStateTarget:
         cv_index: output rows that are controlled.
         x_scale, u_scale, y_scale: characteristic magnitudes (model units).
         limits: the tunable data.
-        max_iterations: OSQP iteration limit.
+        max_iterations: iteration limit of each QP solver (OSQP's at most
+            :data:`TARGET_ADMM_ITERATIONS`).
     """
 
     def __init__(
@@ -114,6 +128,13 @@ class SteadyStateTarget:
         self._limit_vectors()
         self._build_qp(max_iterations)
         self.last = TargetResult(np.zeros(nx), np.zeros(nu), np.zeros(self.ncv), True)
+        effect = np.vstack([self.a_xp / x_scale[:, None], self.c_p / y_scale[:, None]])
+        self._input_scale = np.concatenate(
+            [np.abs(effect).max(axis=0, initial=0.0), 1.0 / y_scale, 1.0 / u_scale]
+        )
+        self._cache: list[tuple[tuple[bool, ...], np.ndarray, TargetResult]] = []
+        self.solves = 0
+        """Targets computed (not taken from the cache) since construction."""
 
     # ------------------------------------------------------------------ QP
     def _maps_for(self, active: np.ndarray) -> tuple | None:
@@ -155,7 +176,7 @@ class SteadyStateTarget:
     def _sizes(self) -> tuple[int, int, int]:
         return self.aug.nx, self.aug.nu, self.ncv
 
-    def _hessian(self) -> sp.csc_matrix:
+    def _hessian(self) -> np.ndarray:
         nx, nu, ncv = self._sizes()
         w = self.limits.cv_weights
         diag = np.concatenate(
@@ -166,7 +187,7 @@ class SteadyStateTarget:
                 np.full(ncv, SOFT_QUADRATIC * self.limits.soft_weight),
             ]
         )
-        return sp.diags(2.0 * np.maximum(diag, 1e-12), format="csc")
+        return np.diag(2.0 * np.maximum(diag, 1e-12))
 
     def _build_qp(self, max_iterations: int) -> None:
         nx, nu, ncv = self._sizes()
@@ -175,53 +196,47 @@ class SteadyStateTarget:
         steady = np.hstack([(np.eye(nx) - self.a_xx) * sx, -self.b_x * su, zero((nx, 2 * ncv))])
         ycv = np.hstack([self.c_x * sx / sy[:, None], self.d_cv * su / sy[:, None]])
         err = np.hstack([ycv, -np.eye(ncv), zero((ncv, ncv))])
-        bounds = np.hstack([zero((nu, nx)), np.eye(nu), zero((nu, 2 * ncv))])
         soft_lo = np.hstack([ycv, zero((ncv, ncv)), np.eye(ncv)])
         soft_hi = np.hstack([ycv, zero((ncv, ncv)), -np.eye(ncv)])
-        slack = np.hstack([zero((ncv, nx + nu + ncv)), np.eye(ncv)])
-        a = sp.csc_matrix(np.vstack([steady, err, bounds, soft_lo, soft_hi, slack]))
-        self._qp = osqp.OSQP()
-        n = nx + nu + 2 * ncv
-        lo, hi = self._bounds(np.zeros(self.aug.nd), np.zeros(ncv))
-        self._qp.setup(
+        # (the bounds on u_s and s are the identity rows of the QPInstance)
+        general = np.vstack([steady, err, soft_lo, soft_hi])
+        self._n = nx + nu + 2 * ncv
+        self._qp = QPInstance(
             self._hessian(),
-            np.zeros(n),
-            a,
-            lo,
-            hi,
-            verbose=False,
-            eps_abs=1e-7,
-            eps_rel=1e-7,
-            polishing=False,
-            max_iter=int(max_iterations),
-            warm_starting=True,
+            general,
+            max_iterations,
+            admm_iter=min(int(max_iterations), TARGET_ADMM_ITERATIONS),
         )
 
-    def _bounds(self, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lim, sy, su = self.limits, self.sy, self.su
-        rhs_ss = (self.a_xp @ p + self.c_off) if p.size else self.c_off.copy()
-        y_p = self.c_p @ p if p.size else np.zeros(self.ncv)
-        err = (r - y_p) / sy
-        ncv = self.ncv
-        inf = np.full(ncv, np.inf)
+    def _load(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> None:
+        """Write the QP's data for ``p``, ``r`` and the scaled reference ``ref`` into the
+        :class:`QPInstance` (variables, then its extra variable, then the general rows:
+        steady state, CV error, soft lower, soft upper)."""
+        lim, sy, su, qp = self.limits, self.sy, self.su, self._qp
+        nx, nu, ncv = self._sizes()
+        rhs_ss = (self.a_xp @ p + self.c_off) if p.size else self.c_off
+        y_p = self.c_p @ p if p.size else np.zeros(ncv)
+        n, g = self._n, self._n + 1
+        qp.q[: nx + nu] = -2.0 * REGULARISATION * ref
+        qp.q[nx + nu : n] = np.concatenate([np.zeros(ncv), np.full(ncv, lim.soft_weight)])
         lo = np.concatenate(
-            [rhs_ss, err, lim.u_lower / su, (lim.y_lower - y_p) / sy, -inf, np.zeros(ncv)]
+            [np.full(nx, -INF), lim.u_lower / su, np.full(ncv, -INF), np.zeros(ncv)]
         )
-        hi = np.concatenate([rhs_ss, err, lim.u_upper / su, inf, (lim.y_upper - y_p) / sy, inf])
-        return lo, hi
-
-    def _linear_cost(self, ref: np.ndarray) -> np.ndarray:
-        ncv = self.ncv
-        return np.concatenate(
-            [-2.0 * REGULARISATION * ref, np.zeros(ncv), np.full(ncv, self.limits.soft_weight)]
-        )
+        hi = np.concatenate([np.full(nx, INF), lim.u_upper / su, np.full(2 * ncv, INF)])
+        err = (r - y_p) / sy
+        soft_lo = np.maximum((lim.y_lower - y_p) / sy, -INF)
+        soft_hi = np.minimum((lim.y_upper - y_p) / sy, INF)
+        qp.l[:n], qp.u[:n] = lo, hi
+        qp.l[g:] = np.concatenate([rhs_ss, err, soft_lo, np.full(ncv, -INF)])
+        qp.u[g:] = np.concatenate([rhs_ss, err, np.full(ncv, INF), soft_hi])
 
     # ------------------------------------------------------------------ public
     def update_limits(self, limits: TargetLimits) -> None:
         """New tunable data; the QP's Hessian is updated in place (same pattern)."""
         self.limits = limits
         self._limit_vectors()
-        self._qp.update(Px=self._hessian().data)
+        self._qp.set_hessian(self._hessian())
+        self._cache.clear()
 
     def compute(
         self,
@@ -237,17 +252,25 @@ class SteadyStateTarget:
         ``active`` (bool per CV, default all) marks the CVs in the objective; the others
         are left free (give them weight 0 and no soft limits in ``limits`` too).
         """
-        nx = self.aug.nx
-        ref = np.concatenate([np.zeros(nx), u_ref])
         act = np.ones(self.ncv, bool) if active is None else np.asarray(active, bool)
-        exact = self._exact(p, r, ref, act)
-        if exact is not None:
-            self.last = exact
-            return exact
-        res = self._solve_qp(p, r, ref)
+        key, inputs = tuple(act.tolist()), np.concatenate([p, r, u_ref]) * self._input_scale
+        for cached_key, cached_inputs, cached in self._cache:
+            if cached_key == key and (np.abs(inputs - cached_inputs) <= CACHE_TOL).all():
+                self.last = cached
+                return cached
+        res = self._computed(p, r, u_ref, act)
         if res.ok:
             self.last = res
+            self._cache = [(key, inputs, res), *self._cache[: CACHE_SIZE - 1]]
         return res
+
+    def _computed(
+        self, p: np.ndarray, r: np.ndarray, u_ref: np.ndarray, act: np.ndarray
+    ) -> TargetResult:
+        self.solves += 1
+        ref = np.concatenate([np.zeros(self.aug.nx), u_ref])
+        exact = self._exact(p, r, ref, act)
+        return exact if exact is not None else self._solve_qp(p, r, ref)
 
     def _cv(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
         y = self.c_x @ x + self.d_cv @ u
@@ -273,22 +296,21 @@ class SteadyStateTarget:
 
     def _solve_qp(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult:
         nx, nu, ncv = self._sizes()
-        lo, hi = self._bounds(p, r)
-        self._qp.update(q=self._linear_cost(ref / self._scale), l=lo, u=hi)
-        res = self._qp.solve(raise_error=False)
-        w = np.asarray(res.x, float)
-        if res.info.status not in ACCEPTED or not np.all(np.isfinite(w)):
+        self._load(p, r, ref / self._scale)
+        sol = self._qp.solve()
+        w = np.asarray(sol.x, float)
+        if not sol.ok or not np.all(np.isfinite(w)):
             return TargetResult(
                 self.last.x,
                 self.last.u,
                 self.last.y,
                 False,
                 ok=False,
-                message=f"target QP: OSQP status '{res.info.status}'",
+                message=f"target QP: {sol.note}",
             )
         x, u = w[:nx] * self.sx, w[nx : nx + nu] * self.su
         u = np.clip(u, self.limits.u_lower, self.limits.u_upper)
         y = self._cv(x, u, p)
         weighted = self.limits.cv_weights > 0
         reached = np.all(np.abs((y - r) / self.sy)[weighted] <= REACHED_TOL)
-        return TargetResult(x, u, y, bool(reached))
+        return TargetResult(x, u, y, bool(reached), message=sol.note)

@@ -375,6 +375,30 @@ def test_reachable_target_is_exact():
     np.testing.assert_allclose(res.y_target, [-1.5, 1.0], atol=1e-12)
 
 
+def test_target_is_solved_again_only_when_its_inputs_change():
+    """The unreachable (QP-path) target is cached: the same inputs reuse it, a setpoint
+    change beyond CACHE_TOL, a new disturbance estimate or new limits solve it again, and
+    a cached target equals the one a fresh controller computes."""
+    mpc = column_mpc(cv_weights=[1.0, 4.0])
+    target, p = mpc.target, np.zeros(mpc.aug.nd)
+    assert p.size > 0  # (the default estimator estimates disturbances)
+    r, u_ref = np.array([15.0, -15.0]), np.zeros(2)
+    first = target.compute(p, r, u_ref)
+    assert not first.reachable and target.solves == 1
+    assert target.compute(p, r + 1e-12, u_ref) is first and target.solves == 1
+    moved = target.compute(p, r + 1e-3, u_ref)
+    assert target.solves == 2 and not np.allclose(moved.y, first.y, atol=1e-9, rtol=0)
+    assert target.compute(p, r, u_ref) is first and target.solves == 2  # (kept, 2 entries)
+    shifted = target.compute(p + 1e-3, r, u_ref)
+    assert target.solves == 3 and shifted is not first
+    fresh = column_mpc(cv_weights=[1.0, 4.0]).target.compute(p, r, u_ref)
+    np.testing.assert_allclose(first.u, fresh.u, atol=1e-12, rtol=0)
+    swap = resolve_settings(COLUMN, {"model": "distillation_column", "cv_weights": [4.0, 1.0]})
+    mpc.update_settings(swap)
+    swapped = target.compute(p, r, u_ref)
+    assert target.solves == 4 and not np.allclose(swapped.y, first.y, atol=1e-6, rtol=0)
+
+
 # ---------------------------------------------------------------------- failures
 def test_iteration_limit_gives_fallbacks_never_an_exception():
     mpc = column_mpc(max_iterations=1, max_consecutive_failures=3)

@@ -316,9 +316,7 @@ def check_instances(plant: str, soft: bool, n: int, seed: int, cripple_osqp: boo
                 qp.solver.update_settings(max_iter=1)
         y_next = y + rng.normal(0.0, 0.02, model.ny) * np.array([v.scale for v in model.outputs])
         res = mpc.step(y_next if estimator != "none" else y, setpoints, u_prev)
-        if res.solver_status.startswith("target QP"):  # the target's QP, not this one
-            stages["target failed"] += 1
-            continue
+        # every instance: the steady-state target's QP (targets.py) must not fail either
         assert res.status is SolveStatus.OPTIMAL, res.message
         stages[res.solver_status] += 1
         first, cost = reference(mpc, res, u_prev)
@@ -329,11 +327,6 @@ def check_instances(plant: str, soft: bool, n: int, seed: int, cripple_osqp: boo
         assert move_err.max() <= MOVE_TOL, (res.u, first, res.solver_status)
         assert cost_err <= OBJECTIVE_TOL, (res.objective, cost, res.solver_status)
     print(f"{plant} soft={soft}: worst move {worst[0]:.1e} of range, cost {worst[1]:.1e}")
-    # A failed steady-state target (targets.py, its own QP) is not this QP's result: such
-    # instances are counted, printed and left out of the comparison.
-    failed = stages.pop("target failed", 0)
-    print(f"  target QP failed in {failed} of {n} instances")
-    assert n - failed >= n - 4, stages
     return stages
 
 
