@@ -122,6 +122,7 @@ class BagRecorder(Node):
         self._seq = itertools.count()
         self._lock = threading.Lock()  # pending and the flush: executor vs close()
         self._refused: set[str] = set()
+        self.deferred: set[str] = set()  # published, wanted, not subscribed yet
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
 
@@ -143,7 +144,9 @@ class BagRecorder(Node):
             if not self._recordable(topic, types):
                 continue
             if topic.endswith("/measurements") and not self._publisher_covered(topic):
+                self.deferred.add(topic)
                 continue
+            self.deferred.discard(topic)
             self._subscribe(topic, types[0], publishers)
 
     def _recordable(self, topic: str, types: list[str]) -> bool:
@@ -169,6 +172,8 @@ class BagRecorder(Node):
             for other in published:
                 if other == topic or not self.wanted(other) or other in self._refused:
                     continue
+                if other.endswith("/measurements"):
+                    continue  # another measurements relay of the same node: no mutual wait
                 since = self.subscribed_at.get(other)
                 if since is None or now - since < MEASUREMENTS_SETTLE_S:
                     return False
@@ -204,7 +209,8 @@ class BagRecorder(Node):
 
     def unrecorded_topics(self, node_name: str, namespace: str) -> list[str]:
         """Wanted topics the node publishes that the recorder is not matched with yet
-        (``measurements`` excepted: the plant waits for its readers itself)."""
+        (the plant's own ``measurements`` excepted: the plant waits for its readers
+        itself; a relay's, such as pid_node's, are waited for here)."""
         published = self._published_by(node_name, namespace)
         if published is None:
             return [f"{namespace.rstrip('/')}/{node_name} (not discovered yet)"]
@@ -213,7 +219,7 @@ class BagRecorder(Node):
             for topic in published
             if self.wanted(topic)
             and topic not in self._refused
-            and not topic.endswith("/measurements")
+            and not (node_name == "plant_sim_node" and topic.endswith("/measurements"))
             and self.matched_publishers(topic) < 1
         ]
 
@@ -316,6 +322,10 @@ class Recording:
             self.node.close(run_status)
         except BagError as exc:
             problems.append(str(exc))
+        problems += [
+            f"{t} was published but never recorded (its recording could not start)"
+            for t in sorted(self.node.deferred - set(self.node.subscriptions_by_topic))
+        ]
         written = self.node.writer.writer.counts
         lost = {t: (n, written.get(t, 0)) for t, n in received.items() if written.get(t, 0) != n}
         problems += [f"{t}: {n} messages received but {w} written" for t, (n, w) in lost.items()]
