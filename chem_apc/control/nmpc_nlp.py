@@ -157,7 +157,9 @@ def build_tracking_nlp(
         if k >= 1:  # stage constraints and cost on z_k
             ysc = y / sy
             xs = Z[k][soft_states] if nsx else ca.SX(0, 1)
-            path = [ysc + s[:ncv], ysc - s[:ncv], xs + s[ncv:], xs - s[ncv:]]
+            # A 1x1 s sliced [1:] is 1x0 in CasADi, not 0x1: build the empty column.
+            s_x = s[ncv:] if nsx else ca.SX(0, 1)
+            path = [ysc + s[:ncv], ysc - s[:ncv], xs + s_x, xs - s_x]
             for name, expr in zip(("cv_lo", "cv_hi", "x_lo", "x_hi"), path):
                 n_rows = expr.shape[0]
                 g_idx[name].append(np.arange(pos_g, pos_g + n_rows))

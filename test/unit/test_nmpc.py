@@ -345,3 +345,33 @@ def test_bad_solver_settings_are_refused(model):
         settings(model, nlp_solver="acados")
     with pytest.raises(SolverError, match="No such IPOPT option"):
         NonlinearMPC(model, settings(model, nlp_solver="ipopt", nlp_solver_options="{bad: 1}"))
+
+
+@pytest.mark.parametrize("nlp_solver", ["rti", "ipopt"])
+def test_single_cv_without_soft_state_bounds_builds_and_agrees_across_solvers(nlp_solver):
+    # One CV and no soft state limits once failed to build (a 1x0 slack slice).
+    from chem_apc.control import controller_from_config
+    from chem_apc.models import create_model
+
+    model = create_model("rl_cstr")
+    config = {
+        "model": "rl_cstr",
+        "controller": "nonlinear",
+        "nlp_solver": nlp_solver,
+        "prediction_horizon": 10,
+        "control_horizon": 5,
+        "cv_names": ["C"],
+        "setpoints": [5.0],
+    }
+    mpc = controller_from_config(model, config)
+    y = model.evaluate_outputs(
+        model.nominal_state(), model.nominal_input(), model.nominal_disturbance()
+    )
+    mpc.initialize(y, model.nominal_input())
+    result = mpc.step(y, [5.0], model.nominal_input())
+    assert result.success, result.message
+    reference = controller_from_config(model, {**config, "nlp_solver": "ipopt"})
+    reference.initialize(y, model.nominal_input())
+    expected = reference.step(y, [5.0], model.nominal_input())
+    scale = model.bounds("inputs")[1] - model.bounds("inputs")[0]
+    np.testing.assert_allclose(result.u / scale, expected.u / scale, atol=1e-5)
