@@ -45,10 +45,7 @@ def rewind(
 
     The integrator is kept; ``schedule`` replaces the previous one (never appended to).
     """
-    schedule.check_names(sim.model.disturbance_names)
-    sim.x, sim.u, sim.d_base = (np.array(v, float) for v in (x0, u0, d0))
-    sim.schedule, sim.k = schedule, 0
-    sim.rng = np.random.default_rng(seed)
+    sim.reset(x0, u0, d0, schedule, seed)
 
 
 def _cv_limit(model, name: str) -> tuple[int, float, float]:

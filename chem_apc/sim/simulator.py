@@ -98,6 +98,31 @@ class PlantSimulator:
         self.u_lower, self.u_upper = model.bounds("inputs")
         self._advance = self._build_integrator(rtol, atol)
 
+    def reset(
+        self,
+        x0=None,
+        u0=None,
+        d0=None,
+        schedule: DisturbanceSchedule | None = None,
+        seed: int = 0,
+    ) -> None:
+        """Back to t = 0 with a new state, input, disturbances, schedule and noise seed.
+
+        The integrator is kept (no rebuild); ``schedule`` replaces the previous one, so
+        nothing accumulates across episodes. ``None`` takes the model's nominal values
+        (an empty schedule).
+        """
+        model = self.model
+        self.x = _vector(x0, model.nx, model.nominal_state(), "initial_state (x0)")
+        self.u = _vector(u0, model.nu, model.nominal_input(), "initial_input (u0)")
+        self.d_base = _vector(
+            d0, model.nd, model.nominal_disturbance(), "initial disturbances (d0)"
+        )
+        self.schedule = schedule or DisturbanceSchedule()
+        self.schedule.check_names(model.disturbance_names)
+        self.rng = np.random.default_rng(seed)
+        self.k = 0
+
     @property
     def t(self) -> float:
         """Current time [model time unit]."""

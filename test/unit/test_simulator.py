@@ -103,3 +103,19 @@ def test_schedule_with_unknown_variable_is_refused():
                 [{"variable": "C_out", "time": 1.0, "value": 1.0}]
             ),
         )
+
+
+def test_reset_rewinds_without_rebuilding_and_replaces_the_schedule():
+    model = create_model("nonlinear_cstr")
+    schedule = DisturbanceSchedule.from_events([{"variable": "C_in", "time": 1.0, "value": 12.0}])
+    sim = PlantSimulator(model, x0=[2.0, 350.0], u0=[0.1, 0.0], schedule=schedule, seed=3)
+    first = [sim.step([0.1, 0.0]).y.copy() for _ in range(4)]
+    integrator = sim._advance
+    sim.reset([2.0, 350.0], [0.1, 0.0], None, schedule, seed=3)
+    again = [sim.step([0.1, 0.0]).y.copy() for _ in range(4)]
+    assert sim._advance is integrator
+    np.testing.assert_array_equal(np.array(first), np.array(again))
+    sim.reset(seed=3)  # nominal point, empty schedule: C_in never steps
+    for _ in range(4):
+        sim.step(model.nominal_input())
+    assert sim.disturbances()[0] == model.nominal_disturbance()[0]
