@@ -31,6 +31,7 @@ NODE_SCHEMAS: dict[str, str] = {
     "setpoint_node": "chem_apc.config.setpoint:SETPOINT_SCHEMA",
     "rto_node": "chem_apc.optimization.config:RTO_DOC_SCHEMA",
     "rl_policy_node": "chem_apc.learning.controller:rl_policy_schema",
+    "pid_node": "chem_apc.control.pid_config:PID_NODE_SCHEMA",
 }
 """Node name -> ``module:attribute`` of its schema (a Schema, or a callable returning one)."""
 
