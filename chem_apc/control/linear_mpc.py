@@ -197,6 +197,7 @@ class LinearMPC(PredictiveController):
             f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names
         ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
         self._whole = np.array([self.np_])
+        self._cumulate = np.tril(np.ones((self.nc, self.nc)))
         self._segments = (b"", np.zeros(1, int), self._whole)
 
     # ------------------------------------------------------------------ hooks of the base
@@ -313,14 +314,15 @@ class LinearMPC(PredictiveController):
         if not sol.ok:
             self._last_iterations = sol.iterations
             return sol.reason
-        moves = sol.v.reshape(self.nc, -1) * self.su
-        plan = u_prev + np.cumsum(moves, axis=0)
+        v = sol.v
+        moves = v.reshape(self.nc, -1) * self.su
+        plan = u_prev + self._cumulate @ moves
         gaps = self._gaps(plan, moves, box)
         if not gaps.max() <= 0.0:
             plan = self._project(plan, u_prev, box)  # (by rounding, or an uncertified plan)
             moves = self._moves(plan, u_prev)
             gaps = self._gaps(plan, moves, box)
-        v = (moves / self.su).ravel()
+            v = (moves / self.su).ravel()
         gv = self.pred.g @ v
         y_pred = (step.free + gv).reshape(self.np_, -1) * self.sy + self.ycv0
         status = f"solved ({sol.solver}, {sol.stage} QP)"
