@@ -2,7 +2,10 @@
 
 :func:`write_report` writes ``report.png`` (every CV with its setpoint and the controller's
 reachable target, every MV with its limits, disturbance steps marked, units on every axis,
-time in the model's unit), ``kpis.json`` and ``report.md`` (the KPI tables of
+time in the model's unit; for a unit under an RTO the model's steady-state profit at the
+applied MVs against the RTO's predicted optimum, and the margins of the model's operating
+constraints; the solve time of every controller and the RTO over time),
+``kpis.json`` and ``report.md`` (the KPI tables of
 :mod:`chem_apc.bags.kpis`, a cut-short run marked as such) for one unit of a bag. The model
 comes from the scenario YAML: given, or the copy the scenario runner stores in the bag.
 
@@ -23,15 +26,18 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from chem_apc.bags.kpis import (
+    EconomicsSeries,
     UnitContext,
     compute_kpis,
     context_for,
     cv_kpis,
     diagnostic_counts,
     disturbance_steps,
+    economics_series,
     mv_kpis,
     reachable_target,
     reference_topic,
+    solve_time_series,
     topic_in,
 )
 from chem_apc.bags.reader import BagData, NamedSeries, read_bag
@@ -77,6 +83,7 @@ def _plot(
     ctx: UnitContext,
     mv_limits: Mapping[str, tuple[float, float]],
     path: Path,
+    econ: EconomicsSeries | None = None,
 ) -> None:
     spu = ctx.seconds_per_unit
     meas = data[topic_in(namespace, "measurements")]
@@ -85,11 +92,14 @@ def _plot(
     target = reachable_target(data, namespace, sp.names) if sp is not None else None
     mv = data.get(topic_in(namespace, "mv"))
     mv_names = mv.names if mv is not None else ()
-    rows = max(1, len(meas.names) + len(mv_names))
+    extra = _extra_panels(data, namespace, econ)
+    rows = max(1, len(meas.names) + len(mv_names) + len(extra))
     fig = Figure(figsize=(8.0, 1.9 * rows + 0.6))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     t_end = meas.t_s[-1] / spu if len(meas) else 0.0
+    for ax, draw in zip(axes[len(meas.names) + len(mv_names) :], extra):
+        draw(ax, ctx, t_end)
     for ax, name in zip(axes, meas.names):
         ax.plot(meas.t_s / spu, meas.column(name), lw=1.2, label=name)
         if sp is not None and name in sp.names:
@@ -127,6 +137,93 @@ def _plot(
     fig.suptitle(heading, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
+
+
+def _rto_steps(data: BagData, namespace: str, column: str, t_end: float, spu: float):
+    """The RTO's reported ``column`` as steps to the end, or ``None`` without one."""
+    for topic, series in sorted(data.series.items()):
+        if topic.startswith(topic_in(namespace, "")) and topic.endswith("economics"):
+            if column in series.names and len(series):
+                return _step_to_end(series, column, t_end, spu)
+    return None
+
+
+def _extra_panels(data: BagData, namespace: str, econ: EconomicsSeries | None) -> list:
+    """Drawers ``(ax, ctx, t_end)`` of the profit, constraint-margin and solve-time panels
+    the unit has data for."""
+    panels = []
+    if econ is not None and econ.profit is not None:
+
+        def profit(ax, ctx: UnitContext, t_end: float) -> None:
+            spu = ctx.seconds_per_unit
+            ax.plot(
+                econ.t_s / spu,
+                econ.profit,
+                color="tab:purple",
+                lw=1.2,
+                label="model steady state at the applied MVs",
+            )
+            steps = _rto_steps(data, namespace, "profit", t_end, spu)
+            if steps is not None:
+                ax.step(
+                    *steps, where="post", ls="--", color="k", lw=1.0, label="RTO predicted optimum"
+                )
+            unit = getattr(ctx.process_model, "profit_unit", "")  # models name none yet
+            ax.set_ylabel(f"profit rate [{unit}]" if unit else "profit rate\n(model's unit)")
+            ax.legend(loc="best", fontsize=7)
+
+        panels.append(profit)
+    for name in econ.constraint_names if econ is not None else ():
+        panels.append(_margin_panel(data, namespace, econ, name))
+    solve_times = solve_time_series(data, namespace)
+    if solve_times:
+
+        def solve(ax, ctx: UnitContext, t_end: float) -> None:
+            for status_name, (t, v) in solve_times.items():
+                line = "-" if len(t) >= 20 else "none"  # a few RTO runs: points only
+                ax.plot(
+                    t / ctx.seconds_per_unit,
+                    v,
+                    marker=".",
+                    ms=4,
+                    lw=0.8,
+                    ls=line,
+                    label=status_name,
+                )
+            ax.set_yscale("log")
+            ax.set_ylabel("solve time [ms]")
+            ax.legend(loc="best", fontsize=7)
+
+        panels.append(solve)
+    return panels
+
+
+def _margin_panel(data: BagData, namespace: str, econ: EconomicsSeries, name: str):
+    lo, hi = econ.bounds[name]
+
+    def margin(ax, ctx: UnitContext, t_end: float) -> None:
+        spu = ctx.seconds_per_unit
+        ax.plot(
+            econ.t_s / spu,
+            econ.margins[name],
+            color="tab:purple",
+            lw=1.2,
+            label="steady state at the applied MVs",
+        )
+        if name in econ.measured_margins:
+            t, m = econ.measured_margins[name]
+            ax.plot(t / spu, m, color="tab:blue", lw=0.9, alpha=0.8, label="measured")
+        steps = _rto_steps(data, namespace, f"margin.{name}", t_end, spu)
+        if steps is not None:
+            ax.step(*steps, where="post", ls="--", color="k", lw=1.0, label="RTO reported")
+        ax.axhline(0.0, color="tab:red", ls=":", lw=1.0)
+        ax.set_ylabel(f"margin {ctx.label(name)}")
+        ax.set_title(
+            f"{name} in [{lo:g}, {hi:g}]: distance to the nearest bound", fontsize=8, loc="left"
+        )
+        ax.legend(loc="best", fontsize=7)
+
+    return margin
 
 
 def _json_ready(value: Any) -> Any:
@@ -195,6 +292,51 @@ def _controller_lines(kpis: dict) -> list[str]:
     return lines
 
 
+def _economics_lines(econ: dict | None, ctx: UnitContext) -> list[str]:
+    if not econ:
+        return []
+    lines = [
+        f"Economics, evaluated with the model `{ctx.model}` at each of the {econ['samples']} "
+        "MV samples: its steady state at the applied MVs and the plant's disturbances, "
+        f"then its profit rate and operating constraints there ({econ['unsolved']} samples "
+        "without a steady state). Margin: distance to the nearest bound (negative: "
+        "violated).",
+        "",
+    ]
+    if "profit_mean" in econ:
+        lines += [
+            f"Steady-state profit rate: time-weighted mean {_fmt(econ['profit_mean'])}, last "
+            f"{_fmt(econ['profit_last'])}; RTO's last predicted optimum "
+            f"{_fmt(econ.get('rto_optimum_last'))}, gap {_fmt(econ.get('gap_to_rto_last'))}.",
+            "",
+        ]
+    lines += [
+        "| constraint | kind | bounds | min margin | last margin | samples < 0 "
+        "| min margin measured | samples < 0 measured |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, c in econ["constraints"].items():
+        lo, hi = c["bounds"]
+        lines.append(
+            f"| {ctx.label(name)} | {econ['constraint_kinds'][name]} | {_fmt(lo)} .. {_fmt(hi)} "
+            f"| {_fmt(c['min_margin'])} | {_fmt(c['last_margin'])} | {c['samples_violated']} "
+            f"| {_fmt(c.get('min_margin_measured'))} "
+            f"| {c.get('samples_violated_measured', '-')} |"
+        )
+    return [*lines, ""]
+
+
+def _solve_time_lines(times: dict) -> list[str]:
+    if not times:
+        return []
+    lines = ["| solver | solves | solve time p50 / p99 / max [ms] |", "|---|---|---|"]
+    lines += [
+        f"| {name} | {t['n']} | {_fmt(t['p50'])} / {_fmt(t['p99'])} / {_fmt(t['max'])} |"
+        for name, t in times.items()
+    ]
+    return [*lines, ""]
+
+
 def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitContext) -> str:
     lines = [f"# {title or 'Run report'}", ""]
     if kpis["cut_short"]:
@@ -217,7 +359,13 @@ def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitCo
     lines += _controller_lines(kpis)
     if kpis["profit"]:
         p = kpis["profit"]
-        lines += [f"Profit (`{p['topic']}`): mean {_fmt(p['mean'])}, last {_fmt(p['last'])}.", ""]
+        lines += [
+            f"RTO predicted profit (`{p['topic']}`, one message per execution): mean "
+            f"{_fmt(p['mean'])}, last {_fmt(p['last'])}.",
+            "",
+        ]
+    lines += _economics_lines(kpis.get("economics"), ctx)
+    lines += _solve_time_lines(kpis.get("solve_times") or {})
     for step in kpis["disturbance_steps"]:
         lines.append(
             f"- disturbance {ctx.label(step['name'])}: {_fmt(step['from'])} -> "
@@ -258,11 +406,12 @@ def write_report(
     data = read_bag(bag_path)
     ctx = context_for(data, namespace, scenario)
     limits = {**ctx.mv_limits, **dict(mv_limits or {})}
-    kpis = compute_kpis(data, namespace, final_window, limits, ctx)
+    econ = economics_series(data, namespace, ctx)
+    kpis = compute_kpis(data, namespace, final_window, limits, ctx, econ)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out / PNG_NAME, out / KPIS_NAME, out / MARKDOWN_NAME, kpis)
-    _plot(data, namespace, title, ctx, limits, report.png)
+    _plot(data, namespace, title, ctx, limits, report.png, econ)
     report.kpis_json.write_text(json.dumps(_json_ready(kpis), indent=2, sort_keys=True) + "\n")
     report.markdown.write_text(_markdown(kpis, title, data.problems, ctx))
     return report
