@@ -135,7 +135,7 @@ def _plot(
     if data.cut_short:
         heading += f"  (CUT SHORT: {data.run_status})"
     fig.suptitle(heading, fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.3 / fig.get_figheight()))  # room for the title
     fig.savefig(path, dpi=100)
 
 
