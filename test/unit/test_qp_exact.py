@@ -8,7 +8,10 @@ the controller's state estimate, the inputs (not moves) as variables, slacks for
 limits, and solved by Clarabel (an interior-point solver the controller does not use).
 The controller's first move must agree to 1e-4 of the MV's range and its reported
 objective (the plan's true cost, soft-limit penalty included) to 1e-6 relative, with and
-without binding soft limits, and also when OSQP cannot finish and DAQP takes over.
+without binding soft limits, and also when OSQP cannot finish and DAQP takes over. Every
+instance must solve (the steady-state target's own QP included), and that target's cost
+(CV error plus soft-limit penalty at the plant's own steady state) must not exceed
+Clarabel's minimum of the same problem by more than 1e-6 relative.
 The binding-soft-limit scenario of ``benchmarks/bench_linear_mpc.py`` runs with default
 settings without a fallback, and meets the soft limit at every step where a linear
 program (HiGHS) says it can be met.
@@ -234,6 +237,70 @@ def reference(mpc: LinearMPC, res, u_prev: np.ndarray) -> tuple[np.ndarray, floa
     return w[:nu] * su, sol.obj_val + const
 
 
+def target_cost(mpc: LinearMPC, res, setpoints: np.ndarray) -> tuple[float, float]:
+    """The steady-state target problem from its definition, for the step of ``res``:
+    ``J(u) = sum w ((y - r) / sy)^2 + rho sum (s + 0.1 s^2)`` at the plant's own steady
+    state ``x = (I - A)^-1 B u``, ``y = C x + bias``, ``s`` the scaled soft-limit
+    violations, ``u`` within the MV limits (the controller's 1e-6-weighted tie-break towards
+    the nominal point is left out: it only picks among equally good targets). Returns J at
+    the controller's target and Clarabel's minimum of J."""
+    model, s = mpc.model, mpc.settings
+    assert mpc.aug.kind in ("output", "none")
+    m = model.matrices()
+    k = np.linalg.solve(np.eye(model.nx) - m["A"], m["B"])
+    bias = (res.d_hat if mpc.aug.kind == "output" else np.zeros(model.ny))[s.cv_index]
+    su = np.array([v.scale for v in model.inputs])
+    sy = np.array([model.outputs[i].scale for i in s.cv_index])
+    gain = m["C"][s.cv_index] @ k * su / sy[:, None]  # scaled CVs per scaled input
+    e0 = (bias - setpoints) / sy
+    w, rho, ncv, nu = np.asarray(s.cv_weights), s.soft_limit_weight, len(sy), model.nu
+
+    def cost(z: np.ndarray) -> float:
+        e = gain @ z + e0
+        y = e * sy + setpoints
+        over = np.maximum(np.maximum(y - s.cv_upper, s.cv_lower - y) / sy, 0.0)
+        return float(e @ (w * e) + rho * (over.sum() + SOFT_QUADRATIC * over @ over))
+
+    hess = np.zeros((nu + ncv, nu + ncv))
+    hess[:nu, :nu] = 2 * gain.T @ (w[:, None] * gain)
+    hess[nu:, nu:] = 2 * SOFT_QUADRATIC * rho * np.eye(ncv)
+    grad = np.concatenate([2 * gain.T @ (w * e0), np.full(ncv, rho)])
+    eye_u, eye_s, zero = np.eye(nu), np.eye(ncv), np.zeros((nu, ncv))
+    g = np.vstack(
+        [
+            np.hstack([eye_u, zero]),
+            np.hstack([-eye_u, zero]),
+            np.hstack([gain, -eye_s]),
+            np.hstack([-gain, -eye_s]),
+            np.hstack([zero.T, -eye_s]),
+        ]
+    )
+    h = np.concatenate(
+        [
+            s.mv_upper / su,
+            -s.mv_lower / su,
+            (s.cv_upper - bias) / sy,
+            (bias - s.cv_lower) / sy,
+            np.zeros(ncv),
+        ]
+    )
+    keep = np.isfinite(h)
+    opts = clarabel.DefaultSettings()
+    opts.verbose = False
+    opts.tol_gap_abs = opts.tol_gap_rel = opts.tol_feas = 1e-11
+    opts.max_iter = 500
+    sol = clarabel.DefaultSolver(
+        sp.csc_matrix(np.triu(hess)),
+        grad,
+        sp.csc_matrix(g[keep]),
+        h[keep],
+        [clarabel.NonnegativeConeT(int(keep.sum()))],
+        opts,
+    ).solve()
+    assert str(sol.status) == "Solved", sol.status
+    return cost(res.u_target / su), sol.obj_val + e0 @ (w * e0)
+
+
 def least_violation(mpc: LinearMPC, res, u_prev: np.ndarray) -> float:
     """The least sum of scaled soft-limit violations any plan within the hard MV limits
     can reach (a linear program, HiGHS)."""
@@ -306,7 +373,7 @@ def check_instances(plant: str, soft: bool, n: int, seed: int, cripple_osqp: boo
     """Solve ``n`` random instances; assert the tolerances; return the stage tally."""
     model, estimator = PLANTS[plant]
     rng = np.random.default_rng(seed)
-    stages, worst = Counter(), [0.0, 0.0]
+    stages, worst, worst_target = Counter(), [0.0, 0.0], 0.0
     for _ in range(n):
         values, y, u_prev, setpoints = instance(rng, model, estimator, soft)
         mpc = LinearMPC(model, resolve_settings(model, values))
@@ -326,7 +393,16 @@ def check_instances(plant: str, soft: bool, n: int, seed: int, cripple_osqp: boo
         worst = [max(worst[0], move_err.max()), max(worst[1], cost_err)]
         assert move_err.max() <= MOVE_TOL, (res.u, first, res.solver_status)
         assert cost_err <= OBJECTIVE_TOL, (res.objective, cost, res.solver_status)
+        # the steady-state target itself (targets.py: exact path or its own QP)
+        mine, best = target_cost(mpc, res, setpoints)
+        # one-sided: J at a true steady state within the MV limits cannot be below the
+        # minimum (where it is, by 1e-12, Clarabel is the less accurate); the 1e-12 floor
+        # covers reachable targets, where both are zero to rounding
+        excess = (mine - best) / max(abs(best), 1e-9)
+        worst_target = max(worst_target, excess)
+        assert mine <= best + OBJECTIVE_TOL * abs(best) + 1e-12, (mine, best, res.u_target)
     print(f"{plant} soft={soft}: worst move {worst[0]:.1e} of range, cost {worst[1]:.1e}")
+    print(f"  steady-state target: worst excess cost {worst_target:.1e} relative")
     return stages
 
 
