@@ -20,17 +20,18 @@ Definitions (t in the report's time unit: the model's, e.g. min, or s without a 
   holds (``not_solved``);
 - ``profit``: mean and last value of a ``profit`` column on a ``*economics`` topic (the
   RTO's predicted optimum, published at each RTO execution);
-- ``economics`` (a model with economics only): at each recorded MV sample ``u_k`` (the
-  ``mv_applied`` topic, else ``mv``) and the plant's reported disturbances ``d_k`` (the
-  model's nominal ones when the plant reports none), the model's steady state ``x_k`` with
-  ``f(x_k, u_k, d_k) = 0``; then ``profit_k = profit(x_k, u_k, d_k)`` [the model's profit
-  unit per time unit], the steady-state profit rate the MVs in force lead to, and each
-  steady-state constraint ``g(x_k, u_k, d_k)`` of the model. A constraint's margin is the
-  distance to its nearest finite bound, ``min(g - lower, upper - g)`` (negative: violated);
-  where the constraint names a measured output, its margin is also taken on the
-  measurement itself. MV margins are the applied MVs' distance to the MV limits. The
-  KPIs: time-weighted mean (trapezoid) and last profit, the RTO's last predicted optimum and
-  the gap to it, and per constraint the smallest margin and the samples below zero;
+- ``economics`` (:mod:`chem_apc.bags.report_economics`; for a unit with such a topic,
+  i.e. under an RTO, whose model has economics or steady-state constraints): at each
+  recorded MV sample ``u_k`` (the ``mv_applied`` topic, else ``mv``) and the plant's
+  reported disturbances ``d_k`` (the model's nominal ones when the plant reports none), the
+  model's steady state ``x_k`` with ``f(x_k, u_k, d_k) = 0``; then ``profit(x_k, u_k, d_k)``
+  [the model's profit unit], the steady-state profit rate the MVs in force lead to, and
+  each steady-state constraint ``g(x_k, u_k, d_k)`` of the model. A margin is the distance
+  to the nearest finite bound, ``min(g - lower, upper - g)`` (negative: violated); where
+  the constraint names a measured output, it is also taken on the measurement itself; MV
+  margins are the applied MVs' distance to the MV limits. The KPIs: time-weighted mean
+  (trapezoid) and last profit, the RTO's last predicted optimum and the gap to it, and per
+  constraint the smallest and last margin and the samples below zero;
 - ``solve_times``: per diagnostics status name, p50/p99/max of ``solve_time_ms`` [ms].
 """
 
@@ -330,197 +331,6 @@ def profit_kpis(data: BagData, namespace: str) -> dict[str, float] | None:
     return None
 
 
-@dataclass
-class EconomicsSeries:
-    """The model's economics at each recorded MV sample (see the module docstring).
-
-    Attributes:
-        t_s: stamps of the MV samples [s].
-        profit: steady-state profit rate at each sample (NaN where no steady state).
-        margins: constraint or MV name -> margin at each sample, at the steady state.
-        measured_margins: constraint name -> (t_s, margin) on the measured output.
-        bounds: constraint name -> (lower, upper).
-        unsolved: samples without a steady state.
-    """
-
-    t_s: np.ndarray
-    profit: np.ndarray | None
-    margins: dict[str, np.ndarray]
-    measured_margins: dict[str, tuple[np.ndarray, np.ndarray]]
-    bounds: dict[str, tuple[float, float]]
-    unsolved: int = 0
-    constraint_names: tuple[str, ...] = ()
-    """The model's steady-state constraints among ``margins`` (the rest are MVs)."""
-
-
-def margin_to_bounds(g: np.ndarray, lower: float, upper: float) -> np.ndarray:
-    """``min(g - lower, upper - g)`` over the finite bounds (inf when neither is)."""
-    out = np.full(np.shape(g), np.inf)
-    if math.isfinite(lower):
-        out = np.minimum(out, g - lower)
-    if math.isfinite(upper):
-        out = np.minimum(out, upper - g)
-    return out
-
-
-def _disturbance_series(data: BagData, namespace: str, nd: int) -> NamedSeries | None:
-    prefix = topic_in(namespace, "")
-    rows, stamps = [], []
-    for rec in data.diagnostics:
-        if rec.name.startswith(prefix) and rec.name.endswith(": plant"):
-            values = _floats(rec.values.get("disturbances", ""))
-            if values is not None and len(values) == nd:
-                rows.append(values)
-                stamps.append(round(rec.t_s * 1e9))
-    if not rows:
-        return None
-    t_ns = np.asarray(stamps, dtype=np.int64)
-    names = tuple(f"d{j}" for j in range(nd))
-    return NamedSeries(t_ns * 1e-9, names, np.asarray(rows, dtype=float), t_ns)
-
-
-def _steady_states(model: Any, u: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, int]:
-    """x_k with f(x_k, u_k, d_k) = 0 per row (NaN rows where none is found); an unchanged
-    (u, d) reuses the last solve, and each solve starts from the last steady state."""
-    from chem_apc.errors import SolverError
-
-    xs = np.full((len(u), model.nx), np.nan)
-    guess, last_key, unsolved = None, None, 0
-    for k in range(len(u)):
-        key = (tuple(u[k]), tuple(d[k]))
-        if key == last_key:
-            xs[k] = xs[k - 1]
-            continue
-        last_key = key
-        try:
-            xs[k] = model.solve_steady_state(u[k], d[k], x_guess=guess)
-            guess = xs[k]
-        except SolverError:
-            unsolved += 1
-    return xs, unsolved
-
-
-def economics_series(data: BagData, namespace: str, ctx: UnitContext) -> EconomicsSeries | None:
-    """The model's steady-state profit and constraint margins at each recorded MV sample,
-    or ``None`` without an RTO on the unit (a ``*economics`` topic: a regulatory layer's
-    MVs, noisy and fast, have no meaningful steady state), without a model that has
-    economics or constraints, or without MVs."""
-    if profit_kpis(data, namespace) is None:
-        return None
-    model = ctx.process_model
-    mv = data.get(topic_in(namespace, "mv_applied")) or data.get(topic_in(namespace, "mv"))
-    if model is None or mv is None or not len(mv) or set(model.input_names) - set(mv.names):
-        return None
-    if model.profit is None and not model.constraint_names:
-        return None
-    u = np.column_stack([mv.column(n) for n in model.input_names])
-    dist = _disturbance_series(data, namespace, model.nd)
-    d = np.tile(model.nominal_disturbance(), (len(mv), 1))
-    if dist is not None:
-        held = dist.hold_at(mv.t_s)
-        d = np.where(np.isnan(held), d, held)
-    xs, unsolved = _steady_states(model, u, d)
-    ok = ~np.isnan(xs).any(axis=1)
-    profit = None
-    if model.profit is not None:
-        profit = np.full(len(mv), np.nan)
-        for k in np.flatnonzero(ok):
-            profit[k] = float(model.profit(xs[k], u[k], d[k]))
-    result = EconomicsSeries(mv.t_s, profit, {}, {}, {}, unsolved)
-    _constraint_margins(data, namespace, model, xs, u, d, ok, result)
-    for j, name in enumerate(model.input_names):
-        lo, hi = ctx.mv_limits.get(name, (-math.inf, math.inf))
-        result.bounds[name] = (lo, hi)
-        result.margins[name] = margin_to_bounds(u[:, j], lo, hi)
-    return result
-
-
-def _constraint_margins(
-    data: BagData,
-    namespace: str,
-    model: Any,
-    xs: np.ndarray,
-    u: np.ndarray,
-    d: np.ndarray,
-    ok: np.ndarray,
-    result: EconomicsSeries,
-) -> None:
-    names = model.constraint_names
-    if not names:
-        return
-    result.constraint_names = tuple(names)
-    pv = model.parameter_vector()
-    g = np.full((len(xs), len(names)), np.nan)
-    lo = hi = None
-    for k in np.flatnonzero(ok):
-        gk, lo, hi = (
-            np.asarray(v, float).ravel() for v in model.constraints_p(xs[k], u[k], d[k], pv)
-        )
-        g[k] = gk
-    if lo is None:
-        lo = hi = np.full(len(names), np.nan)
-    meas = data.get(topic_in(namespace, "measurements"))
-    for j, name in enumerate(names):
-        result.bounds[name] = (float(lo[j]), float(hi[j]))
-        result.margins[name] = margin_to_bounds(g[:, j], float(lo[j]), float(hi[j]))
-        if meas is not None and name in meas.names:
-            margin = margin_to_bounds(meas.column(name), float(lo[j]), float(hi[j]))
-            result.measured_margins[name] = (meas.t_s, margin)
-
-
-def _time_mean(t: np.ndarray, v: np.ndarray) -> float | None:
-    keep = np.isfinite(v)
-    t, v = t[keep], v[keep]
-    if v.size == 0:
-        return None
-    if v.size == 1 or t[-1] == t[0]:
-        return float(np.mean(v))
-    return float(np.trapezoid(v, t) / (t[-1] - t[0]))
-
-
-def _finite_min(v: np.ndarray) -> float | None:
-    v = v[np.isfinite(v)]
-    return float(v.min()) if v.size else None
-
-
-def economics_kpis(
-    econ: EconomicsSeries | None, rto: dict[str, Any] | None
-) -> dict[str, Any] | None:
-    """Profit and margin KPIs of :func:`economics_series` (see the module docstring)."""
-    if econ is None:
-        return None
-    out: dict[str, Any] = {
-        "basis": "steady state of the model at the applied MVs and the plant's disturbances",
-        "samples": int(len(econ.t_s)),
-        "unsolved": econ.unsolved,
-        "constraints": {},
-        "constraint_kinds": {
-            n: "model constraint" if n in econ.constraint_names else "MV limits"
-            for n in econ.margins
-        },
-    }
-    if econ.profit is not None:
-        finite = econ.profit[np.isfinite(econ.profit)]
-        out["profit_mean"] = _time_mean(econ.t_s, econ.profit)
-        out["profit_last"] = float(finite[-1]) if finite.size else None
-        if rto is not None and out["profit_last"] is not None:
-            out["rto_optimum_last"] = rto["last"]
-            out["gap_to_rto_last"] = rto["last"] - out["profit_last"]
-    for name, margin in econ.margins.items():
-        entry: dict[str, Any] = {
-            "bounds": list(econ.bounds[name]),
-            "min_margin": _finite_min(margin),
-            "last_margin": float(margin[-1]) if np.isfinite(margin[-1]) else None,
-            "samples_violated": int(np.sum(margin < 0)),
-        }
-        if name in econ.measured_margins:
-            measured = econ.measured_margins[name][1]
-            entry["min_margin_measured"] = _finite_min(measured)
-            entry["samples_violated_measured"] = int(np.sum(measured < 0))
-        out["constraints"][name] = entry
-    return out
-
-
 def solve_time_series(data: BagData, namespace: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Per status name of the unit: (t_s, solve_time_ms) of every status that has one
     (holds, which solve nothing, are left out)."""
@@ -546,6 +356,12 @@ def solve_time_kpis(series: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> dict
     return out
 
 
+def _economics_kpis(economics: Any, rto: dict[str, Any] | None) -> dict[str, Any] | None:
+    from chem_apc.bags.report_economics import economics_kpis
+
+    return economics_kpis(economics, rto)
+
+
 def diagnostic_counts(data: BagData) -> dict[str, Any]:
     """Diagnostic statuses counted by level, overall and per status name."""
     by_level = dict.fromkeys(LEVEL_NAMES, 0)
@@ -564,10 +380,11 @@ def compute_kpis(
     final_window: int | None = None,
     mv_limits: Mapping[str, tuple[float, float]] | None = None,
     context: UnitContext | None = None,
-    economics: EconomicsSeries | None = None,
+    economics: Any = None,
 ) -> dict[str, Any]:
     """All KPIs of one unit of a bag, as a JSON-ready dict (``economics``: the unit's
-    :func:`economics_series` when the caller has it; evaluated here otherwise).
+    :func:`chem_apc.bags.report_economics.economics_series` when the caller has it;
+    evaluated here otherwise).
 
     Raises:
         BagError: the bag has no ``<namespace>/measurements`` series.
@@ -587,6 +404,8 @@ def compute_kpis(
     limits = {**ctx.mv_limits, **dict(mv_limits or {})}
     spu = ctx.seconds_per_unit
     if economics is None:
+        from chem_apc.bags.report_economics import economics_series  # imports this module
+
         economics = economics_series(data, namespace, ctx)
     return {
         "bag": str(data.path),
@@ -616,7 +435,7 @@ def compute_kpis(
         "mv": mv_kpis(mv, limits) if mv is not None else {},
         "controller": controller_kpis(data, namespace),
         "profit": profit_kpis(data, namespace),
-        "economics": economics_kpis(economics, profit_kpis(data, namespace)),
+        "economics": _economics_kpis(economics, profit_kpis(data, namespace)),
         "solve_times": solve_time_kpis(solve_time_series(data, namespace)),
         "disturbance_steps": [
             {"t": t / spu, "name": n, "from": a, "to": b}

@@ -26,14 +26,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from chem_apc.bags.kpis import (
-    EconomicsSeries,
     UnitContext,
     compute_kpis,
     context_for,
     cv_kpis,
     diagnostic_counts,
     disturbance_steps,
-    economics_series,
     mv_kpis,
     reachable_target,
     reference_topic,
@@ -41,6 +39,7 @@ from chem_apc.bags.kpis import (
     topic_in,
 )
 from chem_apc.bags.reader import BagData, NamedSeries, read_bag
+from chem_apc.bags.report_economics import EconomicsSeries, economics_series
 
 __all__ = [
     "Comparison",

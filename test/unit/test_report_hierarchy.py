@@ -18,9 +18,10 @@ import pytest
 import yaml
 
 from chem_apc.bags.golden import golden_dir
-from chem_apc.bags.kpis import compute_kpis, context_for, economics_series, topic_in
+from chem_apc.bags.kpis import compute_kpis, context_for, topic_in
 from chem_apc.bags.reader import read_bag
 from chem_apc.bags.report import write_report
+from chem_apc.bags.report_economics import economics_series
 
 REPO = Path(__file__).resolve().parents[2]
 HOURS = 8.0
