@@ -163,6 +163,7 @@ class LinearMPC(PredictiveController):
         self.cv = np.asarray(settings.cv_index, int)
         self.ycv0 = self.y0[self.cv]
         self._c_cv, self._d_cv = self.aug.C[self.cv], self.aug.D[self.cv]
+        self._feedthrough = bool(np.any(self._d_cv))
         self.su = np.array([v.scale for v in model.inputs])
         self.sy = np.array([model.outputs[i].scale for i in self.cv])
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
@@ -197,6 +198,7 @@ class LinearMPC(PredictiveController):
             f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names
         ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
         self._whole = np.array([self.np_])
+        self._step_targets: tuple = (None, None)  # (inputs, targets) of the last step
         self._cumulate = np.tril(np.ones((self.nc, self.nc)))
         self._segments = (b"", np.zeros(1, int), self._whole)
 
@@ -254,10 +256,28 @@ class LinearMPC(PredictiveController):
     def _targets(self, r: np.ndarray, rows: np.ndarray | None):
         """Target of the current setpoint, and per-step targets (``Np x ncv``, ``Np x nu``).
 
-        ``rows`` (a previewed trajectory) gets one target per run of equal rows.
+        ``rows`` (a previewed trajectory) gets one target per run of equal rows. When the
+        setpoints, the trajectory, the disturbance estimate and the reference are those of
+        the last step bit for bit, its targets are returned as they are (the target's own
+        cache, :mod:`chem_apc.control.targets`, covers inputs that differ by a little).
         """
-        ycv0 = self.ycv0
         p = self.estimator.z[self.aug.nx :]
+        u_ref = self._u_ref
+        key = (
+            r.tobytes(),
+            b"" if rows is None else rows.tobytes(),
+            p.tobytes(),
+            b"" if u_ref is self._zero_u else u_ref.tobytes(),
+        )
+        if key == self._step_targets[0]:
+            return self._step_targets[1]
+        out = self._computed_targets(r, rows, p)
+        if out[0].ok and all(t.ok for t in out[1]):
+            self._step_targets = (key, out)
+        return out
+
+    def _computed_targets(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray):
+        ycv0 = self.ycv0
         active = self._cv_active
         current = self.target.compute(p, r - ycv0, self._u_ref, active)
         if rows is None:
@@ -364,7 +384,7 @@ class LinearMPC(PredictiveController):
 
     def _success(self, sol: _Solved, u_prev, box, current) -> MPCResult:
         plan = sol.plan
-        y_pred = np.vstack([self._current_cv(u_prev), sol.y_pred])
+        y_pred = np.concatenate([self._current_cv(u_prev)[None, :], sol.y_pred])
         self.fallback.accept(plan)
         self._u_last = plan[0].copy()
         level, msg = DiagnosticLevel.OK, sol.note
@@ -399,7 +419,8 @@ class LinearMPC(PredictiveController):
         return (self._moves(plan, u_prev) / self.su).ravel()
 
     def _current_cv(self, u_prev: np.ndarray) -> np.ndarray:
-        return self._c_cv @ self.estimator.z + self._d_cv @ (u_prev - self.u0) + self.ycv0
+        y = self._c_cv @ self.estimator.z + self.ycv0
+        return y + self._d_cv @ (u_prev - self.u0) if self._feedthrough else y
 
     def _estimates(self, target) -> dict:
         a, z = self.aug, self.estimator.z

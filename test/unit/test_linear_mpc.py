@@ -399,6 +399,25 @@ def test_target_is_solved_again_only_when_its_inputs_change():
     assert target.solves == 4 and not np.allclose(swapped.y, first.y, atol=1e-6, rtol=0)
 
 
+def test_step_reuses_its_targets_only_while_the_inputs_stay():
+    """Steps with the same inputs compute no target; new weights or a new setpoint do."""
+    settings = {"estimator": "none", "cv_weights": [1.0, 4.0]}
+    mpc = column_mpc(**settings)
+    y, u, sp = np.zeros(2), np.zeros(2), np.array([15.0, -15.0])
+    mpc.initialize(y, u)
+    first = mpc.step(y, sp, u)
+    solves = mpc.target.solves
+    again = mpc.step(y, sp, u)
+    assert mpc.target.solves == solves and np.array_equal(again.u_target, first.u_target)
+    swap = {**settings, "model": "distillation_column", "cv_weights": [4.0, 1.0]}
+    mpc.update_settings(resolve_settings(COLUMN, swap))
+    swapped = mpc.step(y, sp, u)
+    assert mpc.target.solves == solves + 1
+    assert not np.allclose(swapped.y_target, first.y_target, atol=1e-6, rtol=0)
+    mpc.step(y, sp + 0.1, u)
+    assert mpc.target.solves == solves + 2
+
+
 # ---------------------------------------------------------------------- failures
 def test_iteration_limit_gives_fallbacks_never_an_exception():
     mpc = column_mpc(max_iterations=1, max_consecutive_failures=3)
