@@ -158,9 +158,13 @@ def reference_topic(data: BagData, namespace: str) -> str | None:
 
 
 def controller_records(data: BagData, namespace: str) -> list:
-    """The unit's controller statuses (those that carry ``y_target``)."""
+    """The unit's controller statuses: those that carry ``y_target`` (an RTO's do not)."""
     prefix = topic_in(namespace, "")
-    return [r for r in data.diagnostics if r.name.startswith(prefix) and "status" in r.values]
+    return [
+        r
+        for r in data.diagnostics
+        if r.name.startswith(prefix) and "status" in r.values and "y_target" in r.values
+    ]
 
 
 def _floats(text: str) -> list[float] | None:

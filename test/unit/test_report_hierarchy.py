@@ -114,6 +114,9 @@ def test_solve_times_per_solver_match_the_diagnostics(hierarchy_bag):
         assert got["max"] == max(times)
         assert got["p50"] == pytest.approx(float(np.median(times)))
     assert "/cstr/plant/plant_sim_node: plant" not in kpis["solve_times"]
+    # the controller row is the MPC's alone: the RTO's statuses are not counted in it
+    mpc = [r for r in data.diagnostics if r.name == "/cstr/mpc_node: mpc"]
+    assert kpis["controller"]["statuses"] == len(mpc)
     # the regulatory unit below has no RTO: no steady-state economics drawn for it
     assert (
         compute_kpis(data, "/cstr/plant", context=context_for(data, "/cstr/plant"))["economics"]
