@@ -52,6 +52,9 @@ GLOBAL_TOPICS = ("/diagnostics", "/clock")
 DISCOVERY_PERIOD_S = 0.05
 MEASUREMENTS_SETTLE_S = 0.2
 """How long the other topics of the measurements' publisher must have been subscribed."""
+CLOCK_HISTORY = 1000
+"""How many of the latest /clock samples are kept for stamping (messages are written as
+soon as a later /clock arrives, so only the last few are ever looked up)."""
 
 
 def _ns(stamp) -> int:
@@ -247,6 +250,11 @@ class BagRecorder(Node):
         index = bisect.bisect_right(self.clock_source_ns, source)
         self.clock_source_ns.insert(index, source)
         self.clock_sim_ns.insert(index, sim)
+        if len(self.clock_source_ns) > CLOCK_HISTORY:
+            # Stamping needs only the clocks around pending messages; without a bound the
+            # runner grew by about 2 MiB per 10,000 cycles.
+            del self.clock_source_ns[:-CLOCK_HISTORY]
+            del self.clock_sim_ns[:-CLOCK_HISTORY]
         self.pending.append((source, next(self._seq), "/clock", raw))
         self._flush(before_ns=self.clock_source_ns[-1])
 
