@@ -11,6 +11,7 @@
     process_noise_std: [0.05, 0.05]
     seed: 2
     setpoint_schedule:
+      topic: targets/schedule           # latched; read by the controller whose source it is
       names: [T_top, T_bottom]
       initial: [0.0, 0.0]
       variables: [T_top, T_bottom]
@@ -26,6 +27,7 @@
     process_noise: [0.05, 0.05]
     measurement_noise: [0.01, 0.01]
     setpoints: [0.0, 0.0]
+    target_source: schedule             # the plant's scenario schedule owns the targets
     wait_for_setpoints: true            # act only on the published targets
     cv_weights: [10.0, 8.0]
     move_weights: [1.0, 1.0]

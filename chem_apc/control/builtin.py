@@ -18,7 +18,7 @@ def linear_mpc(model: ProcessModel, settings: MPCSettings):
 
 @register_controller("nonlinear")
 def nonlinear_mpc(model: ProcessModel, settings: MPCSettings):
-    """Nonlinear MPC on CasADi/IPOPT, its EKF and IPOPT steady-state target injected."""
+    """Nonlinear MPC on CasADi (``nlp_solver``), its EKF and SQP/IPOPT target injected."""
     from chem_apc.control.nmpc import NonlinearMPC, nonlinear_parts
 
     estimator, target = nonlinear_parts(model, settings)

@@ -56,7 +56,7 @@ MPC_SPECS = (
         "controller",
         "string",
         "linear",
-        "registered controller: 'linear' (OSQP QP), 'nonlinear' (CasADi/IPOPT) or one "
+        "registered controller: 'linear' (OSQP QP), 'nonlinear' (CasADi, see nlp_solver) or one "
         "that 'controller_module' registers",
         read_only=True,
     ),

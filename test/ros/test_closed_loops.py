@@ -57,7 +57,7 @@ def test_distillation_tracks_steps_without_preview_and_within_rate_limits(tmp_pa
     assert np.max(np.abs(np.diff(ratio[(mv_min >= 5) & (mv_min < 10)]))) < 0.1
     jump = ratio[mv_min == 10.0][0] - ratio[mv_min == 9.0][0]
     assert jump < -0.2  # a large first move toward the new top setpoint, at 10 min
-    sp = data["/column/setpoints"]
+    sp = data["/column/targets/schedule"]
     assert sp.t_s.tolist() == [0.0, 600.0, 1800.0]
     moves = np.diff(np.vstack([np.zeros(2), mv.values]), axis=0)  # from the initial 0
     assert np.all(np.abs(moves) <= np.array([0.5, 1.0]) + 1e-6)  # hard rate limits

@@ -72,7 +72,7 @@ def test_every_published_message_is_in_the_bag(runs, storage):
     assert counts["/clock"] == counts["/cstr/measurements"] == counts["/cstr/mv_applied"]
     assert counts["/cstr/measurements"] == steps + 1
     assert counts["/cstr/mv"] == counts["/cstr/mpc/prediction"] == steps + 1
-    assert counts["/cstr/setpoints"] == 1  # the setpoint_node publishes once, latched
+    assert counts["/cstr/targets/operator"] == 1  # the setpoint_node publishes once, latched
     assert counts["/diagnostics"] == 2 * (steps + 1)  # plant and controller, every step
     assert "/cstr/disturbances" not in counts  # nothing publishes it: not recorded
     data = read_bag(run / "bag")
@@ -109,7 +109,7 @@ def test_metadata_holds_offered_qos_and_distro(runs, storage):
     topics = {
         t["topic_metadata"]["name"]: t["topic_metadata"] for t in info["topics_with_message_count"]
     }
-    setpoints = topics["/cstr/setpoints"]["offered_qos_profiles"]
+    setpoints = topics["/cstr/targets/operator"]["offered_qos_profiles"]
     assert [p["durability"] for p in setpoints] == ["transient_local"]
     assert setpoints[0]["reliability"] == "reliable"
     for name in ("/cstr/measurements", "/cstr/mv", "/clock"):

@@ -27,6 +27,7 @@
     estimated_disturbances: [C_in]      # the controller estimates C_in from C and T
     measurement_noise: [0.05, 0.5]
     setpoints: [5.0, 360.0]
+    target_source: operator             # the setpoint_node owns this controller's targets
     wait_for_setpoints: true            # act only on the setpoint_node's current targets
     cv_weights: [1.0, 78.125]           # = the chapter's raw-unit diag(10, 5) on C/20, T/250
 
@@ -35,6 +36,7 @@
 
 /cstr/setpoint_node:
   ros__parameters:
+    topic: targets/operator             # latched; read by the controller whose source it is
     names: [C, T]
     setpoints: [5.0, 360.0]
 

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      9d53cf12cb47e1c5aa20c32491ccd4a3c0aecf20dba7c41b06314b34773dd9bd
+      3e35ef08d37751fdd25f94bdb6c1fd8097085a5a3e8e342bc49dda21ef04f244
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's DQN example (section 3.6), closed loop over
       ROS: rl_policy_node runs the\n# shipped DQN policy (chem_apc/learning/policies/batch_dqn)

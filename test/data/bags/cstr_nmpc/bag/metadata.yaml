@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      018752b4fc0b584da66ad3b67111ba4b98c13e6ee9d988084013a0fb821c1e53
+      3788b301fc1fd5c513c8cbf01b5bfb0a0847494db0b8d9cd2fd5d34bde765365
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's nonlinear MPC example (section 3.5), closed
       loop over ROS.\n# Start C = 2 kmol/m3, T = 350 K; setpoint C = 5, T = 360 K
@@ -19,12 +19,14 @@ rosbag2_bagfile_information:
       \  ros__parameters:\n    model: nonlinear_cstr\n    controller: nonlinear\n\
       \    prediction_horizon: 20\n    control_horizon: 10\n    estimated_disturbances:
       [C_in]      # the controller estimates C_in from C and T\n    measurement_noise:
-      [0.05, 0.5]\n    setpoints: [5.0, 360.0]\n    wait_for_setpoints: true     \
-      \       # act only on the setpoint_node's current targets\n    cv_weights: [1.0,
-      78.125]           # = the chapter's raw-unit diag(10, 5) on C/20, T/250\n\n\
-      \    move_weights: [0.1, 0.25]\n    initial_move: [0.1, 0.0]\n\n/cstr/setpoint_node:\n\
-      \  ros__parameters:\n    names: [C, T]\n    setpoints: [5.0, 360.0]\n\nscenario_runner:\n\
-      \  ros__parameters:\n    timeout_s: 600.0\n"
+      [0.05, 0.5]\n    setpoints: [5.0, 360.0]\n    target_source: operator      \
+      \       # the setpoint_node owns this controller's targets\n    wait_for_setpoints:
+      true            # act only on the setpoint_node's current targets\n    cv_weights:
+      [1.0, 78.125]           # = the chapter's raw-unit diag(10, 5) on C/20, T/250\n\
+      \n    move_weights: [0.1, 0.25]\n    initial_move: [0.1, 0.0]\n\n/cstr/setpoint_node:\n\
+      \  ros__parameters:\n    topic: targets/operator             # latched; read
+      by the controller whose source it is\n    names: [C, T]\n    setpoints: [5.0,
+      360.0]\n\nscenario_runner:\n  ros__parameters:\n    timeout_s: 600.0\n"
   duration:
     nanoseconds: 3000000000000
   files:
@@ -42,6 +44,29 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
+  - message_count: 1
+    topic_metadata:
+      name: /cstr/targets/operator
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: transient_local
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 101
     topic_metadata:
       name: /cstr/mpc/prediction
@@ -75,29 +100,6 @@ rosbag2_bagfile_information:
           sec: 9223372036
         depth: 0
         durability: volatile
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: reliable
-      serialization_format: cdr
-      type: std_msgs/msg/Float64MultiArray
-      type_description_hash: 
-        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 1
-    topic_metadata:
-      name: /cstr/setpoints
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: transient_local
         history: unknown
         lifespan:
           nsec: 854775807

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      12273ace4f66d2dac1c94957a3a60d05be854a6e41c59a43e531f2c17717a0ba
+      1dba44a78e90ca156e41e239879c66c5ae27f5b9b84d13711201926827d6e489
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's PPO example (section 3.7), closed loop over
       ROS: rl_policy_node runs the\n# shipped PPO policy (chem_apc/learning/policies/cstr_ppo).

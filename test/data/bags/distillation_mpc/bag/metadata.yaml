@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      8f4ac841ec650dafbb9b37e6d7e1761e8d08afd93a53111700a76be9c1850a4c
+      78fe5b4d4bbe81aa98a109eaf05075528a22a8bdc4eb43066a3f925c9369ebba
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's linear MPC example (section 3.4), closed loop
       over ROS: top temperature\n# setpoint -1.5 K at 10 min, bottom +1.0 K at 30
@@ -13,14 +13,16 @@ rosbag2_bagfile_information:
       \  ros__parameters:\n    model: distillation_column\n    mode: lockstep\n  \
       \  lockstep_timeout_s: 10.0\n    duration: 50.0                      # min:
       50 steps of 1 min\n    process_noise_std: [0.05, 0.05]\n    seed: 2\n    setpoint_schedule:\n\
-      \      names: [T_top, T_bottom]\n      initial: [0.0, 0.0]\n      variables:
-      [T_top, T_bottom]\n      times: [10.0, 30.0]\n      values: [-1.5, 1.0]\n\n\
-      /column/mpc_node:\n  ros__parameters:\n    model: distillation_column\n    controller:
-      linear\n    prediction_horizon: 10\n    control_horizon: 5\n    process_noise:
-      [0.05, 0.05]\n    measurement_noise: [0.01, 0.01]\n    setpoints: [0.0, 0.0]\n\
-      \    wait_for_setpoints: true            # act only on the published targets\n\
-      \    cv_weights: [10.0, 8.0]\n    move_weights: [1.0, 1.0]\n\nscenario_runner:\n\
-      \  ros__parameters:\n    timeout_s: 300.0\n"
+      \      topic: targets/schedule           # latched; read by the controller whose
+      source it is\n      names: [T_top, T_bottom]\n      initial: [0.0, 0.0]\n  \
+      \    variables: [T_top, T_bottom]\n      times: [10.0, 30.0]\n      values:
+      [-1.5, 1.0]\n\n/column/mpc_node:\n  ros__parameters:\n    model: distillation_column\n\
+      \    controller: linear\n    prediction_horizon: 10\n    control_horizon: 5\n\
+      \    process_noise: [0.05, 0.05]\n    measurement_noise: [0.01, 0.01]\n    setpoints:
+      [0.0, 0.0]\n    target_source: schedule             # the plant's scenario schedule
+      owns the targets\n    wait_for_setpoints: true            # act only on the
+      published targets\n    cv_weights: [10.0, 8.0]\n    move_weights: [1.0, 1.0]\n\
+      \nscenario_runner:\n  ros__parameters:\n    timeout_s: 300.0\n"
   duration:
     nanoseconds: 3000000000000
   files:
@@ -40,7 +42,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 51
     topic_metadata:
-      name: /column/mpc/prediction
+      name: /column/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -63,7 +65,7 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 51
     topic_metadata:
-      name: /column/mv
+      name: /column/mpc/prediction
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -155,7 +157,7 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 3
     topic_metadata:
-      name: /column/setpoints
+      name: /column/targets/schedule
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
