@@ -38,6 +38,7 @@ from chem_apc.control.pid_config import PID_NODE_SCHEMA, check_against_model, tu
 from chem_apc.control.result import DiagnosticLevel
 from chem_apc.errors import MessageError
 from chem_apc.models import create_model
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.messages import (
     diagnostic_array,
@@ -138,7 +139,10 @@ class PIDNode(Node):
         except MessageError as exc:
             self.notes.append(str(exc))
             return
-        if np.all(np.isfinite(u)):
+        problems = implausible(u, self.model.inputs, READBACK_MARGIN)
+        if problems:
+            self.notes.append("plant mv_applied refused: " + "; ".join(problems))
+        else:
             self.u_plant = u
             if not self.upper_received:  # bumpless start: pass the plant's values on
                 self.pass_values = np.array(
@@ -172,6 +176,12 @@ class PIDNode(Node):
         except MessageError as exc:
             self.notes.append(str(exc))
             self._diagnostics(DiagnosticLevel.ERROR, "plant measurement refused")
+            return
+        problems = implausible(y, self.model.outputs, MEASUREMENT_MARGIN)
+        if problems:
+            # Not answered: the lockstep plant holds its inputs; no loop integrates it.
+            self.notes.append("plant measurement refused: " + "; ".join(problems))
+            self._diagnostics(DiagnosticLevel.WARN, "plant measurement implausible")
             return
         if not self.started:
             self.started = True

@@ -32,6 +32,7 @@ from std_msgs.msg import Float64MultiArray
 
 from chem_apc.control.result import DiagnosticLevel
 from chem_apc.errors import ConfigError, MessageError
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.optimization.config import (
     MODEL_PREFIX,
     limits_of,
@@ -142,10 +143,11 @@ class RTONode(Node):
         except MessageError as exc:
             self._note(str(exc))
             return
-        if np.all(np.isfinite(u)):
-            self.u = u
+        problems = implausible(u, self.model.inputs, READBACK_MARGIN)
+        if problems:
+            self._note("mv_applied refused: " + "; ".join(problems))
         else:
-            self._note(f"mv_applied {u.tolist()} is not finite; ignored")
+            self.u = u
 
     def _on_measurement(self, msg: Float64MultiArray) -> None:
         try:
@@ -156,10 +158,11 @@ class RTONode(Node):
             self._hold_plant()
             self._ack(False)
             return
-        if not np.all(np.isfinite(y)):
-            bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
-            self._note(f"measurement of {bad} is not finite; ignored")
-            self._publish_diagnostics(DiagnosticLevel.WARN, "measurement not finite")
+        problems = implausible(y, self.model.outputs, MEASUREMENT_MARGIN)
+        if problems:
+            # Never reaches the steady-state detector or the parameter estimator.
+            self._note("measurement refused: " + "; ".join(problems))
+            self._publish_diagnostics(DiagnosticLevel.WARN, "measurement implausible")
             self._hold_plant()
             self._ack(False)
             return
