@@ -18,6 +18,13 @@ Two things can make runs on one host see each other, or the network see them:
   which is why the range is switched. The same file serves users:
   ``python -m chem_apc.ros.isolation`` prints its path.
 
+Not the default: with the profile, discovery was measured to miss late publishers now and
+then (an rto_node's targets and diagnostics reached a subscriber of the same run only as
+the last latched sample in 1 of 3 runs of the reactor-column hierarchy; with the profile
+plus a loopback initial-peers list, in 1 of 4). So :func:`default_env` applies it only
+when ``CHEM_APC_DDS_LOOPBACK=1`` is set; otherwise a run uses discovery range
+``LOCALHOST`` (no peers off the host, but sockets bound on every interface).
+
 No rclpy here: this only prepares environments for processes that will start ROS.
 """
 
@@ -78,6 +85,21 @@ def loopback_env(env: dict[str, str] | None = None) -> dict[str, str]:
     out["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(loopback_profile_path())
     out["FASTDDS_DEFAULT_PROFILES_FILE"] = out["FASTRTPS_DEFAULT_PROFILES_FILE"]
     out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    out.pop("ROS_LOCALHOST_ONLY", None)
+    return out
+
+
+LOOPBACK_OPT_IN = "CHEM_APC_DDS_LOOPBACK"
+"""Set to 1 to run the scenario runner's and the test harness's nodes on the profile."""
+
+
+def default_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment of a localhost run: :func:`loopback_env` when ``CHEM_APC_DDS_LOOPBACK``
+    is 1, else discovery range ``LOCALHOST`` (see the module docstring for why)."""
+    out = dict(os.environ if env is None else env)
+    if out.get(LOOPBACK_OPT_IN) == "1":
+        return loopback_env(out)
+    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     out.pop("ROS_LOCALHOST_ONLY", None)
     return out
 

@@ -21,10 +21,11 @@ leaves no node behind; its MCAP bag lacks metadata.yaml and is rebuilt with
 Isolation (:mod:`chem_apc.ros.isolation`): the domain is ``--domain``, else the caller's
 ``ROS_DOMAIN_ID``, else one in 1..101 that no other chem_apc run on the host holds (an
 ``flock`` held for the run, freed when it ends or dies); every node, and the runner's
-recorder, runs with the Fast DDS loopback profile (``loopback_env``): every unicast socket
-on 127.0.0.1, the discovery multicast socket (group 239.255.0.1, joined on the loopback)
-the one exception. A ``/**`` block holds parameters for every node, as in ROS parameter
-files (each node reads it from the same ``--params-file``).
+recorder, runs with discovery range LOCALHOST, or with ``CHEM_APC_DDS_LOOPBACK=1`` on the
+Fast DDS loopback profile (``loopback_env``: every unicast socket on 127.0.0.1, the
+discovery multicast socket the one exception; not the default, see the isolation
+module). A ``/**`` block holds parameters for every node, as in ROS parameter files (each
+node reads it from the same ``--params-file``).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from pathlib import Path
 import yaml
 
 from chem_apc.errors import ConfigError
-from chem_apc.ros.isolation import DomainLease, loopback_env
+from chem_apc.ros.isolation import DomainLease, default_env
 from chem_apc.ros.recorder import Recording
 
 NODE_ROLES = {
@@ -295,8 +296,8 @@ ISOLATION_KEYS = (
 
 
 def isolated_env(domain: int) -> dict:
-    """The environment for the scenario: its domain, DDS on the loopback only."""
-    env = loopback_env(dict(os.environ))
+    """The environment for the scenario: its domain, localhost discovery (see isolation)."""
+    env = default_env(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -482,7 +483,11 @@ def run_scenario(
     bag_path = out_dir / "bag"
     lease = DomainLease(domain)
     env = isolated_env(lease.acquire())  # ConfigError (exit 2): no free or an unsafe domain
-    os.environ.update({k: env[k] for k in ISOLATION_KEYS})
+    for key in ISOLATION_KEYS:  # the recorder in this process joins the same graph
+        if key in env:
+            os.environ[key] = env[key]
+        else:
+            os.environ.pop(key, None)
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     print(f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, output {out_dir}", flush=True)
     stop = StopRequest()

@@ -16,14 +16,15 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "config"
 
-from chem_apc.ros.isolation import DomainLease, loopback_env  # noqa: E402 - no rclpy in it
+from chem_apc.ros.isolation import DomainLease, default_env  # noqa: E402 - no rclpy in it
 
 # One domain for this pytest run, fixed before rclpy initialises: the caller's
 # ROS_DOMAIN_ID, else one in 1..101 that no other chem_apc run on the host holds (locked
-# until this process ends); DDS on the loopback only, as the scenario runner does.
+# until this process ends); localhost discovery, as the scenario runner does (the loopback
+# profile only with CHEM_APC_DDS_LOOPBACK=1: chem_apc.ros.isolation says why).
 DOMAIN_LEASE = DomainLease()
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_LEASE.acquire())
-os.environ.update(loopback_env())
+os.environ.update(default_env())
 
 # A plain import: without rclpy the ROS tests must fail, never be skipped (CI stays red).
 import rclpy  # noqa: E402

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import copy
 import signal
 
 import numpy as np
@@ -23,6 +24,11 @@ from chem_apc.ros import qos
 from chem_apc.ros.messages import names_of
 
 pytestmark = pytest.mark.ros
+
+EVERY_TARGET = copy.copy(qos.SETPOINTS)
+EVERY_TARGET.depth = 100
+"""Latched like the targets, but a deep reader history: the probe, busy with a flood of
+measurements, must not lose a target to its own depth-1 queue (the test counts them)."""
 
 SCENARIO = CONFIG / "cstr_rto_hierarchy.yaml"
 A1, A2 = 0.7 * 1.2e10, 0.9 * 3.5e9  # the plant's constants in the scenario
@@ -64,8 +70,8 @@ def test_adapted_rto_drives_the_plant_to_its_own_optimum(launch, probe):
     assert f_star == pytest.approx(2.52, abs=0.01) and p_star == pytest.approx(17.45e3, rel=2e-3)
     applied = probe.subscribe(Float64MultiArray, "/cstr/mv_applied", qos.MOVES)
     meas = probe.subscribe(Float64MultiArray, "/cstr/measurements", qos.MEASUREMENTS)
-    econ = probe.subscribe(Float64MultiArray, "/cstr/rto/economics", qos.SETPOINTS)
-    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", qos.SETPOINTS)
+    econ = probe.subscribe(Float64MultiArray, "/cstr/rto/economics", EVERY_TARGET)
+    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", EVERY_TARGET)
     rto = launch("rto_node", SCENARIO, extra=SIM)
     mpc = launch("mpc_node", SCENARIO, extra=SIM)
     plant = launch("plant_sim_node", SCENARIO, extra=["-p", "min_subscribers:=3"])
@@ -142,8 +148,8 @@ RTO_PERIODIC = """
 def test_late_controller_takes_the_active_sources_targets_only(tmp_path, launch, probe):
     launch("setpoint_node", write_yaml(tmp_path / "op.yaml", OPERATOR))
     rto = launch("rto_node", write_yaml(tmp_path / "rto.yaml", RTO_PERIODIC), extra=SIM)
-    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", qos.SETPOINTS)
-    operator = probe.subscribe(Float64MultiArray, "/cstr/setpoints", qos.SETPOINTS)
+    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", EVERY_TARGET)
+    operator = probe.subscribe(Float64MultiArray, "/cstr/setpoints", EVERY_TARGET)
     launch("plant_sim_node", write_yaml(tmp_path / "plant.yaml", FREE_PLANT))
     assert probe.spin_until(lambda: targets and operator, 40.0), rto.output()
     rto_targets = _named(targets[-1])
@@ -182,8 +188,8 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
     dense grid), the first target rate-limited to 2 K from where the plant was."""
     scenario = CONFIG / "reactor_column_hierarchy.yaml"
     meas = probe.subscribe(Float64MultiArray, "/unit/measurements", qos.MEASUREMENTS)
-    targets = probe.subscribe(Float64MultiArray, "/unit/targets/rto", qos.SETPOINTS)
-    econ = probe.subscribe(Float64MultiArray, "/unit/rto/economics", qos.SETPOINTS)
+    targets = probe.subscribe(Float64MultiArray, "/unit/targets/rto", EVERY_TARGET)
+    econ = probe.subscribe(Float64MultiArray, "/unit/rto/economics", EVERY_TARGET)
     rto = launch("rto_node", scenario, namespace="/unit", extra=SIM)
     mpc = launch("mpc_node", scenario, namespace="/unit", extra=SIM)
     plant = launch(
@@ -191,7 +197,11 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
     )
     assert probe.spin_until(lambda: len(meas) >= 121, 300.0), plant.output() + rto.output()
     assert plant.wait(60.0) == 0
-    assert probe.spin_until(lambda: len(targets) >= 5 and len(econ) >= 5, 20.0)
+    assert probe.spin_until(lambda: len(targets) >= 5 and len(econ) >= 5, 20.0), (
+        len(targets),
+        len(econ),
+        rto.output()[-2000:],
+    )
     first = _named(targets[0])
     assert first["T_reactor"] == pytest.approx(370.0 + 2.0, abs=0.2)  # limited move
     assert first["reflux_ratio"] == pytest.approx(3.44, abs=0.001)  # within its 0.2

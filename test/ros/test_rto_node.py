@@ -7,6 +7,7 @@ dense grid in test_economic.py shows is where the optimum is).
 
 from __future__ import annotations
 
+import copy
 import math
 import signal
 
@@ -23,6 +24,11 @@ from chem_apc.ros import qos
 from chem_apc.ros.messages import names_of
 
 pytestmark = pytest.mark.ros
+
+EVERY_TARGET = copy.copy(qos.SETPOINTS)
+EVERY_TARGET.depth = 100
+"""Latched like the targets, but a deep reader history: the probe, busy with a flood of
+measurements, must not lose a target to its own depth-1 queue (the test counts them)."""
 
 PLANT = """
 /cstr/plant_sim_node:
@@ -108,8 +114,8 @@ def _targets(msg) -> dict[str, float]:
 
 def test_targets_price_change_infeasible_hold_and_late_joiner(tmp_path, launch, probe):
     rto = launch("rto_node", write_yaml(tmp_path / "rto.yaml", RTO))
-    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", qos.SETPOINTS)
-    econ = probe.subscribe(Float64MultiArray, "/cstr/rto/economics", qos.SETPOINTS)
+    targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", EVERY_TARGET)
+    econ = probe.subscribe(Float64MultiArray, "/cstr/rto/economics", EVERY_TARGET)
     diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
     plant = launch("plant_sim_node", write_yaml(tmp_path / "plant.yaml", PLANT))
     assert probe.spin_until(lambda: len(targets) >= 1, 40.0), rto.output() + plant.output()

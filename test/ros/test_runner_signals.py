@@ -86,8 +86,9 @@ def test_a_signal_cuts_the_run_short_in_order(sig, tmp_path):
     mv = data["/column/mv"]
     assert len(mv) == steps  # one answer per step, the last step's included
     assert np.array_equal(mv.t_ns, data["/column/measurements"].t_ns)
-    assert len(data["/column/mv_applied"]) == steps
-    # the plant may have been stopped between a step's /clock and its measurement
+    # the plant may have been stopped after applying a move (its readback and the next
+    # step's /clock out) but before the next step's measurement
+    assert steps <= len(data["/column/mv_applied"]) <= steps + 1
     assert steps <= len(data.clock) <= steps + 1
     report = (out / "report_column" / "report.md").read_text()
     assert f"**Cut short**: cut short by {name}" in report
