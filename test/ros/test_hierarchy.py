@@ -192,6 +192,16 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
     econ = probe.subscribe(Float64MultiArray, "/unit/rto/economics", EVERY_TARGET)
     rto = launch("rto_node", scenario, namespace="/unit", extra=SIM)
     mpc = launch("mpc_node", scenario, namespace="/unit", extra=SIM)
+    # The probe must know the RTO's writers before the first execution: a latched topic
+    # discovered late delivers only its last sample.
+    assert probe.spin_until(
+        lambda: (
+            probe.node.count_publishers("/unit/targets/rto") >= 1
+            and probe.node.count_publishers("/unit/rto/economics") >= 1
+        ),
+        60.0,
+    ), rto.output()
+    probe.spin_for(0.5)
     plant = launch(
         "plant_sim_node", scenario, namespace="/unit", extra=["-p", "min_subscribers:=3"]
     )
@@ -217,11 +227,11 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
         assert node.signal(signal.SIGINT) == 0
 
 
-FULL_TOPICS = (
-    ("/cstr/plant/measurements", Float64MultiArray, qos.MEASUREMENTS),
-    ("/cstr/plant/mv", Float64MultiArray, qos.MOVES),
-    ("/cstr/mv", Float64MultiArray, qos.MOVES),
-    ("/diagnostics", DiagnosticArray, qos.DIAGNOSTICS),
+FULL_TOPICS = (  # deep reader histories: the probe takes one callback at a time
+    ("/cstr/plant/measurements", Float64MultiArray, qos.for_recording(qos.MEASUREMENTS)),
+    ("/cstr/plant/mv", Float64MultiArray, qos.for_recording(qos.MOVES)),
+    ("/cstr/mv", Float64MultiArray, qos.for_recording(qos.MOVES)),
+    ("/diagnostics", DiagnosticArray, qos.for_recording(qos.DIAGNOSTICS)),
 )
 
 
@@ -244,6 +254,7 @@ def _run_full_hierarchy(launch, probe, box: dict):
         n.output() for n in nodes
     )
     assert plant.wait(60.0) == 0
+    assert probe.spin_until(lambda: len(box["/cstr/plant/mv"]) >= 801, 30.0)
     probe.spin_for(0.5)
     for node in nodes:
         assert node.signal(signal.SIGINT) == 0
