@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import sys
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from chem_apc.control.interface import Controller
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
+from chem_apc.user_modules import import_user_module
 
 ControllerFactory = Callable[[ProcessModel, Any], Controller]
 
@@ -56,32 +55,8 @@ def load_controller_module(module: str) -> None:
     per process: settings resolved again later do not re-run it."""
     if module in _LOADED:
         return
-    _import_module(module)
+    import_user_module(module, "controller_module", "controller")
     _LOADED.add(module)
-
-
-def _import_module(module: str) -> None:
-    if module.endswith(".py"):
-        path = Path(module).expanduser()
-        if not path.is_file():
-            raise ConfigError(
-                f"controller_module '{module}' does not exist; give a path to a .py file"
-            )
-        name = f"chem_apc_user_controller_{path.stem}"
-        spec = importlib.util.spec_from_file_location(name, path)
-        if spec is None or spec.loader is None:
-            raise ConfigError(f"controller_module '{module}' cannot be imported")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        try:
-            spec.loader.exec_module(mod)
-        except Exception as exc:  # a user's module may raise anything
-            raise ConfigError(f"controller_module '{module}' failed to import: {exc!r}") from exc
-        return
-    try:
-        importlib.import_module(module)
-    except ImportError as exc:
-        raise ConfigError(f"controller_module '{module}' cannot be imported: {exc}") from exc
 
 
 def _load_builtin() -> None:

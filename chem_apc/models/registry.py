@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-import sys
 from collections.abc import Mapping
-from pathlib import Path
 
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
+from chem_apc.user_modules import import_user_module
 
 _REGISTRY: dict[str, type[ProcessModel]] = {}
 
@@ -35,25 +34,7 @@ def register_model(cls: type[ProcessModel]) -> type[ProcessModel]:
 
 def load_model_module(module: str) -> None:
     """Import a user's model module from a ``.py`` path or a dotted module name."""
-    path = Path(module).expanduser()
-    if module.endswith(".py"):
-        if not path.is_file():
-            raise ConfigError(f"model_module '{module}' does not exist; give a path to a .py file")
-        name = f"chem_apc_user_model_{path.stem}"
-        spec = importlib.util.spec_from_file_location(name, path)
-        if spec is None or spec.loader is None:
-            raise ConfigError(f"model_module '{module}' cannot be imported")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        try:
-            spec.loader.exec_module(mod)
-        except (Exception, SystemExit) as exc:  # a user's module may raise, or exit
-            raise ConfigError(f"model_module '{module}' failed to import: {exc!r}") from exc
-        return
-    try:
-        importlib.import_module(module)
-    except ImportError as exc:
-        raise ConfigError(f"model_module '{module}' cannot be imported: {exc}") from exc
+    import_user_module(module, "model_module", "model")
 
 
 def _load_builtin_models() -> None:
