@@ -115,6 +115,15 @@ MPC_SPECS = (
         unique=True,
     ),
     ParamSpec(
+        "measured_disturbances",
+        "string_array",
+        (),
+        "model disturbances the plant measures (topic 'disturbances'): taken as "
+        "feedforward, not estimated; none of them may be in 'estimated_disturbances'",
+        read_only=True,
+        unique=True,
+    ),
+    ParamSpec(
         "estimator",
         "string",
         "kalman",
@@ -348,6 +357,7 @@ class MPCSettings:
     integrator_substeps: int = 2
     compile: bool = False
     target_tolerance: float = 3.0e-3
+    measured_disturbances: tuple[str, ...] = ()
 
 
 def _field_names() -> set[str]:
@@ -382,8 +392,14 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         )
     cv_names = tuple(v["cv_names"]) or model.output_names
     cv_index = np.array([model.index("outputs", n) for n in cv_names], int)
-    for n in v["estimated_disturbances"]:
+    for n in (*v["estimated_disturbances"], *v["measured_disturbances"]):
         model.index("disturbances", n)
+    both = sorted(set(v["estimated_disturbances"]) & set(v["measured_disturbances"]))
+    if both:
+        raise ConfigError(
+            f"{both} are in both 'measured_disturbances' and 'estimated_disturbances'; a "
+            "measured disturbance is taken from the plant, not estimated: name it once"
+        )
     ncv, nu = len(cv_names), model.nu
     out_vars = [model.outputs[i] for i in cv_index]
     u_lo, u_hi = model.bounds("inputs")
@@ -397,6 +413,7 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         cv_names=cv_names,
         cv_index=cv_index,
         estimated_disturbances=tuple(v["estimated_disturbances"]),
+        measured_disturbances=tuple(v["measured_disturbances"]),
         estimator=v["estimator"],
         process_noise=_array(v, "process_noise", model.nx, [0.01 * x.scale for x in model.states]),
         disturbance_noise=_array(

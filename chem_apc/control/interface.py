@@ -115,6 +115,7 @@ class Controller(Protocol):
         setpoint_trajectory: np.ndarray | None = None,
         *,
         mv_targets: np.ndarray | None = None,
+        disturbances: np.ndarray | None = None,
     ) -> MPCResult:
         """One control step.
 
@@ -124,6 +125,10 @@ class Controller(Protocol):
             u_prev: the MVs applied over the last interval [input units].
             setpoint_trajectory: ``Np x ncv`` future setpoints (controllers with preview).
             mv_targets: one per MV, NaN where the MV has no target [input units].
+            disturbances: the measured disturbances of this sample, one per name in
+                ``settings.measured_disturbances`` [disturbance units]. A node passes it
+                only to a controller whose settings name measured disturbances, so a
+                controller without feedforward need not accept it.
         """
         ...
 

@@ -10,6 +10,13 @@ check of a settings change -- and leaves three things to a subclass:
 * ``_solve_step(setpoints, u_prev, trajectory, mv_targets)``: target + optimisation;
 * ``_not_solved(u, message)``: the NOT_SOLVED result holding ``u``.
 
+Measured disturbances (``settings.measured_disturbances``) arrive with each ``step`` (and
+``initialize``) as ``disturbances``; the base keeps their latest finite values in
+:attr:`measured_disturbances` (the model's nominal values until the first arrives) and
+:meth:`disturbance_vector` gives the whole model disturbance vector with them in place,
+for a subclass's estimator (feed them as known inputs) and prediction (feedforward). A
+non-finite value keeps the last good one, with a WARN on the step's result.
+
 Modes are folded into the settings the problem sees (:meth:`effective_settings`): a CV out
 of the objective gets weight 0 and no soft limits; an MV out of service gets
 ``mv_lower = mv_upper =`` its held value. The settings the caller gave are kept in
@@ -26,7 +33,7 @@ import numpy as np
 
 from chem_apc.control.config import STRUCTURAL_SETTINGS, MPCSettings
 from chem_apc.control.interface import VariableModes, held_values, vector
-from chem_apc.control.result import MPCResult, StepTiming
+from chem_apc.control.result import DiagnosticLevel, MPCResult, StepTiming
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 
@@ -46,12 +53,44 @@ class PredictiveController:
         self._initialized = False
         self._no_mv_targets = np.full(model.nu, np.nan)
         self._no_mv_targets.flags.writeable = False
+        self._dm_index = np.array(
+            [model.index("disturbances", n) for n in settings.measured_disturbances], int
+        )
+        self._dm = model.nominal_disturbance()[self._dm_index]
+        self._dm_bad: list[str] = []
         """``mv_targets`` of a step that gave none (one read-only array: a subclass may
         test ``mv_targets is self._no_mv_targets`` to skip the work)."""
 
     @property
     def cv_names(self) -> tuple[str, ...]:
         return tuple(self.settings.cv_names)
+
+    # ------------------------------------------------------------------ measured disturbances
+    @property
+    def measured_disturbances(self) -> np.ndarray:
+        """Latest values of ``settings.measured_disturbances``, in that order [model units]."""
+        return self._dm.copy()
+
+    @property
+    def measured_disturbance_index(self) -> np.ndarray:
+        """Positions of the measured disturbances in the model's disturbance vector."""
+        return self._dm_index.copy()
+
+    def disturbance_vector(self) -> np.ndarray:
+        """The model's disturbance vector: nominal values, the measured ones in place."""
+        d = self.model.nominal_disturbance()
+        d[self._dm_index] = self._dm
+        return d
+
+    def _take_disturbances(self, disturbances) -> None:
+        """Keep the finite entries of ``disturbances`` (None: no news); note the others."""
+        self._dm_bad = []
+        if disturbances is None or not self._dm_index.size:
+            return
+        dm = vector(disturbances, self._dm_index.size, "disturbances")
+        ok = np.isfinite(dm)
+        self._dm[ok] = dm[ok]
+        self._dm_bad = [n for n, good in zip(self.settings.measured_disturbances, ok) if not good]
 
     # ------------------------------------------------------------------ settings, modes
     def update_settings(self, settings: MPCSettings) -> None:
@@ -128,8 +167,11 @@ class PredictiveController:
                 )
 
     # ------------------------------------------------------------------ the contract
-    def initialize(self, y: np.ndarray, u: np.ndarray) -> None:
-        """Bumpless start from measured outputs ``y`` (every model output) and MVs ``u``.
+    def initialize(
+        self, y: np.ndarray, u: np.ndarray, *, disturbances: np.ndarray | None = None
+    ) -> None:
+        """Bumpless start from measured outputs ``y`` (every model output) and MVs ``u``
+        (and the measured disturbances, ``settings.measured_disturbances`` order).
 
         The estimate takes the sample ``y``; a following :meth:`step` with the same
         sample does not feed it again, one with a new sample advances one interval.
@@ -141,6 +183,8 @@ class PredictiveController:
         u = vector(u, self.model.nu, "u")
         if not (np.isfinite(y).all() and np.isfinite(u).all()):
             raise ConfigError("initialize() needs finite outputs and inputs")
+        if disturbances is not None:
+            self._take_disturbances(disturbances)
         self._initialize(y, u)
         self._init_sample = y.copy()
         self._initialized = True
@@ -153,6 +197,7 @@ class PredictiveController:
         setpoint_trajectory: np.ndarray | None = None,
         *,
         mv_targets: np.ndarray | None = None,
+        disturbances: np.ndarray | None = None,
     ) -> MPCResult:
         """One control step (the contract of :mod:`chem_apc.control.interface`).
 
@@ -165,6 +210,9 @@ class PredictiveController:
             mv_targets: one per MV [input units], NaN where there is none: the
                 steady-state target is, among equally good ones, the one closest to them
                 (else to the nominal input), and the ``mv_weights`` pull towards it.
+            disturbances: this sample's measured disturbances, one per
+                ``settings.measured_disturbances`` [disturbance units]; None: no new
+                values (the last ones are used), NaN: that one is stale (WARN).
 
         Raises:
             ConfigError: for arrays of the wrong length (a wiring error).
@@ -176,7 +224,12 @@ class PredictiveController:
         sp = vector(setpoints, len(self.settings.cv_index), "setpoints")
         u_prev = vector(u_prev, m.nu, "u_prev")
         mvt = self._no_mv_targets if mv_targets is None else vector(mv_targets, m.nu, "mv_targets")
+        self._take_disturbances(disturbances)
         result = self._checked_step(y, sp, u_prev, setpoint_trajectory, mvt)
+        if self._dm_bad:
+            result.level = max(result.level, DiagnosticLevel.WARN)
+            note = f"non-finite measured disturbance {self._dm_bad}; last good value used"
+            result.message = f"{result.message}; {note}" if result.message else note
         result.timing = self._timing
         result.timing.step = time.perf_counter() - start
         return result

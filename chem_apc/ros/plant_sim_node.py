@@ -1,14 +1,16 @@
 """plant_sim_node: a simulated plant behind the same topics as a real one.
 
 Publishes ``measurements`` (named Float64MultiArray), ``mv_applied`` (the MVs in force
-after clamping: the readback a real plant's valves give), ``/clock`` (sim time) and
-``/diagnostics``; subscribes to ``mv``. With a ``setpoint_schedule`` (a scenario's
-operator steps) it also publishes them latched on ``setpoint_schedule.topic``
-(``setpoints``, or ``targets/schedule`` for a controller with ``target_source: schedule``),
-just before the measurement of the step where they change. In lockstep mode it
-publishes step k, waits for the controller's answer (a wall-clock timeout holds the last
-input and says so) and then advances, so a closed loop gives the same result on a slow or
-a fast machine. In free-running mode it advances at ``real_time_factor`` with the latest input.
+after clamping: the readback a real plant's valves give), ``disturbances`` (the model
+disturbances the scenario declares ``measured_disturbances``, just before each
+measurement), ``/clock`` (sim time) and ``/diagnostics``; subscribes to ``mv``. With a
+``setpoint_schedule`` (a scenario's operator steps) it also publishes them latched on
+``setpoint_schedule.topic`` (``setpoints``, or ``targets/schedule`` for a controller with
+``target_source: schedule``), just before the measurement of the step where they change.
+In lockstep mode it publishes step k, waits for the controller's answer (a wall-clock
+timeout holds the last input and says so) and then advances, so a closed loop gives the
+same result on a slow or a fast machine. In free-running mode it advances at
+``real_time_factor`` with the latest input.
 
 What it receives is checked: a move that is not finite or lies outside the MV's limits
 widened by ``MEASUREMENT_MARGIN`` x scale (:mod:`chem_apc.models.plausibility`) is refused
@@ -92,6 +94,12 @@ class PlantSimNode(Node):
 
         self.pub_meas = self.create_publisher(Float64MultiArray, "measurements", qos.MEASUREMENTS)
         self.pub_readback = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
+        self.measured_disturbances = tuple(values["measured_disturbances"])
+        self.pub_disturbances = (
+            self.create_publisher(Float64MultiArray, "disturbances", qos.MEASUREMENTS)
+            if self.measured_disturbances
+            else None
+        )
         self.setpoint_schedule = SetpointSchedule.from_config(values)
         self.setpoints_sent: list[float] | None = None
         if self.setpoint_schedule is not None:
@@ -201,6 +209,8 @@ class PlantSimNode(Node):
         publishers = [self.pub_meas]
         if self.setpoint_schedule is not None:
             publishers.append(self.pub_setpoints)
+        if self.pub_disturbances is not None:
+            publishers.append(self.pub_disturbances)
         enough = all(p.get_subscription_count() >= wanted for p in publishers)
         return enough and (not lockstep or self._controller_connected())
 
@@ -266,6 +276,7 @@ class PlantSimNode(Node):
         y = step.y if step is not None else self.sim.measure()
         self._publish_setpoints()
         self.pub_readback.publish(named_array(self.model.input_names, self.sim.u))
+        self._publish_disturbances()
         self.pub_meas.publish(named_array(self.model.output_names, y))
         self._publish_diagnostics(step)
         if self.sim.k >= self.steps_total:
@@ -277,8 +288,20 @@ class PlantSimNode(Node):
 
     def _wait_until_delivered(self) -> None:
         """Before exiting, let every reader acknowledge the last step (reliable QoS)."""
-        for pub in (self.pub_clock, self.pub_meas, self.pub_readback, self.pub_diag):
+        publishers = [self.pub_clock, self.pub_meas, self.pub_readback, self.pub_diag]
+        if self.pub_disturbances is not None:
+            publishers.append(self.pub_disturbances)
+        for pub in publishers:
             pub.wait_for_all_acked(Duration(seconds=FINAL_DELIVERY_TIMEOUT_S))
+
+    def _publish_disturbances(self) -> None:
+        """The measured disturbances in force over the coming interval (before the
+        measurement, so a lockstep controller has them when it answers)."""
+        if self.pub_disturbances is None:
+            return
+        d = self.sim.disturbances()
+        values = [d[self.model.index("disturbances", n)] for n in self.measured_disturbances]
+        self.pub_disturbances.publish(named_array(self.measured_disturbances, values))
 
     def _publish_setpoints(self) -> None:
         """The scenario's setpoints, when they change (before this step's measurement)."""

@@ -124,6 +124,15 @@ PLANT_SPECS = (
         upper=NOISE_STD_MAX,
     ),
     ParamSpec(
+        "measured_disturbances",
+        "string_array",
+        (),
+        "model disturbances the plant measures: published each step on 'disturbances', "
+        "just before the measurement (a controller's feedforward)",
+        read_only=True,
+        unique=True,
+    ),
+    ParamSpec(
         "process_noise_std",
         "double_array",
         (),
@@ -267,6 +276,12 @@ def plant_schema_for(values: Mapping[str, Any]) -> tuple[Schema, dict, ProcessMo
     schema = Schema("plant_sim_node", PLANT_SPECS + tuple(model_specs(model)))
     full = schema.validate(values)
     _check_schedule_names(model, full)
+    unknown = [n for n in full["measured_disturbances"] if n not in model.disturbance_names]
+    if unknown:
+        raise ConfigError(
+            f"plant_sim_node: 'measured_disturbances' {unknown} are not disturbances of the "
+            f"model '{model.name}'; it has {list(model.disturbance_names)}"
+        )
     return schema, full, model
 
 
