@@ -21,8 +21,9 @@ Example::
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import partial
 from typing import Any, TypeVar
 
 from chem_apc.errors import ConfigError
@@ -90,6 +91,33 @@ class Executor:
     def close(self) -> None:
         """Release workers (a no-op where there are none)."""
 
+    def _gather(
+        self,
+        completed: Iterable[tuple[int, Callable[[], Any]]],
+        total: int,
+        progress: str,
+        cancel_rest: Callable[[], None] = lambda: None,
+    ) -> list[Any]:
+        """The results in the items' order, from ``(index, fetch)`` pairs in the order the
+        tasks finish; the first failed ``fetch`` cancels the rest and is re-raised with a
+        note naming this executor and the item."""
+        results: list[Any] = [None] * total
+        bar = _bar(total, progress)
+        try:
+            for index, fetch in completed:
+                try:
+                    results[index] = fetch()
+                except Exception as exc:
+                    cancel_rest()
+                    _annotate(exc, self.name, index)
+                    raise
+                if bar is not None:
+                    bar.update()
+        finally:
+            if bar is not None:
+                bar.close()
+        return results
+
     def __enter__(self) -> Executor:
         return self
 
@@ -106,21 +134,8 @@ class InProcessExecutor(Executor):
     name = "inprocess"
 
     def map(self, fn, items, progress=""):
-        bar = _bar(len(items), progress)
-        results = []
-        try:
-            for i, item in enumerate(items):
-                try:
-                    results.append(fn(item))
-                except Exception as exc:
-                    _annotate(exc, self.name, i)
-                    raise
-                if bar is not None:
-                    bar.update()
-        finally:
-            if bar is not None:
-                bar.close()
-        return results
+        tasks = ((i, partial(fn, item)) for i, item in enumerate(items))
+        return self._gather(tasks, len(items), progress)
 
 
 def _positive_workers(workers: int | None) -> int:
@@ -145,24 +160,13 @@ class PoolExecutor(Executor):
 
     def map(self, fn, items, progress=""):
         futures = {self._pool.submit(fn, item): i for i, item in enumerate(items)}
-        results: list[Any] = [None] * len(futures)
-        bar = _bar(len(futures), progress)
-        try:
-            for future in as_completed(futures):
-                index = futures[future]
-                try:
-                    results[index] = future.result()
-                except Exception as exc:
-                    for other in futures:
-                        other.cancel()
-                    _annotate(exc, self.name, index)
-                    raise
-                if bar is not None:
-                    bar.update()
-        finally:
-            if bar is not None:
-                bar.close()
-        return results
+
+        def cancel_rest() -> None:
+            for future in futures:
+                future.cancel()
+
+        done = ((futures[f], f.result) for f in as_completed(futures))
+        return self._gather(done, len(futures), progress, cancel_rest)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -232,29 +236,30 @@ class RayExecutor(Executor):
         if remote is None:
             remote = self._remote_cache[fn] = self._ray.remote(fn)
         refs = [remote.remote(item) for item in items]
-        index = {ref: i for i, ref in enumerate(refs)}
-        results: list[Any] = [None] * len(refs)
-        bar = _bar(len(refs), progress)
         pending = list(refs)
-        try:
+
+        def finished():
+            nonlocal pending
             while pending:
                 done, pending = self._ray.wait(pending, num_returns=1)
                 for ref in done:
-                    try:
-                        results[index[ref]] = self._ray.get(ref)
-                    except Exception as exc:
-                        for other in pending:
-                            self._ray.cancel(other)
-                        cause = getattr(exc, "cause", None)
-                        raise _annotate(
-                            cause if isinstance(cause, Exception) else exc, self.name, index[ref]
-                        ) from exc
-                    if bar is not None:
-                        bar.update()
-        finally:
-            if bar is not None:
-                bar.close()
-        return results
+                    yield refs.index(ref), partial(self._fetch, ref)
+
+        def cancel_rest() -> None:
+            for ref in pending:
+                self._ray.cancel(ref)
+
+        return self._gather(finished(), len(refs), progress, cancel_rest)
+
+    def _fetch(self, ref: Any) -> Any:
+        """``ray.get(ref)``, a task's own exception raised as itself (Ray wraps it)."""
+        try:
+            return self._ray.get(ref)
+        except Exception as exc:
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, Exception):
+                raise cause from exc
+            raise
 
     def close(self) -> None:
         if self._started_here and self._ray.is_initialized():
