@@ -3,14 +3,10 @@ users run, checked on the recorded bag against independently computed targets.""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import yaml
-from rosharness import CONFIG, REPO
+from rosharness import CONFIG, run_scenario
 from scipy.optimize import brentq, minimize_scalar
 
 from chem_apc.bags.reader import read_bag
@@ -19,24 +15,9 @@ pytestmark = pytest.mark.ros
 
 
 def run(scenario: str, out) -> None:
-    env = dict(os.environ)
-    env.pop("ROS_DOMAIN_ID", None)  # the runner picks a domain of its own
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "chem_apc.ros.scenario_runner",
-            str(CONFIG / f"{scenario}.yaml"),
-            "--out",
-            str(out),
-        ],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    """The shipped scenario through the scenario runner; it must succeed and leave a bag."""
+    proc = run_scenario(CONFIG / f"{scenario}.yaml", out, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert (out / "bag").is_dir()
 
 

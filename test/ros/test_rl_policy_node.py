@@ -4,16 +4,13 @@ runner (and mpc_node on the same plant), holds on NaN, stale and out-of-range da
 from __future__ import annotations
 
 import math
-import os
 import signal
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
-from rosharness import CONFIG, REPO, diag_values, write_yaml
+from rosharness import CONFIG, diag_values, run_scenario, write_yaml
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.bags.reader import read_bag
@@ -24,24 +21,10 @@ pytestmark = pytest.mark.ros
 
 
 def run(scenario: str, out) -> None:
-    env = dict(os.environ)
-    env.pop("ROS_DOMAIN_ID", None)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "chem_apc.ros.scenario_runner",
-            str(CONFIG / f"{scenario}.yaml"),
-            "--out",
-            str(out),
-        ],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    """The shipped scenario through the scenario runner; it must succeed and leave a bag."""
+    proc = run_scenario(CONFIG / f"{scenario}.yaml", out, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert (out / "bag").is_dir()
 
 
 @pytest.fixture(scope="module")
