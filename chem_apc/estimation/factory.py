@@ -26,7 +26,8 @@ def linear_estimator(
 ) -> LinearEstimator:
     """The linear estimator that ``settings.estimator`` names ('kalman', 'bias', 'none') on
     the disturbance-augmented deviation model ``lin`` (default: the model's nominal point);
-    the augmented model is ``estimator.aug``.
+    the augmented model is ``estimator.aug``. ``settings.measured_disturbances`` enter as
+    known inputs (``aug.Bm``, ``aug.Dm``), not estimated.
 
     Raises:
         ConfigError: if the estimator cannot work on this model (detectability, noise).
@@ -34,7 +35,8 @@ def linear_estimator(
     if lin is None:
         lin = linear_deviation_model(model, settings.sample_time)
     kind = "none" if settings.estimator == "none" else None
-    aug = build_augmented_model(lin, model, settings.estimated_disturbances, kind)
+    measured = tuple(getattr(settings, "measured_disturbances", ()))
+    aug = build_augmented_model(lin, model, settings.estimated_disturbances, kind, measured)
     return build_estimator(
         settings.estimator,
         aug,

@@ -11,6 +11,16 @@ disturbance states ``p``::
 disturbance model). The measurement at time k is taken before the new move, while
 ``u[k-1]`` is still applied, hence ``D u[k-1]``.
 
+Measured disturbances ``m`` (deviations from the operating point's ``d0``) are known
+inputs, not states: their columns of ``Bd`` and ``Dd`` are ``B_m`` and ``D_m``::
+
+    [x; p][k+1] = A_a [x; p][k] + B_a u[k] + B_m m[k] + c_a
+    y[k]        = C_a [x; p][k] + D u[k-1] + D_m m[k]
+
+``m[k]`` is the value measured at sample k, in force over the interval that follows (as
+the plant simulator publishes it); the estimator keeps it (:attr:`LinearEstimator.dm`)
+for the next prediction.
+
 Three estimators share one interface (:class:`LinearEstimator`):
 
 * :class:`SteadyStateKalmanFilter` -- the filtered-form steady-state Kalman filter;
@@ -48,6 +58,9 @@ class AugmentedModel:
         kind: ``'input'`` (model disturbances), ``'output'`` (output bias) or ``'none'``.
         disturbance_names: names of the disturbance states, in order.
         disturbance_index: positions of estimated model disturbances (``'input'`` only).
+        Bm, Dm: columns of ``Bd`` (rows of the augmented state, zero for ``p``) and ``Dd``
+            of the measured disturbances (``na x nm``, ``ny x nm``).
+        measured_index: positions of the measured disturbances in the model's vector.
     """
 
     A: np.ndarray
@@ -59,6 +72,24 @@ class AugmentedModel:
     kind: str
     disturbance_names: tuple[str, ...]
     disturbance_index: np.ndarray
+    Bm: np.ndarray | None = None
+    Dm: np.ndarray | None = None
+    measured_index: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        na, ny = self.A.shape[0], self.C.shape[0]
+        if self.measured_index is None:
+            object.__setattr__(self, "measured_index", np.zeros(0, int))
+        nm = len(self.measured_index)
+        if self.Bm is None:
+            object.__setattr__(self, "Bm", np.zeros((na, nm)))
+        if self.Dm is None:
+            object.__setattr__(self, "Dm", np.zeros((ny, nm)))
+
+    @property
+    def nm(self) -> int:
+        """Number of measured disturbances (known inputs)."""
+        return len(self.measured_index)
 
     @property
     def na(self) -> int:
@@ -122,6 +153,7 @@ def build_augmented_model(
     model: ProcessModel,
     estimated: Sequence[str] = (),
     kind: str | None = None,
+    measured: Sequence[str] = (),
 ) -> AugmentedModel:
     """Augment the deviation model ``lin`` (keys A, B, Bd, C, D, Dd, f0) with disturbances.
 
@@ -131,19 +163,31 @@ def build_augmented_model(
         model: the process model (for disturbance and output names).
         estimated: model disturbances to estimate; empty: one output bias per output.
         kind: force ``'none'`` (no disturbance states); default from ``estimated``.
+        measured: model disturbances that are measured (known inputs ``B_m``, ``D_m``;
+            none of them in ``estimated``).
     """
     a, b, c = (np.atleast_2d(np.asarray(lin[k], float)) for k in ("A", "B", "C"))
     nx, nu, ny = a.shape[0], b.shape[1], c.shape[0]
     d = np.asarray(lin.get("D", np.zeros((ny, nu))), float).reshape(ny, nu)
     f0 = np.asarray(lin.get("f0", np.zeros(nx)), float).reshape(nx)
     kind = kind or ("input" if estimated else "output")
+    bd_all = np.asarray(lin.get("Bd", np.zeros((nx, model.nd))), float).reshape(nx, model.nd)
+    dd_all = np.asarray(lin.get("Dd", np.zeros((ny, model.nd))), float).reshape(ny, model.nd)
+    m_idx = np.array([model.index("disturbances", n) for n in measured], int)
+    both = sorted(set(measured) & set(estimated))
+    if both:
+        raise ConfigError(
+            f"{both} are both measured and estimated; a measured disturbance is a known "
+            "input: remove it from 'estimated_disturbances'"
+        )
+    known = {"measured_index": m_idx, "Dm": dd_all[:, m_idx]}
     if kind == "none":
-        return AugmentedModel(a, b, c, d, f0, nx, "none", (), np.zeros(0, int))
+        return AugmentedModel(
+            a, b, c, d, f0, nx, "none", (), np.zeros(0, int), bd_all[:, m_idx], **known
+        )
     if kind == "input":
         idx = np.array([model.index("disturbances", n) for n in estimated], int)
-        bd = np.asarray(lin["Bd"], float).reshape(nx, model.nd)[:, idx]
-        dd = np.asarray(lin.get("Dd", np.zeros((ny, model.nd))), float).reshape(ny, model.nd)
-        dd = dd[:, idx]
+        bd, dd = bd_all[:, idx], dd_all[:, idx]
         names = tuple(estimated)
     else:
         idx = np.zeros(0, int)
@@ -154,7 +198,8 @@ def build_augmented_model(
     b_aug = np.vstack([b, np.zeros((nd, nu))])
     c_aug = np.hstack([c, dd])
     off = np.concatenate([f0, np.zeros(nd)])
-    return AugmentedModel(a_aug, b_aug, c_aug, d, off, nx, kind, names, idx)
+    b_m = np.vstack([bd_all[:, m_idx], np.zeros((nd, len(m_idx)))])
+    return AugmentedModel(a_aug, b_aug, c_aug, d, off, nx, kind, names, idx, b_m, **known)
 
 
 def check_detectability(aug: AugmentedModel, state_names: Sequence[str]) -> None:
@@ -194,45 +239,72 @@ def check_detectability(aug: AugmentedModel, state_names: Sequence[str]) -> None
 
 
 class LinearEstimator:
-    """Common interface: ``z`` is the augmented deviation state ``[x; p]``."""
+    """Common interface: ``z`` is the augmented deviation state ``[x; p]``; ``dm`` the
+    measured disturbances (deviations) in force since the last sample (known inputs)."""
 
     def __init__(self, aug: AugmentedModel) -> None:
         self.aug = aug
         self.z = np.zeros(aug.na)
+        self.dm = np.zeros(aug.nm)
+        self._known = bool(aug.nm) and bool(np.any(aug.Bm) or np.any(aug.Dm))
+        self._feedthrough = bool(np.any(aug.D))
 
-    def initialize(self, dy: np.ndarray, du: np.ndarray) -> None:
-        """Bumpless start: ``z`` reproduces ``dy`` and is as close to steady as possible."""
-        self.z = steady_consistent_state(self.aug, dy, du)
+    def _take(self, dm: np.ndarray | None) -> None:
+        """Keep this sample's measured disturbances (None: unchanged)."""
+        if dm is not None and self.dm.size:
+            self.dm = np.array(dm, float).reshape(self.aug.nm)
 
-    def predict(self, du_prev: np.ndarray) -> None:
-        """Advance the estimate over one interval with input ``du_prev`` (no measurement)."""
+    def initialize(self, dy: np.ndarray, du: np.ndarray, dm: np.ndarray | None = None) -> None:
+        """Bumpless start: ``z`` reproduces ``dy`` and is as close to steady as possible
+        (at input ``du`` and measured disturbances ``dm``)."""
+        self._take(dm)
+        self.z = steady_consistent_state(self.aug, dy, du, self.dm)
+
+    def predict(self, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
+        """Advance the estimate over one interval with input ``du_prev`` and the measured
+        disturbances in force over it (no measurement); then keep ``dm``, this sample's."""
         a = self.aug
-        self.z = a.A @ self.z + a.B @ du_prev + a.offset
+        z = a.A @ self.z + a.B @ du_prev + a.offset
+        if self._known:
+            z += a.Bm @ self.dm
+        self.z = z
+        self._take(dm)
 
-    def update(self, dy: np.ndarray, du_prev: np.ndarray) -> None:
-        """Advance over the last interval (move ``du_prev``) and correct with ``dy``."""
+    def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
+        """Advance over the last interval (move ``du_prev``) and correct with ``dy``
+        (``dm``: the measured disturbances of this sample)."""
         raise NotImplementedError
 
     def innovation(self, dy: np.ndarray, du_prev: np.ndarray) -> np.ndarray:
-        return dy - self.aug.C @ self.z - self.aug.D @ du_prev
+        a = self.aug
+        e = dy - a.C @ self.z
+        if self._feedthrough:
+            e -= a.D @ du_prev
+        if self._known:
+            e -= a.Dm @ self.dm
+        return e
 
 
-def steady_consistent_state(aug: AugmentedModel, dy: np.ndarray, du: np.ndarray) -> np.ndarray:
-    """``z`` with ``C_a z + D du = dy`` exactly, closest to a steady state at input ``du``.
+def steady_consistent_state(
+    aug: AugmentedModel, dy: np.ndarray, du: np.ndarray, dm: np.ndarray | None = None
+) -> np.ndarray:
+    """``z`` with ``C_a z + D du + D_m dm = dy`` exactly, closest to a steady state at
+    input ``du`` (and measured disturbances ``dm``).
 
     Among the states that reproduce the measurement, the one with the smallest
-    steady-state residual ``||(I - A) z - B du - c||`` is taken, so that a plant found
-    at rest is estimated at rest (with the mismatch carried by the disturbances).
+    steady-state residual ``||(I - A) z - B du - B_m dm - c||`` is taken, so that a plant
+    found at rest is estimated at rest (with the mismatch carried by the disturbances).
     """
     c = aug.C
-    target = dy - aug.D @ du
+    known = dm is not None and aug.nm > 0
+    target = dy - aug.D @ du - (aug.Dm @ dm if known else 0.0)
     z_p = np.linalg.lstsq(c, target, rcond=None)[0]
     null = sla.null_space(c)
     if null.size == 0:
         return z_p
     nx = aug.nx
     e = (np.eye(aug.na) - aug.A)[:nx]
-    g = aug.B[:nx] @ du + aug.offset[:nx]
+    g = aug.B[:nx] @ du + aug.offset[:nx] + (aug.Bm[:nx] @ dm if known else 0.0)
     t = np.linalg.lstsq(e @ null, g - e @ z_p, rcond=None)[0]
     return z_p + null @ t
 
@@ -290,17 +362,23 @@ class SteadyStateKalmanFilter(LinearEstimator):
                 f"the steady-state Kalman filter is not stable (spectral radius {radius:.4g}); "
                 "check the noise figures and the detectability of the model"
             )
+        # predict and correct in one product: z <- W [z; du; dm_old; dy; dm_new] + w
+        k, filt = self.gain, np.eye(aug.na) - self.gain @ aug.C
+        self._w = np.hstack([closed, filt @ aug.B - k @ aug.D, filt @ aug.Bm, k, -k @ aug.Dm])
+        self._w0 = filt @ aug.offset
 
-    def update(self, dy: np.ndarray, du_prev: np.ndarray) -> None:
-        self.predict(du_prev)
-        self.z = self.z + self.gain @ self.innovation(dy, du_prev)
+    def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
+        old = self.dm
+        self._take(dm)
+        self.z = self._w @ np.concatenate([self.z, du_prev, old, dy, self.dm]) + self._w0
 
 
 class OutputBiasEstimator(LinearEstimator):
     """Open-loop model prediction of the states plus a filtered output bias.
 
-    ``p <- (1 - alpha) p + alpha (y - C x - D u)``; ``alpha = 1`` takes the last mismatch
-    as it is. The states are never corrected, so the model must be open-loop stable.
+    ``p <- (1 - alpha) p + alpha (y - C x - D u - D_m m)``; ``alpha = 1`` takes the last
+    mismatch as it is. The states are never corrected, so the model must be open-loop
+    stable.
     """
 
     def __init__(self, aug: AugmentedModel, alpha: float) -> None:
@@ -322,8 +400,8 @@ class OutputBiasEstimator(LinearEstimator):
         super().__init__(aug)
         self.alpha = float(alpha)
 
-    def update(self, dy: np.ndarray, du_prev: np.ndarray) -> None:
-        self.predict(du_prev)
+    def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
+        self.predict(du_prev, dm)
         nx = self.aug.nx
         self.z[nx:] = self.z[nx:] + self.alpha * self.innovation(dy, du_prev)
 
@@ -344,12 +422,24 @@ class MeasuredStateEstimator(LinearEstimator):
             )
         super().__init__(aug)
         self._pinv = np.linalg.pinv(aug.C)
+        self._pinv_d = self._pinv @ aug.D
+        self._pinv_dm = self._pinv @ aug.Dm
 
-    def initialize(self, dy: np.ndarray, du: np.ndarray) -> None:
-        self.z = self._pinv @ (dy - self.aug.D @ du)
+    def _read(self, dy: np.ndarray, du: np.ndarray) -> np.ndarray:
+        z = self._pinv @ dy
+        if self._feedthrough:
+            z -= self._pinv_d @ du
+        if self._known:
+            z -= self._pinv_dm @ self.dm
+        return z
 
-    def update(self, dy: np.ndarray, du_prev: np.ndarray) -> None:
-        self.z = self._pinv @ (dy - self.aug.D @ du_prev)
+    def initialize(self, dy: np.ndarray, du: np.ndarray, dm: np.ndarray | None = None) -> None:
+        self._take(dm)
+        self.z = self._read(dy, du)
+
+    def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
+        self._take(dm)
+        self.z = self._read(dy, du_prev)
 
 
 def build_estimator(
