@@ -12,6 +12,8 @@
     model: cstr_rto
     mode: lockstep
     lockstep_timeout_s: 20.0
+    rto_measurement_topic: rto/measurements  # the RTO answers each step first:
+    rto_ack_topic: rto/ack                # deterministic lockstep (plant_sim_node)
     duration: 40.0                        # h: 160 steps of 0.25 h
     initial_state: [418.93, 112.68, 468.39]  # the plant's steady state at T = 350 K, F = 2
     initial_input: [350.0, 2.0]
@@ -35,6 +37,8 @@
     ss_window: 20
     ss_lambda2: 0.2                       # faster forgetting than 0.1: small noise, big moves
     ss_lambda3: 0.2
+    measurement_topic: rto/measurements  # from the plant, before the MPC's
+    ack_topic: rto/ack
 
 /cstr/mpc_node:
   ros__parameters:

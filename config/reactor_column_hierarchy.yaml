@@ -10,6 +10,8 @@
     model: reactor_column
     mode: lockstep
     lockstep_timeout_s: 20.0
+    rto_measurement_topic: rto/measurements  # the RTO answers each step first:
+    rto_ack_topic: rto/ack                # deterministic lockstep (plant_sim_node)
     duration: 120.0                     # min: 120 APC cycles of 1 min
     initial_state: [370.0, 3.5]
     initial_input: [0.0, 0.0]
@@ -23,6 +25,8 @@
     max_target_move: [2.0, 0.2]
     trigger: period
     period_steps: 30                    # the chapter: every 30 APC cycles
+    measurement_topic: rto/measurements  # from the plant, before the MPC's
+    ack_topic: rto/ack
 
 /unit/mpc_node:
   ros__parameters:

@@ -40,6 +40,7 @@ from chem_apc.errors import MessageError
 from chem_apc.models import create_model
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
+from chem_apc.ros.handshake import RTOHandshake
 from chem_apc.ros.messages import (
     diagnostic_array,
     diagnostic_status,
@@ -87,15 +88,13 @@ class PIDNode(Node):
         self.pub_applied = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "mv", self._on_upper, qos.MOVES)
-        self.waiting_rto: tuple[np.ndarray, float] | None = None
-        self.pub_rto = None
-        if values["rto_measurement_topic"] and values["rto_ack_topic"]:
-            self.pub_rto = self.create_publisher(
-                Float64MultiArray, values["rto_measurement_topic"], qos.MEASUREMENTS
+        self.rto = (
+            RTOHandshake(
+                self, values["rto_measurement_topic"], values["rto_ack_topic"], self._rto_released
             )
-            self.create_subscription(
-                Float64MultiArray, values["rto_ack_topic"], self._on_rto_ack, qos.MOVES
-            )
+            if values["rto_measurement_topic"] and values["rto_ack_topic"]
+            else None
+        )
         self.create_subscription(
             Float64MultiArray, f"{prefix}mv_applied", self._on_readback, qos.MOVES
         )
@@ -191,30 +190,25 @@ class PIDNode(Node):
             self.setpoints = y[self.loop_pv].copy()  # bumpless: hold where the plant is
         upper_step = self.step % self.every == 0
         self.step += 1
-        if upper_step and self.pub_rto is not None:
+        if upper_step and self.rto is not None:
             self._relay_applied()
-            self.pub_rto.publish(self._upper_measurement(y))
-            self.waiting_rto = (y, time.monotonic())
+            self.rto.send(self._upper_measurement(y), y)
         elif upper_step:
             self._relay(y)
             self.waiting = (y, time.monotonic())
         else:
             self._answer(y)
 
-    def _on_rto_ack(self, msg: Float64MultiArray) -> None:
-        if self.waiting_rto is None:
-            return
-        y, _ = self.waiting_rto
-        self.waiting_rto = None
+    def _rto_released(self, y: np.ndarray, _answered: bool) -> None:
         self.pub_meas.publish(self._upper_measurement(y))  # the RTO's targets went first
         self.waiting = (y, time.monotonic())
 
     def _on_poll(self) -> None:
-        if self.waiting_rto is not None:
-            _, since = self.waiting_rto
-            if time.monotonic() - since > self.guard.values["upper_timeout_s"]:
-                self.notes.append("no RTO acknowledgement in time: going on without it")
-                self._on_rto_ack(Float64MultiArray())
+        if self.rto is not None and self.rto.waiting:
+            self.rto.poll(
+                self.guard.values["upper_timeout_s"],
+                lambda: self.notes.append("no RTO acknowledgement in time: going on without it"),
+            )
             return
         if self.waiting is None:
             return
@@ -266,6 +260,8 @@ class PIDNode(Node):
             values[f"{name}.mode"] = pid.mode
         outs = getattr(self, "diag", [])
         values["saturated"] = ",".join(n for n, o in zip(self.loop_sp, outs) if o.saturated)
+        if self.rto is not None:
+            values.update(self.rto.diagnostics())
         worst = max(int(level), int(DiagnosticLevel.WARN) if self.notes else 0)
         text = "; ".join([message] + self.notes)
         status = diagnostic_status(

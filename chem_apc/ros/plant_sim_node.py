@@ -9,7 +9,14 @@ measurement), ``/clock`` (sim time) and ``/diagnostics``; subscribes to ``mv``. 
 ``target_source: schedule``), just before the measurement of the step where they change.
 In lockstep mode it publishes step k, waits for the controller's answer (a wall-clock
 timeout holds the last input and says so) and then advances, so a closed loop gives the
-same result on a slow or a fast machine. In free-running mode it advances at
+same result on a slow or a fast machine. With ``rto_measurement_topic`` and
+``rto_ack_topic`` (RTO -> MPC -> plant, :mod:`chem_apc.ros.handshake`) each step's
+measurement goes to the RTO first; the plant waits (at most ``rto_ack_timeout_s``, wall
+clock; a timeout is a WARN and counted as ``rto_ack_timeouts`` in /diagnostics) for
+rto_node's acknowledgement, published after its targets, and only then publishes
+``measurements``: the controller always solves step k with the targets computed on step
+k, so the same hierarchy run gives the same bag twice. Free running, the RTO gets its copy
+and nobody waits. In free-running mode it advances at
 ``real_time_factor`` with the latest input.
 
 What it receives is checked: a move that is not finite or lies outside the MV's limits
@@ -39,6 +46,7 @@ from chem_apc.control.result import DiagnosticLevel
 from chem_apc.errors import MessageError, SolverError
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, implausible
 from chem_apc.ros import qos
+from chem_apc.ros.handshake import RTOHandshake
 from chem_apc.ros.messages import (
     NoteBook,
     diagnostic_array,
@@ -109,6 +117,13 @@ class PlantSimNode(Node):
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
+        self.rto = (
+            RTOHandshake(
+                self, values["rto_measurement_topic"], values["rto_ack_topic"], self._rto_released
+            )
+            if values["rto_measurement_topic"]
+            else None
+        )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(POLL_PERIOD_S, self._on_poll, clock=steady)
         self.get_logger().info(
@@ -211,13 +226,22 @@ class PlantSimNode(Node):
             publishers.append(self.pub_setpoints)
         if self.pub_disturbances is not None:
             publishers.append(self.pub_disturbances)
+        if self.rto is not None:
+            publishers.append(self.rto.pub)
         enough = all(p.get_subscription_count() >= wanted for p in publishers)
-        return enough and (not lockstep or self._controller_connected())
+        rto_ready = self.rto is None or self.rto.connected()
+        return enough and (not lockstep or (self._controller_connected() and rto_ready))
 
     def _start(self, lockstep: bool) -> None:
         if lockstep and not self._controller_connected():
             self._note(
                 "no controller connected at start; running with held inputs", DiagnosticLevel.WARN
+            )
+        if self.rto is not None and not self.rto.connected():
+            self._note(
+                "no RTO connected at start (rto_measurement_topic / rto_ack_topic): each step "
+                "waits rto_ack_timeout_s for it",
+                DiagnosticLevel.WARN,
             )
         if self.pub_meas.get_subscription_count() < self.guard.values["min_subscribers"]:
             self._note("fewer subscribers than 'min_subscribers' at start", DiagnosticLevel.WARN)
@@ -238,6 +262,9 @@ class PlantSimNode(Node):
                     self._start(lockstep)
             elif now - self.created_wall >= self.guard.values["startup_timeout_s"]:
                 self._start(lockstep)
+            return
+        if self.rto is not None and self.rto.waiting:
+            self.rto.poll(self.guard.values["rto_ack_timeout_s"], self._rto_timed_out)
             return
         if lockstep:
             if now - self.awaiting_since >= self.guard.values["lockstep_timeout_s"]:
@@ -271,12 +298,33 @@ class PlantSimNode(Node):
         self._publish_step(step)
 
     def _publish_step(self, step: SimStep | None = None) -> None:
+        """Step k's messages: clock, setpoints, readback, disturbances, then (with the RTO
+        handshake) the RTO's measurement and its answer, then the controller's."""
         t_s = self.sim.t * self.model.seconds_per_time_unit
         self.pub_clock.publish(ClockMsg(clock=_sim_time_msg(t_s)))
         y = step.y if step is not None else self.sim.measure()
         self._publish_setpoints()
         self.pub_readback.publish(named_array(self.model.input_names, self.sim.u))
         self._publish_disturbances()
+        if self.rto is not None:
+            lockstep = self.guard.values["mode"] == "lockstep"
+            self.rto.send(named_array(self.model.output_names, y), (y, step), wait=lockstep)
+            return
+        self._publish_to_controller(y, step)
+
+    def _rto_timed_out(self) -> None:
+        limit = self.guard.values["rto_ack_timeout_s"]
+        text = (
+            f"no RTO acknowledgement within {limit:g} s (rto_ack_timeout_s) at step "
+            f"{self.sim.k}; the controller gets the step without the RTO's answer"
+        )
+        self._note(text, DiagnosticLevel.WARN)
+        self.get_logger().warn(text, throttle_duration_sec=5.0)
+
+    def _rto_released(self, payload: tuple[np.ndarray, SimStep | None], _answered: bool) -> None:
+        self._publish_to_controller(*payload)
+
+    def _publish_to_controller(self, y: np.ndarray, step: SimStep | None) -> None:
         self.pub_meas.publish(named_array(self.model.output_names, y))
         self._publish_diagnostics(step)
         if self.sim.k >= self.steps_total:
@@ -291,6 +339,8 @@ class PlantSimNode(Node):
         publishers = [self.pub_clock, self.pub_meas, self.pub_readback, self.pub_diag]
         if self.pub_disturbances is not None:
             publishers.append(self.pub_disturbances)
+        if self.rto is not None:
+            publishers.append(self.rto.pub)
         for pub in publishers:
             pub.wait_for_all_acked(Duration(seconds=FINAL_DELIVERY_TIMEOUT_S))
 
@@ -324,6 +374,8 @@ class PlantSimNode(Node):
             "u_applied": self.sim.u,
             "disturbances": self.sim.disturbances(),
         }
+        if self.rto is not None:
+            values.update(self.rto.diagnostics())
         if step is not None:
             values["clamped"] = ",".join(step.clamped)
             values["input_rejected"] = step.input_rejected

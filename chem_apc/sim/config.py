@@ -24,6 +24,9 @@ NOISE_SCALE_MAX = 1.0
 """Largest noise standard deviation relative to its variable's scale (span of its
 limits, else max(|nominal|, 1)): more is no longer noise but a broken sensor or plant."""
 
+PLANT_TOPICS = ("measurements", "mv", "mv_applied", "disturbances", "setpoints")
+"""The plant's own topics (relative): the RTO's handshake topic must be another."""
+
 PLANT_SPECS = (
     *MODEL_SELECTION_SPECS,
     ParamSpec(
@@ -131,6 +134,32 @@ PLANT_SPECS = (
         "just before the measurement (a controller's feedforward)",
         read_only=True,
         unique=True,
+    ),
+    ParamSpec(
+        "rto_measurement_topic",
+        "string",
+        "",
+        "lockstep RTO -> MPC -> plant: if set (with rto_ack_topic), each step's measurement "
+        "goes here first and the plant waits for the RTO's acknowledgement before it "
+        "publishes 'measurements' to the controller (deterministic hierarchy); empty: off",
+        read_only=True,
+    ),
+    ParamSpec(
+        "rto_ack_topic",
+        "string",
+        "",
+        "the RTO's acknowledgement topic (rto_node 'ack_topic'); set with rto_measurement_topic",
+        read_only=True,
+    ),
+    ParamSpec(
+        "rto_ack_timeout_s",
+        "double",
+        20.0,
+        "wall-clock wait for the RTO's acknowledgement; on a timeout the step goes on to "
+        "the controller with a WARN and /diagnostics counts it (rto_ack_timeouts)",
+        "s",
+        lower=1e-3,
+        upper=3600.0,
     ),
     ParamSpec(
         "process_noise_std",
@@ -281,6 +310,17 @@ def plant_schema_for(values: Mapping[str, Any]) -> tuple[Schema, dict, ProcessMo
         raise ConfigError(
             f"plant_sim_node: 'measured_disturbances' {unknown} are not disturbances of the "
             f"model '{model.name}'; it has {list(model.disturbance_names)}"
+        )
+    if bool(full["rto_measurement_topic"]) != bool(full["rto_ack_topic"]):
+        raise ConfigError(
+            "plant_sim_node: 'rto_measurement_topic' and 'rto_ack_topic' go together (the "
+            "RTO's input and its acknowledgement, rto_node 'measurement_topic' and "
+            "'ack_topic'); set both or neither"
+        )
+    if full["rto_measurement_topic"] in PLANT_TOPICS:
+        raise ConfigError(
+            f"plant_sim_node: 'rto_measurement_topic' must not be one of the plant's own "
+            f"topics {list(PLANT_TOPICS)} (for example 'rto/measurements')"
         )
     return schema, full, model
 
