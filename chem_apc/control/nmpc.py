@@ -4,10 +4,14 @@ Each :meth:`NonlinearMPC.step` runs
 
 1. the estimator (EKF on the model augmented with random-walk disturbances, one CasADi
    call per sample) with the move applied over the last interval and the new measurement;
+   the measured disturbances (``settings.measured_disturbances``, feedforward) are its
+   known inputs: the values of the previous sample over the interval, this sample's at
+   the measurement;
 2. the steady-state target (:class:`chem_apc.optimization.SteadyStateTarget`): the
-   reachable steady state closest to the setpoint for the estimated disturbances, solved
-   again only when its inputs (estimated disturbances, output bias, setpoints, MV
-   references) move by more than ``target_tolerance`` of their scale, by SQP from the
+   reachable steady state closest to the setpoint for the estimated and measured
+   disturbances, solved again only when its inputs (every model disturbance, measured
+   ones included, output bias, setpoints, MV references) move by more than
+   ``target_tolerance`` of their scale, by SQP from the
    previous target (:mod:`chem_apc.control.nmpc_target`; IPOPT where SQP does not
    converge);
 3. the dynamic NLP of :mod:`chem_apc.control.nmpc_nlp` (multiple shooting over ``Np`` RK4
@@ -16,6 +20,9 @@ Each :meth:`NonlinearMPC.step` runs
    by default one Gauss-Newton SQP step per sample with HPIPM (real-time iteration; from a
    cold start iterated to convergence), or the full NLP to convergence (``ipopt``,
    ``fatrop``, ``sqp``).
+
+The prediction holds this sample's measured disturbances constant over the horizon (the
+NLP's ``d`` parameter), so a measured step moves the target and the plan at once.
 
 The NLP and the solver are built once. The estimate, disturbances, targets, previous move
 and weights are parameters; MV limits, rates and soft limits are bound vectors. So
@@ -36,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chem_apc.control.config import MPCSettings
+from chem_apc.control.interface import vector
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
@@ -45,6 +53,7 @@ from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import Estimator
 from chem_apc.estimation.factory import nonlinear_estimator
 from chem_apc.models.base import ProcessModel
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, plausible_bounds
 from chem_apc.optimization.steady_state import SteadyStateResult, SteadyStateTarget
 
 ACTIVE_TOL = 1e-5
@@ -192,6 +201,9 @@ class NonlinearMPC(PredictiveController):
         self._warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._u_last = np.clip(self.u_nom, settings.mv_lower, settings.mv_upper)
         self._u_ref = self.u_nom.copy()
+        self._dm_range = plausible_bounds(
+            [model.disturbances[i] for i in self._dm_index], MEASUREMENT_MARGIN
+        )
 
     @property
     def solver(self):
@@ -281,15 +293,25 @@ class NonlinearMPC(PredictiveController):
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
         """The estimate starts from ``y`` (unmeasured states nominal) and is corrected by it
         once; the NLP's initial guess holds ``u``."""
-        self.estimator.initialize(y, u)
+        if self._dm_index.size:  # feedforward: the estimator's known inputs
+            self.estimator.initialize(y, u, d=self.disturbance_vector())
+        else:  # (an injected estimator without feedforward need not accept d)
+            self.estimator.initialize(y, u)
         self.estimator.update(y, u)
         self._u_last = u.copy()
         self._warm = None
         self.policy.accept(np.tile(self._u_last, (self.nc, 1)))
 
     def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
-        if fresh:  # non-finite entries of y are skipped by the update
-            self.estimator.step(y, u_prev)
+        if not self._dm_index.size:
+            if fresh:  # non-finite entries of y are skipped by the update
+                self.estimator.step(y, u_prev)
+            return
+        d = self.disturbance_vector()  # this sample's measured values, the rest nominal
+        if fresh:
+            self.estimator.step(y, u_prev, d)
+        else:  # same sample: no new estimate, but the measured values in force now
+            self.estimator.set_known_disturbances(d)
 
     def _solve_step(self, sp, u_prev, trajectory, mv_targets) -> MPCResult:
         # the target's stated reference: the MV targets where given, else the nominal input
@@ -313,6 +335,16 @@ class NonlinearMPC(PredictiveController):
             d_hat=self.estimator.p_hat,
             consecutive_failures=self.policy.failures,
         )
+
+    def _take_disturbances(self, disturbances) -> None:
+        """A measured disturbance outside the model's limits widened by
+        ``MEASUREMENT_MARGIN`` x scale (a sensor fault) is refused like a NaN: the last
+        good value is kept, with the base's WARN."""
+        if disturbances is not None and self._dm_index.size:
+            dm = vector(disturbances, self._dm_index.size, "disturbances")
+            lo, hi = self._dm_range
+            disturbances = np.where((dm >= lo) & (dm <= hi), dm, np.nan)
+        super()._take_disturbances(disturbances)
 
     # ------------------------------------------------------------------ targets
     def _target(self, sp: np.ndarray, u_prev: np.ndarray) -> SteadyStateResult:

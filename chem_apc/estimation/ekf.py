@@ -12,9 +12,12 @@ from CasADi. :meth:`ExtendedKalmanFilter.step` (predict, project, correct, proje
 CasADi function built once, the gain from a symbolic solve of the small innovation system;
 a sample with a missing entry takes the general path (:meth:`~ExtendedKalmanFilter.predict`
 then :meth:`~ExtendedKalmanFilter.update`), which gives the same estimate and skips the
-entry. Disturbances that are not estimated stay at their nominal values. All noise
-figures are standard deviations: ``process_noise`` per state and ``disturbance_noise`` per
-estimated disturbance per control interval, ``measurement_noise`` per output.
+entry. Disturbances that are not estimated are known inputs: the measured ones
+(a controller's feedforward, :meth:`ExtendedKalmanFilter.set_known_disturbances` or the
+``d`` of :meth:`~ExtendedKalmanFilter.step`) at their measured values, the others at their
+nominal values. All noise figures are standard deviations: ``process_noise`` per state
+and ``disturbance_noise`` per estimated disturbance per control interval,
+``measurement_noise`` per output.
 """
 
 from __future__ import annotations
@@ -61,9 +64,10 @@ class DisturbanceModel:
         hi = np.array([np.inf if self.output_bias else v.upper for v in self.variables])
         self.lower, self.upper = lo, hi
 
-    def disturbances(self, p) -> np.ndarray:
-        """Every model disturbance [model units] for the estimate ``p``."""
-        d = self.model.nominal_disturbance()
+    def disturbances(self, p, known=None) -> np.ndarray:
+        """Every model disturbance [model units] for the estimate ``p``: the estimated
+        ones from ``p``, the others from ``known`` (the model's vector; default nominal)."""
+        d = self.model.nominal_disturbance() if known is None else np.array(known, float)
         if not self.output_bias:
             d[self.index] = np.asarray(p, float).ravel()
         return d
@@ -74,12 +78,15 @@ class DisturbanceModel:
             return np.asarray(p, float).ravel().copy()
         return np.zeros(self.model.ny)
 
-    def symbolic(self, p: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """``(d, bias)`` as CasADi expressions of ``p``."""
+    def symbolic(self, p: ca.SX, known: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+        """``(d, bias)`` as CasADi expressions of ``p`` and of the known disturbance
+        vector ``known`` (every model disturbance; its estimated entries are replaced;
+        default: the nominal values)."""
         m = self.model
+        base = ca.SX(ca.DM(m.nominal_disturbance())) if known is None else known
         if self.output_bias:
-            return ca.SX(ca.DM(m.nominal_disturbance())), p
-        entries = [ca.SX(v) for v in m.nominal_disturbance()]
+            return base, p
+        entries = [base[i] for i in range(m.nd)]
         for j, i in enumerate(self.index):
             entries[i] = p[j]
         d = ca.vertcat(*entries) if entries else ca.SX(0, 1)
@@ -138,6 +145,8 @@ class ExtendedKalmanFilter:
         self._build(rk4_step_function(model, dt, substeps))
         self.z = np.concatenate([model.nominal_state(), self.dist.nominal])
         self.P = self._initial_covariance(np.zeros(0, int))
+        self.d_known = model.nominal_disturbance()
+        """The known disturbance vector in force (measured values, else nominal)."""
         self.initialized = False
 
     @classmethod
@@ -155,40 +164,48 @@ class ExtendedKalmanFilter:
     def _build(self, step: ca.Function) -> None:
         m = self.model
         z, u = ca.SX.sym("z", self.nz), ca.SX.sym("u", m.nu)
+        known = ca.SX.sym("d_known", m.nd)
         x, p = z[: m.nx], z[m.nx :]
-        d, bias = self.dist.symbolic(p)
+        d, bias = self.dist.symbolic(p, known)
         z_next = ca.vertcat(step(x, u, d), p)
         y = m.h(x, u, d) + bias
-        self._predict = ca.Function("ekf_predict", [z, u], [z_next, ca.jacobian(z_next, z)])
-        self._output = ca.Function("ekf_output", [z, u], [y, ca.jacobian(y, z)])
+        self._predict = ca.Function("ekf_predict", [z, u, known], [z_next, ca.jacobian(z_next, z)])
+        self._output = ca.Function("ekf_output", [z, u, known], [y, ca.jacobian(y, z)])
         self._fused = self._build_fused(step) if m.ny <= MAX_FUSED_OUTPUTS else None
 
     def _build_fused(self, step: ca.Function) -> ca.Function:
-        """``(z, P, u, y) -> (z+, P+, innovation)``: :meth:`predict` then :meth:`update`."""
+        """``(z, P, u, y, d_before, d_now) -> (z+, P+, innovation)``: :meth:`predict` with
+        the known disturbances ``d_before`` (in force over the interval), then
+        :meth:`update` with ``d_now`` (in force at the measurement)."""
         m, nz = self.model, self.nz
         z, u, y = ca.SX.sym("z", nz), ca.SX.sym("u", m.nu), ca.SX.sym("y", m.ny)
+        d_before, d_now = ca.SX.sym("d_before", m.nd), ca.SX.sym("d_now", m.nd)
         cov = ca.SX.sym("P", nz, nz)
         lo = np.concatenate([self.x_lo, self.dist.lower])
         hi = np.concatenate([self.x_hi, self.dist.upper])
 
-        def augmented(zz):
-            d, bias = self.dist.symbolic(zz[m.nx :])
+        def augmented(zz, known):
+            d, bias = self.dist.symbolic(zz[m.nx :], known)
             return ca.vertcat(step(zz[: m.nx], u, d), zz[m.nx :]), m.h(zz[: m.nx], u, d) + bias
 
-        z_next = augmented(z)[0]
+        z_next = augmented(z, d_before)[0]
         a = ca.jacobian(z_next, z)
         zp = ca.fmin(ca.fmax(z_next, lo), hi)
         pp = a @ cov @ a.T + self.Qn
         pp = 0.5 * (pp + pp.T)
         zs = ca.SX.sym("zs", nz)  # the output map and its Jacobian at the projected point
-        y_s = augmented(zs)[1]
+        y_s = augmented(zs, d_now)[1]
         c = ca.substitute(ca.jacobian(y_s, zs), zs, zp)
         innovation = y - ca.substitute(y_s, zs, zp)
         gain = ca.solve(c @ pp @ c.T + self.Rn, c @ pp).T
         z_new = ca.fmin(ca.fmax(zp + gain @ innovation, lo), hi)
         ikc = ca.SX.eye(nz) - gain @ c
         p_new = ikc @ pp @ ikc.T + gain @ self.Rn @ gain.T
-        return ca.Function("ekf_step", [z, cov, u, y], [z_new, 0.5 * (p_new + p_new.T), innovation])
+        return ca.Function(
+            "ekf_step",
+            [z, cov, u, y, d_before, d_now],
+            [z_new, 0.5 * (p_new + p_new.T), innovation],
+        )
 
     def _initial_covariance(self, measured: np.ndarray) -> np.ndarray:
         m = self.model
@@ -211,21 +228,35 @@ class ExtendedKalmanFilter:
         return self.z[self.model.nx :].copy()
 
     def disturbances(self) -> np.ndarray:
-        """Every model disturbance, estimated ones at their current estimate."""
-        return self.dist.disturbances(self.p_hat)
+        """Every model disturbance: estimated ones at their current estimate, the others
+        known (:attr:`d_known`)."""
+        return self.dist.disturbances(self.p_hat, self.d_known)
+
+    def set_known_disturbances(self, d) -> None:
+        """The known disturbance vector from now on (every model disturbance [model
+        units]; the estimated entries are ignored): measured values, else nominal."""
+        d = np.asarray(d, float).ravel()
+        if d.size != self.model.nd:
+            raise ConfigError(
+                f"known disturbances need {self.model.nd} values "
+                f"{list(self.model.disturbance_names)}, got {d.size}"
+            )
+        self.d_known = d.copy()
 
     def output_bias(self) -> np.ndarray:
         """Estimated additive output bias (zeros unless the bias model is used)."""
         return self.dist.bias(self.p_hat)
 
-    def initialize(self, y, u=None) -> None:
+    def initialize(self, y, u=None, d=None) -> None:
         """Start from measured outputs ``y`` (every model output, in ``model.outputs`` order).
 
         States that are outputs take the measured value, the others their nominal value;
         estimated disturbances start at nominal (biases at zero). Non-finite entries are
-        ignored.
+        ignored. ``d``: the known disturbance vector (default: kept).
         """
         m = self.model
+        if d is not None:
+            self.set_known_disturbances(d)
         y = np.asarray(y, float).ravel()
         if y.size != m.ny:
             raise ConfigError(
@@ -243,7 +274,7 @@ class ExtendedKalmanFilter:
 
     def predict(self, u) -> None:
         """Propagate the estimate over one interval with input ``u`` held."""
-        z_next, a = self._predict(self.z, np.asarray(u, float))
+        z_next, a = self._predict(self.z, np.asarray(u, float), self.d_known)
         z_next = np.asarray(z_next, float).ravel()
         a = np.asarray(a, float)
         if not (np.all(np.isfinite(z_next)) and np.all(np.isfinite(a))):
@@ -260,7 +291,7 @@ class ExtendedKalmanFilter:
             the innovation ``y - y_pred`` (NaN where skipped) [output units].
         """
         y = np.asarray(y, float).ravel()
-        y_pred, c = self._output(self.z, np.asarray(u, float))
+        y_pred, c = self._output(self.z, np.asarray(u, float), self.d_known)
         y_pred, c = np.asarray(y_pred, float).ravel(), np.asarray(c, float)
         innovation = y - y_pred
         ok = np.isfinite(innovation)
@@ -275,18 +306,24 @@ class ExtendedKalmanFilter:
         self.P = 0.5 * (self.P + self.P.T)
         return innovation
 
-    def step(self, y, u_prev) -> np.ndarray:
-        """``predict(u_prev)`` then ``update(y, u_prev)``, as one function call where every
-        entry of ``y`` is finite; returns the innovation [output units]."""
+    def step(self, y, u_prev, d=None) -> np.ndarray:
+        """``predict(u_prev)`` (with the known disturbances in force over the interval),
+        then the known disturbances ``d`` of this sample (default: unchanged), then
+        ``update(y, u_prev)``: one function call where every entry of ``y`` is finite.
+        Returns the innovation [output units]."""
         y = np.asarray(y, float).ravel()
         u = np.asarray(u_prev, float).ravel()
+        d_before = self.d_known
+        d_now = d_before if d is None else np.asarray(d, float).ravel()
         if self._fused is not None and y.size == self.model.ny and np.all(np.isfinite(y)):
-            z_new, p_new, innovation = self._fused(self.z, self.P, u, y)
+            z_new, p_new, innovation = self._fused(self.z, self.P, u, y, d_before, d_now)
             z_new, p_new = np.asarray(z_new, float).ravel(), np.asarray(p_new, float)
             if np.all(np.isfinite(z_new)) and np.all(np.isfinite(p_new)):
                 self.z, self.P = z_new, p_new
+                self.set_known_disturbances(d_now)
                 return np.asarray(innovation, float).ravel()
         self.predict(u)
+        self.set_known_disturbances(d_now)
         return self.update(y, u)
 
     def _project(self, z: np.ndarray) -> np.ndarray:
@@ -314,18 +351,23 @@ class NonlinearMeasuredStateEstimator:
         self.dist = DisturbanceModel(model, ())
         self._pos = [model.output_names.index(n) for n in model.state_names]
         self.z = np.concatenate([model.nominal_state(), np.zeros(model.ny)])
+        self.d_known = model.nominal_disturbance()
         self.initialized = False
 
     x_hat = ExtendedKalmanFilter.x_hat
     p_hat = ExtendedKalmanFilter.p_hat
+    set_known_disturbances = ExtendedKalmanFilter.set_known_disturbances
 
     def disturbances(self) -> np.ndarray:
-        return self.model.nominal_disturbance()
+        """The known disturbances (measured, else nominal): none is estimated."""
+        return self.d_known.copy()
 
     def output_bias(self) -> np.ndarray:
         return np.zeros(self.model.ny)
 
-    def initialize(self, y, u=None) -> None:
+    def initialize(self, y, u=None, d=None) -> None:
+        if d is not None:
+            self.set_known_disturbances(d)
         self.update(y, u)
         self.initialized = True
 
@@ -339,7 +381,9 @@ class NonlinearMeasuredStateEstimator:
         self.z[: self.model.nx][ok] = x[ok]
         return np.zeros(self.model.ny)
 
-    def step(self, y, u_prev) -> np.ndarray:
+    def step(self, y, u_prev, d=None) -> np.ndarray:
+        if d is not None:
+            self.set_known_disturbances(d)
         return self.update(y, u_prev)
 
 
@@ -359,17 +403,21 @@ class NonlinearOutputBiasEstimator:
         self._step = rk4_step_function(model, dt, substeps)
         self.z = np.concatenate([model.nominal_state(), np.zeros(model.ny)])
         self.x_lo, self.x_hi = model.bounds("states")
+        self.d_known = model.nominal_disturbance()
         self.initialized = False
 
     x_hat = ExtendedKalmanFilter.x_hat
     p_hat = ExtendedKalmanFilter.p_hat
     disturbances = NonlinearMeasuredStateEstimator.disturbances
+    set_known_disturbances = ExtendedKalmanFilter.set_known_disturbances
 
     def output_bias(self) -> np.ndarray:
         return self.p_hat
 
-    def initialize(self, y, u=None) -> None:
+    def initialize(self, y, u=None, d=None) -> None:
         m = self.model
+        if d is not None:
+            self.set_known_disturbances(d)
         y = np.asarray(y, float).ravel()
         x = m.nominal_state()
         for i, name in enumerate(m.state_names):
@@ -381,22 +429,22 @@ class NonlinearOutputBiasEstimator:
 
     def predict(self, u) -> None:
         m = self.model
-        x = np.asarray(
-            self._step(self.x_hat, np.asarray(u, float), m.nominal_disturbance()), float
-        ).ravel()
+        x = np.asarray(self._step(self.x_hat, np.asarray(u, float), self.d_known), float).ravel()
         if np.all(np.isfinite(x)):
             self.z[: m.nx] = np.clip(x, self.x_lo, self.x_hi)
 
     def update(self, y, u) -> np.ndarray:
         m = self.model
-        y_model = m.evaluate_outputs(self.x_hat, np.asarray(u, float), m.nominal_disturbance())
+        y_model = m.evaluate_outputs(self.x_hat, np.asarray(u, float), self.d_known)
         innovation = np.asarray(y, float).ravel() - y_model - self.p_hat
         ok = np.isfinite(innovation)
         self.z[m.nx :][ok] += self.alpha * innovation[ok]
         return innovation
 
-    def step(self, y, u_prev) -> np.ndarray:
+    def step(self, y, u_prev, d=None) -> np.ndarray:
         self.predict(u_prev)
+        if d is not None:
+            self.set_known_disturbances(d)
         return self.update(y, u_prev)
 
 
