@@ -205,6 +205,26 @@ RTO_SPECS = MODEL_SELECTION_SPECS + (
         read_only=True,
     ),
     ParamSpec(
+        "measured_disturbances",
+        "string_array",
+        (),
+        "model disturbances taken from the plant's 'disturbances' topic (plant_sim_node "
+        "measured_disturbances): the RTO optimises for their measured values, the rest "
+        "from 'disturbances'; implausible values are refused with a diagnostic",
+        read_only=True,
+        unique=True,
+    ),
+    ParamSpec(
+        "disturbance_tolerance",
+        "double_array",
+        (),
+        "per measured disturbance, the change since the last optimisation that "
+        "re-optimises at once (as a price change does); empty: 1 % of its scale "
+        "[disturbance unit]",
+        lower=0.0,
+        read_only=True,
+    ),
+    ParamSpec(
         "drive_plant",
         "bool",
         False,

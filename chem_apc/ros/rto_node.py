@@ -18,6 +18,12 @@ with ``ros2 param set`` re-optimises at once on the model as last adapted (same 
 bad value is refused with its reason. An infeasible or failed optimisation keeps the
 previous targets and says so.
 
+With ``measured_disturbances`` it also subscribes to the plant's ``disturbances`` and
+optimises for the measured values (the rest from ``disturbances``); an implausible value
+is refused (the last good one kept) with a diagnostic, and a measured change beyond
+``disturbance_tolerance`` since the last optimisation re-optimises on that measurement,
+before the acknowledgement (so a lockstep plant's controller sees the new targets).
+
 With ``drive_plant`` (a steady-state plant such as ``multiproduct``, no MPC between) it
 also publishes the targets on ``mv`` in answer to every measurement: RTO-to-plant, in
 lockstep with the plant.
@@ -43,11 +49,13 @@ from chem_apc.optimization.config import (
 from chem_apc.optimization.economic import EconomicStatus
 from chem_apc.optimization.rto import RTOExecution
 from chem_apc.ros import qos
+from chem_apc.ros.disturbance_feed import MeasuredDisturbances
 from chem_apc.ros.messages import (
     diagnostic_array,
     diagnostic_status,
     named_array,
     parse_named_array,
+    parse_named_subset,
 )
 from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
@@ -66,7 +74,12 @@ class RTONode(Node):
     def __init__(self) -> None:
         super().__init__("rto_node")
         schema, values, self.model = rto_schema_for(overrides_of(self))
-        self.d = self._disturbances(values["disturbances"])
+        self.feed = MeasuredDisturbances(
+            self.model,
+            values["measured_disturbances"],
+            values["disturbance_tolerance"],
+            self._disturbances(values["disturbances"]),
+        )
         self.rto = rto_from_config(self.model, values)
         self.guard = ParameterGuard(self, schema, values, self._on_change)
         self.y: np.ndarray | None = None
@@ -85,6 +98,10 @@ class RTONode(Node):
                 )
             self.pub_mv = self.create_publisher(Float64MultiArray, "mv", qos.MOVES)
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
+        if self.feed.names:  # before the measurements: what the plant sends first, first
+            self.create_subscription(
+                Float64MultiArray, "disturbances", self._on_disturbances, qos.MEASUREMENTS
+            )
         self.create_subscription(
             Float64MultiArray, values["measurement_topic"], self._on_measurement, qos.MEASUREMENTS
         )
@@ -127,9 +144,9 @@ class RTONode(Node):
         self.rto.settings.period_steps = new.period_steps
         self.rto.settings.min_steps_between = new.min_steps_between
         self.rto.settings.trigger = new.trigger
-        self.d = d
+        self.feed.set_base(d)
         if prices or any(k in changes for k in REOPTIMIZE_ON):
-            execution = self.rto.reoptimize(self.d)
+            execution = self._reoptimize()
             execution.reason = f"re-optimised after a change of {sorted(changes)}: " + (
                 execution.reason
             )
@@ -148,6 +165,20 @@ class RTONode(Node):
             self._note("mv_applied refused: " + "; ".join(problems))
         else:
             self.u = u
+
+    def _on_disturbances(self, msg: Float64MultiArray) -> None:
+        try:
+            values = parse_named_subset(msg, self.model.disturbance_names, "disturbances")
+        except MessageError as exc:
+            self._note(f"disturbances refused: {exc}")
+            return
+        for text in self.feed.take(values):
+            self._note(text)
+
+    def _reoptimize(self) -> RTOExecution:
+        d = self.feed.vector()
+        self.feed.mark_used(d)
+        return self.rto.reoptimize(d)
 
     def _on_measurement(self, msg: Float64MultiArray) -> None:
         try:
@@ -168,8 +199,15 @@ class RTONode(Node):
             return
         self.y = y
         due = self.rto.observe(y)
+        moved = self.feed.moved() if self.last is not None else []
         if due:
             self._execute(y)
+        elif moved:
+            execution = self._reoptimize()
+            execution.reason = f"re-optimised on a measured disturbance change {moved}: " + (
+                execution.reason
+            )
+            self._publish(execution)
         if self.drive_plant:
             self._move_plant()
         self._ack(due)
@@ -195,8 +233,10 @@ class RTONode(Node):
         u = self.u if self.u is not None else self.model.nominal_input()
         if self.u is None:
             self._note("no mv_applied received yet: the nominal inputs stand for the plant's")
+        d = self.feed.vector()
+        self.feed.mark_used(d)
         try:
-            execution = self.rto.execute(y, u, self.d)
+            execution = self.rto.execute(y, u, d)
         except Exception as exc:  # noqa: BLE001 - a solver bug must not stop the unit
             self.get_logger().error(f"RTO execution raised {exc!r}; keeping the targets")
             self._note(f"RTO execution raised {exc!r}; targets kept")
@@ -240,6 +280,9 @@ class RTONode(Node):
             "steady": self.rto.steady,
             "steady_reason": getattr(self.rto, "ss_reason", ""),
         }
+        if self.feed.names:
+            values["measured_disturbances"] = self.feed.describe()
+            values["disturbances_refused"] = self.feed.refused
         if ex is not None:
             values.update(
                 {
