@@ -4,8 +4,13 @@ A controller node (mpc_node, rl_policy_node, a user's own) is a thin subclass of
 :class:`ControllerNode` that says how to build its controller; the base does the rest:
 
 * topics (relative to the node's namespace): subscribes ``measurements``, ``mv_applied``
-  (the plant's MV readback) and the targets of the one active source; publishes ``mv``
-  and ``/diagnostics`` (one ``DiagnosticStatus`` named ``<node>: <diagnostic_name>``);
+  (the plant's MV readback), the targets of the one active source and, when the
+  controller's settings name ``measured_disturbances``, ``disturbances`` (feedforward,
+  :mod:`chem_apc.ros.feedforward`: checked like measurements, passed to ``step`` and
+  ``initialize`` as ``disturbances=``; with ``trigger: measurement`` a measurement waits
+  for its disturbance message, at most ``DISTURBANCE_WAIT_S`` of wall-clock time);
+  publishes ``mv`` and ``/diagnostics`` (one ``DiagnosticStatus`` named
+  ``<node>: <diagnostic_name>``);
 * named-array parsing: a message whose names differ from the configuration is refused
   with a diagnostic naming both lists; a node never crashes on data it receives;
 * plausibility (:mod:`chem_apc.models.plausibility`): a measurement outside the model's
@@ -93,6 +98,7 @@ from chem_apc.errors import ConfigError, MessageError
 from chem_apc.models.base import ProcessModel
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
+from chem_apc.ros.feedforward import DISTURBANCE_WAIT_S, feedforward_input
 from chem_apc.ros.messages import (
     NoteBook,
     diagnostic_array,
@@ -195,6 +201,12 @@ class ControllerNode(Node):
         self.create_subscription(
             Float64MultiArray, "measurements", self._on_measurement, qos.MEASUREMENTS
         )
+        self.feedforward = feedforward_input(self.controller, self.model)
+        self._pending: tuple[np.ndarray, float] | None = None  # (y, wall time) waiting
+        if self.feedforward is not None:
+            self.create_subscription(
+                Float64MultiArray, "disturbances", self._on_disturbances, qos.MEASUREMENTS
+            )
         if values["trigger"] == "timer":
             self.create_timer(self.sample_time * self.model.seconds_per_time_unit, self._on_timer)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -367,7 +379,28 @@ class ControllerNode(Node):
             return
         self.last_y, self.last_y_time = y, self.get_clock().now()
         if self.guard.values["trigger"] == "measurement":
+            if self.feedforward is not None and self.feedforward.should_wait():
+                if self._pending is not None:
+                    self._refuse("a measurement replaced one still waiting for 'disturbances'")
+                self._pending = (y, time.monotonic())  # its disturbances may still be on the way
+                return
             self._control(y)
+
+    def _on_disturbances(self, msg: Float64MultiArray) -> None:
+        for note in self.feedforward.receive(msg):
+            self._refuse(note)
+        if self._pending is not None:
+            y, self._pending = self._pending[0], None
+            self._control(y)
+
+    def _disturbance_wait_over(self) -> None:
+        """Wall clock: a measurement waited too long for its disturbances: step without."""
+        limit_s = min(DISTURBANCE_WAIT_S, self.guard.values["measurement_timeout_s"])
+        if self._pending is None or time.monotonic() - self._pending[1] <= limit_s:
+            return
+        y, self._pending = self._pending[0], None
+        self.feedforward.time_out()  # no more waiting until one arrives; each step: stale
+        self._control(y)
 
     def _measurement_arrived(self) -> None:
         now = time.monotonic()
@@ -379,6 +412,8 @@ class ControllerNode(Node):
 
     def _on_watchdog(self) -> None:
         """Wall clock: report a plant that has stopped publishing (or never started)."""
+        if self.feedforward is not None:
+            self._disturbance_wait_over()
         if self.last_y_wall is None:  # not connected to a plant yet
             return
         limit_s = self.guard.values["measurement_timeout_s"]
@@ -447,14 +482,18 @@ class ControllerNode(Node):
         if not self.guard.values["enabled"]:
             # Off: keep the estimate on the plant and the previous move on the current MVs,
             # so the first step after switching on predicts from here: bumpless.
-            self.controller.initialize(y, self.u_current)
+            self.controller.initialize(y, self.u_current, **self._disturbances_now())
             self._publish_diagnostics(
                 MPCResult(status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), message="off")
             )
             return
         try:
             result = self.controller.step(
-                y, self.setpoints, self.u_current, mv_targets=self.mv_targets
+                y,
+                self.setpoints,
+                self.u_current,
+                mv_targets=self.mv_targets,
+                **self._disturbances_now(),
             )
         except Exception as exc:  # noqa: BLE001 - a controller bug must not stop the unit
             self.get_logger().error(f"controller step raised {exc!r}; holding the move")
@@ -468,6 +507,19 @@ class ControllerNode(Node):
         self.publish_extra(result)
         self._publish_diagnostics(result)
         self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
+
+    def _disturbances_now(self) -> dict[str, np.ndarray]:
+        """``{"disturbances": values}`` for the controller, or {} without feedforward (a
+        controller without it is never called with the keyword)."""
+        if self.feedforward is None:
+            return {}
+        values, note = self.feedforward.for_step(
+            self.guard.values["trigger"] == "measurement",
+            self.guard.values["measurement_timeout_s"],
+        )
+        if note:
+            self._refuse(note)
+        return {"disturbances": values}
 
     def _publish_diagnostics(self, r: MPCResult) -> None:
         notes = self.notes.lines()
@@ -506,6 +558,7 @@ class ControllerNode(Node):
             "y_target": r.y_target,
             "u_target": r.u_target,
             "d_hat": r.d_hat,
+            **(self.feedforward.diagnostics(self.controller) if self.feedforward else {}),
             "cv_out_of_objective": ",".join(self.modes.cv_out),
             "mv_out_of_service": ",".join(self.modes.mv_out),
             "held": ",".join(f"{n}={v:.6g}" for n, v in self.held.items()),
