@@ -37,6 +37,7 @@ FEEDFORWARD = {
     "disturbance_noise": [0.05],
 }
 FEEDBACK = {"estimated_disturbances": ["C_in", "T_in"], "disturbance_noise": [0.05, 1.0]}
+OUTPUT_BIAS = {"estimated_disturbances": [], "disturbance_noise": [0.005, 0.05]}
 STEP_AT = 10  # sample of the T_in step (dt = 0.5 min: t = 5 min)
 STEPS = 70
 T_IN_AFTER = 308.0
@@ -88,7 +89,11 @@ def run_loop(model, extra: dict, seed: int = 3) -> dict:
 
 @pytest.fixture(scope="module")
 def loops(model):
-    return {"feedforward": run_loop(model, FEEDFORWARD), "feedback": run_loop(model, FEEDBACK)}
+    return {
+        "feedforward": run_loop(model, FEEDFORWARD),
+        "feedback": run_loop(model, FEEDBACK),
+        "output bias": run_loop(model, OUTPUT_BIAS),
+    }
 
 
 def deviation(loop):
@@ -99,17 +104,25 @@ def deviation(loop):
 def test_feedforward_rejects_the_measured_step_faster(loops):
     iae = {k: 0.5 * deviation(v).sum() for k, v in loops.items()}  # K min
     peak = {k: deviation(v).max() for k, v in loops.items()}
-    assert iae["feedforward"] < 0.5 * iae["feedback"], iae
-    assert peak["feedforward"] < 0.5 * peak["feedback"], peak
+    # seeds 1..5 gave IAE 0.83..1.30 against 2.18..2.61 (T_in estimated) and 21.4..21.6
+    # K min (output bias); peaks 0.08..0.13 against 0.55..0.67 and 1.22..1.28 K
+    for feedback in ("feedback", "output bias"):
+        assert iae["feedforward"] < 0.7 * iae[feedback], iae
+        assert peak["feedforward"] < 0.4 * peak[feedback], peak
     for loop in loops.values():
         assert all(r.status is SolveStatus.OPTIMAL for r in loop["results"])
 
 
 def test_both_are_offset_free_at_the_end(loops):
-    for name, loop in loops.items():
-        end = loop["x"][-15:]
+    """Feedforward and feedback (T_in estimated) settle on both setpoints; the output-bias
+    model is slow (an integrating bias on each output): 30 min after the step its T is
+    still returning, less than half its peak deviation off."""
+    for name in ("feedforward", "feedback"):
+        end = loops[name]["x"][-15:]
         assert abs(end[:, 0].mean() - 5.0) < 0.05, name
-        assert abs(end[:, 1].mean() - 360.0) < 0.5, name
+        assert abs(end[:, 1].mean() - 360.0) < 0.2, name
+    slow = loops["output bias"]
+    assert abs(slow["x"][-5:, 1].mean() - 360.0) < 0.5 * deviation(slow).max()
 
 
 def test_the_feedforward_move_comes_at_the_step_sample(loops):
