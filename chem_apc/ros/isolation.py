@@ -8,22 +8,23 @@ Two things can make runs on one host see each other, or the network see them:
   its process dies), within 0..101, the range whose ports are safe on Linux;
 * the **sockets**: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` limits discovery peers
   but Fast DDS still binds sockets on every interface (measured: 0.0.0.0 and the host's
-  external address). :func:`loopback_env` supplies a Fast DDS XML profile whose only
-  transport is UDPv4 on 127.0.0.1 (built-in transports off) and sets the discovery range
-  to ``SUBNET``, whose subnet is then the loopback's. Measured with Fast DDS of ROS 2
-  Jazzy (rmw_fastrtps_cpp): every unicast socket binds 127.0.0.1; the one exception is
-  the discovery multicast socket, bound to the group address 239.255.0.1 (port 7400 +
-  250 x domain) and joined on the loopback only. With the profile and the range left at
-  ``LOCALHOST``, rmw_fastrtps adds sockets on 0.0.0.0 and the external address again,
-  which is why the range is switched. The same file serves users:
-  ``python -m chem_apc.ros.isolation`` prints its path.
+  external address). :func:`loopback_env` supplies a Fast DDS XML profile
+  (:func:`loopback_profile_text`) whose only network transport is UDPv4 on 127.0.0.1,
+  with discovery by unicast to 127.0.0.1 and no multicast. Measured with Fast DDS 2.14.5
+  (ROS 2 Jazzy's rmw_fastrtps_cpp 8.4.3): every UDP socket of every node binds 127.0.0.1;
+  Fast DDS's shared-memory transport (kept, as in its default) opens no socket.
 
-Not the default: with the profile, discovery was measured to miss late publishers now and
-then (an rto_node's targets and diagnostics reached a subscriber of the same run only as
-the last latched sample in 1 of 3 runs of the reactor-column hierarchy; with the profile
-plus a loopback initial-peers list, in 1 of 4). So :func:`default_env` applies it only
-when ``CHEM_APC_DDS_LOOPBACK=1`` is set; otherwise a run uses discovery range
-``LOCALHOST`` (no peers off the host, but sockets bound on every interface).
+:func:`default_env`, which the scenario runner and the test harness use, applies the
+profile unless the user names a Fast DDS profile file of their own (it wins) or sets
+``CHEM_APC_DDS_LOOPBACK=0``. ``python -m chem_apc.ros.isolation`` prints the profile's
+path, for users who start nodes by hand.
+
+Why unicast discovery needs ``maxInitialPeersRange``: ``lo`` carries no multicast, so
+participants find each other through the initial peer 127.0.0.1, to which Fast DDS sends
+its announcements at the discovery ports of participant ids 0..range-1 only. With Fast
+DDS's default range (4) participants 4, 5, ... of a domain never met each other
+(measured: 8 late-joining participants, 12 of 56 pairs missed in every round); the
+profile covers :data:`MAX_PARTICIPANTS` participants per domain on the host.
 
 No rclpy here: this only prepares environments for processes that will start ROS.
 """
@@ -40,7 +41,50 @@ from chem_apc.errors import ConfigError
 SAFE_DOMAINS = range(0, 102)
 """ROS domain IDs whose DDS ports are valid on Linux (0 to 101)."""
 
-LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+MAX_PARTICIPANTS = 32
+"""Participants per domain on this host that discovery covers: each one announces itself
+to the discovery ports of participant ids 0..MAX_PARTICIPANTS-1 on 127.0.0.1 (Fast DDS's
+``maxInitialPeersRange``; its default, 4, is fewer than a scenario's nodes)."""
+
+
+def loopback_profile_text(
+    max_participants: int = MAX_PARTICIPANTS, shm: bool = True, fast_announce: bool = True
+) -> str:
+    """A Fast DDS XML profile: DDS on 127.0.0.1 only, unicast discovery over the loopback.
+
+    UDPv4 restricted to 127.0.0.1 (built-in transports off); discovery by unicast to the
+    initial peer 127.0.0.1 at the ports of ``max_participants`` participant ids; no
+    multicast locator (``lo`` carries no multicast); the participant's discovery and data
+    locators on 127.0.0.1. A participant announces itself 10 times 0.2 s apart when it
+    starts, then every 1 s (Fast DDS: 5 times 0.1 s apart, then every 3 s): measured, a
+    late joiner otherwise met some earlier participants only at their next periodic
+    announcement, up to 3.5 s late (benchmarks/bench_discovery.py); ``fast_announce``
+    False keeps Fast DDS's timing. With ``shm`` Fast DDS's shared-memory transport
+    carries data between participants of this host too, as in Fast DDS's default (no
+    socket; segments in /dev/shm).
+    """
+    loop = "<locator><udpv4><address>127.0.0.1</address></udpv4></locator>"
+    shm_descriptor = (
+        "      <transport_descriptor>\n"
+        "        <transport_id>chem_apc_shm</transport_id>\n"
+        "        <type>SHM</type>\n"
+        "      </transport_descriptor>\n"
+        if shm
+        else ""
+    )
+    shm_use = "<transport_id>chem_apc_shm</transport_id>" if shm else ""
+    announce = (
+        "          <discovery_config>\n"
+        "            <initialAnnouncements>\n"
+        "              <count>10</count>\n"
+        "              <period><nanosec>200000000</nanosec></period>\n"
+        "            </initialAnnouncements>\n"
+        "            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>\n"
+        "          </discovery_config>\n"
+        if fast_announce
+        else ""
+    )
+    return f"""<?xml version="1.0" encoding="UTF-8" ?>
 <!-- chem_apc: Fast DDS on the loopback interface only (see chem_apc/ros/isolation.py). -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
@@ -48,18 +92,29 @@ LOOPBACK_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
       <transport_descriptor>
         <transport_id>chem_apc_loopback_udp</transport_id>
         <type>UDPv4</type>
+        <maxInitialPeersRange>{max_participants}</maxInitialPeersRange>
         <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
       </transport_descriptor>
-    </transport_descriptors>
+{shm_descriptor}    </transport_descriptors>
     <participant profile_name="chem_apc_loopback" is_default_profile="true">
       <rtps>
-        <userTransports><transport_id>chem_apc_loopback_udp</transport_id></userTransports>
+        <builtin>
+{announce}          <metatrafficUnicastLocatorList>{loop}</metatrafficUnicastLocatorList>
+          <initialPeersList>{loop}</initialPeersList>
+        </builtin>
+        <userTransports>
+          <transport_id>chem_apc_loopback_udp</transport_id>{shm_use}
+        </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
   </profiles>
 </dds>
 """
+
+
+LOOPBACK_PROFILE = loopback_profile_text()
+"""The profile :func:`loopback_env` supplies (see :func:`loopback_profile_text`)."""
 
 
 def _state_dir() -> Path:
@@ -79,29 +134,70 @@ def loopback_profile_path() -> Path:
     return path
 
 
+PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+"""Where Fast DDS looks for an XML profile file (2.x reads the first, 3.x the second)."""
+
+
 def loopback_env(env: dict[str, str] | None = None) -> dict[str, str]:
-    """A copy of ``env`` (default: this process's) with DDS confined to the loopback."""
+    """A copy of ``env`` (default: this process's) with DDS confined to the loopback.
+
+    The profile says everything, so the discovery range is ``SYSTEM_DEFAULT``: with
+    ``LOCALHOST`` rmw_fastrtps would add a discovery locator on 0.0.0.0 to the profile's,
+    with ``SUBNET`` nothing but ``ROS_STATIC_PEERS``.
+    """
     out = dict(os.environ if env is None else env)
-    out["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(loopback_profile_path())
-    out["FASTDDS_DEFAULT_PROFILES_FILE"] = out["FASTRTPS_DEFAULT_PROFILES_FILE"]
-    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    path = str(loopback_profile_path())
+    for key in PROFILE_VARIABLES:
+        out[key] = path
+    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
     out.pop("ROS_LOCALHOST_ONLY", None)
     return out
 
 
-LOOPBACK_OPT_IN = "CHEM_APC_DDS_LOOPBACK"
-"""Set to 1 to run the scenario runner's and the test harness's nodes on the profile."""
+def localhost_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """A copy of ``env`` with discovery range ``LOCALHOST`` and no profile of chem_apc:
+    no discovery peer off the host, but Fast DDS binds its sockets on every interface."""
+    out = dict(os.environ if env is None else env)
+    out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    out.pop("ROS_LOCALHOST_ONLY", None)
+    return out
+
+
+LOOPBACK_OPT_OUT = "CHEM_APC_DDS_LOOPBACK"
+"""Set to 0 to run the scenario runner's and the test harness's nodes without the loopback
+profile (discovery range LOCALHOST, sockets on every interface), e.g. when some of a run's
+nodes must be reached from another host (then also set ROS_AUTOMATIC_DISCOVERY_RANGE)."""
+LOOPBACK_OPT_IN = LOOPBACK_OPT_OUT  # the same variable; kept for callers of the old name
+
+
+def _users_profile(env: dict[str, str]) -> str | None:
+    """The user's own Fast DDS profile file named in ``env``, if any (not chem_apc's)."""
+    ours = str(_state_dir() / "fastdds_loopback.xml")
+    for key in PROFILE_VARIABLES:
+        value = env.get(key, "").strip()
+        if value and value != ours:
+            return value
+    return None
 
 
 def default_env(env: dict[str, str] | None = None) -> dict[str, str]:
-    """The environment of a localhost run: :func:`loopback_env` when ``CHEM_APC_DDS_LOOPBACK``
-    is 1, else discovery range ``LOCALHOST`` (see the module docstring for why)."""
+    """The environment of a localhost run (the scenario runner's and the test harness's).
+
+    * the user's own profile (``FASTRTPS_DEFAULT_PROFILES_FILE`` or
+      ``FASTDDS_DEFAULT_PROFILES_FILE`` naming another file) wins: it is kept, with the
+      user's ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST`` if unset);
+    * ``CHEM_APC_DDS_LOOPBACK=0``: :func:`localhost_env`;
+    * otherwise :func:`loopback_env`: every socket on 127.0.0.1.
+    """
     out = dict(os.environ if env is None else env)
-    if out.get(LOOPBACK_OPT_IN) == "1":
-        return loopback_env(out)
-    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    out.pop("ROS_LOCALHOST_ONLY", None)
-    return out
+    if _users_profile(out) is not None:
+        return localhost_env(out)
+    if out.get(LOOPBACK_OPT_OUT, "").strip() == "0":
+        for key in PROFILE_VARIABLES:
+            out.pop(key, None)
+        out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        return localhost_env(out)
+    return loopback_env(out)
 
 
 class DomainLease:

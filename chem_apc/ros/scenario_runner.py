@@ -21,11 +21,12 @@ leaves no node behind; its MCAP bag lacks metadata.yaml and is rebuilt with
 Isolation (:mod:`chem_apc.ros.isolation`): the domain is ``--domain``, else the caller's
 ``ROS_DOMAIN_ID``, else one in 1..101 that no other chem_apc run on the host holds (an
 ``flock`` held for the run, freed when it ends or dies); every node, and the runner's
-recorder, runs with discovery range LOCALHOST, or with ``CHEM_APC_DDS_LOOPBACK=1`` on the
-Fast DDS loopback profile (``loopback_env``: every unicast socket on 127.0.0.1, the
-discovery multicast socket the one exception; not the default, see the isolation
-module). A ``/**`` block holds parameters for every node, as in ROS parameter files (each
-node reads it from the same ``--params-file``).
+recorder, runs on the Fast DDS loopback profile (``isolation.loopback_env``: every socket
+on 127.0.0.1, discovery by unicast over the loopback), unless the caller names a Fast DDS
+profile file of their own (it wins) or sets ``CHEM_APC_DDS_LOOPBACK=0`` (discovery range
+LOCALHOST, sockets on every interface; see ``isolation.default_env``). A ``/**`` block
+holds parameters for every node, as in ROS parameter files (each node reads it from the
+same ``--params-file``).
 """
 
 from __future__ import annotations
@@ -296,7 +297,7 @@ ISOLATION_KEYS = (
 
 
 def isolated_env(domain: int) -> dict:
-    """The environment for the scenario: its domain, localhost discovery (see isolation)."""
+    """The environment for the scenario: its domain, DDS on the loopback (see isolation)."""
     env = default_env(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(domain)
     env["PYTHONUNBUFFERED"] = "1"

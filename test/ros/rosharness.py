@@ -20,11 +20,15 @@ from chem_apc.ros.isolation import DomainLease, default_env  # noqa: E402 - no r
 
 # One domain for this pytest run, fixed before rclpy initialises: the caller's
 # ROS_DOMAIN_ID, else one in 1..101 that no other chem_apc run on the host holds (locked
-# until this process ends); localhost discovery, as the scenario runner does (the loopback
-# profile only with CHEM_APC_DDS_LOOPBACK=1: chem_apc.ros.isolation says why).
+# until this process ends); DDS on the loopback, as the scenario runner does (the user's
+# own Fast DDS profile wins; CHEM_APC_DDS_LOOPBACK=0 for discovery range LOCALHOST:
+# chem_apc.ros.isolation.default_env).
 DOMAIN_LEASE = DomainLease()
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN_LEASE.acquire())
-os.environ.update(default_env())
+_ENV = default_env()
+for _key in set(os.environ) - set(_ENV):  # what default_env removed (e.g. a profile file)
+    del os.environ[_key]
+os.environ.update(_ENV)
 
 # A plain import: without rclpy the ROS tests must fail, never be skipped (CI stays red).
 import rclpy  # noqa: E402
