@@ -6,10 +6,12 @@
 Run it after ``scripts/setup.sh``: the runs use the installed nodes, and the command
 refuses to run while the installed package differs from the source tree. Each golden
 directory ``test/data/bags/<scenario>/`` holds ``bag/`` (a lockstep run of
-``config/<scenario>.yaml`` recorded by the scenario runner) and ``scenario.yaml`` (the YAML
+``config/<scenario>.yaml``, or ``test/data/scenarios/<scenario>.yaml`` for a test-only
+one, recorded by the scenario runner) and ``scenario.yaml`` (the YAML
 it ran with, which the regression test starts the controllers with). Regenerating runs
 the scenario through the scenario runner (separate node processes, as a user runs it),
-refuses a run that was cut short, lost a message or had a lockstep timeout, and replaces
+refuses a run that was cut short, lost a message or had a lockstep timeout (the
+controller's or the RTO's acknowledgement), and replaces
 the directory. Regenerate on purpose only: when a controller's behaviour is meant to
 change (new weights, a tighter solver tolerance), never to make a failing test pass
 without reading its message.
@@ -29,11 +31,23 @@ from chem_apc.bags.reader import BagError, read_bag
 
 REPO = Path(__file__).resolve().parents[2]
 GOLDEN_ROOT = REPO / "test" / "data" / "bags"
-GOLDEN_SCENARIOS = ("cstr_nmpc", "distillation_mpc", "cstr_rl", "cstr_rl_mpc", "batch_rl")
-"""Scenarios of config/ with a controller whose lockstep run is deterministic: each gets a
-golden bag. Not (yet): ``cstr_rto_hierarchy`` and ``reactor_column_hierarchy`` (the plant
-advances on the MPC's move without waiting for the RTO, so the step at which the MPC sees
-new RTO targets depends on timing) and ``cstr_pid_hierarchy`` (a 1.1 MB bag)."""
+SCENARIO_DIRS = (REPO / "config", REPO / "test" / "data" / "scenarios")
+"""Where a golden scenario's YAML is looked up, in order (the second holds test-only ones)."""
+GOLDEN_SCENARIOS = (
+    "cstr_nmpc",
+    "distillation_mpc",
+    "cstr_rl",
+    "cstr_rl_mpc",
+    "batch_rl",
+    "reactor_column_hierarchy_short",
+)
+"""Scenarios with a controller whose lockstep run is deterministic: each gets a golden
+bag. ``reactor_column_hierarchy_short`` (test/data/scenarios/) is a hierarchy, RTO -> MPC
+-> plant in lockstep through the RTO's handshake, with a measured feed step: its replay
+runs rto_node and mpc_node together. Not golden: the full ``cstr_rto_hierarchy`` and
+``reactor_column_hierarchy`` (deterministic too, but the short one covers the same path in
+a fraction of the bag) and ``cstr_pid_hierarchy`` (a 1.1 MB bag; the replay feeds a unit's
+controllers and RTO, not a regulatory layer between them and the plant)."""
 RUN_TIMEOUT_S = 600
 
 
@@ -45,16 +59,14 @@ def _check_run(bag: Path) -> None:
     data = read_bag(bag)
     if data.run_status != "complete":
         raise BagError(f"{bag}: the run did not complete ({data.run_status!r}); not a golden bag")
-    timeouts = [
-        r.values.get("lockstep_timeouts", "0")
-        for r in data.diagnostics
-        if r.name.endswith(": plant")
-    ]
-    if timeouts and timeouts[-1] != "0":
-        raise BagError(
-            f"{bag}: the plant timed out waiting for the controller {timeouts[-1]} times; "
-            "a golden run must be pure lockstep (raise lockstep_timeout_s or unload the machine)"
-        )
+    plant = [r for r in data.diagnostics if r.name.endswith(": plant")]
+    for key, who in (("lockstep_timeouts", "the controller"), ("rto_ack_timeouts", "the RTO")):
+        timeouts = [r.values.get(key, "0") for r in plant]
+        if timeouts and timeouts[-1] != "0":
+            raise BagError(
+                f"{bag}: the plant timed out waiting for {who} {timeouts[-1]} times; a golden "
+                "run must be pure lockstep (raise the timeout or unload the machine)"
+            )
 
 
 def stale_install() -> list[str]:
@@ -78,11 +90,22 @@ def stale_install() -> list[str]:
     return stale
 
 
-def regenerate(scenario: str, config_dir: Path = REPO / "config") -> Path:
-    """Run ``config/<scenario>.yaml`` and make it the golden bag; return its directory."""
-    yaml_path = config_dir / f"{scenario}.yaml"
-    if not yaml_path.is_file():
-        raise BagError(f"{yaml_path}: no such scenario; golden scenarios are {GOLDEN_SCENARIOS}")
+def scenario_path(scenario: str, dirs: tuple[Path, ...] = SCENARIO_DIRS) -> Path:
+    """The YAML of a golden scenario: ``<dir>/<scenario>.yaml`` in the first of ``dirs``."""
+    for folder in dirs:
+        path = folder / f"{scenario}.yaml"
+        if path.is_file():
+            return path
+    raise BagError(
+        f"no scenario '{scenario}.yaml' in {[str(d) for d in dirs]}; golden scenarios are "
+        f"{GOLDEN_SCENARIOS}"
+    )
+
+
+def regenerate(scenario: str, config_dir: Path | None = None) -> Path:
+    """Run the scenario's YAML (config/ or test/data/scenarios/, or ``config_dir``) and make
+    it the golden bag; return its directory."""
+    yaml_path = scenario_path(scenario, (config_dir,) if config_dir else SCENARIO_DIRS)
     with tempfile.TemporaryDirectory(prefix=f"golden_{scenario}_") as tmp:
         out = Path(tmp) / "run"
         env = dict(os.environ)

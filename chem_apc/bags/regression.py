@@ -43,15 +43,30 @@ bytes into the same deterministic solvers, so answers agree to solver round-off;
 bounds leave room for a different CPU or BLAS, not for a changed controller."""
 DEFAULT_TOLERANCE = Tolerance(rtol=1e-6, atol=1e-6)
 DIAGNOSTIC_TOLERANCE = Tolerance(rtol=1e-5, atol=1e-6)
-WALL_TIME_FIELDS = ("solve_time_ms",)
+WALL_TIME_FIELDS = ("solve_time_ms", "solve_time_s")
 WALL_TIME_SUFFIXES = ("_ms",)
-"""Diagnostic values that measure wall time (``solve_time_ms``, ``step_ms`` and every other
-``*_ms``): never compared, by the regression test or the determinism comparison."""
+"""Values that measure wall time (``solve_time_ms``, ``step_ms`` and every other ``*_ms`` of
+a diagnostic status; ``solve_time_s`` of ``rto/economics``): never compared, by the
+regression test or the determinism comparison."""
 IGNORED_FIELDS = ("iterations",)
 """Solver effort, not behaviour: may differ on another CPU while the answer does not."""
 PLANT_SIDE = ("measurements", "mv_applied", "setpoints", "disturbances")
 """Plant-side topics of a unit (plus every ``targets/*`` topic and ``/clock``)."""
 CONTROLLER_SIDE = ("mv", "mpc/prediction")
+RTO_SIDE = ("targets/rto", "rto/economics", "rto/ack")
+"""rto_node's answers (relative to the unit namespace), when the replay runs it too."""
+
+
+def answers_of(executable: str, role: str) -> tuple[str, ...]:
+    """The topics a node under test answers on: a controller's moves and predictions, an
+    RTO's targets, economics and acknowledgements; () for a node the replay does not run."""
+    if role == "controller":
+        return CONTROLLER_SIDE
+    if executable == "rto_node":
+        return RTO_SIDE
+    return ()
+
+
 MAX_REPORTED = 20
 
 
@@ -102,15 +117,20 @@ def unit_topic(namespace: str, name: str) -> str:
     return f"{namespace.rstrip('/')}/{name}"
 
 
-def is_plant_side(topic: str, namespace: str) -> bool:
-    """Whether the replay publishes ``topic`` into the controller under test."""
+def is_plant_side(topic: str, namespace: str, answered: Sequence[str] = CONTROLLER_SIDE) -> bool:
+    """Whether the replay publishes ``topic`` into the nodes under test, whose answers are
+    ``answered`` (relative names): the plant's topics, any ``*measurements`` topic (the
+    RTO's own, with the plant's handshake) and every ``targets/*`` the nodes under test do
+    not publish themselves."""
     if topic == "/clock":
         return True
     prefix = namespace.rstrip("/") + "/"
     if not topic.startswith(prefix):
         return False
     name = topic[len(prefix) :]
-    return name in PLANT_SIDE or name.startswith("targets/")
+    if name in answered:
+        return False
+    return name in PLANT_SIDE or name.startswith("targets/") or name.endswith("measurements")
 
 
 def controller_status(status_name: str, controller_fqns: Iterable[str]) -> bool:
@@ -170,6 +190,10 @@ def _compare_array(
     diff = np.abs(n - g)
     limit = tol.atol + tol.rtol * np.abs(g)
     bad = ~(diff <= limit) & ~(np.isnan(n) & np.isnan(g))
+    if (
+        g.ndim == 1 and len(g_names) == g.size
+    ):  # wall time and solver effort in a named array (economics)
+        bad &= np.array([not (is_wall_time_field(x) or x in IGNORED_FIELDS) for x in g_names])
     if bad.any():
         flat = np.argmax(np.where(bad, diff, -1.0).ravel())
         index = np.unravel_index(flat, g.shape)
@@ -244,14 +268,16 @@ def compare_answers(
     new: Sequence[RawMessage],
     namespace: str,
     controller_fqns: Sequence[str],
+    answered: Sequence[str] = CONTROLLER_SIDE,
 ) -> RegressionResult:
-    """Compare the controller-side messages of a golden bag with a replay's answers.
+    """Compare the answers (``answered``: the nodes under test's topics, relative to
+    ``namespace``) of a golden bag with a replay's, and the statuses of ``controller_fqns``.
 
     Both are lists of :class:`RawMessage` stamped with the step's sim time; messages are
     paired per topic in order, and each pair must carry the same stamp.
     """
     out = RegressionResult()
-    topics = [unit_topic(namespace, name) for name in CONTROLLER_SIDE]
+    topics = [unit_topic(namespace, name) for name in answered]
     for topic in topics:
         g = [m for m in golden if m.topic == topic]
         n = [m for m in new if m.topic == topic]

@@ -2,16 +2,20 @@
 
 ``python -m chem_apc.ros.replay test/data/bags/cstr_nmpc [--scenario changed.yaml]``
 
-The controller nodes of the scenario YAML (``mpc_node`` now, any node of role
-'controller' in the runner's ``NODE_ROLES`` later) are started as the installed
-executables with that YAML, on sim time. For each recorded step the replay publishes what
-the plant side published at that step, in the plant's order (``/clock``, targets and
-readbacks, then ``measurements`` a moment later; what the plant side published after the
-measurement, such as an RTO's new targets, only once the controller has answered), each
-with the QoS its recorder saw offered (latched targets latched); it waits for as many
-answers as the golden bag holds for the step (``mv``, ``mpc/prediction``, the
-controller's ``/diagnostics``) and stamps them with the step's time;
-:func:`chem_apc.bags.regression.compare_answers` compares them with the recorded ones.
+The nodes under test of the scenario YAML (every node of role 'controller' in the
+runner's ``NODE_ROLES``, and rto_node: a hierarchy RTO -> MPC -> plant is replayed as a
+whole) are started as the installed executables with that YAML, on sim time. For each
+recorded step the replay publishes what the plant side published at that step, in the
+plant's order, each with the QoS its recorder saw offered (latched targets latched). A
+step has one phase per measurement topic the plant published in it: with the RTO's
+handshake, ``rto/measurements`` (after ``/clock``, readbacks and disturbances), then
+``measurements``. Each phase's inputs go first, its measurement a moment later, and the
+replay waits for as many answers as the golden bag holds up to the next phase
+(``targets/rto``, ``rto/economics``, ``rto/ack`` and the RTO's ``/diagnostics``; then
+``mv``, ``mpc/prediction`` and the controller's); what the plant side published after
+the last measurement goes once that is answered. Answers are stamped with the step's
+time; :func:`chem_apc.bags.regression.compare_answers` compares them with the recorded
+ones, so a changed RTO price and a changed MPC weight both fail with the topic and time.
 Exit code of the command: 0 same answers, 1 different, 2 bad input.
 """
 
@@ -27,10 +31,10 @@ from pathlib import Path
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from chem_apc.bags.regression import (
-    CONTROLLER_SIDE,
     GoldenBag,
     RawMessage,
     RegressionResult,
+    answers_of,
     check_golden_dir,
     compare_answers,
     controller_status,
@@ -69,12 +73,25 @@ def _profile(offered: list) -> QoSProfile:
     )
 
 
-def _group_steps(golden: GoldenBag, namespaces: list[str]) -> list[list[RawMessage]]:
+Answered = dict[str, tuple[str, ...]]
+"""Per unit namespace, the topics (relative) its nodes under test answer on."""
+
+
+def _plant_side(topic: str, answered: Answered) -> bool:
+    return any(is_plant_side(topic, ns, names) for ns, names in answered.items())
+
+
+def _is_trigger(m: RawMessage) -> bool:
+    """A measurement: what the nodes under test answer (the plant's or the RTO's copy)."""
+    return m.topic.endswith("measurements")
+
+
+def _group_steps(golden: GoldenBag, answered: Answered) -> list[list[RawMessage]]:
     """Plant-side messages per step; a step starts at each /clock (messages stamped before
     the first clock, such as latched targets, go first)."""
     steps: list[list[RawMessage]] = [[]]
     for m in golden.messages:
-        if not any(is_plant_side(m.topic, ns) for ns in namespaces):
+        if not _plant_side(m.topic, answered):
             continue
         if m.topic == "/clock" and any(x.topic == "/clock" for x in steps[-1]):
             steps.append([])
@@ -85,7 +102,7 @@ def _group_steps(golden: GoldenBag, namespaces: list[str]) -> list[list[RawMessa
 class _Replayer:
     """The replay's rclpy node in a context of its own."""
 
-    def __init__(self, golden: GoldenBag, namespaces: list[str], fqns: list[str]) -> None:
+    def __init__(self, golden: GoldenBag, answered: Answered, fqns: list[str]) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -105,9 +122,10 @@ class _Replayer:
                 message_class(msgtype), topic, _profile(golden.offered_qos.get(topic, []))
             )
             for topic, msgtype in types.items()
-            if any(is_plant_side(topic, ns) for ns in namespaces)
+            if _plant_side(topic, answered)
         }
-        self.answer_topics = [unit_topic(ns, name) for ns in namespaces for name in CONTROLLER_SIDE]
+        self.answer_topics = [unit_topic(ns, n) for ns, names in answered.items() for n in names]
+        self.recorded_answers = [t for t in self.answer_topics if t in types]
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.subs = {}
         for topic in [*self.answer_topics, "/diagnostics"]:
@@ -138,28 +156,27 @@ class _Replayer:
             self.executor.spin_once(timeout_sec=0.01)
         return predicate()
 
-    def matched(self, namespaces: list[str]) -> bool:
-        meas = [unit_topic(ns, "measurements") for ns in namespaces]
-        mv = [unit_topic(ns, "mv") for ns in namespaces]
-        return all(
-            self.publishers[t].get_subscription_count() >= 1 for t in meas if t in self.publishers
-        ) and all(self.subs[t].get_publisher_count() >= 1 for t in mv)
+    def matched(self) -> bool:
+        """Every measurement topic has a reader and every recorded answer topic a writer."""
+        readers = all(
+            pub.get_subscription_count() >= 1
+            for topic, pub in self.publishers.items()
+            if topic.endswith("measurements")
+        )
+        return readers and all(
+            self.subs[t].get_publisher_count() >= 1 for t in self.recorded_answers
+        )
 
-    def publish(self, step: list[RawMessage]) -> list[RawMessage]:
-        """The step's plant side up to its measurements; returns what the plant side
-        published after them (a target computed from this step's measurement, say), which
-        goes out once the controller has answered, as it did in the recorded run."""
-        cut = max((i for i, m in enumerate(step) if m.topic.endswith("/measurements")), default=-1)
-        upto, after = step[: cut + 1], step[cut + 1 :]
-        first = [m for m in upto if not m.topic.endswith("/measurements")]
-        last = [m for m in upto if m.topic.endswith("/measurements")]
+    def publish_phase(self, phase: list[RawMessage]) -> None:
+        """One phase of a step: its inputs, then (a moment later) its measurement."""
+        first = [m for m in phase if not _is_trigger(m)]
+        last = [m for m in phase if _is_trigger(m)]
         self.send(first)
         if first and last:
             # Give the step's inputs a head start, as the plant's own publishing order does.
             # (wait_for_all_acked is no use here: Fast DDS acknowledges on its 3 s heartbeat.)
             time.sleep(INPUT_LEAD_S)
         self.send(last)
-        return after
 
     def send(self, messages: list[RawMessage]) -> None:
         for m in messages:
@@ -175,25 +192,49 @@ class _Replayer:
         rclpy.try_shutdown(context=self.context)
 
 
-def _expected_per_step(golden: GoldenBag, steps: list[list[RawMessage]], fqns, namespaces):
-    """Per step, how many answers the golden bag holds on each answer topic."""
+def _phases(step: list[RawMessage]) -> tuple[list[list[RawMessage]], list[RawMessage]]:
+    """A step's plant side cut after each measurement: the phases, and what follows the
+    last measurement (sent once the step is answered)."""
+    phases, current = [], []
+    for m in step:
+        current.append(m)
+        if _is_trigger(m):
+            phases.append(current)
+            current = []
+    if not phases:  # no measurement in this step: one phase of inputs only
+        return [current], []
+    return phases, current
+
+
+def _expected_per_phase(golden: GoldenBag, answered: Answered, fqns) -> list[list[dict]]:
+    """Per step and phase, how many answers the golden bag holds on each answer topic up
+    to the end of that phase (cumulative within the step), by the bag's order: an answer
+    belongs to the phase of the last measurement before it (answers before a step's first
+    measurement to its first phase)."""
     from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, typestore
 
-    stamps = [next((m.stamp for m in s if m.topic == "/clock"), 0) for s in steps]
-    answer_topics = {unit_topic(ns, n) for ns in namespaces for n in CONTROLLER_SIDE}
-    counts = [dict.fromkeys([*answer_topics, "/diagnostics"], 0) for _ in steps]
-    index = {stamp: i for i, stamp in enumerate(stamps)}
+    topics = [unit_topic(ns, n) for ns, names in answered.items() for n in names]
+    keys = [*topics, "/diagnostics"]
+    steps: list[list[dict]] = [[dict.fromkeys(keys, 0)]]
+    seen_clock = seen_trigger = False
     for m in golden.messages:
-        i = index.get(m.stamp)
-        if i is None:
-            continue
-        if m.topic in answer_topics:
-            counts[i][m.topic] += 1
+        plant = _plant_side(m.topic, answered)
+        if plant and m.topic == "/clock":
+            if seen_clock:
+                steps.append([dict.fromkeys(keys, 0)])
+                seen_trigger = False
+            seen_clock = True
+        elif plant and _is_trigger(m):
+            if seen_trigger:
+                steps[-1].append(dict(steps[-1][-1]))  # cumulative: start from the last
+            seen_trigger = True
+        elif m.topic in topics:
+            steps[-1][-1][m.topic] += 1
         elif m.topic == "/diagnostics":
             msg = typestore().deserialize_cdr(m.data, DIAGNOSTIC_ARRAY)
             if any(controller_status(s.name, fqns) for s in msg.status):
-                counts[i]["/diagnostics"] += 1
-    return counts
+                steps[-1][-1]["/diagnostics"] += 1
+    return steps
 
 
 def replay(
@@ -214,21 +255,24 @@ def replay(
 
     bag_path, golden_scenario = check_golden_dir(Path(golden_dir))
     spec = parse_scenario(Path(scenario or golden_scenario))
-    controllers = [n for n in spec.nodes if NODE_ROLES[n.executable] == "controller"]
-    if not controllers:
+    nodes = [n for n in spec.nodes if answers_of(n.executable, NODE_ROLES[n.executable])]
+    if not any(NODE_ROLES[n.executable] == "controller" for n in nodes):
         raise ConfigError(f"{spec.path}: no controller node to replay into")
-    namespaces = sorted({n.namespace for n in controllers})
-    fqns = [f"{n.namespace.rstrip('/')}/{n.executable}" for n in controllers]
+    answered: Answered = {}
+    for n in nodes:
+        names = answers_of(n.executable, NODE_ROLES[n.executable])
+        answered[n.namespace] = answered.get(n.namespace, ()) + names
+    fqns = [f"{n.namespace.rstrip('/')}/{n.executable}" for n in nodes]
     golden = load_golden(bag_path)
-    steps = _group_steps(golden, namespaces)
-    expected = _expected_per_step(golden, steps, fqns, namespaces)
+    steps = _group_steps(golden, answered)
+    expected = _expected_per_phase(golden, answered, fqns)
     logs = Path(log_dir or tempfile.mkdtemp(prefix="chem_apc_replay_"))
     logs.mkdir(parents=True, exist_ok=True)
-    replayer = _Replayer(golden, namespaces, fqns)
-    procs = [NodeProcess(n, spec.path.resolve(), logs, dict(os.environ)) for n in controllers]
+    replayer = _Replayer(golden, answered, fqns)
+    procs = [NodeProcess(n, spec.path.resolve(), logs, dict(os.environ)) for n in nodes]
     outcome = ReplayOutcome(RegressionResult(), logs=[p.log_path for p in procs])
     try:
-        if not replayer.spin_until(lambda: replayer.matched(namespaces), MATCH_TIMEOUT_S):
+        if not replayer.spin_until(replayer.matched, MATCH_TIMEOUT_S):
             outcome.result.add(f"the controllers {fqns} never connected (logs: {logs})")
             return outcome
         replayer.spin_until(lambda: False, SETTLE_S)
@@ -242,15 +286,15 @@ def replay(
     if outcome.result.passed:
         kept = {*replayer.answer_topics, "/diagnostics"}
         golden_answers = [m for m in golden.messages if m.topic in kept]
-        outcome.result = _compare_all(golden_answers, outcome.answers, namespaces, fqns)
+        outcome.result = _compare_all(golden_answers, outcome.answers, answered, fqns)
     return outcome
 
 
-def _compare_all(golden, new, namespaces, fqns) -> RegressionResult:
+def _compare_all(golden, new, answered: Answered, fqns) -> RegressionResult:
     total = RegressionResult()
-    for ns in namespaces:
+    for ns, names in sorted(answered.items()):
         mine = [f for f in fqns if f.startswith(ns.rstrip("/") + "/")]
-        part = compare_answers(golden, new, ns, mine)
+        part = compare_answers(golden, new, ns, mine, names)
         total.compared.update(part.compared)
         for text in part.problems:
             total.add(text)
@@ -271,14 +315,16 @@ def _answered(replayer: _Replayer, want: dict[str, int]) -> bool:
 def _run_steps(
     replayer: _Replayer, steps, expected, timeout_s: float, outcome: ReplayOutcome
 ) -> None:
-    for k, (step, want) in enumerate(zip(steps, expected)):
-        after = replayer.publish(step)
-        if not replayer.spin_until(lambda w=want: _answered(replayer, w), timeout_s):
-            outcome.result.add(
-                f"step {k} (t={replayer.stamp * 1e-9:g} s): no full answer within "
-                f"{timeout_s:g} s (expected {want}); see the logs {outcome.logs}"
-            )
-            return
+    for k, (step, wants) in enumerate(zip(steps, expected)):
+        phases, after = _phases(step)
+        for phase, want in zip(phases, wants + [wants[-1]] * (len(phases) - len(wants))):
+            replayer.publish_phase(phase)
+            if not replayer.spin_until(lambda w=want: _answered(replayer, w), timeout_s):
+                outcome.result.add(
+                    f"step {k} (t={replayer.stamp * 1e-9:g} s): no full answer within "
+                    f"{timeout_s:g} s (expected {want}); see the logs {outcome.logs}"
+                )
+                return
         if after:
             replayer.send(after)
             time.sleep(INPUT_LEAD_S)

@@ -65,3 +65,48 @@ def test_a_changed_controller_fails_the_regression(key, value, tmp_path):
     assert match, outcome.result.summary()
     assert float(match.group(1)) > 1e-6
     assert "tolerance" in first
+
+
+HIERARCHY = "reactor_column_hierarchy_short"
+RTO_DIFFERENCE = re.compile(
+    r"^/unit/(targets/rto|rto/economics) at t=([0-9.e+]+) s: \w+ is \S+, golden \S+: "
+    r"differs by (\S+)"
+)
+
+
+def _changed_node(tmp_path: Path, scenario: str, node: str, key: str, value) -> Path:
+    doc = yaml.safe_load((golden_dir(scenario) / "scenario.yaml").read_text())
+    block = next(v for k, v in doc.items() if k.endswith(f"/{node}"))["ros__parameters"]
+    block[key] = value
+    path = tmp_path / f"{scenario}_{node}_{key}.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def test_the_hierarchy_replay_runs_the_rto_and_the_mpc_together():
+    """The hierarchy's golden replay compares the RTO's answers as well as the MPC's."""
+    golden = read_bag(golden_dir(HIERARCHY) / "bag")
+    assert golden.topics["/unit/rto/ack"].count == len(golden.clock)
+    assert len(golden["/unit/targets/rto"]) == 6  # 5 periodic + 1 on the measured feed step
+
+
+def test_a_changed_rto_price_fails_the_hierarchy_regression(tmp_path):
+    changed = _changed_node(tmp_path, HIERARCHY, "rto_node", "model_parameters.steam_price", 30.0)
+    outcome = replay(golden_dir(HIERARCHY), scenario=changed, log_dir=tmp_path)
+    assert not outcome.result.passed
+    rto = [m for p in outcome.result.problems if (m := RTO_DIFFERENCE.match(p))]
+    assert rto, outcome.result.summary()
+    assert float(rto[0].group(2)) == 0.0  # the first execution already differs
+    assert float(rto[0].group(3)) > 1e-3
+
+
+def test_a_changed_mpc_weight_fails_the_hierarchy_regression(tmp_path):
+    changed = _changed_node(tmp_path, HIERARCHY, "mpc_node", "cv_weights", [4.0, 1.0])
+    outcome = replay(golden_dir(HIERARCHY), scenario=changed, log_dir=tmp_path)
+    assert not outcome.result.passed
+    first = outcome.result.problems[0]
+    match = DIFFERENCE.match(first)
+    assert match, outcome.result.summary()
+    assert float(match.group(1)) > 1e-6
+    # the RTO under it is unchanged: none of its answers differ
+    assert not any(RTO_DIFFERENCE.match(p) for p in outcome.result.problems)

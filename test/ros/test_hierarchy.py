@@ -6,20 +6,27 @@
    RTO has adapted, tracking the unadapted targets costs the plant more than 5 %.
 2. A controller started late takes the current targets of its active source only (the
    RTO's), not the operator's setpoint_node that publishes at the same time.
+3. Determinism in lockstep through the RTO's handshake (plant_sim_node
+   rto_measurement_topic / rto_ack_topic): the short reactor + column hierarchy run twice
+   by the scenario runner gives equal bags (the RTO's wall-clock solve time aside), every
+   topic recorded; the RTO re-optimises on the plant's measured feed step.
 """
 
 from __future__ import annotations
 
 import copy
+import re
 import signal
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from rosharness import CONFIG, diag_values, write_yaml
+from rosharness import CONFIG, REPO, diag_values, run_scenario, write_yaml
 from scipy.optimize import brentq, minimize_scalar
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.bags.reader import read_bag
+from chem_apc.bags.report import compare_bags
 from chem_apc.ros import qos
 from chem_apc.ros.messages import names_of
 
@@ -70,11 +77,14 @@ def test_adapted_rto_drives_the_plant_to_its_own_optimum(launch, probe):
     assert f_star == pytest.approx(2.52, abs=0.01) and p_star == pytest.approx(17.45e3, rel=2e-3)
     applied = probe.subscribe(Float64MultiArray, "/cstr/mv_applied", qos.MOVES)
     meas = probe.subscribe(Float64MultiArray, "/cstr/measurements", qos.MEASUREMENTS)
+    # the plant waits for min_subscribers readers on each topic: the RTO's copy too
+    probe.subscribe(Float64MultiArray, "/cstr/rto/measurements", qos.MEASUREMENTS)
     econ = probe.subscribe(Float64MultiArray, "/cstr/rto/economics", EVERY_TARGET)
     targets = probe.subscribe(Float64MultiArray, "/cstr/targets/rto", EVERY_TARGET)
     rto = launch("rto_node", SCENARIO, extra=SIM)
     mpc = launch("mpc_node", SCENARIO, extra=SIM)
-    plant = launch("plant_sim_node", SCENARIO, extra=["-p", "min_subscribers:=3"])
+    # two readers per topic: measurements (mpc_node, probe), rto/measurements (rto_node, probe)
+    plant = launch("plant_sim_node", SCENARIO, extra=["-p", "min_subscribers:=2"])
     # spin while the plant runs: the probe's readers keep only the last 100 samples
     assert probe.spin_until(lambda: len(meas) >= 161 and len(applied) >= 161, 300.0), (
         plant.output() + rto.output() + mpc.output()
@@ -188,6 +198,7 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
     dense grid), the first target rate-limited to 2 K from where the plant was."""
     scenario = CONFIG / "reactor_column_hierarchy.yaml"
     meas = probe.subscribe(Float64MultiArray, "/unit/measurements", qos.MEASUREMENTS)
+    probe.subscribe(Float64MultiArray, "/unit/rto/measurements", qos.MEASUREMENTS)
     targets = probe.subscribe(Float64MultiArray, "/unit/targets/rto", EVERY_TARGET)
     econ = probe.subscribe(Float64MultiArray, "/unit/rto/economics", EVERY_TARGET)
     rto = launch("rto_node", scenario, namespace="/unit", extra=SIM)
@@ -203,7 +214,7 @@ def test_reactor_column_rto_every_30_cycles_through_the_linear_mpc(launch, probe
     ), rto.output()
     probe.spin_for(0.5)
     plant = launch(
-        "plant_sim_node", scenario, namespace="/unit", extra=["-p", "min_subscribers:=3"]
+        "plant_sim_node", scenario, namespace="/unit", extra=["-p", "min_subscribers:=2"]
     )
     assert probe.spin_until(lambda: len(meas) >= 121, 300.0), plant.output() + rto.output()
     assert plant.wait(60.0) == 0
@@ -327,3 +338,51 @@ def test_multiproduct_rto_to_plant(launch, probe):
     profit = np.asarray(model.profit.map(n)(np.zeros((0, n)), U, np.zeros((0, n)))).ravel()
     assert last["temperature"] == pytest.approx(T[np.argmax(profit)], abs=0.01)
     assert rto.signal(signal.SIGINT) == 0
+
+
+SHORT = REPO / "test" / "data" / "scenarios" / "reactor_column_hierarchy_short.yaml"
+WALL_TIME = re.compile(r"^/\w+/rto/economics: solve_time_s differs")
+"""The one value two runs may not share: the RTO's solve time (wall clock), which
+chem_apc_bag compare still compares in named arrays."""
+
+
+@pytest.fixture(scope="module")
+def two_short_runs(tmp_path_factory):
+    """The short hierarchy (RTO -> linear MPC -> plant, RTO handshake, a measured feed
+    step) run twice through the scenario runner."""
+    out = tmp_path_factory.mktemp("short")
+    runs = [run_scenario(SHORT, out / f"run{i}", "--no-report") for i in (1, 2)]
+    return out, runs
+
+
+def test_the_rto_handshake_makes_a_hierarchy_run_deterministic(two_short_runs):
+    out, runs = two_short_runs
+    for proc in runs:
+        assert proc.returncode == 0, proc.stdout + proc.stderr  # every topic recorded
+    bags = [read_bag(out / f"run{i}" / "bag") for i in (1, 2)]
+    for bag in bags:
+        steps = len(bag.clock)
+        assert steps == 41
+        for topic in ("measurements", "rto/measurements", "rto/ack", "mv", "disturbances"):
+            assert bag.topics[f"/unit/{topic}"].count == steps, topic
+        plant = [r for r in bag.diagnostics if r.name.endswith(": plant")]
+        assert plant[-1].values["rto_ack_timeouts"] == "0"
+        assert plant[-1].values["rto_acknowledged"] == str(steps)
+    comparison = compare_bags(out / "run1" / "bag", out / "run2" / "bag")
+    others = [p for p in comparison.problems if not WALL_TIME.match(p)]
+    assert others == [], others
+
+
+def test_the_rto_reoptimises_on_the_measured_feed_step(two_short_runs):
+    out, _ = two_short_runs
+    bag = read_bag(out / "run1" / "bag")
+    targets = bag.series["/unit/targets/rto"]
+    # executions every 10 min, and one more on the measured feed step at 15 min
+    assert [t / 60e9 for t in targets.t_ns] == [0.0, 10.0, 15.0, 20.0, 30.0, 40.0]
+    rto = [r for r in bag.diagnostics if "rto_node" in r.name]
+    at_step = [r for r in rto if r.t_s == pytest.approx(15 * 60.0)]
+    assert at_step and "measured disturbance change ['feed_rate 10 -> 12']" in at_step[0].message
+    assert at_step[0].values["measured_disturbances"] == "feed_rate=12"
+    econ = bag.series["/unit/rto/economics"]
+    profit = dict(zip([t / 60e9 for t in econ.t_ns], econ.values[:, econ.names.index("profit")]))
+    assert profit[15.0] > profit[10.0] + 50.0  # 2 t/h more feed: a better optimum

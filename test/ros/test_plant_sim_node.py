@@ -158,3 +158,63 @@ def test_missing_model_is_named(tmp_path, launch):
     plant = launch("plant_sim_node", write_yaml(tmp_path / "bad.yaml", text))
     assert plant.wait(60.0) == 2
     assert "missing required parameter 'model'" in plant.output()
+
+
+RTO_HANDSHAKE = (
+    "    rto_measurement_topic: rto/measurements\n"
+    "    rto_ack_topic: rto/ack\n"
+    "    rto_ack_timeout_s: 0.5\n"
+)
+
+
+def test_the_rto_answers_each_step_first_and_a_silent_rto_never_blocks(tmp_path, launch, probe):
+    """With the RTO handshake the plant gives the RTO step k first and publishes the
+    controller's measurement only after the RTO's ack; once the RTO stops answering, each
+    step goes on after rto_ack_timeout_s with a WARN, counted in /diagnostics."""
+    yaml_path = plant_yaml(tmp_path, mode="lockstep", duration=4.0, extra=RTO_HANDSHAKE)
+    events: list[str] = []
+    ack = probe.node.create_publisher(Float64MultiArray, "/cstr/rto/ack", qos.MOVES)
+    mv = probe.node.create_publisher(Float64MultiArray, "/cstr/mv", qos.MOVES)
+
+    def on_rto(_msg) -> None:
+        events.append("rto")
+        if events.count("rto") <= 3:  # the RTO answers the first three steps only
+            ack.publish(named_array(("step", "executed"), (0.0, 0.0)))
+            events.append("ack")
+
+    def on_measurement(_msg) -> None:
+        events.append("meas")
+        mv.publish(named_array(("F", "Q"), (0.1, 0.0)))
+
+    probe.node.create_subscription(
+        Float64MultiArray, "/cstr/rto/measurements", on_rto, qos.MEASUREMENTS
+    )
+    probe.node.create_subscription(
+        Float64MultiArray, "/cstr/measurements", on_measurement, qos.MEASUREMENTS
+    )
+    diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+    plant = launch("plant_sim_node", yaml_path)
+    assert probe.spin_until(lambda: plant.proc.poll() is not None, 60.0), plant.output()
+    assert plant.wait() == 0, plant.output()
+    probe.spin_for(0.5)
+    # 8 steps of 0.5 min: 9 measurements, each to the RTO first
+    assert events == ["rto", "ack", "meas"] * 3 + ["rto", "meas"] * 6, events
+    plant_status = [s for m in diags for s in m.status if s.name.endswith(": plant")]
+    last = diag_values(plant_status[-1])
+    assert (last["rto_sent"], last["rto_acknowledged"], last["rto_ack_timeouts"]) == (
+        "9",
+        "3",
+        "6",
+    )
+    warned = [s for s in plant_status if "no RTO acknowledgement within 0.5 s" in s.message]
+    assert len(warned) == 6 and all(s.level == bytes([1]) for s in warned)
+
+
+def test_rto_handshake_topics_go_together(tmp_path, launch):
+    text = PLANT.format(mode="lockstep", rtf=1.0, duration=1.0)
+    plant = launch(
+        "plant_sim_node",
+        write_yaml(tmp_path / "bad.yaml", text + "    rto_measurement_topic: rto/measurements\n"),
+    )
+    assert plant.wait(60.0) == 2
+    assert "'rto_measurement_topic' and 'rto_ack_topic' go together" in plant.output()
