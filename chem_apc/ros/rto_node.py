@@ -171,9 +171,13 @@ class RTONode(Node):
             values = parse_named_subset(msg, self.model.disturbance_names, "disturbances")
         except MessageError as exc:
             self._note(f"disturbances refused: {exc}")
+            self._publish_diagnostics(DiagnosticLevel.WARN, "measured disturbances refused")
             return
-        for text in self.feed.take(values):
+        problems = self.feed.take(values)
+        for text in problems:
             self._note(text)
+        if problems:
+            self._publish_diagnostics(DiagnosticLevel.WARN, "measured disturbance refused")
 
     def _reoptimize(self) -> RTOExecution:
         d = self.feed.vector()

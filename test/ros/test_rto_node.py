@@ -20,8 +20,9 @@ from rosharness import diag_values, write_yaml
 from scipy.optimize import brentq, minimize_scalar
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.models import create_model
 from chem_apc.ros import qos
-from chem_apc.ros.messages import names_of
+from chem_apc.ros.messages import named_array, names_of
 
 pytestmark = pytest.mark.ros
 
@@ -182,4 +183,70 @@ def test_targets_price_change_infeasible_hold_and_late_joiner(tmp_path, launch, 
     )
     assert probe.spin_until(lambda: len(late) >= 1, 10.0)
     assert _targets(late[0]) == pytest.approx(held_before, rel=1e-9)
+    assert rto.signal(signal.SIGINT) == 0
+
+
+MEASURED_RTO = """
+/unit/rto_node:
+  ros__parameters:
+    model: reactor_column
+    target_names: [T_reactor, reflux_ratio]
+    trigger: period
+    period_steps: 1000            # the first measurement only; the rest by the feed
+    ack_topic: rto/ack
+    measured_disturbances: [feed_rate]
+    disturbance_tolerance: [0.1]
+"""
+
+
+def test_measured_disturbances_refused_or_reoptimised(tmp_path, launch, probe):
+    """rto_node takes the plant's measured feed: an implausible value is refused with a
+    diagnostic (no new targets), a plausible change beyond the tolerance re-optimises on
+    that measurement, before the acknowledgement."""
+    model = create_model("reactor_column")
+    y = [v.nominal for v in model.outputs]
+    targets = probe.subscribe(Float64MultiArray, "/unit/targets/rto", EVERY_TARGET)
+    acks = probe.subscribe(Float64MultiArray, "/unit/rto/ack", qos.MOVES)
+    diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+    pubs = {
+        name: probe.node.create_publisher(Float64MultiArray, f"/unit/{name}", profile)
+        for name, profile in (
+            ("mv_applied", qos.MOVES),
+            ("disturbances", qos.MEASUREMENTS),
+            ("measurements", qos.MEASUREMENTS),
+        )
+    }
+    rto = launch("rto_node", write_yaml(tmp_path / "rto.yaml", MEASURED_RTO), namespace="/unit")
+    assert probe.spin_until(
+        lambda: (
+            all(p.get_subscription_count() >= 1 for p in pubs.values())
+            and probe.node.count_publishers("/unit/targets/rto") >= 1
+        ),
+        60.0,
+    ), rto.output()
+    probe.spin_for(0.5)
+
+    def step(feed: float) -> None:
+        n = len(acks)
+        pubs["mv_applied"].publish(named_array(model.input_names, [0.0, 0.0]))
+        pubs["disturbances"].publish(named_array(["feed_rate"], [feed]))
+        probe.spin_for(0.05)  # the plant's order: disturbances before the measurement
+        pubs["measurements"].publish(named_array(model.output_names, y))
+        assert probe.spin_until(lambda: len(acks) > n, 20.0), rto.output()
+
+    def rto_messages() -> list[str]:
+        return [s.message for m in diags for s in m.status if "rto_node" in s.name]
+
+    step(10.0)
+    assert probe.spin_until(lambda: len(targets) >= 1, 10.0)
+    step(math.nan)
+    assert probe.spin_until(
+        lambda: any("measured disturbance refused" in t for t in rto_messages()), 10.0
+    ), rto_messages()
+    step(10.05)  # within the tolerance: no re-optimisation
+    step(13.0)
+    assert probe.spin_until(lambda: len(targets) >= 2, 10.0), rto_messages()
+    probe.spin_for(0.3)
+    assert len(targets) == 2
+    assert any("measured disturbance change ['feed_rate 10 -> 13']" in t for t in rto_messages())
     assert rto.signal(signal.SIGINT) == 0
