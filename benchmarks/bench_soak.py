@@ -18,6 +18,7 @@ Not part of the test suite: it takes minutes.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -29,7 +30,7 @@ import numpy as np
 import yaml
 
 from benchmarks.report import machine_line, write_section
-from chem_apc.ros.isolation import DomainLease
+from chem_apc.ros.isolation import DomainLease, default_env
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "config" / "distillation_mpc.yaml"
@@ -120,6 +121,27 @@ def _bag_counts(bag: Path) -> dict[str, int]:
     }
 
 
+def _commit() -> str:
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "chem_apc"], cwd=REPO, capture_output=True
+        ).stdout
+    except OSError:
+        return "unknown"
+    return f"commit {head}" + (" plus uncommitted changes under chem_apc/" if dirty else "")
+
+
+def _dds() -> str:
+    env = default_env()
+    profile = env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+    if profile and "fastdds_loopback" in profile:
+        return "the runner's default, the Fast DDS loopback profile (every socket on 127.0.0.1)"
+    return f"discovery range {env.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}, profile {profile}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cycles", type=int, default=100_000)
@@ -137,12 +159,14 @@ def main(argv: list[str] | None = None) -> int:
             str(_scenario(args.cycles, folder)),
         ]
         cmd += ["--out", str(out), "--no-report", "--domain", str(lease.domain)]
+        load_start = os.getloadavg()[0]
         start = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         sampler = Sampler(proc.pid, args.every)
         sampler.start()
         log, _ = proc.communicate()
         wall = time.monotonic() - start
+        load_end = os.getloadavg()[0]
         sampler.stop.set()
         sampler.join()
         plant_log = next((out / "logs").glob("*plant_sim_node*"), None)
@@ -158,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     text = f"""## Soak: {args.cycles:,} lockstep control cycles through the scenario runner
 
-Machine: {machine_line()}. Script: `benchmarks/bench_soak.py --cycles {args.cycles}`, one run.
+Machine: {machine_line()}; load average {load_start:.1f} at the start, {load_end:.1f} at the
+end (the machine is shared with other jobs). Code: {_commit()}. DDS: {_dds()}. Script:
+`benchmarks/bench_soak.py --cycles {args.cycles}`, one run.
 
 Method: {__doc__.split(chr(10) + chr(10))[1].strip()}
 
