@@ -12,6 +12,10 @@ status on every result. The built-in backends:
     with ``max_iter`` 1, exact Hessian, no line search) from the shifted previous solution,
     with a sparse QP solver: ``qpoases`` (default, active set), ``hpipm``, ``osqp`` or
     ``daqp``. The result is the QP's step, accepted when the QP solved.
+``rti_condensed``
+    the same Gauss-Newton real-time iteration with the states condensed out: one CasADi
+    call for the linearisation, a triangular solve, and the dense QP in the moves and
+    slacks solved by DAQP (:mod:`chem_apc.control.rti_condensed`).
 ``sqp``
     the same SQP iterated to convergence (``max_iter`` from the settings, line search on).
 
@@ -34,7 +38,7 @@ IPOPT_ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 QP_SOLVERS = ("hpipm", "qpoases", "osqp", "daqp")
 """QP solvers of the SQP backends (the RTI's default: HPIPM, a Riccati-based interior point
 that exploits the stage structure)."""
-NLP_SOLVERS = ("rti", "ipopt", "fatrop", "sqp", "sqp_rti")
+NLP_SOLVERS = ("rti", "rti_condensed", "ipopt", "fatrop", "sqp", "sqp_rti")
 """The built-in backends (the nonlinear MPC's default: ``rti``)."""
 
 
@@ -365,10 +369,14 @@ class RTIBackend:
                 break
         if ok and not converged:
             status, ok = "Maximum_Iterations_Exceeded", False
-        objective = float(self._objective(x, p)) if ok else float("nan")
+        objective = self.objective(x, p) if ok else float("nan")
         return NLPSolution(
             x, lam_x, lam_g, objective, status, ok, steps, time.perf_counter() - start
         )
+
+    def objective(self, x: np.ndarray, p: np.ndarray) -> float:
+        """The NLP's cost at ``x``."""
+        return float(self._objective(x, p))
 
     def _step(self, x, lam_x, lam_g, p, bounds) -> tuple:
         """(status, ok, dx, lam_x, lam_g) of the QP at ``x``."""
@@ -424,3 +432,7 @@ def _fatrop(label: str, nlp: dict, s: NLPBackendSettings) -> NLPBackend:
     }
     solver = ca.nlpsol(label, "fatrop", _plain(nlp), opts)
     return NLPBackend(solver, lambda st: bool(st.get("success", False)), "fatrop")
+
+
+# The condensed RTI registers itself on import (it builds on RTIBackend above).
+from chem_apc.control import rti_condensed as _rti_condensed  # noqa: E402, F401

@@ -130,6 +130,14 @@ def fast_run(model):
     return closed_loop(model, NonlinearMPC)  # the defaults
 
 
+CONDENSED = NLPBackendSettings("rti_condensed", "daqp", max_iterations=50)
+
+
+@pytest.fixture(scope="module")
+def condensed_run(model):
+    return closed_loop(model, lambda m, s: nmpc(m, s, CONDENSED))
+
+
 def test_fast_mode_within_one_percent_of_the_full_nlp(full_run, fast_run):
     assert all(r.success for r in full_run["results"])
     assert all(r.success for r in fast_run["results"])  # no failed solve
@@ -137,6 +145,44 @@ def test_fast_mode_within_one_percent_of_the_full_nlp(full_run, fast_run):
     assert abs(fast / full - 1.0) < 0.01, (fast, full)
     # and the loop does the job: at the best reachable steady state after the step
     assert np.array(fast_run["x"])[-5:, 1].mean() == pytest.approx(360.1, abs=1.5)
+
+
+def test_condensed_rti_within_one_percent_of_the_full_nlp(full_run, fast_run, condensed_run):
+    """The condensed RTI (states condensed out, dense QP by DAQP): no failed solve, one
+    SQP step a sample, closed-loop cost within 1 % of the full NLP's; and it takes the
+    sparse RTI's steps (the same Gauss-Newton QP, solved by HPIPM there): moves within
+    1e-3 of the range over the whole run."""
+    results = condensed_run["results"]
+    assert all(r.success for r in results)
+    assert {r.iterations for r in results[1:]} == {1}
+    assert condensed_run["mpc"].solver.name == "rti_condensed/daqp"
+    full, cond = true_cost(full_run), true_cost(condensed_run)
+    assert abs(cond / full - 1.0) < 0.01, (cond, full)
+    du = (np.array(condensed_run["u"]) - np.array(fast_run["u"])) / U_SCALE
+    assert np.max(np.abs(du)) < 1e-3
+
+
+def test_condensed_qp_step_equals_hpipms_on_the_sparse_qp(condensed_run):
+    """At states of the closed loop, the condensed backend's QP step against the sparse
+    QP of the same linearisation solved by HPIPM (an interior point, another algorithm):
+    the same step, and multipliers that satisfy the sparse QP's stationarity."""
+    mpc = condensed_run["mpc"]
+    p, lbx, ubx, lbg, ubg = mpc.last_problem
+    x, lam_x, lam_g = mpc._warm
+    sparse = build_nlp_backend(
+        "sparse", {**mpc.nlp.nlp, "residual": mpc.nlp.residual}, NLPBackendSettings("rti")
+    )
+    for shift in (0.0, 0.02, -0.03):  # the last solution, and perturbed points
+        xs = np.clip(x + shift * np.sin(np.arange(x.size)), lbx, ubx)
+        a = sparse._step(xs, lam_x, lam_g, p, (lbx, ubx, lbg, ubg))
+        b = mpc.solver._step(xs, lam_x, lam_g, p, (lbx, ubx, lbg, ubg))
+        assert a[1] and b[1], (a[0], b[0])
+        assert np.max(np.abs(a[2] - b[2])) < 1e-5
+        h, grad, _, jac = (np.asarray(v.full()) for v in sparse._data(xs, p, lam_g))
+        grad = grad.ravel()
+        stationarity = h @ b[2] + grad + jac.T @ b[4] + b[3]
+        # (1e-6 I on the states in the sparse QP, on the free variables here)
+        assert np.max(np.abs(stationarity)) < 1e-4 * (1 + np.max(np.abs(grad)))
 
 
 def test_fast_default_is_rti_with_hpipm_and_a_cached_target(fast_run):
@@ -154,29 +200,37 @@ def test_fast_default_is_rti_with_hpipm_and_a_cached_target(fast_run):
         NLPBackendSettings("rti", "hpipm", max_iterations=50),
         NLPBackendSettings("rti", "qpoases", max_iterations=50),
         NLPBackendSettings("fatrop"),
+        CONDENSED,
     ],
-    ids=["rti-hpipm", "rti-qpoases", "fatrop"],
+    ids=["rti-hpipm", "rti-qpoases", "fatrop", "rti-condensed"],
 )
 def test_backends_reach_ipopts_optimum_from_a_cold_start(model, solver):
     """From a cold start the RTI iterates to convergence; fatrop converges: the first
-    move equals IPOPT's (a different algorithm) on the same NLP."""
-    s = resolve_settings(model, BASE)
-    y, u = np.array([2.2, 351.0]), np.array([0.1, 0.0])
-    moves = []
-    for backend in (NLPBackendSettings("ipopt", options={"tol": 1e-10}), solver):
-        mpc = nmpc(model, s, backend, target_tolerance=0.0)
-        mpc.initialize(y, u)
-        r = mpc.step(y, s.setpoints, u)
-        assert r.success, r.message
-        moves.append(r.u)
-    assert np.max(np.abs(moves[0] - moves[1]) / np.array([0.18, 1.0e4])) < 1e-4
+    move equals IPOPT's (a different algorithm) on the same NLP, at a few states (the
+    last with the soft limit T <= 358 K binding)."""
+    cases = [
+        ({}, np.array([2.2, 351.0]), np.array([0.1, 0.0])),
+        ({}, np.array([6.0, 365.0]), np.array([0.15, -2000.0])),
+        ({"cv_upper": [20.0, 358.0]}, np.array([4.5, 357.0]), np.array([0.12, 1000.0])),
+    ]
+    for extra, y, u in cases[: 1 if solver.name == "rti" and solver.qp_solver == "qpoases" else 3]:
+        s = resolve_settings(model, {**BASE, **extra})
+        moves = []
+        for backend in (NLPBackendSettings("ipopt", options={"tol": 1e-10}), solver):
+            mpc = nmpc(model, s, backend, target_tolerance=0.0)
+            mpc.initialize(y, u)
+            r = mpc.step(y, s.setpoints, u)
+            assert r.success, r.message
+            moves.append(r.u)
+        assert np.max(np.abs(moves[0] - moves[1]) / U_SCALE) < 1e-4, (extra, y)
 
 
-def test_binding_soft_limit_no_fallback_and_the_limit_met_when_it_can_be(model):
+@pytest.mark.parametrize("solver", [None, CONDENSED], ids=["default", "rti-condensed"])
+def test_binding_soft_limit_no_fallback_and_the_limit_met_when_it_can_be(model, solver):
     """T <= 358 K while the setpoint asks 360 K: every step solves, and at the end (a
     plan meeting the limit exists: the same NLP with the limit hard is feasible) the
     plan meets it."""
-    run = closed_loop(model, NonlinearMPC, steps=25, cv_upper=[20.0, 358.0])
+    run = closed_loop(model, lambda m, s: nmpc(m, s, solver), steps=25, cv_upper=[20.0, 358.0])
     assert all(r.success for r in run["results"])
     mpc, last = run["mpc"], run["results"][-1]
     p, lbx, ubx, lbg, ubg = mpc.last_problem
@@ -259,6 +313,24 @@ def test_unknown_solver_names_are_config_errors(model):
         NonlinearMPC(model, s, solver=NLPBackendSettings("acados"))
     with pytest.raises(ConfigError, match="qp_solver 'gurobi'"):
         NonlinearMPC(model, s, solver=NLPBackendSettings("rti", "gurobi"))
+    with pytest.raises(ConfigError, match="qp_solver 'osqp' is not used by 'rti_condensed'"):
+        NonlinearMPC(model, s, solver=NLPBackendSettings("rti_condensed", "osqp"))
+
+
+def test_condensed_rti_refuses_an_nlp_it_cannot_condense():
+    """Equalities that do not each define a later variable (here x0 + x1 = 1, x0 - x1 = 0:
+    both rows end at x1) are a ConfigError that names the way out."""
+    x = ca.SX.sym("x", 2)
+    nlp = {
+        "x": x,
+        "p": ca.SX.sym("p", 0),
+        "f": ca.sumsqr(x),
+        "g": ca.vertcat(x[0] + x[1], x[0] - x[1]),
+        "residual": x,
+        "equality": np.array([True, True]),
+    }
+    with pytest.raises(ConfigError, match="two equality rows end at the same variable"):
+        build_nlp_backend("bad", nlp, CONDENSED)
 
 
 def test_sqp_target_equals_ipopts_target(model):

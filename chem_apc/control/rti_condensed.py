@@ -1,0 +1,278 @@
+"""Condensed real-time iteration: one Gauss-Newton SQP step per sample, states condensed out.
+
+The backend ``rti_condensed`` of :mod:`chem_apc.control.nlp_backends`. It takes the same
+NLP as ``rti`` (a multiple-shooting NLP whose equality rows each define one variable that
+comes later in the vector, ``x_k+1 - F(x_k, u_k) = 0``, as :mod:`chem_apc.control.nmpc_nlp`
+builds it) and solves the same Gauss-Newton QP in fewer variables:
+
+1. the linearised equalities ``C_S dS + C_F dF = b - c`` are solved for the variables
+   ``S`` they define (``C_S`` is lower triangular with a constant diagonal: forward
+   substitution, built once as CasADi expressions, so that only structural non-zeros
+   are computed), giving ``dw = t + T dF`` in the other variables ``F`` (moves, slacks,
+   and the initial stage, which its bounds fix);
+2. one CasADi call, through a zero-copy buffer, returns ``J_r T`` (the condensed
+   residual Jacobian), the condensed gradient ``T' (grad f + H t)``, the rows ``T_S`` and
+   ``J_g,I T`` of the bounds of ``S`` and of the inequality rows, and their offsets;
+3. the dense QP in ``dF`` (Hessian ``2 (J_r T)' (J_r T) + eps I``; variables whose bounds
+   are equal held as equalities) is solved by DAQP, a dual active-set solver that ends at
+   an exact optimum (exit flag 1) or says why not, warm-started with the active set of
+   the shifted previous multipliers;
+4. ``dw`` and the QP's multipliers are expanded to the NLP's variables and rows (the
+   equalities' multipliers from ``C_S' lam_E = -dL/dS``, a second, small CasADi call).
+
+The parameter vector ``p`` is passed through as it is: nothing here depends on its layout.
+The soft limits stay as the NLP states them (slacks with an exact L1 penalty), so the
+condensed QP has the optimum of the sparse one (regularised by ``eps`` in ``F`` instead of
+in every variable).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+from scipy.linalg.blas import dsyrk
+
+from chem_apc.control.nlp_backends import NLPBackendSettings, RTIBackend, register_nlp_backend
+from chem_apc.control.rti_condensed_qp import DAQP_SETTINGS, EQUALITY, CondensedQP, sense_of
+from chem_apc.errors import ConfigError
+
+
+def defined_variables(jac_g: ca.SX, equality: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each equality row of ``jac_g`` (rows where ``equality``), the variable it
+    defines: the last variable in the row, which must enter with a constant non-zero
+    coefficient and be defined by no other row. Returns the equality rows and their
+    variables, ordered by variable (``C_S`` is then lower triangular).
+
+    Raises:
+        ConfigError: if the equalities are not of that form.
+    """
+    rows, cols = (np.asarray(v, int) for v in jac_g.sparsity().get_triplet())
+    eq_rows = np.flatnonzero(equality)
+    last = np.full(jac_g.shape[0], -1)
+    np.maximum.at(last, rows, cols)
+    pivots = last[eq_rows]
+    problem = ""
+    if np.any(pivots < 0):
+        problem = "an equality row has no variable"
+    elif len(np.unique(pivots)) != len(pivots):
+        problem = "two equality rows end at the same variable"
+    else:
+        for i, j in zip(eq_rows, pivots):
+            entry = jac_g[int(i), int(j)]
+            if not entry.is_constant() or float(entry) == 0.0:
+                problem = f"row {i} does not define variable {j} with a constant coefficient"
+                break
+    if problem:
+        raise ConfigError(
+            "nlp_solver 'rti_condensed' needs a multiple-shooting NLP in stage order (each "
+            f"equality x_k+1 - F(x_k, u_k) = 0 defines its x_k+1): {problem}; use 'rti'"
+        )
+    order = np.argsort(pivots)
+    return eq_rows[order], pivots[order]
+
+
+def _forward(lower: ca.SX, rhs: ca.SX) -> ca.SX:
+    """``lower^-1 rhs`` by forward substitution on the structural non-zeros."""
+    rows = []
+    for i in range(lower.shape[0]):
+        acc = rhs[i, :]
+        row = lower[i, :]
+        for j in row.sparsity().get_col():
+            if j < i:
+                acc = acc - row[0, j] * rows[j]
+        rows.append(acc / lower[i, i])
+    return ca.vertcat(*rows)
+
+
+def _backward(lower: ca.SX, rhs: ca.SX) -> ca.SX:
+    """``lower'^-1 rhs`` (``rhs`` a column) by backward substitution."""
+    n, upper = lower.shape[0], lower.T
+    out: list = [None] * n
+    for i in reversed(range(n)):
+        acc = rhs[i]
+        row = upper[i, :]
+        for j in row.sparsity().get_col():
+            if j > i:
+                acc = acc - row[0, j] * out[j]
+        out[i] = acc / upper[i, i]
+    return ca.vertcat(*out)
+
+
+class _Buffered:
+    """A CasADi function evaluated through its zero-copy buffer: inputs written into
+    :attr:`args` in place, the single output read from :attr:`out`."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        self.fn = fn
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.out = np.zeros(fn.nnz_out(0))
+        self._buf, self._eval = fn.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self.out))
+
+    def __call__(self, *values) -> np.ndarray:
+        for a, v in zip(self.args, values):
+            a[:] = v
+        self._eval()
+        return self.out
+
+
+class CondensedRTIBackend(RTIBackend):
+    """Real-time iteration with the states condensed out (see the module docstring).
+
+    The cold start (``cold=True``) repeats the step until it is below ``STEP_TOL``, as
+    :class:`~chem_apc.control.nlp_backends.RTIBackend` does; ``qp_size`` holds the
+    variables and general rows of the last dense QP.
+    """
+
+    def __init__(self, label: str, nlp: dict, s: NLPBackendSettings) -> None:
+        self._check(nlp, s)
+        x, p, f, g, r = nlp["x"], nlp["p"], nlp["f"], nlp["g"], nlp["residual"]
+        equality = np.asarray(nlp["equality"], bool)
+        jac_g, jac_r = ca.jacobian(g, x), ca.jacobian(r, x)
+        E, S = defined_variables(jac_g, equality)
+        n, m = int(x.shape[0]), int(g.shape[0])
+        F, ineq = np.setdiff1d(np.arange(n), S), np.flatnonzero(~equality)
+        self.n, self.m, self._E, self._S, self._F, self._I = n, m, E, S, F, ineq
+        self.eps = float(s.options.get("hessian_regularization", 1e-6))
+        el, sl, fl, il = (v.tolist() for v in (E, S, F, ineq))
+        b = ca.SX.sym("b", len(E))  # the equalities' right-hand side
+        cs = jac_g[el, sl]
+        z = _forward(cs, ca.horzcat(b - g[el], -jac_g[el, fl]))
+        t_s, T_s = z[:, 0], z[:, 1:]  # dS = t_s + T_s dF
+        jrt = jac_r[:, sl] @ T_s + jac_r[:, fl]
+        self._linear = np.diff(np.asarray(jrt.sparsity().colind())) == 0  # no residual
+        jrt = ca.densify(jrt)
+        grad = ca.gradient(f, x)
+        r_t = jac_r[:, sl] @ t_s
+        g_t = grad + 2 * (jac_r.T @ r_t)
+        q = T_s.T @ g_t[sl] + g_t[fl]
+        jgi = jac_g[il, :]
+        a_rows = ca.densify(ca.vertcat(T_s, jgi[:, sl] @ T_s + jgi[:, fl]))
+        offset = ca.vertcat(t_s, g[il] + jgi[:, sl] @ t_s)
+        self._nf, self._nr = len(F), int(r.shape[0])
+        self._lower, self._diag = np.tril_indices(len(F), -1), np.diag_indices(len(F))
+        self._cut = np.cumsum([self._nr * len(F), len(F), a_rows.numel(), a_rows.shape[0]])
+        condensed = ca.Function(
+            f"{label}_condensed", [x, p, b], [ca.vertcat(ca.vec(jrt), q, ca.vec(a_rows.T), offset)]
+        )
+        self._condensed_shape = (a_rows.shape[0], len(F))
+        self._multiplier_fn = self._multiplier_function(label, (x, p, g, grad, jac_g, jac_r))
+        self._objective = ca.Function(f"{label}_objective", [x, p], [f])
+        if s.compile:
+            from chem_apc.control.codegen import compiled
+
+            condensed, self._objective = compiled(condensed), compiled(self._objective)
+            self._multiplier_fn = compiled(self._multiplier_fn)
+        self._condensed, self._mult = _Buffered(condensed), _Buffered(self._multiplier_fn)
+        self._objective_buffer = _Buffered(self._objective)
+        self.daqp_settings = {
+            **DAQP_SETTINGS,
+            **{k: v for k, v in s.options.items() if k != "hessian_regularization"},
+        }
+        self.max_iterations = int(s.max_iterations)
+        self.name = "rti_condensed/daqp" + ("/compiled" if s.compile else "")
+        self.qp_iterations = 0
+        self.qp_size = (0, 0)
+        self.qp_stage = ""
+
+    @staticmethod
+    def _check(nlp: dict, s: NLPBackendSettings) -> None:
+        if s.hessian != "gauss-newton":
+            raise ConfigError("nlp_solver 'rti_condensed' uses the Gauss-Newton Hessian only")
+        if nlp.get("residual") is None or nlp.get("equality") is None:
+            raise ConfigError(
+                "nlp_solver 'rti_condensed' needs the cost's residual and the NLP's "
+                "'equality' vector (a stage-ordered NLP)"
+            )
+        if s.qp_solver not in ("daqp", "hpipm"):
+            raise ConfigError(
+                f"qp_solver '{s.qp_solver}' is not used by 'rti_condensed' (its dense QP is "
+                "solved by DAQP): leave qp_solver at its default or set 'daqp'"
+            )
+
+    def _multiplier_function(self, label: str, parts: tuple) -> ca.Function:
+        """``(x, p, dw, lam_x, lam_g without the equalities) -> lam_g of the equalities``
+        from the stationarity of the QP's Lagrangian in ``S``."""
+        x, p, _, grad, jac_g, jac_r = parts
+        n, m = self.n, self.m
+        dw, lam_x, lam_g = ca.SX.sym("dw", n), ca.SX.sym("lx", n), ca.SX.sym("lg", m)
+        stat = grad + 2 * (jac_r.T @ (jac_r @ dw)) + jac_g.T @ lam_g + lam_x
+        sl, el = self._S.tolist(), self._E.tolist()
+        lam_e = _backward(jac_g[el, sl], -stat[sl])  # (eps regularises F only)
+        return ca.Function(f"{label}_eq_multipliers", [x, p, dw, lam_x, lam_g], [lam_e])
+
+    def objective(self, x: np.ndarray, p: np.ndarray) -> float:
+        return float(self._objective_buffer(x, p)[0])
+
+    # ------------------------------------------------------------------ one step
+    def _step(self, x, lam_x, lam_g, p, bounds) -> tuple:
+        """(status, ok, dx, lam_x, lam_g) of the condensed QP at ``x``."""
+        lbx, ubx, lbg, ubg = (np.asarray(v, float) for v in bounds)
+        S, F, E, ineq, nf = self._S, self._F, self._E, self._I, self._nf
+        try:
+            out = self._condensed(x, p, lbg[E])
+        except RuntimeError as exc:  # evaluation errors inside CasADi
+            return (f"exception: {exc}", False)
+        if not np.all(np.isfinite(out)):
+            return ("non-finite model evaluation", False)
+        a, b, c, d = self._cut
+        jrt = out[:a].reshape(nf, self._nr).T  # Fortran order, as dsyrk wants it
+        q = out[a:b]
+        rows = out[b:c].reshape(-1, nf)
+        t_s, base_i = out[c : c + len(S)], out[c + len(S) : d]
+        hess = self._hessian(jrt)
+        lo = np.concatenate([lbx[S] - x[S] - t_s, lbg[ineq] - base_i])
+        hi = np.concatenate([ubx[S] - x[S] - t_s, ubg[ineq] - base_i])
+        keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
+        box = (lbx[F] - x[F], ubx[F] - x[F])
+        qp = CondensedQP(
+            hess, q, box, rows[keep], lo[keep], hi[keep], self._linear, self.daqp_settings
+        )
+        self.qp_size = (nf, len(keep))
+        box_sense, row_sense = self._warm_sense(lam_x, lam_g, keep, box[0] == box[1])
+        res = qp.solve(box_sense, row_sense)
+        self.qp_iterations += qp.iterations
+        self.qp_stage = res.stage
+        if res.status != "optimal":
+            return (f"QP ({res.stage}): DAQP {res.status}", False)
+        dy = res.y
+        dw = np.empty(self.n)
+        dw[F], dw[S] = dy, t_s + rows[: len(S)] @ dy
+        new_lx, new_lg = self._multipliers(x, p, dw, res.lam_box, res.lam_rows, keep)
+        return ("Solve_Succeeded", True, dw, new_lx, new_lg)
+
+    def _hessian(self, jrt: np.ndarray) -> np.ndarray:
+        """``2 jrt' jrt + eps I`` (BLAS syrk: half the products of a general product, and
+        single-threaded at this size, so that it never waits for a busy core)."""
+        hess = dsyrk(2.0, jrt, trans=1)
+        hess[self._lower] = hess.T[self._lower]
+        hess[self._diag] += self.eps
+        return hess
+
+    def _warm_sense(self, lam_x, lam_g, keep, fixed) -> tuple[np.ndarray, np.ndarray]:
+        """DAQP's constraint types for the box and the rows: equalities for the fixed
+        variables; the constraints whose (shifted) previous multiplier is non-zero marked
+        active on that side."""
+        lam_rows = np.concatenate([lam_x[self._S], np.asarray(lam_g, float)[self._I]])[keep]
+        box_sense, row_sense = (sense_of(v) for v in (lam_x[self._F], lam_rows))
+        box_sense[fixed] = EQUALITY
+        return box_sense, row_sense
+
+    def _multipliers(self, x, p, dw, lam_box, lam_kept, keep):
+        """The QP's multipliers on the NLP's bounds and rows (CasADi's sign: positive at
+        an upper bound)."""
+        ns = len(self._S)
+        rows = np.zeros(ns + len(self._I))
+        rows[keep] = lam_kept
+        lam_x, lam_g = np.zeros(self.n), np.zeros(self.m)
+        lam_x[self._F], lam_x[self._S] = lam_box, rows[:ns]
+        lam_g[self._I] = rows[ns:]
+        lam_g[self._E] = self._mult(x, p, dw, lam_x, lam_g)
+        return lam_x, lam_g
+
+
+@register_nlp_backend("rti_condensed")
+def _rti_condensed(label: str, nlp: dict, s: NLPBackendSettings) -> CondensedRTIBackend:
+    return CondensedRTIBackend(label, nlp, s)

@@ -1,0 +1,215 @@
+"""The dense QP of the condensed real-time iteration (:mod:`chem_apc.control.rti_condensed`).
+
+``min 1/2 y'Hy + q'y  s.t.  box_lo <= y <= box_hi,  lo <= A y <= hi``, with variables whose
+box is a point held there, solved exactly, fastest first:
+
+1. **the warm active set**: the constraints whose (shifted) previous multipliers are
+   non-zero held as equalities, one KKT solve; accepted when every bound and row holds and
+   every multiplier has the right sign (the certificate an active-set solver ends with);
+2. **limits held**: the variables that enter the cost only linearly (the soft limits'
+   slacks: no residual depends on them) held at their lower bound, the rest solved by
+   DAQP; accepted when the held bounds' multipliers have the right sign (then zero slacks
+   are optimal: the soft limit is met, as the exact penalty promises when it can be);
+3. **the whole QP** by DAQP, slacks included.
+
+DAQP (a dual active-set solver) gets only the free variables, and at first only the rows
+that were active at the warm start; rows its solution violates are added and it is solved
+again, all rows in the last round. Rows left out with zero multipliers and met: the KKT
+conditions of the whole QP hold. DAQP's set-up costs ``O(rows n^2)``, so few rows and few
+variables is what makes it fast.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+
+DAQP_SETTINGS = {"primal_tol": 1e-10, "iter_limit": 1000}
+"""Constraints met to 1e-10 (scaled units); ample iterations for the dense QP."""
+DAQP_INF = 1e30
+ACTIVE_UPPER, ACTIVE_LOWER, EQUALITY = 1, 3, 5
+"""DAQP's constraint types: active at the upper or the lower bound, equality."""
+DAQP_FLAGS = {
+    1: "optimal",
+    2: "soft optimal",
+    -1: "primal infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "overdetermined initial active set",
+    -98: "non-finite solution",
+    -99: "refused the data",
+}
+
+
+def sense_of(lam: np.ndarray) -> np.ndarray:
+    """DAQP's warm-start type of each constraint from its multiplier (CasADi's and DAQP's
+    sign: positive at the upper bound)."""
+    return np.where(lam > 0, ACTIVE_UPPER, np.where(lam < 0, ACTIVE_LOWER, 0)).astype(np.int32)
+
+
+@dataclass
+class QPResult:
+    """``status`` ``optimal`` or DAQP's reason; ``y`` and the multipliers of the box and
+    of the rows; ``stage`` which of the three settled it."""
+
+    status: str
+    y: np.ndarray
+    lam_box: np.ndarray
+    lam_rows: np.ndarray
+    stage: str
+
+
+class CondensedQP:
+    """The QP of the module docstring (``linear``: the variables with no quadratic cost
+    but the regularisation, candidates for stage 2)."""
+
+    MAX_ROUNDS = 4
+    """DAQP solves per stage; the last one has every row."""
+    VIOLATION_TOL = 1e-9
+    """A row left out of DAQP's working set may be violated by at most this."""
+
+    def __init__(self, hess, q, box, rows, lo, hi, linear, settings=None) -> None:
+        self.hess, self.q, self.rows = hess, q, rows
+        self.box_lo, self.box_hi, self.lo, self.hi = box[0], box[1], lo, hi
+        self.linear = linear
+        self.settings = dict(DAQP_SETTINGS if settings is None else settings)
+        self.iterations = 0
+        scale = 1.0 + np.abs(q).max(initial=0.0)
+        self.dual_tol = self.VIOLATION_TOL * scale
+
+    # ------------------------------------------------------------------ stages
+    def solve(self, box_sense: np.ndarray, row_sense: np.ndarray) -> QPResult:
+        """The exact optimum (stages 1-3 of the module docstring)."""
+        fixed = box_sense == EQUALITY
+        guess = self._working_set_solution(box_sense, row_sense)
+        if guess is not None:
+            return guess
+        held = fixed | (self.linear & np.isfinite(self.box_lo))
+        if np.any(held & ~fixed):
+            res = self._reduced(held, box_sense, row_sense, "limits held")
+            if res.status == "optimal" and np.all(res.lam_box[held & ~fixed] <= self.dual_tol):
+                return res
+        return self._reduced(fixed, box_sense, row_sense, "whole QP")
+
+    def _working_set_solution(self, box_sense, row_sense) -> QPResult | None:
+        """Stage 1: the warm active set held as equalities, if that is the optimum."""
+        at_box = box_sense != 0
+        y = np.where(box_sense == ACTIVE_UPPER, self.box_hi, self.box_lo)
+        y[~at_box] = 0.0
+        work = np.flatnonzero(row_sense)
+        c_w = np.where(row_sense[work] == ACTIVE_UPPER, self.hi[work], self.lo[work])
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(c_w))):
+            return None
+        free = ~at_box
+        a_w = self.rows[work]
+        a_wf = a_w[:, free]
+        nf, nw = int(free.sum()), len(work)
+        kkt = np.zeros((nf + nw, nf + nw))
+        kkt[:nf, :nf] = self.hess[np.ix_(free, free)]
+        kkt[:nf, nf:], kkt[nf:, :nf] = a_wf.T, a_wf
+        rhs = np.concatenate(
+            [
+                -(self.q[free] + self.hess[np.ix_(free, at_box)] @ y[at_box]),
+                c_w - a_w[:, at_box] @ y[at_box],
+            ]
+        )
+        try:
+            sol = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:
+            return None
+        y[free], mu = sol[:nf], sol[nf:]
+        lam_box = -(self.hess @ y + self.q + a_w.T @ mu)
+        lam_box[free] = 0.0
+        if not self._feasible(y, np.arange(0)):
+            return None
+        signs = np.concatenate([box_sense[at_box], row_sense[work]])
+        lam = np.concatenate([lam_box[at_box], mu])
+        ok_upper = (signs != ACTIVE_UPPER) | (lam >= -self.dual_tol)
+        ok_lower = (signs != ACTIVE_LOWER) | (lam <= self.dual_tol)
+        if not (np.all(ok_upper) and np.all(ok_lower)):
+            return None
+        lam_rows = np.zeros(len(self.lo))
+        lam_rows[work] = mu
+        return QPResult("optimal", y, lam_box, lam_rows, "warm active set")
+
+    def _feasible(self, y: np.ndarray, trusted: np.ndarray) -> bool:
+        """Every bound and every row not in ``trusted`` met to ``VIOLATION_TOL``."""
+        tol = self.VIOLATION_TOL
+        if np.any(y > self.box_hi + tol) or np.any(y < self.box_lo - tol):
+            return False
+        return not self._violated(y, trusted).size
+
+    def _violated(self, y: np.ndarray, trusted: np.ndarray) -> np.ndarray:
+        ay = self.rows @ y
+        tol = self.VIOLATION_TOL
+        bad = (ay - self.hi > tol) | (self.lo - ay > tol)
+        bad[trusted] = False
+        return np.flatnonzero(bad)
+
+    # ------------------------------------------------------------------ DAQP
+    def _reduced(self, held, box_sense, row_sense, stage: str) -> QPResult:
+        """The QP with the ``held`` variables at their lower bound, by DAQP on a growing
+        working set of rows (rows in DAQP's working set are DAQP's to meet)."""
+        free = ~held
+        y = np.where(held, self.box_lo, 0.0)
+        h_ff = np.ascontiguousarray(self.hess[np.ix_(free, free)])
+        q_f = self.q[free] + self.hess[np.ix_(free, held)] @ y[held]
+        rows_f = self.rows[:, free]
+        shift = self.rows[:, held] @ y[held]
+        lo, hi = _clip(self.lo - shift), _clip(self.hi - shift)
+        box = (_clip(self.box_lo[free]), _clip(self.box_hi[free]))
+        b_sense = np.where(box_sense[free] == EQUALITY, 0, box_sense[free]).astype(np.int32)
+        r_sense = row_sense.copy()
+        work = np.flatnonzero(row_sense)
+        nb = int(free.sum())
+        lam = np.zeros(nb)
+        for round_ in range(self.MAX_ROUNDS):
+            if round_ == self.MAX_ROUNDS - 1 or 2 * len(work) > len(self.lo):
+                work = np.arange(len(self.lo))
+            flag, y_f, lam = self._daqp(
+                h_ff, q_f, rows_f[work], box, (lo[work], hi[work]),
+                np.concatenate([b_sense, r_sense[work]]),
+            )  # fmt: skip
+            if flag != 1:
+                break
+            y[free] = y_f
+            violated = self._violated(y, work)
+            if not violated.size:
+                lam_rows = np.zeros(len(self.lo))
+                lam_rows[work] = lam[nb:]
+                lam_box = np.zeros(len(self.q))
+                lam_box[free] = lam[:nb]
+                grad = self.hess @ y + self.q + self.rows[work].T @ lam[nb:]
+                lam_box[held] = -grad[held]
+                return QPResult("optimal", y, lam_box, lam_rows, stage)
+            b_sense = sense_of(lam[:nb])
+            r_sense[:] = 0
+            r_sense[work] = sense_of(lam[nb:])
+            work = np.union1d(work, violated)
+        zeros = np.zeros(len(self.q))
+        return QPResult(DAQP_FLAGS.get(flag, f"exit flag {flag}"), y, zeros, zeros, stage)
+
+    def _daqp(self, h, q, a, box, bounds, sense) -> tuple[int, np.ndarray, np.ndarray]:
+        a = np.ascontiguousarray(a)
+        bl, bu = np.concatenate([box[0], bounds[0]]), np.concatenate([box[1], bounds[1]])
+        for attempt in range(2):
+            try:
+                y, _, flag, info = daqp.solve(h, q, a, bu, bl, sense, **self.settings)
+            except (ValueError, RuntimeError):
+                return -99, np.zeros(len(q)), np.zeros(len(bl))
+            self.iterations += int(info.get("iterations", 0))
+            if int(flag) != -6 or attempt:
+                break
+            sense = np.zeros_like(sense)  # an inconsistent warm active set: start cold
+        y = np.asarray(y, float)
+        if not np.all(np.isfinite(y)):
+            return -98, y, np.zeros(len(bl))
+        return int(flag), y, np.asarray(info["lam"], float)
+
+
+def _clip(v: np.ndarray) -> np.ndarray:
+    return np.clip(v, -DAQP_INF, DAQP_INF)
