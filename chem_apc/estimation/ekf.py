@@ -43,11 +43,22 @@ class DisturbanceModel:
         model: the process model.
         estimated: names of model disturbances to estimate; empty: one output bias per
             model output.
+        measured: names of measured disturbances (known inputs, disjoint from
+            ``estimated``); the others stay at their nominal values.
     """
 
-    def __init__(self, model: ProcessModel, estimated: Sequence[str] = ()) -> None:
+    def __init__(
+        self, model: ProcessModel, estimated: Sequence[str] = (), measured: Sequence[str] = ()
+    ) -> None:
         self.model = model
         self.estimated = tuple(estimated)
+        self.measured = tuple(measured)
+        self.measured_index = np.array([model.index("disturbances", n) for n in measured], int)
+        both = sorted(set(self.estimated) & set(self.measured))
+        if both:
+            raise ConfigError(
+                f"disturbances {both} are both measured and estimated: name each once"
+            )
         self.output_bias = not self.estimated
         if self.output_bias:
             self.index = np.zeros(0, int)
@@ -64,9 +75,22 @@ class DisturbanceModel:
         hi = np.array([np.inf if self.output_bias else v.upper for v in self.variables])
         self.lower, self.upper = lo, hi
 
+    def known(self, d) -> np.ndarray:
+        """The model's disturbance vector with the measured entries of ``d`` (every model
+        disturbance [model units]) and the others nominal."""
+        d = np.asarray(d, float).ravel()
+        if d.size != self.model.nd:
+            raise ConfigError(
+                f"known disturbances need {self.model.nd} values "
+                f"{list(self.model.disturbance_names)}, got {d.size}"
+            )
+        out = self.model.nominal_disturbance()
+        out[self.measured_index] = d[self.measured_index]
+        return out
+
     def disturbances(self, p, known=None) -> np.ndarray:
         """Every model disturbance [model units] for the estimate ``p``: the estimated
-        ones from ``p``, the others from ``known`` (the model's vector; default nominal)."""
+        ones from ``p``, the others from ``known`` (from :meth:`known`; default nominal)."""
         d = self.model.nominal_disturbance() if known is None else np.array(known, float)
         if not self.output_bias:
             d[self.index] = np.asarray(p, float).ravel()
@@ -78,19 +102,19 @@ class DisturbanceModel:
             return np.asarray(p, float).ravel().copy()
         return np.zeros(self.model.ny)
 
-    def symbolic(self, p: ca.SX, known: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
-        """``(d, bias)`` as CasADi expressions of ``p`` and of the known disturbance
-        vector ``known`` (every model disturbance; its estimated entries are replaced;
-        default: the nominal values)."""
+    def symbolic(self, p: ca.SX, measured: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+        """``(d, bias)`` as CasADi expressions of ``p`` and of the measured disturbances
+        ``measured`` (``self.measured`` order); the others are nominal constants (so the
+        functions of a filter without measured disturbances stay as small as before)."""
         m = self.model
-        base = ca.SX(ca.DM(m.nominal_disturbance())) if known is None else known
-        if self.output_bias:
-            return base, p
-        entries = [base[i] for i in range(m.nd)]
-        for j, i in enumerate(self.index):
-            entries[i] = p[j]
+        entries = [ca.SX(v) for v in m.nominal_disturbance()]
+        for j, i in enumerate(self.measured_index):
+            entries[i] = measured[j]
+        if not self.output_bias:
+            for j, i in enumerate(self.index):
+                entries[i] = p[j]
         d = ca.vertcat(*entries) if entries else ca.SX(0, 1)
-        return d, ca.SX.zeros(m.ny)
+        return d, (p if self.output_bias else ca.SX.zeros(m.ny))
 
 
 def _std(values, n: int, what: str) -> np.ndarray:
@@ -111,6 +135,7 @@ class ExtendedKalmanFilter:
         disturbance_noise: std per estimated disturbance per interval.
         measurement_noise: std per model output [output units].
         substeps: RK4 steps per interval.
+        measured_disturbances: model disturbances that are known inputs (feedforward).
     """
 
     def __init__(
@@ -122,9 +147,10 @@ class ExtendedKalmanFilter:
         disturbance_noise,
         measurement_noise,
         substeps: int = 4,
+        measured_disturbances: Sequence[str] = (),
     ) -> None:
         self.model = model
-        self.dist = DisturbanceModel(model, estimated_disturbances)
+        self.dist = DisturbanceModel(model, estimated_disturbances, measured_disturbances)
         nx, nz = model.nx, model.nx + self.dist.n
         self.nz = nz
         q = np.concatenate(
@@ -159,27 +185,35 @@ class ExtendedKalmanFilter:
             settings.process_noise,
             settings.disturbance_noise,
             settings.measurement_noise,
+            measured_disturbances=getattr(settings, "measured_disturbances", ()),
         )
+
+    def _known_args(self, d: np.ndarray) -> tuple:
+        """The measured entries of ``d`` as the functions' last input (none without)."""
+        idx = self.dist.measured_index
+        return (d[idx],) if idx.size else ()
 
     def _build(self, step: ca.Function) -> None:
         m = self.model
         z, u = ca.SX.sym("z", self.nz), ca.SX.sym("u", m.nu)
-        known = ca.SX.sym("d_known", m.nd)
+        dm = ca.SX.sym("d_measured", self.dist.measured_index.size)
+        known = [dm] if self.dist.measured_index.size else []
         x, p = z[: m.nx], z[m.nx :]
-        d, bias = self.dist.symbolic(p, known)
+        d, bias = self.dist.symbolic(p, dm)
         z_next = ca.vertcat(step(x, u, d), p)
         y = m.h(x, u, d) + bias
-        self._predict = ca.Function("ekf_predict", [z, u, known], [z_next, ca.jacobian(z_next, z)])
-        self._output = ca.Function("ekf_output", [z, u, known], [y, ca.jacobian(y, z)])
+        self._predict = ca.Function("ekf_predict", [z, u, *known], [z_next, ca.jacobian(z_next, z)])
+        self._output = ca.Function("ekf_output", [z, u, *known], [y, ca.jacobian(y, z)])
         self._fused = self._build_fused(step) if m.ny <= MAX_FUSED_OUTPUTS else None
 
     def _build_fused(self, step: ca.Function) -> ca.Function:
-        """``(z, P, u, y, d_before, d_now) -> (z+, P+, innovation)``: :meth:`predict` with
-        the known disturbances ``d_before`` (in force over the interval), then
-        :meth:`update` with ``d_now`` (in force at the measurement)."""
-        m, nz = self.model, self.nz
+        """``(z, P, u, y[, dm_before, dm_now]) -> (z+, P+, innovation)``: :meth:`predict`
+        with the measured disturbances ``dm_before`` (in force over the interval), then
+        :meth:`update` with ``dm_now`` (in force at the measurement); without measured
+        disturbances the last two inputs are left out."""
+        m, nz, nm = self.model, self.nz, self.dist.measured_index.size
         z, u, y = ca.SX.sym("z", nz), ca.SX.sym("u", m.nu), ca.SX.sym("y", m.ny)
-        d_before, d_now = ca.SX.sym("d_before", m.nd), ca.SX.sym("d_now", m.nd)
+        d_before, d_now = ca.SX.sym("dm_before", nm), ca.SX.sym("dm_now", nm)
         cov = ca.SX.sym("P", nz, nz)
         lo = np.concatenate([self.x_lo, self.dist.lower])
         hi = np.concatenate([self.x_hi, self.dist.upper])
@@ -203,7 +237,7 @@ class ExtendedKalmanFilter:
         p_new = ikc @ pp @ ikc.T + gain @ self.Rn @ gain.T
         return ca.Function(
             "ekf_step",
-            [z, cov, u, y, d_before, d_now],
+            [z, cov, u, y, *([d_before, d_now] if nm else [])],
             [z_new, 0.5 * (p_new + p_new.T), innovation],
         )
 
@@ -233,15 +267,9 @@ class ExtendedKalmanFilter:
         return self.dist.disturbances(self.p_hat, self.d_known)
 
     def set_known_disturbances(self, d) -> None:
-        """The known disturbance vector from now on (every model disturbance [model
-        units]; the estimated entries are ignored): measured values, else nominal."""
-        d = np.asarray(d, float).ravel()
-        if d.size != self.model.nd:
-            raise ConfigError(
-                f"known disturbances need {self.model.nd} values "
-                f"{list(self.model.disturbance_names)}, got {d.size}"
-            )
-        self.d_known = d.copy()
+        """The measured disturbances from now on: the ``measured_disturbances`` entries
+        of ``d`` (every model disturbance [model units]); the others stay nominal."""
+        self.d_known = self.dist.known(d)
 
     def output_bias(self) -> np.ndarray:
         """Estimated additive output bias (zeros unless the bias model is used)."""
@@ -274,7 +302,7 @@ class ExtendedKalmanFilter:
 
     def predict(self, u) -> None:
         """Propagate the estimate over one interval with input ``u`` held."""
-        z_next, a = self._predict(self.z, np.asarray(u, float), self.d_known)
+        z_next, a = self._predict(self.z, np.asarray(u, float), *self._known_args(self.d_known))
         z_next = np.asarray(z_next, float).ravel()
         a = np.asarray(a, float)
         if not (np.all(np.isfinite(z_next)) and np.all(np.isfinite(a))):
@@ -291,7 +319,7 @@ class ExtendedKalmanFilter:
             the innovation ``y - y_pred`` (NaN where skipped) [output units].
         """
         y = np.asarray(y, float).ravel()
-        y_pred, c = self._output(self.z, np.asarray(u, float), self.d_known)
+        y_pred, c = self._output(self.z, np.asarray(u, float), *self._known_args(self.d_known))
         y_pred, c = np.asarray(y_pred, float).ravel(), np.asarray(c, float)
         innovation = y - y_pred
         ok = np.isfinite(innovation)
@@ -314,16 +342,16 @@ class ExtendedKalmanFilter:
         y = np.asarray(y, float).ravel()
         u = np.asarray(u_prev, float).ravel()
         d_before = self.d_known
-        d_now = d_before if d is None else np.asarray(d, float).ravel()
+        d_now = d_before if d is None else self.dist.known(d)
         if self._fused is not None and y.size == self.model.ny and np.all(np.isfinite(y)):
-            z_new, p_new, innovation = self._fused(self.z, self.P, u, y, d_before, d_now)
+            known = self._known_args(d_before) + self._known_args(d_now)
+            z_new, p_new, innovation = self._fused(self.z, self.P, u, y, *known)
             z_new, p_new = np.asarray(z_new, float).ravel(), np.asarray(p_new, float)
             if np.all(np.isfinite(z_new)) and np.all(np.isfinite(p_new)):
-                self.z, self.P = z_new, p_new
-                self.set_known_disturbances(d_now)
+                self.z, self.P, self.d_known = z_new, p_new, d_now
                 return np.asarray(innovation, float).ravel()
         self.predict(u)
-        self.set_known_disturbances(d_now)
+        self.d_known = d_now
         return self.update(y, u)
 
     def _project(self, z: np.ndarray) -> np.ndarray:
@@ -340,7 +368,7 @@ class NonlinearMeasuredStateEstimator:
     Same interface as :class:`ExtendedKalmanFilter`.
     """
 
-    def __init__(self, model: ProcessModel) -> None:
+    def __init__(self, model: ProcessModel, measured_disturbances: Sequence[str] = ()) -> None:
         missing = [n for n in model.state_names if n not in model.output_names]
         if missing:
             raise ConfigError(
@@ -348,7 +376,7 @@ class NonlinearMeasuredStateEstimator:
                 "are not outputs of the model. Use estimator 'kalman'."
             )
         self.model = model
-        self.dist = DisturbanceModel(model, ())
+        self.dist = DisturbanceModel(model, (), measured_disturbances)
         self._pos = [model.output_names.index(n) for n in model.state_names]
         self.z = np.concatenate([model.nominal_state(), np.zeros(model.ny)])
         self.d_known = model.nominal_disturbance()
@@ -395,10 +423,15 @@ class NonlinearOutputBiasEstimator:
     """
 
     def __init__(
-        self, model: ProcessModel, dt: float, bias_filter: float, substeps: int = 4
+        self,
+        model: ProcessModel,
+        dt: float,
+        bias_filter: float,
+        substeps: int = 4,
+        measured_disturbances: Sequence[str] = (),
     ) -> None:
         self.model = model
-        self.dist = DisturbanceModel(model, ())
+        self.dist = DisturbanceModel(model, (), measured_disturbances)
         self.alpha = float(bias_filter)
         self._step = rk4_step_function(model, dt, substeps)
         self.z = np.concatenate([model.nominal_state(), np.zeros(model.ny)])
@@ -455,8 +488,11 @@ def make_estimator(model: ProcessModel, settings) -> Estimator:
     """The estimator that ``settings.estimator`` names ('kalman', 'bias' or 'none')."""
     if settings.estimator == "kalman":
         return ExtendedKalmanFilter.from_settings(model, settings)
+    measured = getattr(settings, "measured_disturbances", ())
     if settings.estimator == "bias":
-        return NonlinearOutputBiasEstimator(model, settings.sample_time, settings.bias_filter)
+        return NonlinearOutputBiasEstimator(
+            model, settings.sample_time, settings.bias_filter, measured_disturbances=measured
+        )
     if settings.estimator == "none":
-        return NonlinearMeasuredStateEstimator(model)
+        return NonlinearMeasuredStateEstimator(model, measured)
     raise ConfigError(f"estimator must be 'kalman', 'bias' or 'none', got '{settings.estimator}'")

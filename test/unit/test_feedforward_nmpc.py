@@ -16,6 +16,7 @@ from chem_apc.control.config import resolve_settings
 from chem_apc.control.nmpc import NonlinearMPC
 from chem_apc.control.result import DiagnosticLevel, SolveStatus
 from chem_apc.errors import ConfigError
+from chem_apc.estimation.ekf import ExtendedKalmanFilter
 from chem_apc.models import create_model
 from chem_apc.sim import DisturbanceSchedule, PlantSimulator
 
@@ -164,6 +165,34 @@ def test_the_ekf_estimates_only_the_unmeasured_disturbance(loops):
     d_block = p[mpc.problem.p.slices["d"]]
     assert d_block[1] == T_IN_AFTER  # the prediction holds the measured value
     assert abs(d_block[0] - 10.0) < 0.3  # C_in: the estimate
+
+
+@pytest.mark.parametrize("told", [True, False])
+def test_the_ekf_predicts_the_measured_step(model, told):
+    """Noise-free plant, T_in 300 -> 308 K: an EKF told T_in (previous sample's value over
+    the interval) predicts every measurement to the integrator's accuracy; one not told
+    is off by about F/V x 8 K x 0.5 min = 0.5 K at the first sample after the step."""
+    schedule = DisturbanceSchedule.from_events(
+        [{"variable": "T_in", "time": 2.5, "kind": "step", "value": T_IN_AFTER}]
+    )
+    u = np.array(duty_and_flow(10.0, 300.0))
+    sim = PlantSimulator(model, x0=[5.0, 360.0], u0=u, schedule=schedule)
+    measured = ["T_in"] if told else []
+    ekf = ExtendedKalmanFilter(
+        model, 0.5, ["C_in"], [1e-4, 1e-3], [1e-4], [0.05, 0.5], measured_disturbances=measured
+    )
+    ekf.initialize(sim.measure(), u, d=sim.disturbances())
+    worst = 0.0
+    for _ in range(12):
+        y = sim.step(u).y
+        innovation = ekf.step(y, u, sim.disturbances())  # this sample's, in force from now
+        worst = max(worst, abs(innovation[1]))
+    if told:
+        assert worst < 1e-3, worst
+        assert ekf.disturbances()[1] == T_IN_AFTER
+    else:
+        assert worst > 0.3, worst
+        assert ekf.disturbances()[1] == 300.0  # not measured: nominal
 
 
 @pytest.fixture()
