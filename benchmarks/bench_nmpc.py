@@ -9,12 +9,15 @@ again on the sensors, the same seed, the same plant (CVODES).
 Variants: chem_apc as it was (block-ordered NLP, IPOPT, EKF and steady-state target every
 step); the stage-ordered NLP solved to convergence by IPOPT (the reference: target every
 step); the fast default (real-time iteration, one Gauss-Newton SQP step per sample with
-HPIPM, the target solved again only when its inputs move, the EKF as one call); the other
-solvers measured (qpOASES, OSQP, DAQP as the RTI's QP solver, CasADi's sqpmethod with one
-step, fatrop, compiled QP data); do-mpc with its default and with chem_apc's IPOPT options,
-behind the fast default's estimator and cached target. Then a binding soft limit (T <= 358 K
-while the setpoint asks 360 K), 50 steps with the default settings: fallbacks counted, and
-the exact-penalty property checked at every step against the same NLP with the limit hard.
+HPIPM, the target solved again only when its inputs move, the EKF as one call); the
+condensed real-time iteration (``rti_condensed``: the same Gauss-Newton step with the states
+condensed out, the dense QP by DAQP), named explicitly so that its figures hold whatever the
+default is; the other solvers measured (qpOASES, OSQP, DAQP as the RTI's QP solver,
+CasADi's sqpmethod with one step, fatrop, compiled QP data); do-mpc with its default and
+with chem_apc's IPOPT options, behind the fast default's estimator and cached target. Then
+a binding soft limit (T <= 358 K while the setpoint asks 360 K), 50 steps with the default
+settings (and the condensed RTI): fallbacks counted, and the exact-penalty property checked
+at every step against the same NLP with the limit hard.
 
 Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write]
 """
@@ -242,6 +245,7 @@ Maker = Callable[[object, object], object]
 
 def _log() -> dict:
     keys = ("step_s", "solve_s", "opt_s", "est_s", "tgt_s", "iters", "ok", "soft", "x", "u", "d")
+    keys += ("qp_stage",)
     return {k: [] for k in keys}
 
 
@@ -274,6 +278,7 @@ def run_ours(model, make: Maker, nc: int = NP, steps: int = STEPS, check=None, *
         log["iters"].append(r.iterations)
         log["ok"].append(r.success)
         log["soft"].append(r.soft_violation)
+        log["qp_stage"].append(getattr(getattr(mpc, "solver", None), "qp_stage", ""))
         if check is not None:
             check(mpc, r)
         u = r.u
@@ -305,7 +310,11 @@ def _size_of(obj) -> str:
     """Variables x constraints (equalities) of a controller's NLP or an nlpsol."""
     size = getattr(obj, "nlp_size", None)
     if size is not None:
-        return f"{size.variables} x {size.constraints} ({size.equalities} eq.)"
+        text = f"{size.variables} x {size.constraints} ({size.equalities} eq.)"
+        qp = getattr(obj.solver, "qp_size", None)
+        if qp is not None:  # the condensed RTI's dense QP
+            text += f"; dense QP {qp[0]} x {qp[1]} rows + {qp[0]} bounds"
+        return text
     if isinstance(obj, NonlinearMPCBefore):
         eq = obj.problem.g.slices["dyn"].stop
         return f"{obj.problem.w.size} x {obj.problem.g.size} ({eq} eq.)"
@@ -327,6 +336,10 @@ def rti(qp: str, **kw) -> NLPBackendSettings:
     return NLPBackendSettings("rti", qp_solver=qp, max_iterations=20, **kw)
 
 
+CONDENSED = NLPBackendSettings("rti_condensed", qp_solver="daqp", max_iterations=50)
+"""The condensed RTI, by name (the cold start capped as the default RTI's)."""
+
+
 VARIANTS: dict[str, tuple[Maker, int]] = {
     "before: block NLP, IPOPT, target every step": (lambda m, s: NonlinearMPCBefore(m, s), NP),
     "full NLP: stage NLP, IPOPT (tol 1e-8), target every step": (
@@ -335,6 +348,8 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
     ),
     "fast default: RTI, HPIPM": (staged(), NP),
     "fast default, Nc=10 (chapter)": (staged(), NC_CHAPTER),
+    "condensed RTI: states condensed out, DAQP": (staged(CONDENSED), NP),
+    "condensed RTI, Nc=10 (chapter)": (staged(CONDENSED), NC_CHAPTER),
     "RTI, HPIPM, compiled QP data": (staged(rti("hpipm", compile=True)), NP),
     "RTI, qpOASES": (staged(rti("qpoases")), NP),
     "RTI, DAQP": (staged(rti("daqp")), NP),
@@ -347,7 +362,8 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
     "IPOPT (converged), cached target": (staged(NLPBackendSettings("ipopt")), NP),
 }
 FULL, FAST, BEFORE = list(VARIANTS)[1], list(VARIANTS)[2], list(VARIANTS)[0]
-KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)")
+COND = "condensed RTI: states condensed out, DAQP"
+KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)", COND, "condensed RTI, Nc=10 (chapter)")
 """Group 1, with do-mpc: the comparison the targets are about. Group 2: the other solvers,
 with the fast default again as the yardstick (each group round-robin on its own, so the
 slow variants do not crowd the key comparison's steps)."""
@@ -452,7 +468,7 @@ class ExactPenaltyCheck:
             self.violated_when_feasible += result.soft_violation > self.tol
 
 
-SOFT_VARIANTS = (BEFORE, FULL, FAST)
+SOFT_VARIANTS = (BEFORE, FULL, FAST, COND)
 
 
 def soft_limit_case(model) -> list[dict]:
@@ -475,6 +491,70 @@ def soft_limit_case(model) -> list[dict]:
             }
         )
     return rows
+
+
+# ---------------------------------------------------------------------- where HPIPM's time goes
+def hpipm_probe(model, repeats: int = 300) -> str:
+    """The fast default's QP at step 30 of the scenario, timed (median of ``repeats``
+    calls) as the RTI calls it, with HPIPM's OCP structure given explicitly (N, nx, nu,
+    ng), and with 1 and 2 interior-point iterations (the fixed cost and the cost per
+    iteration); the QP-data call and the condensed RTI's whole step at the same point."""
+    s = settings(model, NP)
+    mpc = NonlinearMPC(model, s)
+    sim = plant(model)
+    y, u = sim.measure(), U0.copy()
+    mpc.initialize(y, u)
+    for _ in range(30):
+        u = mpc.step(y, s.setpoints, u).u
+        y = sim.step(u).y
+    p, lbx, ubx, lbg, ubg = mpc.last_problem
+    x, lam_x, lam_g = mpc._warm
+    be = mpc.solver
+    h, grad, gv, jac = be._data(x, p, lam_g)
+    gv = np.asarray(gv, float).ravel()
+    args = dict(h=h, g=grad, a=jac, lbx=lbx - x, ubx=ubx - x, lba=lbg - gv, uba=ubg - gv)
+
+    def timed(fn) -> float:
+        fn()
+        t = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            t.append(time.perf_counter() - t0)
+        return float(np.median(t)) * 1e3
+
+    def conic(**opts):
+        base = {"error_on_fail": False, "hpipm": {"iter_max": 100, "warm_start": 1}}
+        return ca.conic(
+            "probe", "hpipm", {"h": h.sparsity(), "a": jac.sparsity()}, {**base, **opts}
+        )
+
+    default = be._qp
+    iters = int((default(**args), default.stats())[1]["iter_count"])
+    st = mpc.nlp.stages
+    structured = conic(N=st["N"], nx=st["nx"], nu=st["nu"], ng=st["ng"])
+    one = conic(hpipm={"iter_max": 1, "warm_start": 1})
+    t_def, t_struct = timed(lambda: default(**args)), timed(lambda: structured(**args))
+    t1 = timed(lambda: one(**args))
+    t_data = timed(lambda: be._data(x, p, lam_g))
+    cond = NonlinearMPC(model, s, solver=CONDENSED).solver
+    own = cond.solve(x, lam_x, lam_g, p, lbx, ubx, lbg, ubg, cold=True)  # its own warm start
+    t_cond = timed(lambda: cond._step(x, own.lam_x, own.lam_g, p, (lbx, ubx, lbg, ubg)))
+    per_iter = (t_def - t1) / max(iters - 1, 1)
+    return (
+        f"Where the fast default's QP time goes (its QP at step 30 of the scenario, median of "
+        f"{repeats} calls, this machine at the end of the run): HPIPM through CasADi's "
+        f"`conic` {t_def:.3f} ms for {iters} interior-point iterations; with the OCP "
+        f"structure given explicitly (N={st['N']}, nx={st['nx'][0]}, nu={st['nu'][0]}, "
+        f"ng={st['ng'][1]}) {t_struct:.3f} ms: CasADi already detects the stage structure, "
+        f"it is not solved as one dense stage; stopped after 1 iteration {t1:.3f} ms (the "
+        f"set-up, CasADi's conversion of the sparse data to HPIPM's stage blocks, the "
+        f"Python call, and one Riccati recursion over {st['N']} stages of {st['nx'][0]} "
+        f"states and {st['nu'][0]} controls), each further iteration {per_iter:.3f} ms. "
+        f"The QP-data call (Hessian, gradient, constraints, Jacobian) {t_data:.3f} ms. The "
+        f"condensed RTI's whole step at the same point (linearisation and condensing in one "
+        f"call, Hessian, QP, expansion, multipliers) {t_cond:.3f} ms."
+    )
 
 
 # ---------------------------------------------------------------------- report
@@ -507,7 +587,18 @@ def summarize(name: str, logs: list[dict], ref_cost: float | None, model) -> dic
         "cost": cost,
         "gap": None if ref_cost is None else 100 * (cost / ref_cost - 1),
         "target_solves": logs[0]["target_solves"],
+        "qp_stages": _stages(logs),
     }
+
+
+def _stages(logs: list[dict]) -> dict[str, int]:
+    """How many of the condensed RTI's QPs each stage settled (pooled)."""
+    out: dict[str, int] = {}
+    for lg in logs:
+        for st in lg["qp_stage"]:
+            if st:
+                out[st] = out.get(st, 0) + 1
+    return out
 
 
 def _table(rows: list[dict]) -> list[str]:
@@ -531,9 +622,9 @@ def _table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def markdown(rows, others, soft, chapter, repeats, load) -> str:
+def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
     by = {r["name"]: r for r in rows}
-    fast, before = by[FAST], by[BEFORE]
+    fast, before, cond = by[FAST], by[BEFORE], by[COND]
     d_same = by["do-mpc, chem_apc's IPOPT options"]
     d_dflt = by["do-mpc, default IPOPT options"]
     lines = [
@@ -563,13 +654,20 @@ def markdown(rows, others, soft, chapter, repeats, load) -> str:
         "the steady-state target solved again only when the estimated disturbances, bias "
         "or setpoints move by more than 0.3 % of their scale, and the EKF as one CasADi "
         "call (`ExtendedKalmanFilter.step`).",
+        "- The condensed RTI (`rti_condensed`, `chem_apc/control/rti_condensed.py`, named "
+        "explicitly here): the same NLP and the same Gauss-Newton step, the states condensed "
+        "out (forward substitution on the structural non-zeros, built once as CasADi "
+        "expressions, evaluated in one call through a zero-copy buffer), the dense QP in the "
+        "moves, slacks and fixed initial stage solved exactly (`rti_condensed_qp.py`: the "
+        "warm active set checked by its KKT conditions, else DAQP with the slacks held at "
+        "zero, else DAQP on the whole QP), the same estimator and cached target.",
         "- do-mpc 5.1.2: orthogonal collocation (Radau, degree 3), IPOPT (MUMPS), behind the "
         "fast default's estimator and cached target.",
         "- Closed-loop cost: sum over the run of the stage cost at the true plant state "
         "against the true best reachable steady state, plus the move terms; gap: against "
         "the full NLP solved to convergence.",
         "",
-        "Group 1 (round-robin among these six):",
+        "Group 1 (round-robin among these eight):",
         "",
         *_table(rows),
         "",
@@ -591,6 +689,23 @@ def markdown(rows, others, soft, chapter, repeats, load) -> str:
         f"steps), optimisation {fast['opt']:.3f} ms; before: estimator {before['est']:.3f}, "
         f"target {before['tgt']:.3f}, optimisation {before['opt']:.3f} ms. Closed-loop "
         f"cost of the fast default against the full NLP: {fast['gap']:+.3f} %.",
+        "",
+        f"Condensed RTI against chem_apc before, whole step: "
+        f"{before['step'] / cond['step']:.1f}x median "
+        f"({before['step_mean'] / cond['step_mean']:.1f}x mean; per-repeat medians "
+        f"{cond['step_spread'][0]:.3f}-{cond['step_spread'][1]:.3f} ms against "
+        f"{before['step_spread'][0]:.3f}-{before['step_spread'][1]:.3f} ms); against do-mpc "
+        f"given chem_apc's IPOPT options, median optimisation part: "
+        f"{d_same['opt'] / cond['opt']:.1f}x (solver call alone: "
+        f"{d_same['solve'] / cond['solve']:.1f}x); against the fast default (HPIPM): step "
+        f"{fast['step'] / cond['step']:.2f}x, solve {fast['solve'] / cond['solve']:.2f}x. "
+        f"Parts of the condensed step (medians): estimator {cond['est']:.3f} ms, target "
+        f"{cond['tgt']:.3f} ms, optimisation {cond['opt']:.3f} ms of which the backend "
+        f"{cond['solve']:.3f} ms. Its QPs, by the stage that settled them (pooled): "
+        + ", ".join(f"{k} {v}" for k, v in cond["qp_stages"].items())
+        + f". Closed-loop cost against the full NLP: {cond['gap']:+.3f} %.",
+        "",
+        probe,
         "",
         f"The stage-ordered NLP in full: {STAGE_SIZE}. The RTI's QP has the same variables "
         "and constraints, its Hessian the Gauss-Newton one (diagonal here: the CVs are "
@@ -653,7 +768,7 @@ def main() -> None:
     global STAGE_SIZE
     STAGE_SIZE = NonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
     chapter = chapter_controller_times(model)
-    md = markdown(rows, others, soft, chapter, args.repeats, load)
+    md = markdown(rows, others, soft, chapter, args.repeats, load, hpipm_probe(model))
     print(md)
     if not args.no_write:
         write_section("nmpc", md)

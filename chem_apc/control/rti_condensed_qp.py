@@ -47,8 +47,10 @@ DAQP_FLAGS = {
 
 def sense_of(lam: np.ndarray) -> np.ndarray:
     """DAQP's warm-start type of each constraint from its multiplier (CasADi's and DAQP's
-    sign: positive at the upper bound)."""
-    return np.where(lam > 0, ACTIVE_UPPER, np.where(lam < 0, ACTIVE_LOWER, 0)).astype(np.int32)
+    sign: positive at the upper bound); multipliers below 1e-9 of the largest count as
+    zero (an interior point's never are exactly)."""
+    tol = 1e-9 * max(1.0, float(np.abs(lam).max(initial=0.0)))
+    return np.where(lam > tol, ACTIVE_UPPER, np.where(lam < -tol, ACTIVE_LOWER, 0)).astype(np.int32)
 
 
 @dataclass
@@ -105,9 +107,11 @@ class CondensedQP:
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(c_w))):
             return None
         free = ~at_box
+        nf, nw = int(free.sum()), len(work)
+        if nw > nf:  # more active rows than free variables: dependent, not a vertex guess
+            return None
         a_w = self.rows[work]
         a_wf = a_w[:, free]
-        nf, nw = int(free.sum()), len(work)
         kkt = np.zeros((nf + nw, nf + nw))
         kkt[:nf, :nf] = self.hess[np.ix_(free, free)]
         kkt[:nf, nf:], kkt[nf:, :nf] = a_wf.T, a_wf
