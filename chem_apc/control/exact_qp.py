@@ -48,7 +48,7 @@ _DAQP_FLAGS = {
 }
 
 
-@dataclass
+@dataclass(slots=True)
 class QPSolution:
     """The outcome of :meth:`QPInstance.solve`.
 
@@ -213,18 +213,19 @@ class QPInstance:
             core.solve()
             info, sol = core.info, core.solution
             x, y = sol.x, sol.y
-        certified = (
-            info.status_val == 1
-            and info.status_polish == 1
-            and self._certified_residuals(
+        if info.status_val == 1 and info.status_polish == 1:
+            certified = self._certified_residuals(
                 info.prim_res, info.dual_res, info.duality_gap, info.obj_val
             )
-        )
-        return str(info.status), int(info.iter), x, y, certified
+            if certified:
+                return "solved", info.iter, x, y, True
+        return str(info.status), int(info.iter), x, y, False
 
     def _certified_residuals(self, prim: float, dual: float, gap: float, obj: float) -> bool:
-        scale = 1.0 + np.abs(self.q).max()
-        return prim <= KKT_TOL and dual <= KKT_TOL * scale and abs(gap) <= KKT_TOL * (1 + abs(obj))
+        if not (prim <= KKT_TOL and abs(gap) <= KKT_TOL * (1 + abs(obj))):
+            return False
+        # (the scale 1 + |q| is at least 1: a residual below the bare tolerance passes)
+        return dual <= KKT_TOL or dual <= KKT_TOL * (1.0 + np.abs(self.q).max())
 
     def _daqp(self) -> tuple[int, int, np.ndarray, np.ndarray]:
         if not self._daqp_ready:

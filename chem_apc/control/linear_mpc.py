@@ -69,11 +69,12 @@ ACTIVE_TOL = 1e-5
 """A constraint is reported active within this fraction of the variable's scale."""
 
 
-@dataclass
+@dataclass(slots=True)
 class _Solved:
-    """A solved step: projected plan (Nc x nu), CV prediction (Np x ncv, model units), the
-    plan's hard-limit gaps (:meth:`LinearMPC._gaps`), its true cost and how the QP was
-    solved (:class:`~chem_apc.control.qp.MoveQP`)."""
+    """A solved step: projected plan (Nc x nu), CV prediction (current CVs, then Np
+    steps: ``Np + 1 x ncv``, model units), the plan's hard-limit gaps
+    (:meth:`LinearMPC._gaps`), its true cost and how the QP was solved
+    (:class:`~chem_apc.control.qp.MoveQP`)."""
 
     plan: np.ndarray
     y_pred: np.ndarray
@@ -160,10 +161,15 @@ class LinearMPC(PredictiveController):
                 f"the injected estimator's model ({self.aug.nx} states, {self.aug.nu} inputs, "
                 f"{self.aug.ny} outputs) does not fit model '{model.name}'"
             )
+        if not np.array_equal(self.aug.measured_index, self._dm_index):
+            raise ConfigError(
+                "the injected estimator's model takes the measured disturbances "
+                f"{self.aug.measured_index.tolist()} as known inputs, the settings name "
+                f"{self._dm_index.tolist()} ('measured_disturbances'); build both from the "
+                "same settings (linear_parts)"
+            )
         self.cv = np.asarray(settings.cv_index, int)
         self.ycv0 = self.y0[self.cv]
-        self._c_cv, self._d_cv = self.aug.C[self.cv], self.aug.D[self.cv]
-        self._feedthrough = bool(np.any(self._d_cv))
         self.su = np.array([v.scale for v in model.inputs])
         self.sy = np.array([model.outputs[i].scale for i in self.cv])
         self.np_, self.nc = settings.prediction_horizon, settings.control_horizon
@@ -171,13 +177,29 @@ class LinearMPC(PredictiveController):
         self.fallback = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
-        self.qp = MoveQP(self.pred, self.np_, self.nc, self.su, self.sy, self.ycv0, settings)
+        self._dm0 = self.d0[self._dm_index]
+        self.qp = MoveQP(
+            self.pred,
+            self.np_,
+            self.nc,
+            self.su,
+            self.sy,
+            self.ycv0,
+            settings,
+            (self.u0, self._dm0),
+        )
         self.qps = self.qp.instances
+        na, nu = self.aug.na, model.nu
+        self._w = np.zeros(na + nu + len(self._dm_index))  # [z; u_prev; measured d]
+        self._w_parts = (slice(0, na), slice(na, na + nu), slice(na + nu, None))
+        self._gap_rows = np.empty((4, self.nc, nu))
+        self._d0_est = self.d0[self.aug.disturbance_index]
         self._cache_settings()
         self._zero_u = np.zeros(model.nu)
         self._u_ref = self._zero_u
         self._u_last = self.u0.copy()
         self._last_iterations = 0
+        self._reported: tuple = (None, {})  # (target, its y_target/u_target in model units)
 
     # ------------------------------------------------------------------ set-up
     def _target_limits(self, s: MPCSettings) -> TargetLimits:
@@ -188,6 +210,7 @@ class LinearMPC(PredictiveController):
         s = self.settings
         self._cv_active = np.asarray(self.modes.cv_active(s.cv_names), bool)
         self._rate = np.asarray(s.mv_rate_limits, float)
+        self._neg_rate = -self._rate
         self._reach = np.arange(1, self.nc + 1)[:, None] * self._rate
         self._mv_lo, self._mv_hi = np.asarray(s.mv_lower, float), np.asarray(s.mv_upper, float)
         self._cv_lo, self._cv_hi = np.asarray(s.cv_lower, float), np.asarray(s.cv_upper, float)
@@ -199,14 +222,16 @@ class LinearMPC(PredictiveController):
         ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
         self._whole = np.array([self.np_])
         self._step_targets: tuple = (None, None)  # (inputs, targets) of the last step
-        self._cumulate = np.tril(np.ones((self.nc, self.nc)))
         self._segments = (b"", np.zeros(1, int), self._whole)
 
     # ------------------------------------------------------------------ hooks of the base
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
         """The estimate reproduces ``y`` and is as close to a steady state at ``u`` as the
         outputs allow; the plan is to hold ``u``."""
-        self.estimator.initialize(y - self.y0, u - self.u0)
+        if self._dm_index.size:
+            self.estimator.initialize(y - self.y0, u - self.u0, self._dm - self._dm0)
+        else:
+            self.estimator.initialize(y - self.y0, u - self.u0)
         self.fallback.accept(np.tile(u, (self.nc, 1)))
         self._u_last = u.copy()
         self._reset_warm_start()
@@ -222,10 +247,14 @@ class LinearMPC(PredictiveController):
         self.fallback.max_consecutive_failures = int(settings.max_consecutive_failures)
 
     def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
+        est = self.estimator
+        known = (self._dm - self._dm0,) if self._dm_index.size else ()
         if not np.isfinite(y).all():
-            self.estimator.predict(u_prev - self.u0)
+            est.predict(u_prev - self.u0, *known)
         elif fresh:
-            self.estimator.update(y - self.y0, u_prev - self.u0)
+            est.update(y - self.y0, u_prev - self.u0, *known)
+        elif known:  # (the sample of initialize(), with this step's disturbances)
+            est.dm = known[0]
 
     def _solve_step(self, r, u_prev, trajectory, mv_targets) -> MPCResult:
         # the target's stated reference: the MV targets where given, else the nominal input
@@ -233,10 +262,7 @@ class LinearMPC(PredictiveController):
             self._u_ref = self._zero_u
         else:
             self._u_ref = np.where(np.isfinite(mv_targets), mv_targets - self.u0, 0.0)
-        rows = self._reference_rows(trajectory)
-        if rows is not None and not np.isfinite(rows).all():
-            return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
-        return self._solve(r, rows, u_prev)
+        return self._solve(r, self._reference_rows(trajectory), u_prev)
 
     # ------------------------------------------------------------------ the step
     def _reset_warm_start(self) -> None:
@@ -260,8 +286,12 @@ class LinearMPC(PredictiveController):
         setpoints, the trajectory, the disturbance estimate and the reference are those of
         the last step bit for bit, its targets are returned as they are (the target's own
         cache, :mod:`chem_apc.control.targets`, covers inputs that differ by a little).
+        ``p`` is the disturbance estimate followed by the measured disturbances
+        (deviations). None: a non-finite trajectory.
         """
         p = self.estimator.z[self.aug.nx :]
+        if self._dm_index.size:
+            p = np.concatenate([p, self._dm - self._dm0])
         u_ref = self._u_ref
         key = (
             r.tobytes(),
@@ -271,6 +301,8 @@ class LinearMPC(PredictiveController):
         )
         if key == self._step_targets[0]:
             return self._step_targets[1]
+        if rows is not None and not np.isfinite(rows).all():
+            return None
         out = self._computed_targets(r, rows, p)
         if out[0].ok and all(t.ok for t in out[1]):
             self._step_targets = (key, out)
@@ -303,12 +335,15 @@ class LinearMPC(PredictiveController):
     def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:
         timing, t0 = self._timing, time.perf_counter()
         try:
-            current, found, runs = self._targets(r, rows)
+            targets = self._targets(r, rows)
         except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
             return self._fail(u_prev, f"target calculation raised {exc!r}", None)
         finally:
             t1 = time.perf_counter()
             timing.target += t1 - t0
+        if targets is None:
+            return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
+        current, found, runs = targets
         if not current.ok or not all(t.ok for t in found):
             bad = current if not current.ok else next(t for t in found if not t.ok)
             return self._fail(u_prev, bad.message, current)
@@ -325,8 +360,9 @@ class LinearMPC(PredictiveController):
         """Update and solve the step's QP; the projected plan with its true cost (soft-limit
         penalty included), or the reason nothing was found."""
         found, runs, box = data
-        u_dev = u_prev - self.u0
-        step: StepData = self.qp.data(self.estimator.z, u_dev, u_prev, found, runs, box)
+        w, (zs, us, ms) = self._w, self._w_parts
+        w[zs], w[us], w[ms] = self.estimator.z, u_prev, self._dm
+        step: StepData = self.qp.load(w, u_prev, found, runs, box)
         try:
             sol: StepSolution = self.qp.solve(step)
         except (ValueError, RuntimeError) as exc:
@@ -334,17 +370,24 @@ class LinearMPC(PredictiveController):
         if not sol.ok:
             self._last_iterations = sol.iterations
             return sol.reason
-        v = sol.v
-        moves = v.reshape(self.nc, -1) * self.su
-        plan = u_prev + self._cumulate @ moves
+        v, nc, nv = sol.v, self.nc, self.qp.nv
+        out = self.qp.out_map @ v  # [plan - u_prev; moves; G v]
+        plan = out[:nv].reshape(nc, -1)
+        plan += u_prev
+        moves = out[nv : 2 * nv].reshape(nc, -1)
         gaps = self._gaps(plan, moves, box)
         if not gaps.max() <= 0.0:
             plan = self._project(plan, u_prev, box)  # (by rounding, or an uncertified plan)
             moves = self._moves(plan, u_prev)
             gaps = self._gaps(plan, moves, box)
             v = (moves / self.su).ravel()
-        gv = self.pred.g @ v
-        y_pred = (step.free + gv).reshape(self.np_, -1) * self.sy + self.ycv0
+            out[2 * nv :] = self.pred.g @ v
+        ncv = len(self.cv)
+        y_s = np.empty(ncv + self.qp.ns)  # current and predicted CVs, scaled
+        y_s[:ncv] = step.now
+        np.add(step.free, out[2 * nv :], out=y_s[ncv:])
+        y_pred = y_s.reshape(-1, ncv) * self.sy
+        y_pred += self.ycv0
         status = f"solved ({sol.solver}, {sol.stage} QP)"
         if not sol.certified:
             status = f"solved, KKT conditions not certified ({sol.solver}, {sol.stage} QP)"
@@ -353,7 +396,7 @@ class LinearMPC(PredictiveController):
             y_pred,
             gaps,
             status,
-            self.qp.cost(v, step, gv),
+            self.qp.cost(v, step, y_s[ncv:]),
             sol.iterations,
             sol.solve_time,
             sol.certified,
@@ -384,26 +427,24 @@ class LinearMPC(PredictiveController):
 
     def _success(self, sol: _Solved, u_prev, box, current) -> MPCResult:
         plan = sol.plan
-        y_pred = np.concatenate([self._current_cv(u_prev)[None, :], sol.y_pred])
         self.fallback.accept(plan)
-        self._u_last = plan[0].copy()
-        level, msg = DiagnosticLevel.OK, sol.note
-        if not sol.certified:
-            level = DiagnosticLevel.WARN
+        u = plan[0].copy()
+        self._u_last = u.copy()
+        y_pred = sol.y_pred[1:]
         return MPCResult(
             status=SolveStatus.OPTIMAL,
-            u=plan[0].copy(),
-            level=level,
-            message=msg,
+            u=u,
+            level=DiagnosticLevel.OK if sol.certified else DiagnosticLevel.WARN,
+            message=sol.note,
             solver_status=sol.status,
             u_plan=plan,
-            y_pred=y_pred,
+            y_pred=sol.y_pred,
             objective=sol.objective,
             iterations=sol.iterations,
             solve_time_s=sol.solve_time,
             consecutive_failures=0,
-            active_constraints=self._active(sol.gaps, sol.y_pred),
-            soft_violation=self._violation(sol.y_pred),
+            active_constraints=self._active(sol.gaps, y_pred),
+            soft_violation=self._violation(y_pred) if self._soft else 0.0,
             **self._estimates(current),
         )
 
@@ -418,29 +459,37 @@ class LinearMPC(PredictiveController):
     def _moves_scaled(self, plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         return (self._moves(plan, u_prev) / self.su).ravel()
 
-    def _current_cv(self, u_prev: np.ndarray) -> np.ndarray:
-        y = self._c_cv @ self.estimator.z + self.ycv0
-        return y + self._d_cv @ (u_prev - self.u0) if self._feedthrough else y
-
     def _estimates(self, target) -> dict:
         a, z = self.aug, self.estimator.z
         p = z[a.nx :]
-        d_hat = self.d0[a.disturbance_index] + p if a.kind == "input" else p.copy()
+        d_hat = self._d0_est + p if a.kind == "input" else p.copy()
         out = {"x_hat": self.x0 + z[: a.nx], "d_hat": d_hat}
         if target is not None:
-            out.update(
-                y_target=target.y + self.ycv0,
-                u_target=target.u + self.u0,
-                target_reachable=bool(target.reachable),
-            )
+            last, reported = self._reported
+            if target is not last:  # (the step reuses its targets while the inputs stay)
+                reported = {
+                    "y_target": target.y + self.ycv0,
+                    "u_target": target.u + self.u0,
+                    "target_reachable": bool(target.reachable),
+                }
+                self._reported = (target, reported)
+            out["y_target"] = reported["y_target"].copy()
+            out["u_target"] = reported["u_target"].copy()
+            out["target_reachable"] = reported["target_reachable"]
         return out
 
     def _gaps(self, plan: np.ndarray, moves: np.ndarray, box) -> np.ndarray:
         """Largest excess over each hard limit along the plan (``3 nu``: upper, lower,
         rate; model units, negative where the limit is not reached)."""
         lo, hi = box
-        rows = np.concatenate([plan - hi, lo - plan, np.abs(moves) - self._rate], axis=1)
-        return rows.max(axis=0)
+        rows = self._gap_rows
+        np.subtract(plan, hi, out=rows[0])
+        np.subtract(lo, plan, out=rows[1])
+        np.subtract(moves, self._rate, out=rows[2])
+        np.subtract(self._neg_rate, moves, out=rows[3])
+        worst = rows.max(axis=1)
+        np.maximum(worst[2], worst[3], out=worst[2])
+        return worst[:3].ravel()
 
     def _active(self, gaps: np.ndarray, y_pred: np.ndarray) -> list[str]:
         """Names of the limits that the plan (its ``gaps``) or the prediction touches."""
@@ -448,8 +497,7 @@ class LinearMPC(PredictiveController):
         if self._soft:
             cv = np.concatenate([y_pred - self._cv_hi, self._cv_lo - y_pred], axis=1)
             flags = np.concatenate([flags, cv.max(axis=0) >= self._tol_y])
-        names = self._constraint_names
-        return [names[i] for i in np.flatnonzero(flags).tolist()]
+        return [n for n, f in zip(self._constraint_names, flags.tolist()) if f]
 
     def _violation(self, y_pred: np.ndarray) -> float:
         """Largest predicted soft-limit violation, as a fraction of the CV's scale."""
@@ -490,10 +538,14 @@ class LinearMPC(PredictiveController):
         return np.minimum(self._mv_lo, u_prev + reach), np.maximum(self._mv_hi, u_prev - reach)
 
     def _hold_prediction(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """CV prediction with ``u`` held over the horizon (model units)."""
-        pred, z = self.pred, self.estimator.z
-        y = pred.phi @ z + pred.g1 @ (u - self.u0) + pred.f
-        return np.vstack([self._current_cv(u_prev), y.reshape(self.np_, -1) * self.sy + self.ycv0])
+        """CV prediction with ``u`` held over the horizon, the current CVs first (model
+        units)."""
+        w, (zs, us, ms) = self._w.copy(), self._w_parts
+        w[zs], w[us], w[ms] = self.estimator.z, u_prev, self._dm
+        now = self.qp.response(w)[: len(self.cv)]
+        w[us] = u
+        y = np.concatenate([now, self.qp.response(w)[len(self.cv) :]])
+        return y.reshape(self.np_ + 1, -1) * self.sy + self.ycv0
 
     def _not_solved(self, u_hold: np.ndarray, message: str) -> MPCResult:
         u = np.asarray(u_hold, float).copy()

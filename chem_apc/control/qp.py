@@ -52,35 +52,45 @@ VIOLATION_TOL = 1e-10
 
 @dataclass
 class Condensed:
-    """Prediction of the scaled CVs over ``Np`` steps: ``Y = Phi z + G1 u_prev + F + G v``.
+    """Prediction of the scaled CVs over ``Np`` steps:
+    ``Y = Phi z + G1 u_prev + Gm m + F + G v``.
 
     ``z`` is the augmented deviation state, ``u_prev`` the deviation input held over the
-    last interval, ``v`` the scaled moves; rows are ``(k - 1) * ncv + i``.
+    last interval, ``m`` the measured disturbances (deviations, held over the horizon),
+    ``v`` the scaled moves; rows are ``(k - 1) * ncv + i``. ``now`` maps ``[z; u_prev;
+    m]`` to the current scaled CVs.
     """
 
     phi: np.ndarray
     g1: np.ndarray
     f: np.ndarray
     g: np.ndarray
+    gm: np.ndarray
+    now: np.ndarray
 
 
 def condense(
     aug: AugmentedModel, cv: np.ndarray, n_p: int, n_c: int, su: np.ndarray, sy: np.ndarray
 ) -> Condensed:
-    """Build the condensed prediction (moves after ``n_c`` held)."""
+    """Build the condensed prediction (moves after ``n_c`` held, measured disturbances
+    held at their current value)."""
     na, nu, ncv = aug.na, aug.nu, len(cv)
     c, b, d = aug.C[cv], aug.B, aug.D[cv]
+    bm, dm = aug.Bm, aug.Dm[cv]
     powers = [np.eye(na)]
     for _ in range(n_p):
         powers.append(aug.A @ powers[-1])
     phi = np.vstack([c @ powers[k] for k in range(1, n_p + 1)])
     gamma = np.zeros((n_p * ncv, n_c * nu))
+    gm = np.zeros((n_p * ncv, bm.shape[1]))
     f = np.zeros(n_p * ncv)
-    drift = np.zeros(na)
+    drift, known = np.zeros(na), np.zeros_like(bm)
     for k in range(1, n_p + 1):
         rows = slice((k - 1) * ncv, k * ncv)
         drift = aug.A @ drift + aug.offset
+        known = aug.A @ known + bm
         f[rows] = c @ drift
+        gm[rows] = c @ known + dm
         for j in range(k):
             blk = min(j, n_c - 1)
             gamma[rows, blk * nu : (blk + 1) * nu] += c @ powers[k - 1 - j] @ b
@@ -90,25 +100,32 @@ def condense(
     cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(nu))
     g = gamma @ cum * np.tile(su, n_c)
     inv = 1.0 / np.tile(sy, n_p)
-    return Condensed(phi * inv[:, None], g1 * inv[:, None], f * inv, g * inv[:, None])
+    now = np.hstack([c, d, dm]) / sy[:, None]
+    return Condensed(
+        phi * inv[:, None], g1 * inv[:, None], f * inv, g * inv[:, None], gm * inv[:, None], now
+    )
 
 
 # ---------------------------------------------------------------------- the step's QP
-@dataclass
+@dataclass(slots=True)
 class StepData:
     """The data of one step (scaled units).
 
     Attributes:
+        now: the current CVs (``ncv``).
         free: free response of the CVs (inputs held at u_prev), ``Np * ncv``.
-        err: ``free - Y_t``.
+        y_ref: the CV targets per step (``Np * ncv``).
+        q: the linear cost term of the moves (normalised, ``Nc * nu``).
         hold: scaled distance of the held input to the MV targets, per move (``Nc * nu``).
         const_u: the MV-target cost that no move changes (targets varying after ``Nc``).
         box_lo, box_hi: limits of ``cum(v)``, the inputs relative to u_prev (``Nc * nu``).
         soft_lo, soft_hi: soft CV limits per CV and step (``Np * ncv``, may be infinite).
     """
 
+    now: np.ndarray
     free: np.ndarray
-    err: np.ndarray
+    y_ref: np.ndarray
+    q: np.ndarray
     hold: np.ndarray
     const_u: float
     box_lo: np.ndarray
@@ -117,7 +134,7 @@ class StepData:
     soft_hi: np.ndarray
 
 
-@dataclass
+@dataclass(slots=True)
 class StepSolution:
     """The optimum of one step, summed over the stages that were solved.
 
@@ -165,6 +182,13 @@ class MoveQP:
     """The step's QP in the scaled moves (see the module docstring): three stages built
     once; weights, rates and limits are updated in place (:meth:`configure`).
 
+    The step's data is affine in ``w = [z; u_prev; m]`` (augmented deviation state, the
+    applied input and the measured disturbances, both in model units): one product
+    ``M w + m0`` gives the current CVs, the free response and the linear cost term
+    (:meth:`load`); ``m0`` holds the operating point and the targets' part, kept while the
+    targets are the same objects (the controller reuses its targets while their inputs
+    stay).
+
     Args:
         pred: the condensed prediction.
         n_p, n_c: horizons.
@@ -172,6 +196,7 @@ class MoveQP:
         y_offset: the CVs at the operating point (soft limits are relative to it).
         settings: resolved settings (weights, rates, soft limits, ``soft_limit_weight``,
             ``max_iterations``).
+        origin: the operating point's input and measured disturbances (model units).
     """
 
     def __init__(
@@ -183,6 +208,7 @@ class MoveQP:
         sy: np.ndarray,
         y_offset: np.ndarray,
         settings: MPCSettings,
+        origin: tuple[np.ndarray, np.ndarray],
     ) -> None:
         self.pred, self.n_p, self.n_c, self.su, self.sy = pred, n_p, n_c, su, sy
         self.y_offset = np.asarray(y_offset, float)
@@ -190,10 +216,13 @@ class MoveQP:
         self.nv, self.ns = n_c * self.nu, n_p * self.ncv
         nv, ns, g = self.nv, self.ns, pred.g
         self.cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(self.nu))
-        self._phi_g1 = np.hstack([pred.phi, pred.g1])
         self._inv_su = 1.0 / su
+        self._origin = np.concatenate([np.zeros(pred.phi.shape[1]), *origin])
+        self._u0_s = np.asarray(origin[0], float) * self._inv_su
         self._cv_of_row = np.tile(np.arange(self.ncv), n_p)
         self._no_hold = np.zeros(nv)
+        self.out_map = np.vstack([self.cum * np.tile(su, n_c), np.diag(np.tile(su, n_c)), g])
+        """``v`` to ``[plan - u_prev; moves; G v]`` (model units, model units, scaled)."""
         self._weights(settings)
         h = self.hessians()
         structure = (np.abs(g).T @ np.abs(g) + np.eye(nv) + self.cum.T @ self.cum) != 0
@@ -208,6 +237,11 @@ class MoveQP:
             "hard": QPInstance(h["free"], np.vstack([self.cum, g]), its, structure, budget),
             "slack": QPInstance(h["slack"], slack_rows, its, pattern, budget),
         }
+        free = self.instances["free"]
+        self._box_views = (
+            free.l[free.nt :].reshape(n_c, self.nu),
+            free.u[free.nt :].reshape(n_c, self.nu),
+        )
         self._static_bounds()
 
     # ------------------------------------------------------------------ settings
@@ -231,6 +265,20 @@ class MoveQP:
         """Cost scale: the solvers minimise ``J / c`` (largest Hessian diagonal 1)."""
         self._gw = (2.0 / self.c) * g.T * self.wy
         self._cw = (2.0 / self.c) * cum.T * self.wu
+        self._affine_map()
+
+    def _affine_map(self) -> None:
+        """``M`` and the target-free part of ``m0`` (class docstring)."""
+        p, nu = self.pred, self.nu
+        response = np.hstack([p.phi, p.g1, p.gm])
+        held = np.zeros((self.nv, response.shape[1]))  # w -> the held input, scaled, per move
+        na = p.phi.shape[1]
+        held[:, na : na + nu] = np.tile(np.diag(self._inv_su), (self.n_c, 1))
+        self._map = np.vstack([p.now, response, self._gw @ response + self._cw @ held])
+        self._m0 = np.concatenate([np.zeros(self.ncv), p.f, self._gw @ p.f]) - (
+            self._map @ self._origin
+        )
+        self._for_targets: tuple = (None, None, None)  # (targets, runs, their data)
 
     def hessians(self) -> dict[str, np.ndarray]:
         """Normalised Hessians ``2 H / c`` of the stages (the slack one block-diagonal)."""
@@ -269,52 +317,95 @@ class MoveQP:
             qp.reset_warm_start()
 
     # ------------------------------------------------------------------ data
-    def data(
+    def _target_data(self, targets: list, runs: np.ndarray) -> tuple:
+        """``(m0, y_ref, b, const_u)`` of the targets: ``m0`` with their part of the
+        cost, the CV targets per step, the scaled MV targets per move (``Nc x nu``, model
+        units over the scale) and their constant cost. Kept for the same target and run
+        objects."""
+        last = self._for_targets
+        if targets is last[0] and runs is last[1]:
+            return last[2]
+        if len(targets) == 1:
+            y_ref = (targets[0].y / self.sy)[self._cv_of_row]
+        else:
+            y_ref = np.repeat(np.array([t.y for t in targets]) / self.sy, runs, axis=0).ravel()
+        q_t = -self._gw @ y_ref
+        b, const_u = self._no_hold.reshape(self.n_c, self.nu), 0.0
+        if self.has_wu:
+            u_t = np.repeat(np.array([t.u for t in targets]) * self._inv_su, runs, axis=0)
+            tail = u_t[self.n_c - 1 :]
+            mean = tail.mean(axis=0)
+            b_dev = np.vstack([u_t[: self.n_c - 1], mean])
+            const_u = float(((tail - mean) ** 2 * self.wu_step).sum())
+            q_t -= self._cw @ b_dev.ravel()
+            b = b_dev + self._u0_s
+        m0 = self._m0.copy()
+        m0[self.ncv + self.ns :] += q_t
+        data = (m0, y_ref, b, const_u)
+        self._for_targets = (targets, runs, data)
+        return data
+
+    def load(
         self,
-        z: np.ndarray,
-        u_dev: np.ndarray,
+        w: np.ndarray,
         u_prev: np.ndarray,
         targets: list,
         runs: np.ndarray,
         box: tuple[np.ndarray, np.ndarray],
     ) -> StepData:
-        """The step's data: state ``z`` and held input ``u_dev`` (deviations), ``u_prev``
-        and the MV limits per move ``box`` (Nc x nu each, input units), and the steady-state
-        targets (deviations, with ``.y`` and ``.u``) that hold for ``runs`` consecutive
-        prediction steps each (one target for the whole horizon when not previewing)."""
-        free = self._phi_g1 @ np.concatenate([z, u_dev]) + self.pred.f
-        if len(targets) == 1:
-            err = free - (targets[0].y / self.sy)[self._cv_of_row]
-        else:
-            y_ref = np.repeat(np.array([t.y for t in targets]) / self.sy, runs, axis=0)
-            err = free - y_ref.ravel()
-        if self.has_wu:
-            b = np.repeat(np.array([t.u for t in targets]) * self._inv_su, runs, axis=0)
-            tail = b[self.n_c - 1 :]
-            mean = tail.mean(axis=0)
-            hold = np.tile(u_dev * self._inv_su, self.n_c) - np.concatenate(
-                [b[: self.n_c - 1].ravel(), mean]
-            )
-            const_u = float(((tail - mean) ** 2 * self.wu_step).sum())
-        else:
-            hold, const_u = self._no_hold, 0.0
-        lo = ((box[0] - u_prev) * self._inv_su).ravel()
-        hi = ((box[1] - u_prev) * self._inv_su).ravel()
-        return StepData(free, err, hold, const_u, lo, hi, self.soft_lo, self.soft_hi)
+        """The step's data, and stage 1's bounds written into its instance.
 
-    def cost(self, v: np.ndarray, d: StepData, gv: np.ndarray | None = None) -> float:
+        ``w = [z; u_prev; m]`` (deviation state; input and measured disturbances in model
+        units), ``box`` the MV limits per move (``Nc x nu`` each, model units), the
+        steady-state targets (deviations, with ``.y`` and ``.u``) holding for ``runs``
+        consecutive prediction steps each (one target for the whole horizon when not
+        previewing). ``targets`` and ``runs`` must not be changed afterwards (their data
+        is kept while they are the same objects).
+        """
+        m0, y_ref, b, const_u = self._target_data(targets, runs)
+        out = self._map @ w
+        out += m0
+        ncv, top = self.ncv, self.ncv + self.ns
+        if self.has_wu:
+            hold = (u_prev * self._inv_su - b).ravel()
+        else:
+            hold = self._no_hold
+        lo, hi = self._box_views
+        np.subtract(box[0], u_prev, out=lo)
+        lo *= self._inv_su
+        np.subtract(box[1], u_prev, out=hi)
+        hi *= self._inv_su
+        return StepData(
+            out[:ncv],
+            out[ncv:top],
+            y_ref,
+            out[top:],
+            hold,
+            const_u,
+            lo.ravel(),
+            hi.ravel(),
+            self.soft_lo,
+            self.soft_hi,
+        )
+
+    def response(self, w: np.ndarray) -> np.ndarray:
+        """The current and free-response CVs (scaled, ``ncv + Np * ncv``) at ``w``."""
+        top = self.ncv + self.ns
+        return self._map[:top] @ w + self._m0[:top]
+
+    def cost(self, v: np.ndarray, d: StepData, y: np.ndarray | None = None) -> float:
         """``J(v)``, the plan's true cost, soft-limit penalty included (module docstring).
 
-        ``gv``: ``G v`` if the caller has it already.
+        ``y``: the predicted scaled CVs ``free + G v`` if the caller has them already.
         """
-        gv = self.pred.g @ v if gv is None else gv
-        y = d.err + gv
-        total = y @ (self.wy * y) + v @ (self.wm * v)
+        y = d.free + self.pred.g @ v if y is None else y
+        e = y - d.y_ref
+        total = e @ (self.wy * e) + v @ (self.wm * v)
         if self.has_wu:
             u = d.hold + self.cum @ v
             total += u @ (self.wu * u) + d.const_u
         if self.soft:
-            s = self._violations(d.free + gv)
+            s = self._violations(y)
             total += self.rho * (s.sum() + SOFT_QUADRATIC * s @ s)
         return float(total)
 
@@ -327,15 +418,13 @@ class MoveQP:
 
     # ------------------------------------------------------------------ solving
     def solve(self, d: StepData) -> StepSolution:
-        """The optimum of ``J`` for the data ``d`` (stages 1-3; ``ok`` False: none found)."""
+        """The optimum of ``J`` for the data ``d`` of :meth:`load` (stages 1-3; ``ok``
+        False: none found)."""
         nv, ns = self.nv, self.ns
-        q = self._gw @ d.err
-        if self.has_wu:
-            q += self._cw @ d.hold
+        q = d.q
         tally = StepSolution()
         free = self.instances["free"]
         free.q[:nv] = q
-        free.l[free.nt :], free.u[free.nt :] = d.box_lo, d.box_hi
         sol = tally.add(free.solve(), "free")
         if not sol.ok:
             return tally

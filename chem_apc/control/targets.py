@@ -1,6 +1,7 @@
 """Steady-state target calculation for offset-free linear MPC.
 
-Given the disturbance estimate ``p``, find the steady state ``(x_s, u_s)`` of the
+Given the disturbance estimate ``p`` (followed by the measured disturbances, known
+inputs of the model: ``aug.Bm``, ``aug.Dm``), find the steady state ``(x_s, u_s)`` of the
 augmented deviation model whose CVs equal the setpoints, with ``u_s`` inside the hard MV
 limits and the CVs inside their soft limits. When no such point exists the closest
 reachable one is taken: weighted least squares of ``(y_s - r) / scale`` with the CV
@@ -113,9 +114,14 @@ class SteadyStateTarget:
         nx, nu = aug.nx, aug.nu
         self.ncv = len(cv_index)
         self.sx, self.su, self.sy = x_scale, u_scale, y_scale
-        self.a_xx, self.a_xp = aug.A[:nx, :nx], aug.A[:nx, nx:]
+        self.a_xx = aug.A[:nx, :nx]
+        # the estimated disturbances and the measured ones enter the steady state alike
+        self.a_xp = np.hstack([aug.A[:nx, nx:], aug.Bm[:nx]])
         self.b_x = aug.B[:nx]
-        self.c_x, self.c_p = aug.C[cv_index, :nx], aug.C[cv_index, nx:]
+        self.c_x = aug.C[cv_index, :nx]
+        self.c_p = np.hstack([aug.C[cv_index, nx:], aug.Dm[cv_index]])
+        self.n_known = self.a_xp.shape[1]
+        """Entries of ``p`` in :meth:`compute`: ``aug.nd`` estimated, ``aug.nm`` measured."""
         self.d_cv = aug.D[cv_index]
         self.c_off = aug.offset[:nx]
         self._scale = np.concatenate([x_scale, u_scale])
@@ -163,7 +169,7 @@ class SteadyStateTarget:
         k = scale[:, None] * np.linalg.pinv(ms)
         n_ref = np.eye(nx + nu) - k @ (ms / scale)
         out = np.vstack([np.eye(nx + nu), np.hstack([self.c_x, self.d_cv])])
-        nd = self.aug.nd
+        nd = self.n_known
         b_p = np.vstack([self.a_xp, -self.c_p[act]]) if nd else np.zeros((nx + nact, 0))
         y_p = np.vstack([np.zeros((nx + nu, nd)), self.c_p])
         return (out @ n_ref, out @ k[:, nx:], out @ k @ b_p + y_p, out @ k[:, :nx] @ self.c_off)
@@ -246,6 +252,9 @@ class SteadyStateTarget:
         active: np.ndarray | None = None,
     ) -> TargetResult:
         """Target for disturbance estimate ``p`` and CV setpoints ``r`` (deviations).
+
+        ``p``: the estimated disturbance states, then the measured disturbances
+        (``aug.nd + aug.nm`` entries, deviations from the operating point).
 
         ``u_ref`` (deviation) picks among equally good targets: the one nearest to it
         (and to the nominal state), in scaled units.
