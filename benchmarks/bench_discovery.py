@@ -208,8 +208,13 @@ def configurations(folder: Path) -> dict[str, dict[str, str]]:
     return out
 
 
-def summary(results: list[RoundResult]) -> tuple[int, int, int, str]:
-    """(rounds with a miss, missed pairs, pairs in all, latency text)."""
+LATE_S = 1.5
+"""A pair heard later than this counts as late: by then a node publishing every 0.1 s to
+1 s (measurements, targets) has sent samples that a volatile reader never gets."""
+
+
+def summary(results: list[RoundResult]) -> tuple[int, int, int, str, int]:
+    """(rounds with a miss, missed pairs, pairs in all, latency text, pairs late)."""
     missed_rounds = sum(1 for r in results if r.misses or r.not_ready)
     missed = sum(len(r.misses) for r in results)
     total = sum(r.peers * (r.peers - 1) for r in results)
@@ -219,7 +224,13 @@ def summary(results: list[RoundResult]) -> tuple[int, int, int, str]:
         if lat.size
         else "-"
     )
-    return missed_rounds, missed, total, text
+    return missed_rounds, missed, total, text, int((lat > LATE_S).sum())
+
+
+HEADER = (
+    "| configuration | rounds with a miss | pairs missed | pairs heard later than {} s "
+    "| latency p50 / p95 / max [s] |\n|---|---|---|---|---|"
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -254,8 +265,8 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 r = results[-1]
                 print(f"{name}: round {k}: misses {len(r.misses)} {r.misses[:6]}", flush=True)
-            bad, missed, total, lat = summary(results)
-            rows.append(f"| {name} | {bad} of {rounds} | {missed} of {total} | {lat} |")
+            bad, missed, total, lat, late = summary(results)
+            rows.append(f"| {name} | {bad} of {rounds} | {missed} of {total} | {late} | {lat} |")
     load = os.getloadavg()
     text = f"""## Discovery of late publishers under each DDS configuration
 
@@ -265,8 +276,7 @@ Machine: {machine_line()}; load average {load[0]:.1f} at the end. Script:
 
 Method: {__doc__.split(chr(10) + chr(10))[1].strip()}
 
-| configuration | rounds with a miss | pairs missed | latency p50 / p95 / max [s] |
-|---|---|---|---|
+{HEADER.format(LATE_S)}
 {chr(10).join(rows)}
 """
     print(text)
