@@ -39,6 +39,7 @@ from chem_apc.bags.kpis import (
     topic_in,
 )
 from chem_apc.bags.reader import BagData, NamedSeries, read_bag
+from chem_apc.bags.regression import IGNORED_FIELDS, is_wall_time_field
 from chem_apc.bags.report_economics import EconomicsSeries, economics_series
 
 __all__ = [
@@ -465,6 +466,8 @@ def _compare_values(
     result.max_abs_diff[topic] = {n: float(d) for n, d in zip(names, worst)}
     bad = ~np.isclose(a, b, rtol=rtol, atol=atol, equal_nan=True).reshape(-1, len(names))
     for j in np.flatnonzero(bad.any(axis=0)):
+        if is_wall_time_field(names[j]) or names[j] in IGNORED_FIELDS:
+            continue  # wall time and solver effort differ between equal runs
         result.problems.append(
             f"{topic}: {names[j]} differs by up to {worst[j]:.6g} "
             f"(rtol {rtol:g}, atol {atol:g}) in {int(bad[:, j].sum())} "
@@ -547,8 +550,9 @@ def compare_bags(
     Topics (name and type), message counts, names and stamps must be identical; values of
     named series, predictions and the clock must agree within ``|a-b| <= atol + rtol*|b|``
     (NaN equals NaN). Diagnostics are compared status by status: stamp, name, level,
-    message and every value except the fields that measure wall time (``*_ms``, named in
-    :mod:`chem_apc.bags.regression`) and solver iterations. Topics in ``ignore_topics``
+    message and every value except the fields that measure wall time (``*_ms``,
+    ``solve_time_s``, named in :mod:`chem_apc.bags.regression`) and solver iterations,
+    in diagnostics and named series alike. Topics in ``ignore_topics``
     are skipped entirely.
     """
     da, db = read_bag(a), read_bag(b)

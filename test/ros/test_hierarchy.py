@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import copy
-import re
 import signal
 
 import numpy as np
@@ -341,9 +340,6 @@ def test_multiproduct_rto_to_plant(launch, probe):
 
 
 SHORT = REPO / "test" / "data" / "scenarios" / "reactor_column_hierarchy_short.yaml"
-WALL_TIME = re.compile(r"^/\w+/rto/economics: solve_time_s differs")
-"""The one value two runs may not share: the RTO's solve time (wall clock), which
-chem_apc_bag compare still compares in named arrays."""
 
 
 @pytest.fixture(scope="module")
@@ -368,9 +364,9 @@ def test_the_rto_handshake_makes_a_hierarchy_run_deterministic(two_short_runs):
         plant = [r for r in bag.diagnostics if r.name.endswith(": plant")]
         assert plant[-1].values["rto_ack_timeouts"] == "0"
         assert plant[-1].values["rto_acknowledged"] == str(steps)
+    # the RTO's solve_time_s (wall clock) is the one value the runs do not share: compare skips it
     comparison = compare_bags(out / "run1" / "bag", out / "run2" / "bag")
-    others = [p for p in comparison.problems if not WALL_TIME.match(p)]
-    assert others == [], others
+    assert comparison.problems == [], comparison.problems
 
 
 def test_the_rto_reoptimises_on_the_measured_feed_step(two_short_runs):
