@@ -198,15 +198,15 @@ class ControllerNode(Node):
         self._target_sub = None
         self._subscribe_targets(values["target_source"])
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
-        self.create_subscription(
-            Float64MultiArray, "measurements", self._on_measurement, qos.MEASUREMENTS
-        )
         self.feedforward = feedforward_input(self.controller, self.model)
         self._pending: tuple[np.ndarray, float] | None = None  # (y, wall time) waiting
-        if self.feedforward is not None:
+        if self.feedforward is not None:  # before 'measurements', whose reader the plant awaits
             self.create_subscription(
                 Float64MultiArray, "disturbances", self._on_disturbances, qos.MEASUREMENTS
             )
+        self.create_subscription(
+            Float64MultiArray, "measurements", self._on_measurement, qos.MEASUREMENTS
+        )
         if values["trigger"] == "timer":
             self.create_timer(self.sample_time * self.model.seconds_per_time_unit, self._on_timer)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
