@@ -153,3 +153,33 @@ def test_bad_missing_and_late_disturbances_never_stop_the_node(launch, probe):
     assert "resumed" in status.message and used(status) == 306.0
     assert node.proc.poll() is None
     assert node.signal(signal.SIGINT) == 0
+
+
+def test_disturbance_input_waits_refuses_and_goes_stale():
+    """The node's bookkeeping (chem_apc.ros.feedforward) without processes: the lockstep
+    wait, plausibility, a misnamed message, and the timer trigger's stale rule."""
+    from chem_apc.models import create_model
+    from chem_apc.ros.feedforward import DisturbanceInput
+
+    model = create_model("nonlinear_cstr")
+    ff = DisturbanceInput(("T_in",), [model.disturbances[1]])
+    assert ff.should_wait()  # nothing yet: a measurement waits
+    assert ff.receive(named_array(("T_in",), (305.0,))) == []
+    assert not ff.should_wait()
+    values, note = ff.for_step(True, 10.0)
+    assert values.tolist() == [305.0] and note is None
+    assert ff.should_wait()  # taken: the next measurement waits for the next message
+    ff.time_out()
+    assert not ff.should_wait()  # silent: no more waiting
+    values, note = ff.for_step(True, 10.0)
+    assert "stale input" in note and values.tolist() == [305.0]
+    notes = ff.receive(named_array(("T_in",), (1.0e300,)))
+    assert any("resumed" in n for n in notes) and any("refused" in n for n in notes)
+    assert np.isnan(ff.for_step(True, 10.0)[0][0])  # NaN: the controller keeps the last good
+    notes = ff.receive(named_array(("T_in", "C_in"), (300.0, 10.0)))
+    assert any("configured for" in n for n in notes) and np.isnan(ff.take()[0])
+    ff.receive(named_array(("T_in",), (302.0,)))
+    ff.take()
+    assert ff.for_step(False, 10.0)[1] is None  # timer: not stale within the timeout
+    ff.last_wall -= 11.0
+    assert "stale input" in ff.for_step(False, 10.0)[1]
