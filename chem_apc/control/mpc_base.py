@@ -15,7 +15,9 @@ Measured disturbances (``settings.measured_disturbances``) arrive with each ``st
 :attr:`measured_disturbances` (the model's nominal values until the first arrives) and
 :meth:`disturbance_vector` gives the whole model disturbance vector with them in place,
 for a subclass's estimator (feed them as known inputs) and prediction (feedforward). A
-non-finite value keeps the last good one, with a WARN on the step's result.
+non-finite value, or one outside the disturbance's limits widened by
+``MEASUREMENT_MARGIN`` x its scale (a sensor fault), keeps the last good one, with a WARN
+on the step's result.
 
 Modes are folded into the settings the problem sees (:meth:`effective_settings`): a CV out
 of the objective gets weight 0 and no soft limits; an MV out of service gets
@@ -36,6 +38,7 @@ from chem_apc.control.interface import VariableModes, held_values, vector
 from chem_apc.control.result import DiagnosticLevel, MPCResult, StepTiming
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, plausible_bounds
 
 
 class PredictiveController:
@@ -57,6 +60,9 @@ class PredictiveController:
             [model.index("disturbances", n) for n in settings.measured_disturbances], int
         )
         self._dm = model.nominal_disturbance()[self._dm_index]
+        self._dm_range = plausible_bounds(
+            [model.disturbances[i] for i in self._dm_index], MEASUREMENT_MARGIN
+        )
         self._dm_bad: list[str] = []
         """``mv_targets`` of a step that gave none (one read-only array: a subclass may
         test ``mv_targets is self._no_mv_targets`` to skip the work)."""
@@ -88,7 +94,8 @@ class PredictiveController:
         if disturbances is None or not self._dm_index.size:
             return
         dm = vector(disturbances, self._dm_index.size, "disturbances")
-        ok = np.isfinite(dm)
+        lo, hi = self._dm_range
+        ok = np.isfinite(dm) & (dm >= lo) & (dm <= hi)
         self._dm[ok] = dm[ok]
         self._dm_bad = [n for n, good in zip(self.settings.measured_disturbances, ok) if not good]
 
@@ -228,7 +235,10 @@ class PredictiveController:
         result = self._checked_step(y, sp, u_prev, setpoint_trajectory, mvt)
         if self._dm_bad:
             result.level = max(result.level, DiagnosticLevel.WARN)
-            note = f"non-finite measured disturbance {self._dm_bad}; last good value used"
+            note = (
+                f"non-finite or implausible measured disturbance {self._dm_bad}; "
+                "last good value used"
+            )
             result.message = f"{result.message}; {note}" if result.message else note
         result.timing = self._timing
         result.timing.step = time.perf_counter() - start

@@ -43,7 +43,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from chem_apc.control.config import MPCSettings
-from chem_apc.control.interface import vector
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
@@ -53,7 +52,6 @@ from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import Estimator
 from chem_apc.estimation.factory import nonlinear_estimator
 from chem_apc.models.base import ProcessModel
-from chem_apc.models.plausibility import MEASUREMENT_MARGIN, plausible_bounds
 from chem_apc.optimization.steady_state import SteadyStateResult, SteadyStateTarget
 
 ACTIVE_TOL = 1e-5
@@ -201,9 +199,6 @@ class NonlinearMPC(PredictiveController):
         self._warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._u_last = np.clip(self.u_nom, settings.mv_lower, settings.mv_upper)
         self._u_ref = self.u_nom.copy()
-        self._dm_range = plausible_bounds(
-            [model.disturbances[i] for i in self._dm_index], MEASUREMENT_MARGIN
-        )
 
     @property
     def solver(self):
@@ -335,16 +330,6 @@ class NonlinearMPC(PredictiveController):
             d_hat=self.estimator.p_hat,
             consecutive_failures=self.policy.failures,
         )
-
-    def _take_disturbances(self, disturbances) -> None:
-        """A measured disturbance outside the model's limits widened by
-        ``MEASUREMENT_MARGIN`` x scale (a sensor fault) is refused like a NaN: the last
-        good value is kept, with the base's WARN."""
-        if disturbances is not None and self._dm_index.size:
-            dm = vector(disturbances, self._dm_index.size, "disturbances")
-            lo, hi = self._dm_range
-            disturbances = np.where((dm >= lo) & (dm <= hi), dm, np.nan)
-        super()._take_disturbances(disturbances)
 
     # ------------------------------------------------------------------ targets
     def _target(self, sp: np.ndarray, u_prev: np.ndarray) -> SteadyStateResult:
