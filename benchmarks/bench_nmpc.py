@@ -351,6 +351,10 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
     "condensed RTI: states condensed out, DAQP": (staged(CONDENSED), NP),
     "condensed RTI, Nc=10 (chapter)": (staged(CONDENSED), NC_CHAPTER),
     "RTI, HPIPM, compiled QP data": (staged(rti("hpipm", compile=True)), NP),
+    "condensed RTI, compiled functions": (
+        staged(dataclasses.replace(CONDENSED, compile=True)),
+        NP,
+    ),
     "RTI, qpOASES": (staged(rti("qpoases")), NP),
     "RTI, DAQP": (staged(rti("daqp")), NP),
     "RTI, OSQP": (staged(rti("osqp")), NP),

@@ -135,6 +135,7 @@ class CondensedRTIBackend(RTIBackend):
         n, m = int(x.shape[0]), int(g.shape[0])
         F, ineq = np.setdiff1d(np.arange(n), S), np.flatnonzero(~equality)
         self.n, self.m, self._E, self._S, self._F, self._I = n, m, E, S, F, ineq
+        self._row_at = np.concatenate([S, n + ineq])  # QP rows in [w, g]
         self.eps = float(s.options.get("hessian_regularization", 1e-6))
         el, sl, fl, il = (v.tolist() for v in (E, S, F, ineq))
         b = ca.SX.sym("b", len(E))  # the equalities' right-hand side
@@ -210,7 +211,7 @@ class CondensedRTIBackend(RTIBackend):
     def _step(self, x, lam_x, lam_g, p, bounds) -> tuple:
         """(status, ok, dx, lam_x, lam_g) of the condensed QP at ``x``."""
         lbx, ubx, lbg, ubg = (np.asarray(v, float) for v in bounds)
-        S, F, E, ineq, nf = self._S, self._F, self._E, self._I, self._nf
+        S, F, E, nf = self._S, self._F, self._E, self._nf
         try:
             out = self._condensed(x, p, lbg[E])
         except RuntimeError as exc:  # evaluation errors inside CasADi
@@ -223,8 +224,10 @@ class CondensedRTIBackend(RTIBackend):
         rows = out[b:c].reshape(-1, nf)
         t_s, base_i = out[c : c + len(S)], out[c + len(S) : d]
         hess = self._hessian(jrt)
-        lo = np.concatenate([lbx[S] - x[S] - t_s, lbg[ineq] - base_i])
-        hi = np.concatenate([ubx[S] - x[S] - t_s, ubg[ineq] - base_i])
+        # rows: the bounds of S, then the inequality rows (one gather from [w, g])
+        offset = np.concatenate([x[S] + t_s, base_i])
+        lo = np.concatenate([lbx, lbg])[self._row_at] - offset
+        hi = np.concatenate([ubx, ubg])[self._row_at] - offset
         keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
         box = (lbx[F] - x[F], ubx[F] - x[F])
         qp = CondensedQP(
@@ -255,20 +258,18 @@ class CondensedRTIBackend(RTIBackend):
         """DAQP's constraint types for the box and the rows: equalities for the fixed
         variables; the constraints whose (shifted) previous multiplier is non-zero marked
         active on that side."""
-        lam_rows = np.concatenate([lam_x[self._S], np.asarray(lam_g, float)[self._I]])[keep]
-        box_sense, row_sense = (sense_of(v) for v in (lam_x[self._F], lam_rows))
+        lam = np.concatenate([lam_x, lam_g])
+        box_sense, row_sense = sense_of(lam[self._F]), sense_of(lam[self._row_at[keep]])
         box_sense[fixed] = EQUALITY
         return box_sense, row_sense
 
     def _multipliers(self, x, p, dw, lam_box, lam_kept, keep):
         """The QP's multipliers on the NLP's bounds and rows (CasADi's sign: positive at
         an upper bound)."""
-        ns = len(self._S)
-        rows = np.zeros(ns + len(self._I))
-        rows[keep] = lam_kept
-        lam_x, lam_g = np.zeros(self.n), np.zeros(self.m)
-        lam_x[self._F], lam_x[self._S] = lam_box, rows[:ns]
-        lam_g[self._I] = rows[ns:]
+        lam = np.zeros(self.n + self.m)
+        lam[self._F] = lam_box
+        lam[self._row_at[keep]] = lam_kept
+        lam_x, lam_g = lam[: self.n], lam[self.n :]
         lam_g[self._E] = self._mult(x, p, dw, lam_x, lam_g)
         return lam_x, lam_g
 

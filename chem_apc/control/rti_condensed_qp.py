@@ -106,21 +106,18 @@ class CondensedQP:
         c_w = np.where(row_sense[work] == ACTIVE_UPPER, self.hi[work], self.lo[work])
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(c_w))):
             return None
-        free = ~at_box
-        nf, nw = int(free.sum()), len(work)
+        free = np.flatnonzero(~at_box)
+        nf, nw = len(free), len(work)
         if nw > nf:  # more active rows than free variables: dependent, not a vertex guess
             return None
         a_w = self.rows[work]
         a_wf = a_w[:, free]
+        h_f = self.hess[free]  # rows of the free variables
         kkt = np.zeros((nf + nw, nf + nw))
-        kkt[:nf, :nf] = self.hess[np.ix_(free, free)]
+        kkt[:nf, :nf] = h_f[:, free]
         kkt[:nf, nf:], kkt[nf:, :nf] = a_wf.T, a_wf
-        rhs = np.concatenate(
-            [
-                -(self.q[free] + self.hess[np.ix_(free, at_box)] @ y[at_box]),
-                c_w - a_w[:, at_box] @ y[at_box],
-            ]
-        )
+        y_f = y.copy()  # (zero at the free variables)
+        rhs = np.concatenate([-(self.q[free] + h_f @ y_f), c_w - a_w @ y_f])
         try:
             sol = np.linalg.solve(kkt, rhs)
         except np.linalg.LinAlgError:
@@ -128,7 +125,10 @@ class CondensedQP:
         y[free], mu = sol[:nf], sol[nf:]
         lam_box = -(self.hess @ y + self.q + a_w.T @ mu)
         lam_box[free] = 0.0
-        if not self._feasible(y, np.arange(0)):
+        tol = self.VIOLATION_TOL
+        if np.any(y[free] > self.box_hi[free] + tol) or np.any(y[free] < self.box_lo[free] - tol):
+            return None
+        if self._violated(y, work).size:  # (the working rows hold by construction)
             return None
         signs = np.concatenate([box_sense[at_box], row_sense[work]])
         lam = np.concatenate([lam_box[at_box], mu])
@@ -140,14 +140,8 @@ class CondensedQP:
         lam_rows[work] = mu
         return QPResult("optimal", y, lam_box, lam_rows, "warm active set")
 
-    def _feasible(self, y: np.ndarray, trusted: np.ndarray) -> bool:
-        """Every bound and every row not in ``trusted`` met to ``VIOLATION_TOL``."""
-        tol = self.VIOLATION_TOL
-        if np.any(y > self.box_hi + tol) or np.any(y < self.box_lo - tol):
-            return False
-        return not self._violated(y, trusted).size
-
     def _violated(self, y: np.ndarray, trusted: np.ndarray) -> np.ndarray:
+        """Rows not in ``trusted`` that ``y`` violates by more than ``VIOLATION_TOL``."""
         ay = self.rows @ y
         tol = self.VIOLATION_TOL
         bad = (ay - self.hi > tol) | (self.lo - ay > tol)
