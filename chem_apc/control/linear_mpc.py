@@ -56,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chem_apc.control.config import MPCSettings
+from chem_apc.control.linear_plan import PlanLimits, moves_of
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.qp import MoveQP, StepData, StepSolution, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
@@ -64,9 +65,6 @@ from chem_apc.errors import ConfigError
 from chem_apc.estimation.factory import linear_estimator
 from chem_apc.estimation.kalman import LinearEstimator, linear_deviation_model
 from chem_apc.models.base import ProcessModel
-
-ACTIVE_TOL = 1e-5
-"""A constraint is reported active within this fraction of the variable's scale."""
 
 
 @dataclass(slots=True)
@@ -192,7 +190,6 @@ class LinearMPC(PredictiveController):
         na, nu = self.aug.na, model.nu
         self._w = np.zeros(na + nu + len(self._dm_index))  # [z; u_prev; measured d]
         self._w_parts = (slice(0, na), slice(na, na + nu), slice(na + nu, None))
-        self._gap_rows = np.empty((4, self.nc, nu))
         self._d0_est = self.d0[self.aug.disturbance_index]
         self._cache_settings()
         self._zero_u = np.zeros(model.nu)
@@ -209,17 +206,7 @@ class LinearMPC(PredictiveController):
         """Arrays derived from the tunable settings."""
         s = self.settings
         self._cv_active = np.asarray(self.modes.cv_active(s.cv_names), bool)
-        self._rate = np.asarray(s.mv_rate_limits, float)
-        self._neg_rate = -self._rate
-        self._reach = np.arange(1, self.nc + 1)[:, None] * self._rate
-        self._mv_lo, self._mv_hi = np.asarray(s.mv_lower, float), np.asarray(s.mv_upper, float)
-        self._cv_lo, self._cv_hi = np.asarray(s.cv_lower, float), np.asarray(s.cv_upper, float)
-        self._soft = bool(np.isfinite(self._cv_lo).any() or np.isfinite(self._cv_hi).any())
-        self._tol_u = -np.tile(ACTIVE_TOL * self.su, 3)
-        self._tol_y = -np.tile(ACTIVE_TOL * self.sy, 2)
-        self._constraint_names = [
-            f"{n}:{k}" for k in ("upper", "lower", "rate") for n in self.model.input_names
-        ] + [f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names]
+        self.limits = PlanLimits(s, self.model.input_names, self.nc, self.su, self.sy)
         self._whole = np.array([self.np_])
         self._step_targets: tuple = (None, None)  # (inputs, targets) of the last step
         self._segments = (b"", np.zeros(1, int), self._whole)
@@ -347,22 +334,22 @@ class LinearMPC(PredictiveController):
         if not current.ok or not all(t.ok for t in found):
             bad = current if not current.ok else next(t for t in found if not t.ok)
             return self._fail(u_prev, bad.message, current)
-        box = self._box(u_prev)
         try:
-            solved = self._run_qp(u_prev, (found, runs, box))
+            solved = self._run_qp(u_prev, found, runs)
         finally:
             timing.optimisation += time.perf_counter() - t1
         if not isinstance(solved, _Solved):
             return self._fail(u_prev, solved, current)
-        return self._success(solved, u_prev, box, current)
+        return self._success(solved, current)
 
-    def _run_qp(self, u_prev: np.ndarray, data) -> _Solved | str:
+    def _run_qp(self, u_prev: np.ndarray, found: list, runs: np.ndarray) -> _Solved | str:
         """Update and solve the step's QP; the projected plan with its true cost (soft-limit
         penalty included), or the reason nothing was found."""
-        found, runs, box = data
+        limits = self.limits
+        bounds = limits.bounds(u_prev)
         w, (zs, us, ms) = self._w, self._w_parts
         w[zs], w[us], w[ms] = self.estimator.z, u_prev, self._dm
-        step: StepData = self.qp.load(w, u_prev, found, runs, box)
+        step: StepData = self.qp.load(w, u_prev, found, runs, bounds)
         try:
             sol: StepSolution = self.qp.solve(step)
         except (ValueError, RuntimeError) as exc:
@@ -370,32 +357,27 @@ class LinearMPC(PredictiveController):
         if not sol.ok:
             self._last_iterations = sol.iterations
             return sol.reason
-        v, nc, nv = sol.v, self.nc, self.qp.nv
-        out = self.qp.out_map @ v  # [plan - u_prev; moves; G v]
-        plan = out[:nv].reshape(nc, -1)
-        plan += u_prev
-        moves = out[nv : 2 * nv].reshape(nc, -1)
-        gaps = self._gaps(plan, moves, box)
-        if not gaps.max() <= 0.0:
-            plan = self._project(plan, u_prev, box)  # (by rounding, or an uncertified plan)
-            moves = self._moves(plan, u_prev)
-            gaps = self._gaps(plan, moves, box)
-            v = (moves / self.su).ravel()
-            out[2 * nv :] = self.pred.g @ v
+        v, nv = sol.v, self.qp.nv
+        out = self.qp.out_map.dot(v)  # [plan - u_prev; u_prev - plan; moves; -moves; G v]
+        rows = out[: 4 * nv].reshape(4, self.nc, -1)
+        gaps = limits.gaps(rows, bounds)
+        plan = rows[0]
+        if not gaps.max() <= 0.0:  # (by rounding, or an uncertified plan)
+            plan = limits.project(plan, u_prev, limits.box_of(bounds))
+            gaps = limits.plan_gaps(plan, u_prev, bounds)
+            v = (moves_of(plan, u_prev) / self.su).ravel()
+            out[4 * nv :] = self.pred.g @ v
         ncv = len(self.cv)
         y_s = np.empty(ncv + self.qp.ns)  # current and predicted CVs, scaled
         y_s[:ncv] = step.now
-        np.add(step.free, out[2 * nv :], out=y_s[ncv:])
+        np.add(step.free, out[4 * nv :], out=y_s[ncv:])
         y_pred = y_s.reshape(-1, ncv) * self.sy
         y_pred += self.ycv0
-        status = f"solved ({sol.solver}, {sol.stage} QP)"
-        if not sol.certified:
-            status = f"solved, KKT conditions not certified ({sol.solver}, {sol.stage} QP)"
         return _Solved(
             plan,
             y_pred,
             gaps,
-            status,
+            _status(sol.solver, sol.stage, sol.certified),
             self.qp.cost(v, step, y_s[ncv:]),
             sol.iterations,
             sol.solve_time,
@@ -403,34 +385,13 @@ class LinearMPC(PredictiveController):
             sol.notes,
         )
 
-    def _project(self, plan: np.ndarray, u_prev: np.ndarray, box) -> np.ndarray:
-        """Plan projected, move by move, onto the hard MV limits and rates.
-
-        OSQP meets constraints to its tolerance only; the projection makes the hard
-        limits hold exactly (it moves the plan by at most that tolerance).
-        """
-        lo, hi = box
-        rate = self._rate
-        plan = np.clip(plan, lo[: len(plan)], hi[: len(plan)])
-        moves = self._moves(plan, u_prev)
-        if (np.abs(moves) <= rate).all():
-            return plan
-        out, last = np.empty_like(plan), u_prev
-        for j, row in enumerate(plan):
-            last = np.clip(
-                row,
-                np.maximum(lo[min(j, len(lo) - 1)], last - rate),
-                np.minimum(hi[min(j, len(hi) - 1)], last + rate),
-            )
-            out[j] = last
-        return out
-
-    def _success(self, sol: _Solved, u_prev, box, current) -> MPCResult:
+    def _success(self, sol: _Solved, current) -> MPCResult:
         plan = sol.plan
         self.fallback.accept(plan)
         u = plan[0].copy()
         self._u_last = u.copy()
         y_pred = sol.y_pred[1:]
+        limits = self.limits
         return MPCResult(
             status=SolveStatus.OPTIMAL,
             u=u,
@@ -443,21 +404,10 @@ class LinearMPC(PredictiveController):
             iterations=sol.iterations,
             solve_time_s=sol.solve_time,
             consecutive_failures=0,
-            active_constraints=self._active(sol.gaps, y_pred),
-            soft_violation=self._violation(y_pred) if self._soft else 0.0,
+            active_constraints=limits.active(sol.gaps, y_pred),
+            soft_violation=limits.violation(y_pred) if limits.soft else 0.0,
             **self._estimates(current),
         )
-
-    @staticmethod
-    def _moves(plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """Moves of a plan (Nc x nu), the first relative to ``u_prev``."""
-        moves = plan.copy()
-        moves[1:] -= plan[:-1]
-        moves[0] -= u_prev
-        return moves
-
-    def _moves_scaled(self, plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        return (self._moves(plan, u_prev) / self.su).ravel()
 
     def _estimates(self, target) -> dict:
         a, z = self.aug, self.estimator.z
@@ -478,39 +428,11 @@ class LinearMPC(PredictiveController):
             out["target_reachable"] = reported["target_reachable"]
         return out
 
-    def _gaps(self, plan: np.ndarray, moves: np.ndarray, box) -> np.ndarray:
-        """Largest excess over each hard limit along the plan (``3 nu``: upper, lower,
-        rate; model units, negative where the limit is not reached)."""
-        lo, hi = box
-        rows = self._gap_rows
-        np.subtract(plan, hi, out=rows[0])
-        np.subtract(lo, plan, out=rows[1])
-        np.subtract(moves, self._rate, out=rows[2])
-        np.subtract(self._neg_rate, moves, out=rows[3])
-        worst = rows.max(axis=1)
-        np.maximum(worst[2], worst[3], out=worst[2])
-        return worst[:3].ravel()
-
-    def _active(self, gaps: np.ndarray, y_pred: np.ndarray) -> list[str]:
-        """Names of the limits that the plan (its ``gaps``) or the prediction touches."""
-        flags = gaps >= self._tol_u
-        if self._soft:
-            cv = np.concatenate([y_pred - self._cv_hi, self._cv_lo - y_pred], axis=1)
-            flags = np.concatenate([flags, cv.max(axis=0) >= self._tol_y])
-        return [n for n, f in zip(self._constraint_names, flags.tolist()) if f]
-
-    def _violation(self, y_pred: np.ndarray) -> float:
-        """Largest predicted soft-limit violation, as a fraction of the CV's scale."""
-        if not self._soft:
-            return 0.0
-        over = np.maximum(y_pred - self._cv_hi, self._cv_lo - y_pred) / self.sy
-        return float(max(over.max(initial=0.0), 0.0))
-
     # ------------------------------------------------------------------ failure paths
     def _fail(self, u_prev, reason: str, target) -> MPCResult:
         u, status, level, msg = self.fallback.fallback(u_prev, reason)
         iterations, self._last_iterations = self._last_iterations, 0
-        u = self._project(u[None, :], u_prev, self._box(u_prev))[0]
+        u = self.limits.project(u[None, :], u_prev, self.limits.box(u_prev))[0]
         self._u_last = u.copy()
         self._reset_warm_start()
         return MPCResult(
@@ -525,17 +447,6 @@ class LinearMPC(PredictiveController):
             consecutive_failures=self.fallback.failures,
             **self._estimates(target),
         )
-
-    def _box(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hard MV limits per move (``Nc x nu``, model units).
-
-        An MV found outside its limits (limits just tightened, or moved by hand) cannot
-        return in one move without breaking its rate limit: the limits are widened to
-        what the rate allows, so the plan returns at the rate limit and the QP stays
-        feasible.
-        """
-        reach = self._reach
-        return np.minimum(self._mv_lo, u_prev + reach), np.maximum(self._mv_hi, u_prev - reach)
 
     def _hold_prediction(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """CV prediction with ``u`` held over the horizon, the current CVs first (model
@@ -559,3 +470,18 @@ class LinearMPC(PredictiveController):
             consecutive_failures=self.fallback.failures,
             **self._estimates(None),
         )
+
+
+_STATUS: dict[tuple[str, str, bool], str] = {}
+
+
+def _status(solver: str, stage: str, certified: bool) -> str:
+    """The result's ``solver_status`` (one string per solver, stage and certificate)."""
+    key = (solver, stage, certified)
+    text = _STATUS.get(key)
+    if text is None:
+        text = f"solved ({solver}, {stage} QP)"
+        if not certified:
+            text = f"solved, KKT conditions not certified ({solver}, {stage} QP)"
+        _STATUS[key] = text
+    return text

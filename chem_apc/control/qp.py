@@ -217,12 +217,15 @@ class MoveQP:
         nv, ns, g = self.nv, self.ns, pred.g
         self.cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(self.nu))
         self._inv_su = 1.0 / su
+        self._neg_inv_su = -self._inv_su
         self._origin = np.concatenate([np.zeros(pred.phi.shape[1]), *origin])
         self._u0_s = np.asarray(origin[0], float) * self._inv_su
         self._cv_of_row = np.tile(np.arange(self.ncv), n_p)
         self._no_hold = np.zeros(nv)
-        self.out_map = np.vstack([self.cum * np.tile(su, n_c), np.diag(np.tile(su, n_c)), g])
-        """``v`` to ``[plan - u_prev; moves; G v]`` (model units, model units, scaled)."""
+        to_plan, to_moves = self.cum * np.tile(su, n_c), np.diag(np.tile(su, n_c))
+        self.out_map = np.vstack([to_plan, -to_plan, to_moves, -to_moves, g])
+        """``v`` to ``[plan - u_prev; u_prev - plan; moves; -moves; G v]`` (model units,
+        the last scaled)."""
         self._weights(settings)
         h = self.hessians()
         structure = (np.abs(g).T @ np.abs(g) + np.eye(nv) + self.cum.T @ self.cum) != 0
@@ -351,19 +354,20 @@ class MoveQP:
         u_prev: np.ndarray,
         targets: list,
         runs: np.ndarray,
-        box: tuple[np.ndarray, np.ndarray],
+        limits: np.ndarray,
     ) -> StepData:
         """The step's data, and stage 1's bounds written into its instance.
 
         ``w = [z; u_prev; m]`` (deviation state; input and measured disturbances in model
-        units), ``box`` the MV limits per move (``Nc x nu`` each, model units), the
+        units), ``limits`` the MV limits per move as ``[hi; -lo]`` (``2 x Nc x nu``, model
+        units; :meth:`chem_apc.control.linear_plan.PlanLimits.bounds`), the
         steady-state targets (deviations, with ``.y`` and ``.u``) holding for ``runs``
         consecutive prediction steps each (one target for the whole horizon when not
         previewing). ``targets`` and ``runs`` must not be changed afterwards (their data
         is kept while they are the same objects).
         """
         m0, y_ref, b, const_u = self._target_data(targets, runs)
-        out = self._map @ w
+        out = self._map.dot(w)  # (.dot: matmul's iterator set-up costs more here)
         out += m0
         ncv, top = self.ncv, self.ncv + self.ns
         if self.has_wu:
@@ -371,9 +375,9 @@ class MoveQP:
         else:
             hold = self._no_hold
         lo, hi = self._box_views
-        np.subtract(box[0], u_prev, out=lo)
-        lo *= self._inv_su
-        np.subtract(box[1], u_prev, out=hi)
+        np.add(limits[1], u_prev, out=lo)  # (-(lo - u_prev), exactly)
+        lo *= self._neg_inv_su
+        np.subtract(limits[0], u_prev, out=hi)
         hi *= self._inv_su
         return StepData(
             out[:ncv],
@@ -398,9 +402,9 @@ class MoveQP:
 
         ``y``: the predicted scaled CVs ``free + G v`` if the caller has them already.
         """
-        y = d.free + self.pred.g @ v if y is None else y
+        y = d.free + self.pred.g.dot(v) if y is None else y
         e = y - d.y_ref
-        total = e @ (self.wy * e) + v @ (self.wm * v)
+        total = e.dot(self.wy * e) + v.dot(self.wm * v)
         if self.has_wu:
             u = d.hold + self.cum @ v
             total += u @ (self.wu * u) + d.const_u
@@ -422,10 +426,16 @@ class MoveQP:
         False: none found)."""
         nv, ns = self.nv, self.ns
         q = d.q
-        tally = StepSolution()
         free = self.instances["free"]
         free.q[:nv] = q
-        sol = tally.add(free.solve(), "free")
+        sol = free.solve()
+        if sol.ok and not self.soft and not sol.note:  # (the common case, in short)
+            x = sol.x[:nv].copy()
+            return StepSolution(
+                True, x, "free", sol.solver, sol.certified, sol.iterations, sol.solve_time
+            )
+        tally = StepSolution()
+        tally.add(sol, "free")
         if not sol.ok:
             return tally
         if not self.soft or self.violations(sol.x, d).max() <= VIOLATION_TOL:

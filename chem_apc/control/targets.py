@@ -263,6 +263,11 @@ class SteadyStateTarget:
         """
         act = np.ones(self.ncv, bool) if active is None else np.asarray(active, bool)
         key, inputs = tuple(act.tolist()), np.concatenate([p, r, u_ref]) * self._input_scale
+        exact = (key, inputs.tobytes())
+        for cached_key, cached_inputs, cached in self._cache:
+            if cached_key == exact[0] and cached_inputs.tobytes() == exact[1]:
+                self.last = cached  # (the same inputs bit for bit: no arithmetic)
+                return cached
         for cached_key, cached_inputs, cached in self._cache:
             if cached_key == key and (np.abs(inputs - cached_inputs) <= CACHE_TOL).all():
                 self.last = cached

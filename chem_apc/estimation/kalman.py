@@ -370,7 +370,7 @@ class SteadyStateKalmanFilter(LinearEstimator):
     def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
         old = self.dm
         self._take(dm)
-        self.z = self._w @ np.concatenate([self.z, du_prev, old, dy, self.dm]) + self._w0
+        self.z = self._w.dot(np.concatenate([self.z, du_prev, old, dy, self.dm])) + self._w0
 
 
 class OutputBiasEstimator(LinearEstimator):
@@ -426,7 +426,7 @@ class MeasuredStateEstimator(LinearEstimator):
         self._pinv_dm = self._pinv @ aug.Dm
 
     def _read(self, dy: np.ndarray, du: np.ndarray) -> np.ndarray:
-        z = self._pinv @ dy
+        z = self._pinv.dot(dy)
         if self._feedthrough:
             z -= self._pinv_d @ du
         if self._known:

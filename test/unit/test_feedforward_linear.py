@@ -170,14 +170,17 @@ def test_non_finite_disturbance_keeps_the_last_good_value_with_warn():
     for m in (mpc, twin):
         m.initialize(np.zeros(2), np.zeros(2), disturbances=[0.1])
     y, u = np.array([0.02, -0.01]), np.zeros(2)
-    res = mpc.step(y, COLUMN_SP, u, disturbances=[np.nan])
-    good = twin.step(y, COLUMN_SP, u, disturbances=[0.1])
-    assert res.status is SolveStatus.OPTIMAL and res.level is DiagnosticLevel.WARN
-    assert "non-finite measured disturbance ['load_top']" in res.message
-    assert good.level is DiagnosticLevel.OK
-    np.testing.assert_array_equal(res.u, good.u)  # the last good value was used
-    np.testing.assert_array_equal(res.u_target, good.u_target)
-    assert mpc.measured_disturbances.tolist() == [0.1]
+    for bad in (np.nan, 1e6):  # non-finite; far outside the disturbance's range
+        res = mpc.step(y, COLUMN_SP, u, disturbances=[bad])
+        good = twin.step(y, COLUMN_SP, u, disturbances=[0.1])
+        assert res.status is SolveStatus.OPTIMAL and res.level is DiagnosticLevel.WARN
+        assert "measured disturbance ['load_top']" in res.message, res.message
+        assert "last good value" in res.message
+        assert good.level is DiagnosticLevel.OK
+        np.testing.assert_array_equal(res.u, good.u)  # the last good value was used
+        np.testing.assert_array_equal(res.u_target, good.u_target)
+        assert mpc.measured_disturbances.tolist() == [0.1]
+        u = good.u
 
 
 def test_injected_estimator_must_know_the_measured_disturbances():

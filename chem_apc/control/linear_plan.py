@@ -1,0 +1,148 @@
+"""The hard limits of a linear MPC plan: the per-move box, the exact check of a plan
+against it, the projection onto it, and the names of the limits a plan touches.
+
+Used by :mod:`chem_apc.control.linear_mpc`; everything here is in model units. A plan is
+``Nc x nu`` inputs; its moves are the differences, the first from ``u_prev``. The checks
+are exact in floating point: ``plan - hi`` and ``lo - plan`` are formed from the plan
+itself (``lo - plan`` as ``(-plan) - (-lo)``, which rounds identically), so a plan that
+passes meets its box bit for bit; the rates are checked on the moves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from chem_apc.control.config import MPCSettings
+
+ACTIVE_TOL = 1e-5
+"""A constraint is reported active within this fraction of the variable's scale."""
+
+
+class PlanLimits:
+    """The hard MV limits and rates of a plan, and the soft CV limits of its prediction.
+
+    Args:
+        settings: the settings in force (MV limits, rates, soft CV limits, CV names).
+        input_names: the model's input names.
+        n_c: control horizon.
+        su, sy: MV and CV scales (model units).
+    """
+
+    def __init__(
+        self,
+        settings: MPCSettings,
+        input_names: tuple[str, ...],
+        n_c: int,
+        su: np.ndarray,
+        sy: np.ndarray,
+    ) -> None:
+        s = settings
+        nu = len(su)
+        self.n_c, self.sy = n_c, sy
+        self.rate = np.asarray(s.mv_rate_limits, float)
+        self.reach = np.arange(1, n_c + 1)[:, None] * self.rate
+        self.mv_lo, self.mv_hi = np.asarray(s.mv_lower, float), np.asarray(s.mv_upper, float)
+        self.cv_lo, self.cv_hi = np.asarray(s.cv_lower, float), np.asarray(s.cv_upper, float)
+        self.soft = bool(np.isfinite(self.cv_lo).any() or np.isfinite(self.cv_hi).any())
+        self._tol_u = -np.tile(ACTIVE_TOL * su, 3)
+        self._tol_y = -np.tile(ACTIVE_TOL * sy, 2)
+        self.names = [f"{n}:{k}" for k in ("upper", "lower", "rate") for n in input_names] + [
+            f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names
+        ]
+        self._bounds = np.empty((4, n_c, nu))  # hi, -lo, rate, rate per move
+        self._bounds[2:] = self.rate
+        self._signed = np.empty((2, 1, nu))  # u_prev, -u_prev
+        self._reach2 = np.stack([self.reach, self.reach])
+        self._limits2 = np.stack([self.mv_hi, -self.mv_lo])[:, None, :]
+
+    # ------------------------------------------------------------------ the box
+    def box(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hard MV limits per move (``Nc x nu`` each, lower and upper).
+
+        An MV found outside its limits (limits just tightened, or moved by hand) cannot
+        return in one move without breaking its rate limit: the limits are widened to
+        what the rate allows, so the plan returns at the rate limit and the QP stays
+        feasible.
+        """
+        reach = self.reach
+        return np.minimum(self.mv_lo, u_prev + reach), np.maximum(self.mv_hi, u_prev - reach)
+
+    def bounds(self, u_prev: np.ndarray) -> np.ndarray:
+        """The box of :meth:`box` as ``[hi; -lo; rate; rate]`` (``4 x Nc x nu``, kept until
+        the next call), with ``u_prev`` and ``-u_prev`` for :meth:`gaps`."""
+        b, signed = self._bounds, self._signed
+        signed[0, 0] = u_prev
+        np.negative(u_prev, out=signed[1, 0])
+        # hi = max(mv_hi, u_prev - reach); -lo = max(-mv_lo, -u_prev - reach) (exactly)
+        np.subtract(signed, self._reach2, out=b[:2])
+        np.maximum(b[:2], self._limits2, out=b[:2])
+        return b
+
+    def box_of(self, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` of :meth:`bounds`' array."""
+        return -bounds[1], bounds[0].copy()
+
+    # ------------------------------------------------------------------ a plan against it
+    def gaps(self, rows: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+        """Largest excess over each hard limit (``3 nu``: upper, lower, rate; negative
+        where not reached), from ``rows = [plan - u_prev; u_prev - plan; moves; -moves]``
+        (``4 x Nc x nu``), to which ``u_prev`` is added in place: ``rows[0]`` is the plan
+        afterwards. ``bounds`` from :meth:`bounds` for the same ``u_prev``."""
+        rows[:2] += self._signed
+        excess = rows - bounds
+        worst = excess.max(axis=1)
+        np.maximum(worst[2], worst[3], out=worst[2])
+        return worst[:3].ravel()
+
+    def plan_gaps(self, plan: np.ndarray, u_prev: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+        """:meth:`gaps` of a plan given as inputs (after a projection)."""
+        moves = moves_of(plan, u_prev)
+        excess = np.stack([plan, -plan, moves, -moves]) - bounds
+        worst = excess.max(axis=1)
+        np.maximum(worst[2], worst[3], out=worst[2])
+        return worst[:3].ravel()
+
+    def project(self, plan: np.ndarray, u_prev: np.ndarray, box) -> np.ndarray:
+        """Plan projected, move by move, onto the hard MV limits and rates.
+
+        OSQP meets constraints to its tolerance only; the projection makes the hard
+        limits hold exactly (it moves the plan by at most that tolerance).
+        """
+        lo, hi = box
+        rate = self.rate
+        plan = np.clip(plan, lo[: len(plan)], hi[: len(plan)])
+        if (np.abs(moves_of(plan, u_prev)) <= rate).all():
+            return plan
+        out, last = np.empty_like(plan), u_prev
+        for j, row in enumerate(plan):
+            last = np.clip(
+                row,
+                np.maximum(lo[min(j, len(lo) - 1)], last - rate),
+                np.minimum(hi[min(j, len(hi) - 1)], last + rate),
+            )
+            out[j] = last
+        return out
+
+    # ------------------------------------------------------------------ what it touches
+    def active(self, gaps: np.ndarray, y_pred: np.ndarray) -> list[str]:
+        """Names of the limits that the plan (its ``gaps``) or the prediction touches."""
+        flags = gaps >= self._tol_u
+        if self.soft:
+            cv = np.concatenate([y_pred - self.cv_hi, self.cv_lo - y_pred], axis=1)
+            flags = np.concatenate([flags, cv.max(axis=0) >= self._tol_y])
+        return [n for n, f in zip(self.names, flags.tolist()) if f]
+
+    def violation(self, y_pred: np.ndarray) -> float:
+        """Largest predicted soft-limit violation, as a fraction of the CV's scale."""
+        if not self.soft:
+            return 0.0
+        over = np.maximum(y_pred - self.cv_hi, self.cv_lo - y_pred) / self.sy
+        return float(max(over.max(initial=0.0), 0.0))
+
+
+def moves_of(plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+    """Moves of a plan (Nc x nu), the first relative to ``u_prev``."""
+    moves = plan.copy()
+    moves[1:] -= plan[:-1]
+    moves[0] -= u_prev
+    return moves
