@@ -9,7 +9,7 @@ started is read from /proc. Figures: cycles, cycles/s, lockstep timeouts (missed
 answers, from the plant's log), recorder loss (the bag's message counts against the
 cycles), and memory growth per 10,000 cycles of each process (least-squares slope of RSS
 against elapsed time over the last 80 % of the run, times the run's mean seconds per
-cycle).
+cycle; again over the last 40 %, to see whether it levels off).
 
 Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_soak [--cycles 100000]``.
 Not part of the test suite: it takes minutes.
@@ -96,21 +96,38 @@ def _scenario(cycles: int, folder: Path) -> Path:
     return path
 
 
-def _growth_per_10k(samples, seconds_per_cycle: float) -> dict[str, tuple[float, float, float]]:
-    """{process: (first RSS MiB, last RSS MiB, growth MiB per 10k cycles)}."""
+def _slope_per_10k(pts, seconds_per_cycle: float) -> float:
+    t, r = np.array(pts, float).T
+    return np.polyfit(t, r, 1)[0] * seconds_per_cycle * 10_000 / 1024.0
+
+
+def _growth_per_10k(samples, seconds_per_cycle: float) -> dict[str, tuple[float, ...]]:
+    """{process: (first RSS MiB, last RSS MiB, growth MiB per 10k cycles over the last
+    80 % of the run, the same over its last 40 %)}: a second figure well below the first
+    says the growth levels off."""
     names = sorted({n for _, rss in samples for n in rss})
-    keep = samples[len(samples) // 5 :]
     out = {}
     for name in names:
-        pts = [(t, rss[name]) for t, rss in keep if name in rss]
-        if len(pts) < 3:
+        pts = [(t, rss[name]) for t, rss in samples if name in rss]
+        late = pts[len(pts) // 5 :]
+        last = pts[len(pts) * 3 // 5 :]
+        if len(last) < 3:
             continue
-        t, r = np.array(pts, float).T
-        slope_kib_per_s = np.polyfit(t, r, 1)[0]
-        per_10k = slope_kib_per_s * seconds_per_cycle * 10_000 / 1024.0
-        first = next(rss[name] for _, rss in samples if name in rss) / 1024.0
-        out[name] = (first, pts[-1][1] / 1024.0, per_10k)
+        first = pts[0][1] / 1024.0
+        out[name] = (
+            first,
+            pts[-1][1] / 1024.0,
+            _slope_per_10k(late, seconds_per_cycle),
+            _slope_per_10k(last, seconds_per_cycle),
+        )
     return out
+
+
+TABLE_HEAD = (
+    "| process | RSS at first sample [MiB] | RSS at end [MiB] "
+    "| growth per 10,000 cycles, last 80 % of the run [MiB] | the same, last 40 % [MiB] |\n"
+    "|---|---|---|---|---|"
+)
 
 
 def _bag_counts(bag: Path) -> dict[str, int]:
@@ -178,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     meas = next((n for t, n in counts.items() if t.endswith("/measurements")), 0)
     moves = next((n for t, n in counts.items() if t.endswith("/mv")), 0)
     rows = "\n".join(
-        f"| {name} | {a:.1f} | {b:.1f} | {g:+.3f} |" for name, (a, b, g) in growth.items()
+        f"| {name} | {a:.1f} | {b:.1f} | {g:+.3f} | {h:+.3f} |"
+        for name, (a, b, g, h) in growth.items()
     )
     text = f"""## Soak: {args.cycles:,} lockstep control cycles through the scenario runner
 
@@ -194,8 +212,7 @@ timeouts (missed or late answers) in the plant's log: {timeouts}; recorded measu
 {meas:,} and moves {moves:,} against {args.cycles:,} cycles
 (recorder loss {max(args.cycles - meas, 0):,} measurements).
 
-| process | RSS at first sample [MiB] | RSS at end [MiB] | growth per 10,000 cycles [MiB] |
-|---|---|---|---|
+{TABLE_HEAD}
 {rows}
 """
     if args.no_doc:
