@@ -58,7 +58,7 @@ def loopback_profile_text(
     locators on 127.0.0.1. A participant announces itself 10 times 0.2 s apart when it
     starts, then every 1 s (Fast DDS: 5 times 0.1 s apart, then every 3 s): measured, a
     late joiner otherwise met some earlier participants only at their next periodic
-    announcement, up to 3.5 s late (benchmarks/bench_discovery.py); ``fast_announce``
+    announcement, about 3 s late (benchmarks/bench_discovery.py); ``fast_announce``
     False keeps Fast DDS's timing. With ``shm`` Fast DDS's shared-memory transport
     carries data between participants of this host too, as in Fast DDS's default (no
     socket; segments in /dev/shm).
@@ -118,9 +118,17 @@ LOOPBACK_PROFILE = loopback_profile_text()
 
 
 def _state_dir() -> Path:
+    """This user's folder for the profile and the domain locks; refused if another user
+    could write into it (they could swap the profile Fast DDS reads)."""
     base = Path(os.environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir())
     path = base / f"chem_apc-{os.getuid()}"
     path.mkdir(mode=0o700, exist_ok=True)
+    info = path.lstat()
+    if not path.is_dir() or path.is_symlink() or info.st_uid != os.getuid() or info.st_mode & 0o022:
+        raise ConfigError(
+            f"{path} must be a folder of this user that no one else may write to; "
+            "remove it (or set XDG_RUNTIME_DIR) and run again"
+        )
     return path
 
 
@@ -167,7 +175,6 @@ LOOPBACK_OPT_OUT = "CHEM_APC_DDS_LOOPBACK"
 """Set to 0 to run the scenario runner's and the test harness's nodes without the loopback
 profile (discovery range LOCALHOST, sockets on every interface), e.g. when some of a run's
 nodes must be reached from another host (then also set ROS_AUTOMATIC_DISCOVERY_RANGE)."""
-LOOPBACK_OPT_IN = LOOPBACK_OPT_OUT  # the same variable; kept for callers of the old name
 
 
 def _users_profile(env: dict[str, str]) -> str | None:

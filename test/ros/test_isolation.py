@@ -209,3 +209,14 @@ def test_two_concurrent_runs_get_different_domains_and_stay_on_the_loopback(tmp_
     assert len(with_sockets) >= 6, sockets  # 2 x (runner, mpc_node, plant_sim_node)
     elsewhere = {pid: _off_loopback(s) for pid, s in sockets.items() if _off_loopback(s)}
     assert not elsewhere, f"sockets off the loopback: {elsewhere}"
+
+
+def test_a_state_folder_others_may_write_to_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    folder = tmp_path / f"chem_apc-{os.getuid()}"
+    folder.mkdir()
+    folder.chmod(0o777)  # another user could swap the profile Fast DDS reads
+    with pytest.raises(ConfigError, match="no one else may write"):
+        isolation.loopback_profile_path()
+    folder.chmod(0o700)
+    assert isolation.loopback_profile_path().read_text() == isolation.LOOPBACK_PROFILE
