@@ -497,70 +497,6 @@ def soft_limit_case(model) -> list[dict]:
     return rows
 
 
-# ---------------------------------------------------------------------- where HPIPM's time goes
-def hpipm_probe(model, repeats: int = 300) -> str:
-    """The fast default's QP at step 30 of the scenario, timed (median of ``repeats``
-    calls) as the RTI calls it, with HPIPM's OCP structure given explicitly (N, nx, nu,
-    ng), and with 1 and 2 interior-point iterations (the fixed cost and the cost per
-    iteration); the QP-data call and the condensed RTI's whole step at the same point."""
-    s = settings(model, NP)
-    mpc = NonlinearMPC(model, s)
-    sim = plant(model)
-    y, u = sim.measure(), U0.copy()
-    mpc.initialize(y, u)
-    for _ in range(30):
-        u = mpc.step(y, s.setpoints, u).u
-        y = sim.step(u).y
-    p, lbx, ubx, lbg, ubg = mpc.last_problem
-    x, lam_x, lam_g = mpc._warm
-    be = mpc.solver
-    h, grad, gv, jac = be._data(x, p, lam_g)
-    gv = np.asarray(gv, float).ravel()
-    args = dict(h=h, g=grad, a=jac, lbx=lbx - x, ubx=ubx - x, lba=lbg - gv, uba=ubg - gv)
-
-    def timed(fn) -> float:
-        fn()
-        t = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            t.append(time.perf_counter() - t0)
-        return float(np.median(t)) * 1e3
-
-    def conic(**opts):
-        base = {"error_on_fail": False, "hpipm": {"iter_max": 100, "warm_start": 1}}
-        return ca.conic(
-            "probe", "hpipm", {"h": h.sparsity(), "a": jac.sparsity()}, {**base, **opts}
-        )
-
-    default = be._qp
-    iters = int((default(**args), default.stats())[1]["iter_count"])
-    st = mpc.nlp.stages
-    structured = conic(N=st["N"], nx=st["nx"], nu=st["nu"], ng=st["ng"])
-    one = conic(hpipm={"iter_max": 1, "warm_start": 1})
-    t_def, t_struct = timed(lambda: default(**args)), timed(lambda: structured(**args))
-    t1 = timed(lambda: one(**args))
-    t_data = timed(lambda: be._data(x, p, lam_g))
-    cond = NonlinearMPC(model, s, solver=CONDENSED).solver
-    own = cond.solve(x, lam_x, lam_g, p, lbx, ubx, lbg, ubg, cold=True)  # its own warm start
-    t_cond = timed(lambda: cond._step(x, own.lam_x, own.lam_g, p, (lbx, ubx, lbg, ubg)))
-    per_iter = (t_def - t1) / max(iters - 1, 1)
-    return (
-        f"Where the fast default's QP time goes (its QP at step 30 of the scenario, median of "
-        f"{repeats} calls, this machine at the end of the run): HPIPM through CasADi's "
-        f"`conic` {t_def:.3f} ms for {iters} interior-point iterations; with the OCP "
-        f"structure given explicitly (N={st['N']}, nx={st['nx'][0]}, nu={st['nu'][0]}, "
-        f"ng={st['ng'][1]}) {t_struct:.3f} ms: CasADi already detects the stage structure, "
-        f"it is not solved as one dense stage; stopped after 1 iteration {t1:.3f} ms (the "
-        f"set-up, CasADi's conversion of the sparse data to HPIPM's stage blocks, the "
-        f"Python call, and one Riccati recursion over {st['N']} stages of {st['nx'][0]} "
-        f"states and {st['nu'][0]} controls), each further iteration {per_iter:.3f} ms. "
-        f"The QP-data call (Hessian, gradient, constraints, Jacobian) {t_data:.3f} ms. The "
-        f"condensed RTI's whole step at the same point (linearisation and condensing in one "
-        f"call, Hessian, QP, expansion, multipliers) {t_cond:.3f} ms."
-    )
-
-
 # ---------------------------------------------------------------------- report
 def summarize(name: str, logs: list[dict], ref_cost: float | None, model) -> dict:
     def pooled(key, scale=1e3):
@@ -626,6 +562,26 @@ def _table(rows: list[dict]) -> list[str]:
     return lines
 
 
+def _targets_line(fast: dict, cond: dict, before: dict, d_same: dict) -> str:
+    """The issue's two speed targets, as measured here, met or not."""
+
+    def verdict(ratio: float) -> str:
+        return f"{ratio:.1f}x ({'met' if ratio >= 5.0 else 'not met'})"
+
+    parts = [
+        f"{name}: whole step {verdict(before['step'] / r['step'])}, optimisation "
+        f"{verdict(d_same['opt'] / r['opt'])}"
+        for name, r in (("fast default", fast), ("condensed RTI", cond))
+    ]
+    return (
+        "Against the issue's targets (median whole step at least 5x chem_apc before; median "
+        "optimisation at least 5x do-mpc given chem_apc's IPOPT options; both with no "
+        "failed solve and the closed-loop cost within 1 % of the full NLP's), this run: "
+        + "; ".join(parts)
+        + "."
+    )
+
+
 def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
     by = {r["name"]: r for r in rows}
     fast, before, cond = by[FAST], by[BEFORE], by[COND]
@@ -634,7 +590,7 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
     lines = [
         "## Nonlinear MPC: chem_apc's NLP solvers against do-mpc (CSTR, chapter section 3.5)",
         "",
-        f"Machine: {machine_line()}; load average {load} at the start (the machine is "
+        f"Machine: {machine_line()}; load average {load} (the machine is "
         f"shared: compare only ratios within this table). Script: `benchmarks/bench_nmpc.py`, "
         f"{repeats} repeats of every closed loop; within a group all loops advance one step in "
         "turn; times, iterations and failures pooled over all repeats; spread = the lowest "
@@ -709,6 +665,8 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         + ", ".join(f"{k} {v}" for k, v in cond["qp_stages"].items())
         + f". Closed-loop cost against the full NLP: {cond['gap']:+.3f} %.",
         "",
+        _targets_line(fast, cond, before, d_same),
+        "",
         probe,
         "",
         f"The stage-ordered NLP in full: {STAGE_SIZE}. The RTI's QP has the same variables "
@@ -772,7 +730,12 @@ def main() -> None:
     global STAGE_SIZE
     STAGE_SIZE = NonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
     chapter = chapter_controller_times(model)
-    md = markdown(rows, others, soft, chapter, args.repeats, load, hpipm_probe(model))
+    from benchmarks.bench_nmpc_probe import hpipm_probe
+
+    probe = hpipm_probe(model)
+    end = " ".join(f"{v:.1f}" for v in os.getloadavg())
+    load = f"{load} at the start, {end} at the end (1, 5, 15 min)"
+    md = markdown(rows, others, soft, chapter, args.repeats, load, probe)
     print(md)
     if not args.no_write:
         write_section("nmpc", md)

@@ -36,6 +36,10 @@ from chem_apc.control.nlp_backends import NLPBackendSettings, RTIBackend, regist
 from chem_apc.control.rti_condensed_qp import DAQP_SETTINGS, EQUALITY, CondensedQP, sense_of
 from chem_apc.errors import ConfigError
 
+COLD_START_STEPS = 50
+"""At most this many SQP steps from a cold start (``max_iterations`` above it is the
+solvers' limit in the settings, meant for IPOPT: the nonlinear MPC caps ``rti`` alike)."""
+
 
 def defined_variables(jac_g: ca.SX, equality: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each equality row of ``jac_g`` (rows where ``equality``), the variable it
@@ -121,7 +125,8 @@ class _Buffered:
 class CondensedRTIBackend(RTIBackend):
     """Real-time iteration with the states condensed out (see the module docstring).
 
-    The cold start (``cold=True``) repeats the step until it is below ``STEP_TOL``, as
+    The cold start (``cold=True``) repeats the step until it is below ``STEP_TOL`` (at
+    most :data:`COLD_START_STEPS` steps), as
     :class:`~chem_apc.control.nlp_backends.RTIBackend` does; ``qp_size`` holds the
     variables and general rows of the last dense QP.
     """
@@ -172,7 +177,7 @@ class CondensedRTIBackend(RTIBackend):
             **DAQP_SETTINGS,
             **{k: v for k, v in s.options.items() if k != "hessian_regularization"},
         }
-        self.max_iterations = int(s.max_iterations)
+        self.max_iterations = min(int(s.max_iterations), COLD_START_STEPS)
         self.name = "rti_condensed/daqp" + ("/compiled" if s.compile else "")
         self.qp_iterations = 0
         self.qp_size = (0, 0)
