@@ -191,6 +191,8 @@ class LinearMPC(PredictiveController):
         self._w = np.zeros(na + nu + len(self._dm_index))  # [z; u_prev; measured d]
         self._w_parts = (slice(0, na), slice(na, na + nu), slice(na + nu, None))
         self._d0_est = self.d0[self.aug.disturbance_index]
+        self._sy_rows = np.tile(self.sy, (self.np_ + 1, 1))  # scaled CVs -> model units
+        self._ycv0_rows = np.tile(self.ycv0, (self.np_ + 1, 1))
         self._cache_settings()
         self._zero_u = np.zeros(model.nu)
         self._u_ref = self._zero_u
@@ -331,7 +333,8 @@ class LinearMPC(PredictiveController):
         if targets is None:
             return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
         current, found, runs = targets
-        if not current.ok or not all(t.ok for t in found):
+        reused = targets is self._step_targets[1]  # (kept only when every one is ok)
+        if not reused and (not current.ok or not all(t.ok for t in found)):
             bad = current if not current.ok else next(t for t in found if not t.ok)
             return self._fail(u_prev, bad.message, current)
         try:
@@ -362,17 +365,16 @@ class LinearMPC(PredictiveController):
         rows = out[: 4 * nv].reshape(4, self.nc, -1)
         gaps = limits.gaps(rows, bounds)
         plan = rows[0]
-        if not gaps.max() <= 0.0:  # (by rounding, or an uncertified plan)
+        if not max(gaps.tolist()) <= 0.0:  # (by rounding, or an uncertified plan; finite)
             plan = limits.project(plan, u_prev, limits.box_of(bounds))
             gaps = limits.plan_gaps(plan, u_prev, bounds)
             v = (moves_of(plan, u_prev) / self.su).ravel()
             out[4 * nv :] = self.pred.g @ v
         ncv = len(self.cv)
-        y_s = np.empty(ncv + self.qp.ns)  # current and predicted CVs, scaled
-        y_s[:ncv] = step.now
-        np.add(step.free, out[4 * nv :], out=y_s[ncv:])
-        y_pred = y_s.reshape(-1, ncv) * self.sy
-        y_pred += self.ycv0
+        y_s = step.response.copy()  # current and predicted CVs, scaled
+        y_s[ncv:] += out[4 * nv :]
+        y_pred = y_s.reshape(-1, ncv) * self._sy_rows
+        y_pred += self._ycv0_rows
         return _Solved(
             plan,
             y_pred,

@@ -112,6 +112,7 @@ class StepData:
     """The data of one step (scaled units).
 
     Attributes:
+        response: ``now`` followed by ``free`` (views of one array).
         now: the current CVs (``ncv``).
         free: free response of the CVs (inputs held at u_prev), ``Np * ncv``.
         y_ref: the CV targets per step (``Np * ncv``).
@@ -122,6 +123,7 @@ class StepData:
         soft_lo, soft_hi: soft CV limits per CV and step (``Np * ncv``, may be infinite).
     """
 
+    response: np.ndarray
     now: np.ndarray
     free: np.ndarray
     y_ref: np.ndarray
@@ -380,6 +382,7 @@ class MoveQP:
         np.subtract(limits[0], u_prev, out=hi)
         hi *= self._inv_su
         return StepData(
+            out[:top],
             out[:ncv],
             out[ncv:top],
             y_ref,

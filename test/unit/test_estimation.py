@@ -205,3 +205,45 @@ def test_factories_build_the_estimator_the_settings_name(kind, linear_type, nonl
     assert (lin.aug.nx, lin.aug.nu, lin.aug.ny) == (2, 2, 2)
     assert lin.aug.nd == (0 if kind == "none" else 2)  # output biases unless 'none'
     assert type(nonlinear_estimator(model, settings)).__name__ == nonlinear_type
+
+
+def test_measured_disturbances_are_known_inputs_of_every_estimator():
+    """A measured disturbance is a column of Bd (and Dd), not a state: the Kalman filter's
+    fused update equals predict-then-correct written out with it (the value of the last
+    interval in the prediction, this sample's in the output), and a plant driven by it
+    is tracked with zero innovation by all three estimators."""
+    m, lin = _column_lin()
+    lin = {**lin, "Dd": np.array([[0.3, 0.0], [0.0, 0.0]]), "f0": np.array([0.01, -0.02])}
+    aug = build_augmented_model(lin, m, ("load_bottom",), measured=("load_top",))
+    assert aug.nd == 1 and aug.nm == 1 and aug.measured_index.tolist() == [0]
+    np.testing.assert_array_equal(aug.Bm, [[1.0], [0.0], [0.0]])
+    np.testing.assert_array_equal(aug.Dm, [[0.3], [0.0]])
+    kf = SteadyStateKalmanFilter(aug, [0.1, 0.1], [0.05], [0.1, 0.1])
+    rng = np.random.default_rng(5)
+    z, dm_old = rng.normal(size=3), np.array([0.2])
+    kf.z, kf.dm = z.copy(), dm_old.copy()
+    du, dy, dm_new = rng.normal(size=2), rng.normal(size=2), np.array([-0.4])
+    pred = aug.A @ z + aug.B @ du + aug.Bm @ dm_old + aug.offset
+    expected = pred + kf.gain @ (dy - aug.C @ pred - aug.D @ du - aug.Dm @ dm_new)
+    kf.update(dy, du, dm_new)
+    np.testing.assert_allclose(kf.z, expected, rtol=1e-12, atol=1e-14)
+    assert kf.dm.tolist() == [-0.4]
+    with pytest.raises(ConfigError, match="both measured and estimated"):
+        build_augmented_model(lin, m, ("load_top",), measured=("load_top",))
+    # the plant x+ = A x + B u + Bd d + f0, y = x + Dd d, with d = (load_top, 0) known and
+    # the estimate started right: every estimator stays on the true state, bias zero
+    a, b = np.array(m.A), np.array(m.B)
+    for kind in ("kalman", "bias", "none"):
+        est_aug = build_augmented_model(
+            lin, m, (), "none" if kind == "none" else None, measured=("load_top",)
+        )
+        est = build_estimator(kind, est_aug, [0.1] * 2, [0.05] * 2, [0.1] * 2, 0.5, m.state_names)
+        x, d = np.array([0.5, -0.2]), np.array([0.1])
+        est.z, est.dm = np.concatenate([x, np.zeros(est_aug.nd)]), d.copy()
+        for k in range(5):
+            u = rng.normal(size=2)
+            x = a @ x + b @ u + np.array([d[0], 0.0]) + lin["f0"]  # (last interval's d)
+            d = np.array([0.1 + 0.05 * k])
+            est.update(x + lin["Dd"][:, :1] @ d, u, d)
+            np.testing.assert_allclose(est.z[:2], x, atol=1e-12, err_msg=kind)
+            np.testing.assert_allclose(est.z[2:], 0.0, atol=1e-12, err_msg=kind)
