@@ -139,6 +139,7 @@ class SteadyStateTarget:
             [np.abs(effect).max(axis=0, initial=0.0), 1.0 / y_scale, 1.0 / u_scale]
         )
         self._cache: list[tuple[tuple[bool, ...], np.ndarray, TargetResult]] = []
+        self._cached_inputs = np.zeros((0, len(self._input_scale)))  # the cache's, stacked
         self.solves = 0
         """Targets computed (not taken from the cache) since construction."""
 
@@ -152,7 +153,7 @@ class SteadyStateTarget:
         ``ref``, ``r`` and ``p``. ``y`` is every CV (those out of the objective as
         predicted at the target). Computed once per set of active CVs.
         """
-        key = tuple(bool(a) for a in active)
+        key = tuple(np.asarray(active, bool).tolist())
         if key not in self._maps:
             self._maps[key] = self._exact_maps(np.asarray(active, bool))
         return self._maps[key]
@@ -243,6 +244,7 @@ class SteadyStateTarget:
         self._limit_vectors()
         self._qp.set_hessian(self._hessian())
         self._cache.clear()
+        self._cached_inputs = self._cached_inputs[:0]
 
     def compute(
         self,
@@ -263,19 +265,22 @@ class SteadyStateTarget:
         """
         act = np.ones(self.ncv, bool) if active is None else np.asarray(active, bool)
         key, inputs = tuple(act.tolist()), np.concatenate([p, r, u_ref]) * self._input_scale
-        exact = (key, inputs.tobytes())
-        for cached_key, cached_inputs, cached in self._cache:
-            if cached_key == exact[0] and cached_inputs.tobytes() == exact[1]:
-                self.last = cached  # (the same inputs bit for bit: no arithmetic)
-                return cached
-        for cached_key, cached_inputs, cached in self._cache:
-            if cached_key == key and (np.abs(inputs - cached_inputs) <= CACHE_TOL).all():
-                self.last = cached
-                return cached
+        if self._cache:
+            exact = inputs.tobytes()
+            for cached_key, cached_inputs, cached in self._cache:
+                if cached_key == key and cached_inputs.tobytes() == exact:
+                    self.last = cached  # (the same inputs bit for bit: no arithmetic)
+                    return cached
+            near = (np.abs(self._cached_inputs - inputs).max(axis=1) <= CACHE_TOL).tolist()
+            for (cached_key, _, cached), close in zip(self._cache, near):
+                if close and cached_key == key:
+                    self.last = cached
+                    return cached
         res = self._computed(p, r, u_ref, act)
         if res.ok:
             self.last = res
             self._cache = [(key, inputs, res), *self._cache[: CACHE_SIZE - 1]]
+            self._cached_inputs = np.array([entry[1] for entry in self._cache])
         return res
 
     def _computed(
