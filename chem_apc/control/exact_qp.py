@@ -212,7 +212,7 @@ class QPInstance:
             info, x, y = res.info, np.asarray(res.x), np.asarray(res.y)
         else:
             core = self._core
-            if core.update_data_vec(q=self.q, l=self.l, u=self.u):  # (l > u, or not finite)
+            if core.update_data_vec(self.q, self.l, self.u):  # (l > u, or not finite)
                 return "data rejected", 0, np.full(self.nt, np.nan), np.zeros(self.m), False
             core.solve()
             info, sol = core.info, core.solution

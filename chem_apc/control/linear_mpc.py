@@ -352,7 +352,7 @@ class LinearMPC(PredictiveController):
         bounds = limits.bounds(u_prev)
         w, (zs, us, ms) = self._w, self._w_parts
         w[zs], w[us], w[ms] = self.estimator.z, u_prev, self._dm
-        step: StepData = self.qp.load(w, u_prev, found, runs, bounds)
+        step: StepData = self.qp.load(w, u_prev, found, runs, bounds, limits.signed[: self.qp.nv])
         try:
             sol: StepSolution = self.qp.solve(step)
         except (ValueError, RuntimeError) as exc:
@@ -362,9 +362,8 @@ class LinearMPC(PredictiveController):
             return sol.reason
         v, nv = sol.v, self.qp.nv
         out = self.qp.out_map.dot(v)  # [plan - u_prev; u_prev - plan; moves; -moves; G v]
-        rows = out[: 4 * nv].reshape(4, self.nc, -1)
-        gaps = limits.gaps(rows, bounds)
-        plan = rows[0]
+        gaps = limits.gaps(out[: 4 * nv], bounds)
+        plan = out[:nv].reshape(self.nc, -1)
         if not max(gaps.tolist()) <= 0.0:  # (by rounding, or an uncertified plan; finite)
             plan = limits.project(plan, u_prev, limits.box_of(bounds))
             gaps = limits.plan_gaps(plan, u_prev, bounds)

@@ -49,11 +49,18 @@ class PlanLimits:
         self.names = [f"{n}:{k}" for k in ("upper", "lower", "rate") for n in input_names] + [
             f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names
         ]
-        self._bounds = np.empty((4, n_c, nu))  # hi, -lo, rate, rate per move
-        self._bounds[2:] = self.rate
-        self._signed = np.empty((2, 1, nu))  # u_prev, -u_prev
-        self._reach2 = np.stack([self.reach, self.reach])
-        self._limits2 = np.stack([self.mv_hi, -self.mv_lo])[:, None, :]
+        # flat per-move vectors (move-major, ``Nc * nu``), so that no operation broadcasts
+        nv = n_c * nu
+        self.nv = nv
+        self._bounds = np.empty(4 * nv)  # [hi; -lo; rate; rate] per move
+        self._bounds[2 * nv :] = np.tile(self.rate, 2 * n_c)
+        self._signed_copies = np.vstack(
+            [np.tile(np.eye(nu), (n_c, 1)), -np.tile(np.eye(nu), (n_c, 1))]
+        )
+        """``u_prev`` to ``[u_prev; -u_prev]`` per move (exact: ones, zeros, signs)."""
+        self._signed = np.zeros(2 * nv)
+        self._reach2 = np.tile(self.reach.ravel(), 2)
+        self._limits2 = np.concatenate([np.tile(self.mv_hi, n_c), np.tile(-self.mv_lo, n_c)])
 
     # ------------------------------------------------------------------ the box
     def box(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,37 +75,43 @@ class PlanLimits:
         return np.minimum(self.mv_lo, u_prev + reach), np.maximum(self.mv_hi, u_prev - reach)
 
     def bounds(self, u_prev: np.ndarray) -> np.ndarray:
-        """The box of :meth:`box` as ``[hi; -lo; rate; rate]`` (``4 x Nc x nu``, kept until
-        the next call), with ``u_prev`` and ``-u_prev`` for :meth:`gaps`."""
-        b, signed = self._bounds, self._signed
-        signed[0, 0] = u_prev
-        np.negative(u_prev, out=signed[1, 0])
+        """The box of :meth:`box` as one flat vector ``[hi; -lo; rate; rate]`` (each
+        ``Nc * nu``, move-major; kept until the next call). :attr:`signed` then holds
+        ``[u_prev; -u_prev]`` per move."""
+        b, nv2 = self._bounds, 2 * self.nv
+        self._signed = signed = self._signed_copies.dot(u_prev)
         # hi = max(mv_hi, u_prev - reach); -lo = max(-mv_lo, -u_prev - reach) (exactly)
-        np.subtract(signed, self._reach2, out=b[:2])
-        np.maximum(b[:2], self._limits2, out=b[:2])
+        np.subtract(signed, self._reach2, out=b[:nv2])
+        np.maximum(b[:nv2], self._limits2, out=b[:nv2])
         return b
 
+    @property
+    def signed(self) -> np.ndarray:
+        """``[u_prev; -u_prev]`` per move, of the last :meth:`bounds`."""
+        return self._signed
+
     def box_of(self, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(lo, hi)`` of :meth:`bounds`' array."""
-        return -bounds[1], bounds[0].copy()
+        """``(lo, hi)`` (``Nc x nu`` each) of :meth:`bounds`' vector."""
+        nv = self.nv
+        return -bounds[nv : 2 * nv].reshape(self.n_c, -1), bounds[:nv].reshape(self.n_c, -1)
 
     # ------------------------------------------------------------------ a plan against it
     def gaps(self, rows: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """Largest excess over each hard limit (``3 nu``: upper, lower, rate; negative
         where not reached), from ``rows = [plan - u_prev; u_prev - plan; moves; -moves]``
-        (``4 x Nc x nu``), to which ``u_prev`` is added in place: ``rows[0]`` is the plan
-        afterwards. ``bounds`` from :meth:`bounds` for the same ``u_prev``."""
-        rows[:2] += self._signed
-        excess = rows - bounds
-        worst = excess.max(axis=1)
+        (flat, as :meth:`bounds`), to which ``u_prev`` is added in place: ``rows[:Nc*nu]``
+        is the plan afterwards. ``bounds`` from :meth:`bounds` for the same ``u_prev``."""
+        nv2 = 2 * self.nv
+        rows[:nv2] += self._signed
+        worst = (rows - bounds).reshape(4, self.n_c, -1).max(axis=1)
         np.maximum(worst[2], worst[3], out=worst[2])
         return worst[:3].ravel()
 
     def plan_gaps(self, plan: np.ndarray, u_prev: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """:meth:`gaps` of a plan given as inputs (after a projection)."""
         moves = moves_of(plan, u_prev)
-        excess = np.stack([plan, -plan, moves, -moves]) - bounds
-        worst = excess.max(axis=1)
+        rows = np.concatenate([plan.ravel(), -plan.ravel(), moves.ravel(), -moves.ravel()])
+        worst = (rows - bounds).reshape(4, self.n_c, -1).max(axis=1)
         np.maximum(worst[2], worst[3], out=worst[2])
         return worst[:3].ravel()
 

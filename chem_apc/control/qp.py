@@ -219,7 +219,8 @@ class MoveQP:
         nv, ns, g = self.nv, self.ns, pred.g
         self.cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(self.nu))
         self._inv_su = 1.0 / su
-        self._neg_inv_su = -self._inv_su
+        self._neg_inv_su = -np.tile(self._inv_su, n_c)
+        self._inv_su_rep = np.tile(self._inv_su, n_c)
         self._origin = np.concatenate([np.zeros(pred.phi.shape[1]), *origin])
         self._u0_s = np.asarray(origin[0], float) * self._inv_su
         self._cv_of_row = np.tile(np.arange(self.ncv), n_p)
@@ -243,10 +244,7 @@ class MoveQP:
             "slack": QPInstance(h["slack"], slack_rows, its, pattern, budget),
         }
         free = self.instances["free"]
-        self._box_views = (
-            free.l[free.nt :].reshape(n_c, self.nu),
-            free.u[free.nt :].reshape(n_c, self.nu),
-        )
+        self._box_views = (free.l[free.nt :], free.u[free.nt :])
         self._static_bounds()
 
     # ------------------------------------------------------------------ settings
@@ -357,12 +355,14 @@ class MoveQP:
         targets: list,
         runs: np.ndarray,
         limits: np.ndarray,
+        u_rep: np.ndarray,
     ) -> StepData:
         """The step's data, and stage 1's bounds written into its instance.
 
         ``w = [z; u_prev; m]`` (deviation state; input and measured disturbances in model
-        units), ``limits`` the MV limits per move as ``[hi; -lo]`` (``2 x Nc x nu``, model
-        units; :meth:`chem_apc.control.linear_plan.PlanLimits.bounds`), the
+        units), ``limits`` the MV limits per move as ``[hi; -lo]`` (flat, move-major, model
+        units; :meth:`chem_apc.control.linear_plan.PlanLimits.bounds`) and ``u_rep``
+        ``u_prev`` repeated per move (``Nc * nu``), the
         steady-state targets (deviations, with ``.y`` and ``.u``) holding for ``runs``
         consecutive prediction steps each (one target for the whole horizon when not
         previewing). ``targets`` and ``runs`` must not be changed afterwards (their data
@@ -376,11 +376,11 @@ class MoveQP:
             hold = (u_prev * self._inv_su - b).ravel()
         else:
             hold = self._no_hold
-        lo, hi = self._box_views
-        np.add(limits[1], u_prev, out=lo)  # (-(lo - u_prev), exactly)
+        lo, hi, nv = self._box_views[0], self._box_views[1], self.nv
+        np.add(limits[nv : 2 * nv], u_rep, out=lo)  # (-(lo - u_prev), exactly)
         lo *= self._neg_inv_su
-        np.subtract(limits[0], u_prev, out=hi)
-        hi *= self._inv_su
+        np.subtract(limits[:nv], u_rep, out=hi)
+        hi *= self._inv_su_rep
         return StepData(
             out[:top],
             out[:ncv],
@@ -389,8 +389,8 @@ class MoveQP:
             out[top:],
             hold,
             const_u,
-            lo.ravel(),
-            hi.ravel(),
+            lo,
+            hi,
             self.soft_lo,
             self.soft_hi,
         )

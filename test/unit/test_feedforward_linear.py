@@ -53,10 +53,11 @@ def run_loop(model, values, setpoint, n, step, x0=None, u0=None, feedforward=Tru
     return mpc, np.array(ys), results
 
 
-def iae_and_peak(ys, setpoint, cv):
-    """IAE (sum of |error| per sample, output units) and peak |error| after the step."""
+def iae_and_peak(ys, setpoint, cv, dt):
+    """IAE (integral of |error| over the samples after the step, output unit x time unit,
+    sample period ``dt``) and the peak |error| after the step."""
     err = np.abs(ys[STEP_AT:, cv] - setpoint[cv])
-    return float(err.sum()), float(err.max())
+    return float(err.sum() * dt), float(err.max())
 
 
 # ---------------------------------------------------------------------- the linear column
@@ -108,8 +109,8 @@ def column_loops():
 
 def test_column_feedforward_rejects_the_measured_step_faster(column_loops):
     (_, ys_ff, _), (_, ys_fb, _) = column_loops
-    iae_ff, peak_ff = iae_and_peak(ys_ff, COLUMN_SP, 0)
-    iae_fb, peak_fb = iae_and_peak(ys_fb, COLUMN_SP, 0)
+    iae_ff, peak_ff = iae_and_peak(ys_ff, COLUMN_SP, 0, COLUMN.sample_time)
+    iae_fb, peak_fb = iae_and_peak(ys_fb, COLUMN_SP, 0, COLUMN.sample_time)
     print(
         f"column, T_top after load_top +0.15 K/min: IAE {iae_ff:.4f} K min (feedforward) "
         f"against {iae_fb:.4f} (feedback); peak {peak_ff:.4f} K against {peak_fb:.4f}"
@@ -251,10 +252,10 @@ def nonlinear_steady_input(d: np.ndarray) -> np.ndarray:
 
 def test_cstr_feedforward_rejects_the_measured_step_faster(cstr_loops):
     (_, ys_ff, _), (_, ys_fb, _) = cstr_loops
-    iae_ff, peak_ff = iae_and_peak(ys_ff, CSTR_SP, 1)
-    iae_fb, peak_fb = iae_and_peak(ys_fb, CSTR_SP, 1)
+    iae_ff, peak_ff = iae_and_peak(ys_ff, CSTR_SP, 1, CSTR.sample_time)
+    iae_fb, peak_fb = iae_and_peak(ys_fb, CSTR_SP, 1, CSTR.sample_time)
     print(
-        f"CSTR, T after T_in 300 -> 303 K: IAE {iae_ff:.3f} K per sample (feedforward) "
+        f"CSTR, T after T_in 300 -> 303 K: IAE {iae_ff:.3f} K min (feedforward) "
         f"against {iae_fb:.3f} (feedback); peak {peak_ff:.3f} K against {peak_fb:.3f}"
     )
     assert iae_ff < 0.5 * iae_fb and peak_ff < 0.5 * peak_fb
