@@ -185,6 +185,23 @@ def test_condensed_qp_step_equals_hpipms_on_the_sparse_qp(condensed_run):
         assert np.max(np.abs(stationarity)) < 1e-4 * (1 + np.max(np.abs(grad)))
 
 
+def test_condensed_rti_reports_bad_data_as_a_failed_solve(condensed_run):
+    """Non-finite parameters and crossed bounds: a failed solve with a status that says
+    why, never an exception."""
+    mpc = condensed_run["mpc"]
+    p, lbx, ubx, lbg, ubg = mpc.last_problem
+    x, lam_x, lam_g = mpc._warm
+    bad_p = np.full_like(p, np.nan)  # (the layout of p is the NLP's business)
+    sol = mpc.solver.solve(x, lam_x, lam_g, bad_p, lbx, ubx, lbg, ubg)
+    assert not sol.success and sol.status == "non-finite model evaluation"
+    rows = mpc.problem.w.rows("u", slice(2, 3))  # an MV limit crossed: no plan exists
+    lo, hi = lbx.copy(), ubx.copy()
+    lo[rows], hi[rows] = 0.5, 0.4
+    sol = mpc.solver.solve(np.clip(x, lo, hi), lam_x, lam_g, p, lo, hi, lbg, ubg)
+    assert not sol.success and "DAQP" in sol.status, sol.status
+    assert np.isnan(sol.objective)
+
+
 def test_fast_default_is_rti_with_hpipm_and_a_cached_target(fast_run):
     mpc = fast_run["mpc"]
     assert mpc.solver.name == "rti/hpipm"
