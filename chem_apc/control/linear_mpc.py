@@ -304,9 +304,10 @@ class LinearMPC(PredictiveController):
         if rows is None:
             return current, [current], self._whole
         starts, runs = self._runs(rows)
+        listed, now = rows.tolist(), r.tolist()
         found = [
             current
-            if (rows[i] == r).all()
+            if listed[i] == now
             else self.target.compute(p, rows[i] - ycv0, self._u_ref, active)
             for i in starts.tolist()
         ]
@@ -316,9 +317,11 @@ class LinearMPC(PredictiveController):
         """First row and length of each run of equal rows (kept for the last trajectory)."""
         key = rows.tobytes()
         if key != self._segments[0]:
-            change = np.concatenate([[True], (rows[1:] != rows[:-1]).any(axis=1)])
-            starts = np.flatnonzero(change)
-            self._segments = (key, starts, np.diff(np.append(starts, self.np_)))
+            listed = rows.tolist()  # (a few rows: plain Python is quicker than numpy here)
+            starts = [0] + [i for i in range(1, len(listed)) if listed[i] != listed[i - 1]]
+            ends = starts[1:] + [self.np_]
+            lengths = [b - a for a, b in zip(starts, ends)]
+            self._segments = (key, np.array(starts), np.array(lengths))
         return self._segments[1], self._segments[2]
 
     def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:

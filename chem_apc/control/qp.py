@@ -330,9 +330,12 @@ class MoveQP:
             return last[2]
         if len(targets) == 1:
             y_ref = (targets[0].y / self.sy)[self._cv_of_row]
-        else:
-            y_ref = np.repeat(np.array([t.y for t in targets]) / self.sy, runs, axis=0).ravel()
-        q_t = -self._gw @ y_ref
+        else:  # (a few runs: built as a Python list, one array at the end)
+            flat: list[float] = []
+            for t, n in zip(targets, runs.tolist()):
+                flat.extend((t.y / self.sy).tolist() * n)
+            y_ref = np.array(flat)
+        q_t = -self._gw.dot(y_ref)
         b, const_u = self._no_hold.reshape(self.n_c, self.nu), 0.0
         if self.has_wu:
             u_t = np.repeat(np.array([t.u for t in targets]) * self._inv_su, runs, axis=0)
