@@ -193,16 +193,17 @@ def default_env(env: dict[str, str] | None = None) -> dict[str, str]:
     * the user's own profile (``FASTRTPS_DEFAULT_PROFILES_FILE`` or
       ``FASTDDS_DEFAULT_PROFILES_FILE`` naming another file) wins: it is kept, with the
       user's ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (``LOCALHOST`` if unset);
-    * ``CHEM_APC_DDS_LOOPBACK=0``: :func:`localhost_env`;
+    * ``CHEM_APC_DDS_LOOPBACK=0``: :func:`localhost_env`, the user's
+      ``ROS_AUTOMATIC_DISCOVERY_RANGE`` kept (e.g. ``SUBNET`` to reach other hosts);
     * otherwise :func:`loopback_env`: every socket on 127.0.0.1.
     """
     out = dict(os.environ if env is None else env)
     if _users_profile(out) is not None:
         return localhost_env(out)
     if out.get(LOOPBACK_OPT_OUT, "").strip() == "0":
-        for key in PROFILE_VARIABLES:
-            out.pop(key, None)
-        out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        ours = [out.pop(key) for key in PROFILE_VARIABLES if key in out]  # only ours is left
+        if ours and out.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "SYSTEM_DEFAULT":
+            del out["ROS_AUTOMATIC_DISCOVERY_RANGE"]  # set with our profile, not by the user
         return localhost_env(out)
     return loopback_env(out)
 

@@ -117,6 +117,8 @@ def test_default_env_applies_the_profile_unless_the_user_has_one_or_opts_out(tmp
     assert not set(isolation.PROFILE_VARIABLES) & set(out)
     assert out["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert "ROS_LOCALHOST_ONLY" not in out
+    across = default_env({"CHEM_APC_DDS_LOOPBACK": "0", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
+    assert across["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"  # nodes on other hosts
 
 
 def test_the_profile_is_loopback_only():
