@@ -84,9 +84,13 @@ def test_localhost_run_binds_every_dds_socket_to_the_loopback_and_closes_the_loo
 def test_late_joiners_all_meet_under_the_default_profile(tmp_path):
     """8 participants, each started 0.3 s after the last: every one hears every other
     (more than Fast DDS's default initial-peers range of 4 reaches), in 3 rounds."""
-    env = dict(os.environ)
-    for k in range(3):
-        result = run_round(env, peers=8, gap_s=0.3, deadline_s=8.0, folder=tmp_path / f"r{k}")
+    with DomainLease(env={}) as lease:  # a domain of their own: no other participant on it
+        env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain))
+        results = [
+            run_round(env, peers=8, gap_s=0.3, deadline_s=8.0, folder=tmp_path / f"r{k}")
+            for k in range(3)
+        ]
+    for k, result in enumerate(results):
         assert not result.not_ready, f"round {k}: peers {result.not_ready} never started"
         assert not result.misses, f"round {k}: (listener, talker) never heard: {result.misses}"
 
@@ -98,7 +102,9 @@ def test_with_the_default_initial_peers_range_late_joiners_miss_each_other(tmp_p
     profile.write_text(isolation.loopback_profile_text(max_participants=4))
     env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
     env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
-    result = run_round(env, peers=6, gap_s=0.3, deadline_s=4.0, folder=tmp_path / "r")
+    with DomainLease(env={}) as lease:  # participant ids 0..5 are these six peers
+        env["ROS_DOMAIN_ID"] = str(lease.domain)
+        result = run_round(env, peers=6, gap_s=0.3, deadline_s=4.0, folder=tmp_path / "r")
     assert (4, 5) in result.misses and (5, 4) in result.misses, result.misses
 
 
