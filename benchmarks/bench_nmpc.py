@@ -8,15 +8,16 @@ again on the sensors, the same seed, the same plant (CVODES).
 
 Variants: chem_apc as it was (block-ordered NLP, IPOPT, EKF and steady-state target every
 step); the stage-ordered NLP solved to convergence by IPOPT (the reference: target every
-step); the fast default (real-time iteration, one Gauss-Newton SQP step per sample with
-HPIPM, the target solved again only when its inputs move, the EKF as one call); the
-condensed real-time iteration (``rti_condensed``: the same Gauss-Newton step with the states
-condensed out, the dense QP by DAQP), named explicitly so that its figures hold whatever the
-default is; the other solvers measured (qpOASES, OSQP, DAQP as the RTI's QP solver,
-CasADi's sqpmethod with one step, fatrop, compiled QP data); do-mpc with its default and
-with chem_apc's IPOPT options, behind the fast default's estimator and cached target. Then
+step); the fast default (the condensed real-time iteration ``rti_condensed``: one
+Gauss-Newton SQP step per sample with the states condensed out, the dense QP by DAQP; the
+target solved again only when its inputs move, the EKF as one buffered call); the sparse
+real-time iteration (``rti``: the same Gauss-Newton step on the sparse QP by HPIPM, the
+previous default), named explicitly; the other solvers measured (qpOASES, OSQP, DAQP as
+the RTI's QP solver, CasADi's sqpmethod with one step, fatrop, compiled QP data); do-mpc with
+its default and with chem_apc's IPOPT options, behind the fast default's estimator and cached
+target. Then
 a binding soft limit (T <= 358 K while the setpoint asks 360 K), 50 steps with the default
-settings (and the condensed RTI): fallbacks counted, and the exact-penalty property checked
+settings (and the sparse RTI with HPIPM): fallbacks counted, and the exact-penalty property checked
 at every step against the same NLP with the limit hard.
 
 Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write]
@@ -337,7 +338,9 @@ def rti(qp: str, **kw) -> NLPBackendSettings:
 
 
 CONDENSED = NLPBackendSettings("rti_condensed", qp_solver="daqp", max_iterations=50)
-"""The condensed RTI, by name (the cold start capped as the default RTI's)."""
+"""The condensed RTI (the default), by name (the cold start capped as the default's)."""
+SPARSE = NLPBackendSettings("rti", qp_solver="hpipm", max_iterations=50)
+"""The sparse RTI with HPIPM (the previous default), by name, capped alike."""
 
 
 VARIANTS: dict[str, tuple[Maker, int]] = {
@@ -346,10 +349,9 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
         staged(NLPBackendSettings("ipopt"), target_tolerance=0.0),
         NP,
     ),
-    "fast default: RTI, HPIPM": (staged(), NP),
+    "fast default: condensed RTI, DAQP": (staged(), NP),
     "fast default, Nc=10 (chapter)": (staged(), NC_CHAPTER),
-    "condensed RTI: states condensed out, DAQP": (staged(CONDENSED), NP),
-    "condensed RTI, Nc=10 (chapter)": (staged(CONDENSED), NC_CHAPTER),
+    "sparse RTI: HPIPM (the previous default)": (staged(SPARSE), NP),
     "RTI, HPIPM, compiled QP data": (staged(rti("hpipm", compile=True)), NP),
     "condensed RTI, compiled functions": (
         staged(dataclasses.replace(CONDENSED, compile=True)),
@@ -366,8 +368,8 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
     "IPOPT (converged), cached target": (staged(NLPBackendSettings("ipopt")), NP),
 }
 FULL, FAST, BEFORE = list(VARIANTS)[1], list(VARIANTS)[2], list(VARIANTS)[0]
-COND = "condensed RTI: states condensed out, DAQP"
-KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)", COND, "condensed RTI, Nc=10 (chapter)")
+SPARSE_RTI = "sparse RTI: HPIPM (the previous default)"
+KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)", SPARSE_RTI)
 """Group 1, with do-mpc: the comparison the targets are about. Group 2: the other solvers,
 with the fast default again as the yardstick (each group round-robin on its own, so the
 slow variants do not crowd the key comparison's steps)."""
@@ -472,7 +474,7 @@ class ExactPenaltyCheck:
             self.violated_when_feasible += result.soft_violation > self.tol
 
 
-SOFT_VARIANTS = (BEFORE, FULL, FAST, COND)
+SOFT_VARIANTS = (BEFORE, FULL, FAST, SPARSE_RTI)
 
 
 def soft_limit_case(model) -> list[dict]:
@@ -562,7 +564,7 @@ def _table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def _targets_line(fast: dict, cond: dict, before: dict, d_same: dict) -> str:
+def _targets_line(fast: dict, sparse: dict, before: dict, d_same: dict) -> str:
     """The issue's two speed targets, as measured here, met or not."""
 
     def verdict(ratio: float) -> str:
@@ -571,7 +573,7 @@ def _targets_line(fast: dict, cond: dict, before: dict, d_same: dict) -> str:
     parts = [
         f"{name}: whole step {verdict(before['step'] / r['step'])}, optimisation "
         f"{verdict(d_same['opt'] / r['opt'])}"
-        for name, r in (("fast default", fast), ("condensed RTI", cond))
+        for name, r in (("fast default (condensed RTI)", fast), ("sparse RTI (HPIPM)", sparse))
     ]
     return (
         "Against the issue's targets (median whole step at least 5x chem_apc before; median "
@@ -584,7 +586,7 @@ def _targets_line(fast: dict, cond: dict, before: dict, d_same: dict) -> str:
 
 def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
     by = {r["name"]: r for r in rows}
-    fast, before, cond = by[FAST], by[BEFORE], by[COND]
+    fast, before, sparse = by[FAST], by[BEFORE], by[SPARSE_RTI]
     d_same = by["do-mpc, chem_apc's IPOPT options"]
     d_dflt = by["do-mpc, default IPOPT options"]
     lines = [
@@ -608,26 +610,29 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         "- solve: the solver call only (for RTI: QP data + QP + objective). optimisation: "
         "the whole optimisation part of the step (bounds, parameters, warm start, solver, "
         "result; do-mpc: its `make_step`). step: estimator + target + optimisation.",
-        "- The fast default: the stage-ordered NLP (`chem_apc/control/nmpc_nlp.py`), one "
-        "Gauss-Newton SQP step per sample with HPIPM (`rti` in "
-        "`chem_apc/control/nlp_backends.py`; from a cold start iterated to convergence), "
-        "the steady-state target solved again only when the estimated disturbances, bias "
-        "or setpoints move by more than 0.3 % of their scale, and the EKF as one CasADi "
-        "call (`ExtendedKalmanFilter.step`).",
-        "- The condensed RTI (`rti_condensed`, `chem_apc/control/rti_condensed.py`, named "
-        "explicitly here): the same NLP and the same Gauss-Newton step, the states condensed "
-        "out (forward substitution on the structural non-zeros, built once as CasADi "
-        "expressions, evaluated in one call through a zero-copy buffer), the dense QP in the "
-        "moves, slacks and fixed initial stage solved exactly (`rti_condensed_qp.py`: the "
-        "warm active set checked by its KKT conditions, else DAQP with the slacks held at "
-        "zero, else DAQP on the whole QP), the same estimator and cached target.",
+        "- The fast default (`nlp_solver: rti_condensed`, `qp_solver: daqp`): the "
+        "stage-ordered NLP (`chem_apc/control/nmpc_nlp.py`), one Gauss-Newton SQP step per "
+        "sample (from a cold start iterated to convergence) with the states condensed out "
+        "(`chem_apc/control/rti_condensed.py`: forward substitution on the structural "
+        "non-zeros, built once as CasADi expressions, evaluated in one call through a "
+        "zero-copy buffer), the dense QP in the moves, slacks and fixed initial stage solved "
+        "exactly (`rti_condensed_qp.py`: the warm active set checked by its KKT conditions, "
+        "else DAQP with the slacks held at zero, else DAQP on the whole QP); the "
+        "steady-state target solved again only when the estimated disturbances, bias, "
+        "setpoints or MV references move by more than 0.3 % of their scale (one target "
+        "repeated over the horizon when there is no setpoint preview), and the EKF as one "
+        "CasADi call through a zero-copy buffer (`ExtendedKalmanFilter.step`).",
+        "- The sparse RTI (`nlp_solver: rti`, `qp_solver: hpipm`, the previous default, "
+        "named explicitly): the same NLP and Gauss-Newton step, the sparse QP in every "
+        "variable solved by HPIPM (`chem_apc/control/nlp_backends.py`), the same estimator "
+        "and cached target.",
         "- do-mpc 5.1.2: orthogonal collocation (Radau, degree 3), IPOPT (MUMPS), behind the "
         "fast default's estimator and cached target.",
         "- Closed-loop cost: sum over the run of the stage cost at the true plant state "
         "against the true best reachable steady state, plus the move terms; gap: against "
         "the full NLP solved to convergence.",
         "",
-        "Group 1 (round-robin among these eight):",
+        f"Group 1 (round-robin among these {len(rows)}):",
         "",
         *_table(rows),
         "",
@@ -650,22 +655,25 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         f"target {before['tgt']:.3f}, optimisation {before['opt']:.3f} ms. Closed-loop "
         f"cost of the fast default against the full NLP: {fast['gap']:+.3f} %.",
         "",
-        f"Condensed RTI against chem_apc before, whole step: "
-        f"{before['step'] / cond['step']:.1f}x median "
-        f"({before['step_mean'] / cond['step_mean']:.1f}x mean; per-repeat medians "
-        f"{cond['step_spread'][0]:.3f}-{cond['step_spread'][1]:.3f} ms against "
-        f"{before['step_spread'][0]:.3f}-{before['step_spread'][1]:.3f} ms); against do-mpc "
-        f"given chem_apc's IPOPT options, median optimisation part: "
-        f"{d_same['opt'] / cond['opt']:.1f}x (solver call alone: "
-        f"{d_same['solve'] / cond['solve']:.1f}x); against the fast default (HPIPM): step "
-        f"{fast['step'] / cond['step']:.2f}x, solve {fast['solve'] / cond['solve']:.2f}x. "
-        f"Parts of the condensed step (medians): estimator {cond['est']:.3f} ms, target "
-        f"{cond['tgt']:.3f} ms, optimisation {cond['opt']:.3f} ms of which the backend "
-        f"{cond['solve']:.3f} ms. Its QPs, by the stage that settled them (pooled): "
-        + ", ".join(f"{k} {v}" for k, v in cond["qp_stages"].items())
-        + f". Closed-loop cost against the full NLP: {cond['gap']:+.3f} %.",
+        f"Fast default against chem_apc before, whole step: "
+        f"{before['step'] / fast['step']:.1f}x median "
+        f"({before['step_mean'] / fast['step_mean']:.1f}x mean; per-repeat medians "
+        f"{fast['step_spread'][0]:.3f}-{fast['step_spread'][1]:.3f} ms against "
+        f"{before['step_spread'][0]:.3f}-{before['step_spread'][1]:.3f} ms); the backend "
+        f"alone {fast['solve']:.3f} ms of its {fast['opt']:.3f} ms optimisation; its QPs, by "
+        "the stage that settled them (pooled): "
+        + ", ".join(f"{k} {v}" for k, v in fast["qp_stages"].items())
+        + ". Sparse RTI (HPIPM) against chem_apc before, whole step: "
+        f"{before['step'] / sparse['step']:.1f}x median "
+        f"({before['step_mean'] / sparse['step_mean']:.1f}x mean); against do-mpc given "
+        f"chem_apc's IPOPT options, median optimisation part: "
+        f"{d_same['opt'] / sparse['opt']:.1f}x; the fast default against it: step "
+        f"{sparse['step'] / fast['step']:.2f}x, solve {sparse['solve'] / fast['solve']:.2f}x; "
+        f"its parts (medians): estimator {sparse['est']:.3f} ms, target "
+        f"{sparse['tgt']:.3f} ms, optimisation {sparse['opt']:.3f} ms. Closed-loop cost "
+        f"against the full NLP: {sparse['gap']:+.3f} %.",
         "",
-        _targets_line(fast, cond, before, d_same),
+        _targets_line(fast, sparse, before, d_same),
         "",
         probe,
         "",

@@ -1,6 +1,7 @@
-"""Where the RTI's QP time goes: the fast default's HPIPM QP at one state of the
-``bench_nmpc`` scenario, timed in its parts, and the condensed RTI's step at the same point
-(a sentence for the NMPC section of docs/benchmarks.md; run by ``benchmarks/bench_nmpc.py``).
+"""Where the RTI's QP time goes: the sparse RTI's HPIPM QP at one state of the
+``bench_nmpc`` scenario, timed in its parts, and the condensed RTI's step (the fast
+default) at the same point (a sentence for the NMPC section of docs/benchmarks.md; run by
+``benchmarks/bench_nmpc.py``).
 """
 
 from __future__ import annotations
@@ -10,17 +11,17 @@ import time
 import casadi as ca
 import numpy as np
 
-from benchmarks.bench_nmpc import CONDENSED, NP, U0, plant, settings
+from benchmarks.bench_nmpc import CONDENSED, NP, SPARSE, U0, plant, settings
 from chem_apc.control.nmpc import NonlinearMPC
 
 
 def hpipm_probe(model, repeats: int = 300) -> str:
-    """The fast default's QP at step 30 of the scenario, timed (median of ``repeats``
+    """The sparse RTI's (HPIPM) QP at step 30 of the scenario, timed (median of ``repeats``
     calls) as the RTI calls it, with HPIPM's OCP structure given explicitly (N, nx, nu,
     ng), and with 1 and 2 interior-point iterations (the fixed cost and the cost per
     iteration); the QP-data call and the condensed RTI's whole step at the same point."""
     s = settings(model, NP)
-    mpc = NonlinearMPC(model, s)
+    mpc = NonlinearMPC(model, s, solver=SPARSE)
     sim = plant(model)
     y, u = sim.measure(), U0.copy()
     mpc.initialize(y, u)
@@ -62,7 +63,7 @@ def hpipm_probe(model, repeats: int = 300) -> str:
     t_cond = timed(lambda: cond._step(x, own.lam_x, own.lam_g, p, (lbx, ubx, lbg, ubg)))
     per_iter = (t_def - t1) / max(iters - 1, 1)
     return (
-        f"Where the fast default's QP time goes (its QP at step 30 of the scenario, median of "
+        f"Where the sparse RTI's HPIPM QP time goes (its QP at step 30 of the scenario, median of "
         f"{repeats} calls, this machine at the end of the run): HPIPM through CasADi's "
         f"`conic` {t_def:.3f} ms for {iters} interior-point iterations; with the OCP "
         f"structure given explicitly (N={st['N']}, nx={st['nx'][0]}, nu={st['nu'][0]}, "
@@ -72,6 +73,6 @@ def hpipm_probe(model, repeats: int = 300) -> str:
         f"Python call, and one Riccati recursion over {st['N']} stages of {st['nx'][0]} "
         f"states and {st['nu'][0]} controls), each further iteration {per_iter:.3f} ms. "
         f"The QP-data call (Hessian, gradient, constraints, Jacobian) {t_data:.3f} ms. The "
-        f"condensed RTI's whole step at the same point (linearisation and condensing in one "
-        f"call, Hessian, QP, expansion, multipliers) {t_cond:.3f} ms."
+        f"condensed RTI's (the fast default's) whole step at the same point (linearisation "
+        f"and condensing in one call, Hessian, QP, expansion, multipliers) {t_cond:.3f} ms."
     )

@@ -175,18 +175,20 @@ MPC_SPECS = (
     ParamSpec(
         "nlp_solver",
         "string",
-        "rti",
-        "nonlinear MPC: 'rti' (real-time iteration: one Gauss-Newton SQP step per sample), "
-        "'ipopt' (the full NLP to convergence), 'fatrop', 'sqp' or 'sqp_rti' (CasADi "
-        "sqpmethod, exact Hessian)",
+        "rti_condensed",
+        "nonlinear MPC: 'rti_condensed' (the real-time iteration with the states condensed "
+        "out, dense QP by DAQP), 'rti' (real-time iteration: one Gauss-Newton SQP step per "
+        "sample on the sparse QP; set qp_solver 'hpipm' with it), 'ipopt' (the full NLP to "
+        "convergence), 'fatrop', 'sqp' or 'sqp_rti' (CasADi sqpmethod, exact Hessian)",
         choices=NLP_SOLVERS,
         read_only=True,
     ),
     ParamSpec(
         "qp_solver",
         "string",
-        "hpipm",
-        "nonlinear MPC: QP solver of 'rti', 'sqp' and 'sqp_rti'",
+        "daqp",
+        "nonlinear MPC: QP solver of 'rti_condensed' ('daqp' only), 'rti', 'sqp' and "
+        "'sqp_rti' (for these 'hpipm' is the fast choice)",
         choices=QP_SOLVERS,
         read_only=True,
     ),
@@ -212,7 +214,7 @@ MPC_SPECS = (
         "compile",
         "bool",
         False,
-        "nonlinear MPC 'rti': compile the QP data with gcc once, cached in "
+        "nonlinear MPC 'rti' and 'rti_condensed': compile the QP data with gcc once, cached in "
         "$CHEM_APC_CACHE or ~/.cache/chem_apc",
         read_only=True,
     ),
@@ -351,8 +353,8 @@ class MPCSettings:
     cv_upper: np.ndarray
     soft_limit_weight: float
     max_consecutive_failures: int
-    nlp_solver: str = "rti"
-    qp_solver: str = "hpipm"
+    nlp_solver: str = "rti_condensed"
+    qp_solver: str = "daqp"
     nlp_solver_options: dict = field(default_factory=dict)
     integrator_substeps: int = 2
     compile: bool = False

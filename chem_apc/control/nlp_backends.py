@@ -39,7 +39,7 @@ QP_SOLVERS = ("hpipm", "qpoases", "osqp", "daqp")
 """QP solvers of the SQP backends (the RTI's default: HPIPM, a Riccati-based interior point
 that exploits the stage structure)."""
 NLP_SOLVERS = ("rti", "rti_condensed", "ipopt", "fatrop", "sqp", "sqp_rti")
-"""The built-in backends (the nonlinear MPC's default: ``rti``)."""
+"""The built-in backends (the nonlinear MPC's default: ``rti_condensed``)."""
 
 
 @dataclass

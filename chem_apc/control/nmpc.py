@@ -17,9 +17,10 @@ Each :meth:`NonlinearMPC.step` runs
 3. the dynamic NLP of :mod:`chem_apc.control.nmpc_nlp` (multiple shooting over ``Np`` RK4
    intervals of ``integrator_substeps`` steps, in stage order, all variables scaled),
    solved by the backend ``nlp_solver`` names (:mod:`chem_apc.control.nlp_backends`):
-   by default one Gauss-Newton SQP step per sample with HPIPM (real-time iteration; from a
-   cold start iterated to convergence), or the full NLP to convergence (``ipopt``,
-   ``fatrop``, ``sqp``).
+   by default one Gauss-Newton SQP step per sample with the states condensed out and the
+   dense QP solved by DAQP (``rti_condensed``, :mod:`chem_apc.control.rti_condensed`;
+   real-time iteration, from a cold start iterated to convergence), or the sparse QP by
+   HPIPM (``rti``), or the full NLP to convergence (``ipopt``, ``fatrop``, ``sqp``).
 
 The prediction holds this sample's measured disturbances constant over the horizon (the
 NLP's ``d`` parameter), so a measured step moves the target and the plan at once.
@@ -38,10 +39,12 @@ is the largest slack over the horizon, as a fraction of the variable's scale.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from chem_apc.casadi_buffer import BufferedFunction, dense
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
@@ -119,8 +122,8 @@ def nonlinear_parts(
 
 def backend_settings(settings: MPCSettings, ipopt_options: dict | None = None):
     """The :class:`NLPBackendSettings` of ``settings`` (``nlp_solver``, ``qp_solver``,
-    ``nlp_solver_options``, ``compile``, ``max_iterations``; the RTI's cold start is capped
-    at 50 steps)."""
+    ``nlp_solver_options``, ``compile``, ``max_iterations``; the cold start of ``rti`` and
+    ``rti_condensed`` is capped at 50 steps)."""
     name = settings.nlp_solver
     options = dict(settings.nlp_solver_options)
     if ipopt_options and name == "ipopt":
@@ -129,7 +132,7 @@ def backend_settings(settings: MPCSettings, ipopt_options: dict | None = None):
     return NLPBackendSettings(
         name,
         settings.qp_solver,
-        min(limit, 50) if name == "rti" else limit,
+        min(limit, 50) if name in ("rti", "rti_condensed") else limit,
         compile=bool(settings.compile),
         options=options,
     )
@@ -189,7 +192,12 @@ class NonlinearMPC(PredictiveController):
         self.estimator, self.target = estimator, target
         self.target_cache = TargetCache(settings.target_tolerance)
         self._key_scale = np.concatenate(
-            [[v.scale for v in model.disturbances], [v.scale for v in model.outputs], self.sy]
+            [
+                [v.scale for v in model.disturbances],
+                [v.scale for v in model.outputs],
+                self.sy,
+                self.su,
+            ]
         )
         self._bounds_cache: tuple | None = None
         self.problem = self._build()
@@ -233,7 +241,10 @@ class NonlinearMPC(PredictiveController):
             "nmpc", {**t.nlp, "residual": t.residual, "equality": t.equality}, self.solver_settings
         )
         self._stage0_rows = np.concatenate([t.w.rows(n, slice(0, 1)) for n in ("x", "u", "s")])
-        return _Problem(backend, t.w, t.g, _Blocks(t.p_names), t.outputs)
+        self._outputs = BufferedFunction(t.outputs) if dense(t.outputs) else None
+        blocks = _Blocks(t.p_names)
+        self._p_slices = [(name, blocks.slices[name]) for name, _, _ in blocks.blocks]
+        return _Problem(backend, t.w, t.g, blocks, t.outputs)
 
     # ------------------------------------------------------------------ settings
     def _apply_settings(self, settings: MPCSettings) -> None:
@@ -310,11 +321,20 @@ class NonlinearMPC(PredictiveController):
 
     def _solve_step(self, sp, u_prev, trajectory, mv_targets) -> MPCResult:
         # the target's stated reference: the MV targets where given, else the nominal input
-        self._u_ref = np.where(np.isfinite(mv_targets), mv_targets, self.u_nom)
-        with self._timed("target"):
-            targets = self._targets(sp, trajectory, u_prev)
-        with self._timed("optimisation"):
+        if mv_targets is self._no_mv_targets:
+            self._u_ref = self.u_nom
+        else:
+            self._u_ref = np.where(np.isfinite(mv_targets), mv_targets, self.u_nom)
+        est = self.estimator  # this step's estimate, read once
+        self._d_now, self._bias_now = est.disturbances(), est.output_bias()
+        t0 = time.perf_counter()  # (inline: a context manager costs microseconds)
+        targets = self._targets(sp, trajectory, u_prev)
+        t1 = time.perf_counter()
+        self._timing.target += t1 - t0
+        try:
             return self._solve(targets, u_prev)
+        finally:
+            self._timing.optimisation += time.perf_counter() - t1
 
     def _not_solved(self, u_hold: np.ndarray, message: str) -> MPCResult:
         if self._warm is not None:
@@ -336,23 +356,18 @@ class NonlinearMPC(PredictiveController):
         """The target for setpoints ``sp``: the kept one while its inputs stay within the
         tolerance, else solved again."""
         s, est = self.settings, self.estimator
-        key = np.concatenate(
-            [
-                np.concatenate([est.disturbances(), est.output_bias(), sp]) / self._key_scale,
-                self._u_ref / self.su,
-            ]
-        )
+        key = np.concatenate([self._d_now, self._bias_now, sp, self._u_ref]) / self._key_scale
         cached = self.target_cache.lookup(key, (id(s),))
         if cached is not None:
             return cached
         cold = not self.target.has_guess
         result = self.target.solve(
-            est.disturbances(),
+            self._d_now,
             sp,
             s.cv_weights,
             s.mv_lower,
             s.mv_upper,
-            y_bias=est.output_bias(),
+            y_bias=self._bias_now,
             u_ref=self._u_ref,
             cv_lower=s.cv_lower,
             cv_upper=s.cv_upper,
@@ -366,12 +381,19 @@ class NonlinearMPC(PredictiveController):
     def _targets(self, sp: np.ndarray, trajectory, u_prev: np.ndarray) -> dict:
         """Targets now and per prediction step: the steady state nearest each setpoint."""
         now = self._target(sp, u_prev)
-        rows = [sp] * self.np_
+        rows = None
         if self.settings.setpoint_preview and trajectory is not None:
             traj = np.asarray(trajectory, float)
             if traj.size and traj.size % self.ncv == 0 and np.all(np.isfinite(traj)):
                 traj = traj.reshape(-1, self.ncv)  # rows beyond the last repeat it
                 rows = [traj[min(k, len(traj) - 1)] for k in range(self.np_)]
+        if rows is None:  # one setpoint over the horizon: one target, repeated
+            y_t, u_t = self._usable(now, sp, u_prev)
+            return {
+                "now": now,
+                "yref": np.repeat(np.asarray(y_t, float)[:, None], self.np_, axis=1),
+                "uref": np.repeat(np.asarray(u_t, float)[:, None], self.np_, axis=1),
+            }
         cache = {tuple(sp): now}
         for row in rows:
             if tuple(row) not in cache:
@@ -394,8 +416,8 @@ class NonlinearMPC(PredictiveController):
         s, est, p = self.settings, self.estimator, self.problem.p
         values = {
             "x0": est.x_hat,
-            "d": est.disturbances(),
-            "bias": est.output_bias(),
+            "d": self._d_now,
+            "bias": self._bias_now,
             "u_prev": u_prev,
             "yref": targets["yref"],
             "uref": targets["uref"],
@@ -404,9 +426,9 @@ class NonlinearMPC(PredictiveController):
             "wu": s.mv_weights,
             "rho": [s.soft_limit_weight],
         }
-        out = np.zeros(p.size)
-        for name, _, _ in p.blocks:
-            out[p.slices[name]] = np.asarray(values[name], float).ravel(order="F")
+        out = np.empty(p.size)
+        for name, rows in self._p_slices:
+            out[rows] = np.ravel(values[name], order="F")
         return out
 
     def _cold_start(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -444,13 +466,20 @@ class NonlinearMPC(PredictiveController):
         zu = self.problem.w.get(wopt, "u")[:, 1 : self.nc + 1]
         return (self.u_nom[:, None] + self.su[:, None] * zu).T
 
+    def _predicted(self, wopt: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The plan's CVs, rows k = 0..Np [output units] (a new array)."""
+        if self._outputs is None:
+            return np.asarray(self.problem.outputs(wopt, p), float)
+        flat = self._outputs(wopt, p)[0]
+        return flat.reshape(self.np_ + 1, self.ncv, order="F").copy()
+
     def _success(self, sol, p, targets, u_prev) -> MPCResult:
         s = self.settings
         plan = np.clip(self._plan(sol.x), s.mv_lower, s.mv_upper)
         self.policy.accept(plan)
         u = plan[0].copy()
         self._u_last = u
-        y_pred = np.asarray(self.problem.outputs(sol.x, p), float)
+        y_pred = self._predicted(sol.x, p)
         slacks = self.problem.w.get(sol.x, "s")
         now = targets["now"]
         level, message = DiagnosticLevel.OK, "optimal"
@@ -506,19 +535,30 @@ class NonlinearMPC(PredictiveController):
 
     def _active(self, u: np.ndarray, u_prev: np.ndarray, y_pred: np.ndarray) -> list[str]:
         """Names of the limits active at the first move, and CV limits active in the plan."""
-        s, names = self.settings, []
-        for i, n in enumerate(self.model.input_names):
-            tol = ACTIVE_TOL * self.su[i]
-            if u[i] <= s.mv_lower[i] + tol:
-                names.append(f"{n}:lower")
-            if u[i] >= s.mv_upper[i] - tol:
-                names.append(f"{n}:upper")
-            if abs(u[i] - u_prev[i]) >= s.mv_rate_limits[i] - tol:
-                names.append(f"{n}:rate")
-        for i, n in enumerate(s.cv_names):
-            tol = ACTIVE_TOL * self.sy[i]
-            if np.any(y_pred[1:, i] <= s.cv_lower[i] + tol):
-                names.append(f"{n}:lower")
-            if np.any(y_pred[1:, i] >= s.cv_upper[i] - tol):
-                names.append(f"{n}:upper")
+        s = self.settings
+        tu, ty = ACTIVE_TOL * self.su, ACTIVE_TOL * self.sy
+        mv = (
+            u <= np.asarray(s.mv_lower) + tu,
+            u >= np.asarray(s.mv_upper) - tu,
+            np.abs(u - u_prev) >= np.asarray(s.mv_rate_limits) - tu,
+        )
+        plan = y_pred[1:]
+        cv = (
+            (plan <= np.asarray(s.cv_lower) + ty).any(axis=0),
+            (plan >= np.asarray(s.cv_upper) - ty).any(axis=0),
+        )
+        if not (any(a.any() for a in mv) or any(a.any() for a in cv)):
+            return []
+        names = [
+            f"{n}:{kind}"
+            for i, n in enumerate(self.model.input_names)
+            for kind, hit in zip(("lower", "upper", "rate"), mv)
+            if hit[i]
+        ]
+        names += [
+            f"{n}:{kind}"
+            for i, n in enumerate(s.cv_names)
+            for kind, hit in zip(("lower", "upper"), cv)
+            if hit[i]
+        ]
         return names

@@ -27,6 +27,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
+from chem_apc.casadi_buffer import BufferedFunction, dense
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 from chem_apc.models.discretize import rk4_step_function
@@ -205,6 +206,9 @@ class ExtendedKalmanFilter:
         self._predict = ca.Function("ekf_predict", [z, u, *known], [z_next, ca.jacobian(z_next, z)])
         self._output = ca.Function("ekf_output", [z, u, *known], [y, ca.jacobian(y, z)])
         self._fused = self._build_fused(step) if m.ny <= MAX_FUSED_OUTPUTS else None
+        # the per-sample call through a zero-copy buffer (no conversion of its arrays)
+        fused = self._fused
+        self._fused_buffer = BufferedFunction(fused) if fused and dense(fused) else None
 
     def _build_fused(self, step: ca.Function) -> ca.Function:
         """``(z, P, u, y[, dm_before, dm_now]) -> (z+, P+, innovation)``: :meth:`predict`
@@ -345,14 +349,28 @@ class ExtendedKalmanFilter:
         d_now = d_before if d is None else self.dist.known(d)
         if self._fused is not None and y.size == self.model.ny and np.all(np.isfinite(y)):
             known = self._known_args(d_before) + self._known_args(d_now)
-            z_new, p_new, innovation = self._fused(self.z, self.P, u, y, *known)
-            z_new, p_new = np.asarray(z_new, float).ravel(), np.asarray(p_new, float)
-            if np.all(np.isfinite(z_new)) and np.all(np.isfinite(p_new)):
+            z_new, p_new, innovation = self._fused_call(u, y, known)
+            if np.isfinite(z_new).all() and np.isfinite(p_new).all():
                 self.z, self.P, self.d_known = z_new, p_new, d_now
-                return np.asarray(innovation, float).ravel()
+                return innovation
         self.predict(u)
         self.d_known = d_now
         return self.update(y, u)
+
+    def _fused_call(self, u, y, known) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The fused step's ``(z+, P+, innovation)`` as new arrays (through the buffer
+        where the function is dense; ``P`` is symmetric, so its flat order is moot)."""
+        buf = self._fused_buffer
+        if buf is None:
+            z_new, p_new, innovation = self._fused(self.z, self.P, u, y, *known)
+            return (
+                np.asarray(z_new, float).ravel(),
+                np.asarray(p_new, float),
+                np.asarray(innovation, float).ravel(),
+            )
+        z_new, p_new, innovation = buf(self.z, self.P.ravel(order="F"), u, y, *known)
+        p_new = p_new.reshape(self.nz, self.nz, order="F").copy()
+        return z_new.copy(), p_new, innovation.copy()
 
     def _project(self, z: np.ndarray) -> np.ndarray:
         nx = self.model.nx

@@ -323,7 +323,7 @@ def test_other_estimators_run(model, estimator):
 # ---------------------------------------------------------------------- solver settings
 def test_solver_choice_and_options_come_from_the_settings(model):
     default = NonlinearMPC(model, settings(model))
-    assert default.solver.name == "rti/hpipm" and default.substeps == 2
+    assert default.solver.name == "rti_condensed/daqp" and default.substeps == 2
     s = settings(
         model, nlp_solver="ipopt", nlp_solver_options="{tol: 1.0e-10}", integrator_substeps=4
     )
@@ -347,8 +347,12 @@ def test_bad_solver_settings_are_refused(model):
         NonlinearMPC(model, settings(model, nlp_solver="ipopt", nlp_solver_options="{bad: 1}"))
 
 
-@pytest.mark.parametrize("nlp_solver", ["rti", "ipopt"])
-def test_single_cv_without_soft_state_bounds_builds_and_agrees_across_solvers(nlp_solver):
+@pytest.mark.parametrize(
+    "nlp_solver, qp_solver", [("rti_condensed", "daqp"), ("rti", "hpipm"), ("ipopt", "daqp")]
+)
+def test_single_cv_without_soft_state_bounds_builds_and_agrees_across_solvers(
+    nlp_solver, qp_solver
+):
     # One CV and no soft state limits once failed to build (a 1x0 slack slice).
     from chem_apc.control import controller_from_config
     from chem_apc.models import create_model
@@ -358,6 +362,7 @@ def test_single_cv_without_soft_state_bounds_builds_and_agrees_across_solvers(nl
         "model": "rl_cstr",
         "controller": "nonlinear",
         "nlp_solver": nlp_solver,
+        "qp_solver": qp_solver,
         "prediction_horizon": 10,
         "control_horizon": 5,
         "cv_names": ["C"],

@@ -202,9 +202,9 @@ def test_condensed_rti_reports_bad_data_as_a_failed_solve(condensed_run):
     assert np.isnan(sol.objective)
 
 
-def test_fast_default_is_rti_with_hpipm_and_a_cached_target(fast_run):
+def test_fast_default_is_the_condensed_rti_with_daqp_and_a_cached_target(fast_run):
     mpc = fast_run["mpc"]
-    assert mpc.solver.name == "rti/hpipm"
+    assert mpc.solver.name == "rti_condensed/daqp"
     assert {r.iterations for r in fast_run["results"][1:]} == {1}  # one SQP step a sample
     assert mpc.target_cache.solves < STEPS  # not solved every step
     assert mpc.target_cache.solves >= 2  # but again after the disturbance step
