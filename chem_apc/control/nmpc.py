@@ -90,11 +90,19 @@ class TargetCache:
     def __init__(self, tolerance: float, size: int = 32) -> None:
         self.tolerance, self.size = float(tolerance), int(size)
         self._entries: list[tuple[np.ndarray, tuple, SteadyStateResult]] = []
+        self._keys: np.ndarray | None = None  # the entries' keys stacked, newest first
         self.solves = self.hits = 0
 
     def lookup(self, scaled: np.ndarray, exact: tuple) -> SteadyStateResult | None:
-        for key, other, result in self._entries:
-            if other == exact and np.max(np.abs(key - scaled), initial=0.0) <= self.tolerance:
+        """The newest kept target whose exact inputs equal ``exact`` and whose scaled
+        inputs are all within the tolerance of ``scaled`` (one array operation over
+        every entry), else None."""
+        if not self._entries:
+            return None
+        near = np.abs(self._keys - scaled).max(axis=1, initial=0.0) <= self.tolerance
+        for i in np.flatnonzero(near):
+            _, other, result = self._entries[i]
+            if other == exact:
                 self.hits += 1
                 return result
         return None
@@ -105,9 +113,11 @@ class TargetCache:
         if result.success:
             self._entries.insert(0, (scaled.copy(), exact, result))
             del self._entries[self.size :]
+            self._keys = np.array([key for key, _, _ in self._entries])
 
     def clear(self) -> None:
         self._entries.clear()
+        self._keys = None
 
 
 def nonlinear_parts(
@@ -200,6 +210,11 @@ class NonlinearMPC(PredictiveController):
             ]
         )
         self._bounds_cache: tuple | None = None
+        self._limits_cache: tuple | None = None
+        self._limit_names = [  # in the order of _active's flags
+            *(f"{n}:{k}" for n in model.input_names for k in ("lower", "upper", "rate")),
+            *(f"{n}:{k}" for n in settings.cv_names for k in ("lower", "upper")),
+        ]
         self.problem = self._build()
         self.policy = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
@@ -256,7 +271,7 @@ class NonlinearMPC(PredictiveController):
         self.policy.max_consecutive_failures = int(settings.max_consecutive_failures)
         self.target_cache.tolerance = float(settings.target_tolerance)
         self.target_cache.clear()
-        self._bounds_cache = None
+        self._bounds_cache = self._limits_cache = None
 
     # ------------------------------------------------------------------ bounds
     def _static_bounds(self) -> tuple[np.ndarray, ...]:
@@ -473,9 +488,28 @@ class NonlinearMPC(PredictiveController):
         flat = self._outputs(wopt, p)[0]
         return flat.reshape(self.np_ + 1, self.ncv, order="F").copy()
 
+    def _limits(self) -> tuple[np.ndarray, ...]:
+        """The settings' MV limits and, for :meth:`_active`, the thresholds at which a
+        limit counts as active (``ACTIVE_TOL`` of the scale inside it); kept until the
+        settings change."""
+        if self._limits_cache is None:
+            s = self.settings
+            lo, hi = np.asarray(s.mv_lower, float), np.asarray(s.mv_upper, float)
+            tu, ty = ACTIVE_TOL * self.su, ACTIVE_TOL * self.sy
+            self._limits_cache = (
+                lo,
+                hi,
+                lo + tu,
+                hi - tu,
+                np.asarray(s.mv_rate_limits, float) - tu,
+                np.asarray(s.cv_lower, float) + ty,
+                np.asarray(s.cv_upper, float) - ty,
+            )
+        return self._limits_cache
+
     def _success(self, sol, p, targets, u_prev) -> MPCResult:
-        s = self.settings
-        plan = np.clip(self._plan(sol.x), s.mv_lower, s.mv_upper)
+        lo, hi = self._limits()[:2]
+        plan = np.clip(self._plan(sol.x), lo, hi)
         self.policy.accept(plan)
         u = plan[0].copy()
         self._u_last = u
@@ -535,30 +569,14 @@ class NonlinearMPC(PredictiveController):
 
     def _active(self, u: np.ndarray, u_prev: np.ndarray, y_pred: np.ndarray) -> list[str]:
         """Names of the limits active at the first move, and CV limits active in the plan."""
-        s = self.settings
-        tu, ty = ACTIVE_TOL * self.su, ACTIVE_TOL * self.sy
-        mv = (
-            u <= np.asarray(s.mv_lower) + tu,
-            u >= np.asarray(s.mv_upper) - tu,
-            np.abs(u - u_prev) >= np.asarray(s.mv_rate_limits) - tu,
-        )
+        _, _, u_lo, u_hi, rate, y_lo, y_hi = self._limits()
         plan = y_pred[1:]
-        cv = (
-            (plan <= np.asarray(s.cv_lower) + ty).any(axis=0),
-            (plan >= np.asarray(s.cv_upper) - ty).any(axis=0),
-        )
-        if not (any(a.any() for a in mv) or any(a.any() for a in cv)):
+        mv = np.empty((len(u), 3), bool)  # per MV: lower, upper, rate
+        mv[:, 0], mv[:, 1] = u <= u_lo, u >= u_hi
+        mv[:, 2] = np.abs(u - u_prev) >= rate
+        cv = np.empty((plan.shape[1], 2), bool)  # per CV: lower, upper, anywhere in the plan
+        cv[:, 0], cv[:, 1] = plan.min(axis=0) <= y_lo, plan.max(axis=0) >= y_hi
+        if not (mv.any() or cv.any()):
             return []
-        names = [
-            f"{n}:{kind}"
-            for i, n in enumerate(self.model.input_names)
-            for kind, hit in zip(("lower", "upper", "rate"), mv)
-            if hit[i]
-        ]
-        names += [
-            f"{n}:{kind}"
-            for i, n in enumerate(s.cv_names)
-            for kind, hit in zip(("lower", "upper"), cv)
-            if hit[i]
-        ]
-        return names
+        names = self._limit_names
+        return [names[i] for i in np.flatnonzero(np.concatenate([mv.ravel(), cv.ravel()]))]

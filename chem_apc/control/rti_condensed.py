@@ -158,7 +158,7 @@ class CondensedRTIBackend(RTIBackend):
         a_rows = ca.densify(ca.vertcat(T_s, jgi[:, sl] @ T_s + jgi[:, fl]))
         offset = ca.vertcat(t_s, g[il] + jgi[:, sl] @ t_s)
         self._nf, self._nr = len(F), int(r.shape[0])
-        self._lower, self._diag = np.tril_indices(len(F), -1), np.diag_indices(len(F))
+        self._diag = np.diag_indices(len(F))
         self._cut = np.cumsum([self._nr * len(F), len(F), a_rows.numel(), a_rows.shape[0]])
         condensed = ca.Function(
             f"{label}_condensed", [x, p, b], [ca.vertcat(ca.vec(jrt), q, ca.vec(a_rows.T), offset)]
@@ -254,8 +254,8 @@ class CondensedRTIBackend(RTIBackend):
     def _hessian(self, jrt: np.ndarray) -> np.ndarray:
         """``2 jrt' jrt + eps I`` (BLAS syrk: half the products of a general product, and
         single-threaded at this size, so that it never waits for a busy core)."""
-        hess = dsyrk(2.0, jrt, trans=1)
-        hess[self._lower] = hess.T[self._lower]
+        hess = dsyrk(2.0, jrt, trans=1)  # the upper triangle; the lower one zero
+        hess += np.triu(hess, 1).T  # (cheaper than an index gather at this size)
         hess[self._diag] += self.eps
         return hess
 
