@@ -36,6 +36,11 @@ from chem_apc.control.nlp_backends import NLPBackendSettings, RTIBackend, regist
 from chem_apc.control.rti_condensed_qp import DAQP_SETTINGS, EQUALITY, CondensedQP, sense_of
 from chem_apc.errors import ConfigError
 
+CSE = {"cse": True}
+"""The per-step functions built with CasADi's common-subexpression elimination: the same
+operations on the same inputs, about 12 % fewer instructions to interpret (the condensed
+function has some 60,000)."""
+
 COLD_START_STEPS = 50
 """At most this many SQP steps from a cold start (``max_iterations`` above it is the
 solvers' limit in the settings, meant for IPOPT: the nonlinear MPC caps ``rti`` alike)."""
@@ -161,7 +166,10 @@ class CondensedRTIBackend(RTIBackend):
         self._diag = np.diag_indices(len(F))
         self._cut = np.cumsum([self._nr * len(F), len(F), a_rows.numel(), a_rows.shape[0]])
         condensed = ca.Function(
-            f"{label}_condensed", [x, p, b], [ca.vertcat(ca.vec(jrt), q, ca.vec(a_rows.T), offset)]
+            f"{label}_condensed",
+            [x, p, b],
+            [ca.vertcat(ca.vec(jrt), q, ca.vec(a_rows.T), offset)],
+            CSE,
         )
         self._condensed_shape = (a_rows.shape[0], len(F))
         self._multiplier_fn = self._multiplier_function(label, (x, p, g, grad, jac_g, jac_r))
@@ -207,7 +215,7 @@ class CondensedRTIBackend(RTIBackend):
         stat = grad + 2 * (jac_r.T @ (jac_r @ dw)) + jac_g.T @ lam_g + lam_x
         sl, el = self._S.tolist(), self._E.tolist()
         lam_e = _backward(jac_g[el, sl], -stat[sl])  # (eps regularises F only)
-        return ca.Function(f"{label}_eq_multipliers", [x, p, dw, lam_x, lam_g], [lam_e])
+        return ca.Function(f"{label}_eq_multipliers", [x, p, dw, lam_x, lam_g], [lam_e], CSE)
 
     def objective(self, x: np.ndarray, p: np.ndarray) -> float:
         return float(self._objective_buffer(x, p)[0])
