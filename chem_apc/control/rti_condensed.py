@@ -163,7 +163,6 @@ class CondensedRTIBackend(RTIBackend):
         a_rows = ca.densify(ca.vertcat(T_s, jgi[:, sl] @ T_s + jgi[:, fl]))
         offset = ca.vertcat(t_s, g[il] + jgi[:, sl] @ t_s)
         self._nf, self._nr = len(F), int(r.shape[0])
-        self._diag = np.diag_indices(len(F))
         self._cut = np.cumsum([self._nr * len(F), len(F), a_rows.numel(), a_rows.shape[0]])
         condensed = ca.Function(
             f"{label}_condensed",
@@ -262,9 +261,10 @@ class CondensedRTIBackend(RTIBackend):
     def _hessian(self, jrt: np.ndarray) -> np.ndarray:
         """``2 jrt' jrt + eps I`` (BLAS syrk: half the products of a general product, and
         single-threaded at this size, so that it never waits for a busy core)."""
-        hess = dsyrk(2.0, jrt, trans=1)  # the upper triangle; the lower one zero
-        hess += np.triu(hess, 1).T  # (cheaper than an index gather at this size)
-        hess[self._diag] += self.eps
+        upper = dsyrk(2.0, jrt, trans=1)  # the upper triangle; the lower one zero
+        hess = upper + upper.T  # (one pass: cheaper than a triangle gather at this size)
+        hess.flat[:: self._nf + 1] *= 0.5  # the diagonal counted twice (exact: x 2 x 0.5)
+        hess.flat[:: self._nf + 1] += self.eps
         return hess
 
     def _warm_sense(self, lam_x, lam_g, keep, fixed) -> tuple[np.ndarray, np.ndarray]:
