@@ -369,7 +369,8 @@ VARIANTS: dict[str, tuple[Maker, int]] = {
 }
 FULL, FAST, BEFORE = list(VARIANTS)[1], list(VARIANTS)[2], list(VARIANTS)[0]
 SPARSE_RTI = "sparse RTI: HPIPM (the previous default)"
-KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)", SPARSE_RTI)
+COMPILED = "condensed RTI, compiled functions"
+KEY = (BEFORE, FULL, FAST, "fast default, Nc=10 (chapter)", SPARSE_RTI, COMPILED)
 """Group 1, with do-mpc: the comparison the targets are about. Group 2: the other solvers,
 with the fast default again as the yardstick (each group round-robin on its own, so the
 slow variants do not crowd the key comparison's steps)."""
@@ -564,7 +565,7 @@ def _table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def _targets_line(fast: dict, sparse: dict, before: dict, d_same: dict) -> str:
+def _targets_line(fast: dict, sparse: dict, compiled: dict, before: dict, d_same: dict) -> str:
     """The issue's two speed targets, as measured here, met or not."""
 
     def verdict(ratio: float) -> str:
@@ -573,7 +574,11 @@ def _targets_line(fast: dict, sparse: dict, before: dict, d_same: dict) -> str:
     parts = [
         f"{name}: whole step {verdict(before['step'] / r['step'])}, optimisation "
         f"{verdict(d_same['opt'] / r['opt'])}"
-        for name, r in (("fast default (condensed RTI)", fast), ("sparse RTI (HPIPM)", sparse))
+        for name, r in (
+            ("fast default (condensed RTI)", fast),
+            ("sparse RTI (HPIPM)", sparse),
+            ("condensed RTI with compile: true", compiled),
+        )
     ]
     return (
         "Against the issue's targets (median whole step at least 5x chem_apc before; median "
@@ -673,7 +678,7 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         f"{sparse['tgt']:.3f} ms, optimisation {sparse['opt']:.3f} ms. Closed-loop cost "
         f"against the full NLP: {sparse['gap']:+.3f} %.",
         "",
-        _targets_line(fast, sparse, before, d_same),
+        _targets_line(fast, sparse, by[COMPILED], before, d_same),
         "",
         probe,
         "",

@@ -211,6 +211,7 @@ class NonlinearMPC(PredictiveController):
         )
         self._bounds_cache: tuple | None = None
         self._limits_cache: tuple | None = None
+        self._repeated: dict | None = None  # the last targets of a step without preview
         self._limit_names = [  # in the order of _active's flags
             *(f"{n}:{k}" for n in model.input_names for k in ("lower", "upper", "rate")),
             *(f"{n}:{k}" for n in settings.cv_names for k in ("lower", "upper")),
@@ -271,7 +272,7 @@ class NonlinearMPC(PredictiveController):
         self.policy.max_consecutive_failures = int(settings.max_consecutive_failures)
         self.target_cache.tolerance = float(settings.target_tolerance)
         self.target_cache.clear()
-        self._bounds_cache = self._limits_cache = None
+        self._bounds_cache = self._limits_cache = self._repeated = None
 
     # ------------------------------------------------------------------ bounds
     def _static_bounds(self) -> tuple[np.ndarray, ...]:
@@ -403,12 +404,17 @@ class NonlinearMPC(PredictiveController):
                 traj = traj.reshape(-1, self.ncv)  # rows beyond the last repeat it
                 rows = [traj[min(k, len(traj) - 1)] for k in range(self.np_)]
         if rows is None:  # one setpoint over the horizon: one target, repeated
+            kept = self._repeated
+            if kept is not None and kept["now"] is now:  # (read-only downstream)
+                return kept
             y_t, u_t = self._usable(now, sp, u_prev)
-            return {
+            out = {
                 "now": now,
                 "yref": np.repeat(np.asarray(y_t, float)[:, None], self.np_, axis=1),
                 "uref": np.repeat(np.asarray(u_t, float)[:, None], self.np_, axis=1),
             }
+            self._repeated = out if now.success else None  # else it holds sp and u_prev
+            return out
         cache = {tuple(sp): now}
         for row in rows:
             if tuple(row) not in cache:
