@@ -178,7 +178,7 @@ MPC_SPECS = (
         "rti_condensed",
         "nonlinear MPC: 'rti_condensed' (the real-time iteration with the states condensed "
         "out, dense QP by DAQP), 'rti' (real-time iteration: one Gauss-Newton SQP step per "
-        "sample on the sparse QP; set qp_solver 'hpipm' with it), 'ipopt' (the full NLP to "
+        "sample on the sparse QP, by HPIPM), 'ipopt' (the full NLP to "
         "convergence), 'fatrop', 'sqp' or 'sqp_rti' (CasADi sqpmethod, exact Hessian)",
         choices=NLP_SOLVERS,
         read_only=True,
@@ -186,10 +186,11 @@ MPC_SPECS = (
     ParamSpec(
         "qp_solver",
         "string",
-        "daqp",
+        "",
         "nonlinear MPC: QP solver of 'rti_condensed' ('daqp' only), 'rti', 'sqp' and "
-        "'sqp_rti' (for these 'hpipm' is the fast choice)",
-        choices=QP_SOLVERS,
+        "'sqp_rti'; empty: the solver's own ('daqp' for 'rti_condensed', 'hpipm', the "
+        "fast choice, for the others)",
+        choices=("", *QP_SOLVERS),
         read_only=True,
     ),
     ParamSpec(
@@ -312,6 +313,9 @@ MPC_SPECS = (
         lower=1,
     ),
 )
+
+DEFAULT_QP_SOLVER = {"rti_condensed": "daqp"}
+"""The QP solver an empty ``qp_solver`` means, per ``nlp_solver`` (else ``hpipm``)."""
 
 MPC_SCHEMA = Schema(
     "mpc",
@@ -446,7 +450,7 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         soft_limit_weight=v["soft_limit_weight"],
         max_consecutive_failures=v["max_consecutive_failures"],
         nlp_solver=v["nlp_solver"],
-        qp_solver=v["qp_solver"],
+        qp_solver=v["qp_solver"] or DEFAULT_QP_SOLVER.get(v["nlp_solver"], "hpipm"),
         nlp_solver_options=_options_mapping(v["nlp_solver_options"]),
         integrator_substeps=v["integrator_substeps"],
         compile=v["compile"],

@@ -328,6 +328,10 @@ def test_solver_choice_and_options_come_from_the_settings(model):
         model, nlp_solver="ipopt", nlp_solver_options="{tol: 1.0e-10}", integrator_substeps=4
     )
     assert s.nlp_solver_options == {"tol": 1.0e-10}
+    # an empty qp_solver is each solver's own: rti on the sparse QP gets HPIPM, not DAQP
+    assert settings(model).qp_solver == "daqp"
+    assert settings(model, nlp_solver="rti").qp_solver == "hpipm"
+    assert settings(model, nlp_solver="rti", qp_solver="qpoases").qp_solver == "qpoases"
     mpc = NonlinearMPC(model, s)
     assert mpc.solver.name == "ipopt" and mpc.substeps == 4
     y, u = np.array([5.0, 360.0]), np.array([0.131, 105.0])
