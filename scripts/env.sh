@@ -9,6 +9,9 @@ case $- in *u*) _nounset=1; set +u ;; *) _nounset=0 ;; esac
 . "$_here/install/setup.bash"
 [ "$_nounset" = 1 ] && set -u
 export AMENT_PREFIX_PATH="$_here/install/chem_apc:$_here/.venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+# the package's executables (chem_apc_bag, chem_apc_study, chem_apc_train, the nodes) as
+# commands, as a full ROS install's 'ros2 run chem_apc <exe>' finds them
+export PATH="$_here/install/chem_apc/lib/chem_apc:$PATH"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export MPLBACKEND=Agg
 unset _here _nounset

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      3e35ef08d37751fdd25f94bdb6c1fd8097085a5a3e8e342bc49dda21ef04f244
+      f45ec63a277e98c65612ffbb1a2cb1258daa2001ef3d786eb64baea0ad0bba41
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's DQN example (section 3.6), closed loop over
       ROS: rl_policy_node runs the\n# shipped DQN policy (chem_apc/learning/policies/batch_dqn)

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      1dba44a78e90ca156e41e239879c66c5ae27f5b9b84d13711201926827d6e489
+      af2d2994dee361e94d4c482eccfdb57604129ccf53a0b3984f1962dbc0fe3bf3
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's PPO example (section 3.7), closed loop over
       ROS: rl_policy_node runs the\n# shipped PPO policy (chem_apc/learning/policies/cstr_ppo).

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      e9a33a18d76a57e314469e8a1e216874d21bc912d1673398f7dfa4c54d82876c
+      407cde48496c3fc3ea41be1ec98f22ed06a82b22b0cf46f3b1df2695259c0ade
     chem_apc.run_status: complete
     chem_apc.scenario: "# The NMPC on the plant block of config/cstr_rl.yaml (identical,
       checked by\n# test/ros/test_rl_policy_node.py): the oracle the PPO policy is

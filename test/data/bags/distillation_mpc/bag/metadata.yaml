@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      78fe5b4d4bbe81aa98a109eaf05075528a22a8bdc4eb43066a3f925c9369ebba
+      25f216670af92daba1989b4080d2c381b25cb59f952c110ea4a8a283ed77f341
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's linear MPC example (section 3.4), closed loop
       over ROS: top temperature\n# setpoint -1.5 K at 10 min, bottom +1.0 K at 30
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
   topics_with_message_count:
   - message_count: 51
     topic_metadata:
-      name: /column/mv
+      name: /column/mpc/prediction
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 51
     topic_metadata:
-      name: /column/mpc/prediction
+      name: /column/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:

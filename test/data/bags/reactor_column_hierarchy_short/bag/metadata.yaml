@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      66e7850fcf8e1ef0d694598c049bd3b5fc038e52488fd48df076e8521a9be3d8
+      150863dc46288c14c88ce5cf461f05661f0bd661d014fa19fb2a49f4427cf29a
     chem_apc.run_status: complete
     chem_apc.scenario: "# A short deterministic hierarchy for the golden bag: the
       reactor + column of section 3.9,\n# rto_node -> mpc_node (linear MPC) -> plant_sim_node,
