@@ -42,14 +42,15 @@ GOLDEN_SCENARIOS = (
     "reactor_column_hierarchy_short",
     "cstr_feedforward",
 )
-"""Scenarios with a controller whose lockstep run is deterministic: each gets a golden
-bag. ``reactor_column_hierarchy_short`` (test/data/scenarios/) is a hierarchy, RTO -> MPC
--> plant in lockstep through the RTO's handshake, with a measured feed step: its replay
+"""Scenarios with a controller whose lockstep run is deterministic: each gets a golden bag.
+``reactor_column_hierarchy_short`` (test/data/scenarios/) is a hierarchy, RTO -> MPC ->
+plant in lockstep through the RTO's handshake, with a measured feed step: its replay
 runs rto_node and mpc_node together; ``cstr_feedforward`` replays the measured
-disturbances (``disturbances``) with the rest of the plant side. Not golden: the full ``cstr_rto_hierarchy`` and
-``reactor_column_hierarchy`` (deterministic too, but the short one covers the same path in
-a fraction of the bag) and ``cstr_pid_hierarchy`` (a 1.1 MB bag; the replay feeds a unit's
-controllers and RTO, not a regulatory layer between them and the plant)."""
+disturbances (``disturbances``) with the rest of the plant side. Not golden: the full
+``cstr_rto_hierarchy`` and ``reactor_column_hierarchy`` (deterministic too, but the
+short one covers the same path in a fraction of the bag) and ``cstr_pid_hierarchy`` (a
+1.1 MB bag; the replay feeds a unit's controllers and RTO, not a regulatory layer
+between them and the plant)."""
 RUN_TIMEOUT_S = 600
 
 

@@ -28,6 +28,7 @@ from chem_apc.bags.reader import (
     message_digest_term,
     typestore,
 )
+from chem_apc.bags.spill import SpilledRecords, spill_chunk_indexes
 from chem_apc.errors import ConfigError
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
@@ -75,6 +76,7 @@ class BagWriter:
         self._writer: Writer | None = None
         self._connections: dict[str, Any] = {}
         self._digest = 0
+        self._spilled: SpilledRecords | None = None
 
     # -- life cycle -------------------------------------------------------------------------
 
@@ -87,6 +89,7 @@ class BagWriter:
         writer = Writer(self.path, version=BAG_VERSION, storage_plugin=STORAGES[self.storage])
         writer.open()
         self._writer = writer
+        self._spilled = spill_chunk_indexes(getattr(writer, "storage", None))
         return self
 
     def close(self) -> None:
@@ -101,6 +104,10 @@ class BagWriter:
         except BaseException:
             writer.abort()
             raise
+        finally:
+            if self._spilled is not None:
+                self._spilled.close()
+                self._spilled = None
         meta = self.path / "metadata.yaml"
         meta.write_text(_with_ros_distro(meta.read_text()))
 

@@ -592,6 +592,28 @@ def test_records_and_reports_a_simulated_run(tmp_path):
     assert kpis["mv"]["Q"]["outside_limits"] == 0 and hand_iae > 10.0
 
 
+def test_mcap_chunk_indexes_stay_on_disk_while_the_bag_is_written(tmp_path):
+    """A long recording's memory stays flat: each checkpoint closes an MCAP chunk, and its
+    index goes to a temporary file instead of a list in memory; the closed bag's summary
+    (read by rosbags' reader and by the mcap library) still indexes every chunk."""
+    from chem_apc.bags.spill import SpilledRecords
+
+    bag = BagWriter(tmp_path / "long").open()
+    bag.add_topic("/cstr/measurements", F64)
+    storage = bag._writer.storage  # noqa: SLF001 - the rosbags storage this test inspects
+    for k in range(300):
+        bag.write_message("/cstr/measurements", k * 10**9, named_array_msg(["T"], [float(k)]))
+        bag.checkpoint()
+    assert isinstance(storage.chunks, SpilledRecords) and len(storage.chunks) == 300
+    bag.close()
+    meas = read_bag(tmp_path / "long")["/cstr/measurements"]
+    assert np.array_equal(meas.column("T"), np.arange(300.0))
+    with open(tmp_path / "long" / "long.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.chunk_indexes) == 300
+    assert sum(summary.statistics.channel_message_counts.values()) == 300
+
+
 # -- killed recordings, writer thread, metadata -----------------------------------------------
 
 _KILLED_WRITER = """
