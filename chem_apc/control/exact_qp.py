@@ -38,7 +38,7 @@ most this, relative to the problem's scale (variables are scaled, the cost norma
 INF = 1e30
 """OSQP's and DAQP's infinity."""
 _OSQP_OK = ("solved", "solved inaccurate")
-_DAQP_FLAGS = {
+DAQP_EXIT_FLAGS = {
     1: "optimal",
     2: "soft optimal",
     -1: "primal infeasible",
@@ -47,6 +47,10 @@ _DAQP_FLAGS = {
     -4: "iteration limit",
     -5: "nonconvex",
     -6: "overdetermined initial active set",
+}
+"""DAQP's own exit flags; each caller adds the codes it uses for its own failures."""
+_DAQP_FLAGS = {
+    **DAQP_EXIT_FLAGS,
     -98: "refused the data",
     -99: "not available (its set-up or update raised)",
 }

@@ -26,20 +26,15 @@ from dataclasses import dataclass
 import daqp
 import numpy as np
 
+from chem_apc.control.exact_qp import DAQP_EXIT_FLAGS
+
 DAQP_SETTINGS = {"primal_tol": 1e-10, "iter_limit": 1000}
 """Constraints met to 1e-10 (scaled units); ample iterations for the dense QP."""
 DAQP_INF = 1e30
 ACTIVE_UPPER, ACTIVE_LOWER, EQUALITY = 1, 3, 5
 """DAQP's constraint types: active at the upper or the lower bound, equality."""
 DAQP_FLAGS = {
-    1: "optimal",
-    2: "soft optimal",
-    -1: "primal infeasible",
-    -2: "cycling",
-    -3: "unbounded",
-    -4: "iteration limit",
-    -5: "nonconvex",
-    -6: "overdetermined initial active set",
+    **DAQP_EXIT_FLAGS,
     -98: "non-finite solution",
     -99: "refused the data",
 }
