@@ -6,10 +6,9 @@ plant simulator (offset, mismatch, hard limits, the chapter's scenario, the unst
 
 from __future__ import annotations
 
-import clarabel
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from reference_qp import solve_with_clarabel
 from scipy.optimize import linprog, minimize
 
 from chem_apc.control.config import resolve_settings
@@ -112,19 +111,7 @@ def reference_step(mpc: LinearMPC, x: np.ndarray, u_prev: np.ndarray, res):
         np.zeros(ns),
     ]
     g, h = np.vstack(rows), np.concatenate(rhs)
-    keep = np.isfinite(h)
-    opts = clarabel.DefaultSettings()
-    opts.verbose = False
-    opts.tol_gap_abs = opts.tol_gap_rel = opts.tol_feas = 1e-10
-    sol = clarabel.DefaultSolver(
-        sp.csc_matrix(np.triu(hess)),
-        grad,
-        sp.csc_matrix(g[keep]),
-        h[keep],
-        [clarabel.NonnegativeConeT(int(keep.sum()))],
-        opts,
-    ).solve()
-    assert str(sol.status) == "Solved"
+    sol = solve_with_clarabel(hess, grad, g, h, 1e-10)
     w = np.array(sol.x)
     return w[:nw].reshape(n_c, 2) * su, sol.obj_val + const
 

@@ -21,10 +21,9 @@ from __future__ import annotations
 
 from collections import Counter
 
-import clarabel
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from reference_qp import solve_with_clarabel
 from scipy.optimize import linprog
 
 from chem_apc.control.config import resolve_settings
@@ -219,20 +218,7 @@ def reference(mpc: LinearMPC, res, u_prev: np.ndarray) -> tuple[np.ndarray, floa
         ]
     )
     h = np.concatenate([d["rhs"], hi - d["y0"], d["y0"] - lo, np.zeros(ns)])
-    keep = np.isfinite(h)
-    opts = clarabel.DefaultSettings()
-    opts.verbose = False
-    opts.tol_gap_abs = opts.tol_gap_rel = opts.tol_feas = 1e-11
-    opts.max_iter = 500
-    sol = clarabel.DefaultSolver(
-        sp.csc_matrix(np.triu(hess)),
-        grad,
-        sp.csc_matrix(g[keep]),
-        h[keep],
-        [clarabel.NonnegativeConeT(int(keep.sum()))],
-        opts,
-    ).solve()
-    assert str(sol.status) == "Solved", sol.status
+    sol = solve_with_clarabel(hess, grad, g, h, 1e-11, max_iter=500)
     w = np.array(sol.x)
     return w[:nu] * su, sol.obj_val + const
 
@@ -284,20 +270,7 @@ def target_cost(mpc: LinearMPC, res, setpoints: np.ndarray) -> tuple[float, floa
             np.zeros(ncv),
         ]
     )
-    keep = np.isfinite(h)
-    opts = clarabel.DefaultSettings()
-    opts.verbose = False
-    opts.tol_gap_abs = opts.tol_gap_rel = opts.tol_feas = 1e-11
-    opts.max_iter = 500
-    sol = clarabel.DefaultSolver(
-        sp.csc_matrix(np.triu(hess)),
-        grad,
-        sp.csc_matrix(g[keep]),
-        h[keep],
-        [clarabel.NonnegativeConeT(int(keep.sum()))],
-        opts,
-    ).solve()
-    assert str(sol.status) == "Solved", sol.status
+    sol = solve_with_clarabel(hess, grad, g, h, 1e-11, max_iter=500)
     return cost(res.u_target / su), sol.obj_val + e0 @ (w * e0)
 
 
