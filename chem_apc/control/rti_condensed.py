@@ -17,8 +17,12 @@ builds it) and solves the same Gauss-Newton QP in fewer variables:
    are equal held as equalities) is solved by DAQP, a dual active-set solver that ends at
    an exact optimum (exit flag 1) or says why not, warm-started with the active set of
    the shifted previous multipliers;
-4. ``dw`` and the QP's multipliers are expanded to the NLP's variables and rows (the
-   equalities' multipliers from ``C_S' lam_E = -dL/dS``, a second, small CasADi call).
+4. ``dw`` and the QP's multipliers are expanded to the NLP's variables and rows. The
+   equalities' multipliers are left at zero: the next iteration's warm start reads only
+   the bounds' and the inequalities' (and the Gauss-Newton Hessian none), and computing
+   them (``C_S' lam_E = -dL/dS``, a second CasADi call of some 17,000 instructions) was
+   a tenth of the step. :meth:`CondensedRTIBackend.equality_multipliers` computes them
+   on request.
 
 The parameter vector ``p`` is passed through as it is: nothing here depends on its layout.
 The soft limits stay as the NLP states them (slacks with an exact L1 penalty), so the
@@ -127,6 +131,29 @@ class _Buffered:
         return self.out
 
 
+class _Scatter:
+    """A sparse CasADi matrix's non-zeros (column-major) written into a dense array kept
+    between calls (its structural zeros are never written, so they stay zero); with
+    ``transposed`` the array is held as the transpose in C order, i.e. the matrix itself
+    in Fortran order, as BLAS wants it. The array is overwritten by the next call."""
+
+    def __init__(self, matrix: ca.SX, transposed: bool = False) -> None:
+        rows, cols = (np.asarray(v, np.intp) for v in matrix.sparsity().get_triplet())
+        shape = matrix.shape
+        if transposed:
+            self._dense = np.zeros((shape[1], shape[0]))
+            self._index = cols * shape[0] + rows
+        else:
+            self._dense = np.zeros(shape)
+            self._index = rows * shape[1] + cols
+        self._flat = self._dense.reshape(-1)  # (a view)
+        self._transposed = transposed
+
+    def __call__(self, nonzeros: np.ndarray) -> np.ndarray:
+        self._flat[self._index] = nonzeros
+        return self._dense.T if self._transposed else self._dense
+
+
 class CondensedRTIBackend(RTIBackend):
     """Real-time iteration with the states condensed out (see the module docstring).
 
@@ -144,7 +171,7 @@ class CondensedRTIBackend(RTIBackend):
         E, S = defined_variables(jac_g, equality)
         n, m = int(x.shape[0]), int(g.shape[0])
         F, ineq = np.setdiff1d(np.arange(n), S), np.flatnonzero(~equality)
-        self.n, self.m, self._E, self._S, self._F, self._I = n, m, E, S, F, ineq
+        self.n, self.m, self._E, self._S, self._I = n, m, E, S, ineq
         self._row_at = np.concatenate([S, n + ineq])  # QP rows in [w, g]
         self.eps = float(s.options.get("hessian_regularization", 1e-6))
         el, sl, fl, il = (v.tolist() for v in (E, S, F, ineq))
@@ -152,25 +179,34 @@ class CondensedRTIBackend(RTIBackend):
         cs = jac_g[el, sl]
         z = _forward(cs, ca.horzcat(b - g[el], -jac_g[el, fl]))
         t_s, T_s = z[:, 0], z[:, 1:]  # dS = t_s + T_s dF
+        # QP variables with a residual first: the Gauss-Newton Hessian is then one dense
+        # block and eps I (the others, the soft limits' slacks, enter the cost linearly)
         jrt = jac_r[:, sl] @ T_s + jac_r[:, fl]
-        self._linear = np.diff(np.asarray(jrt.sparsity().colind())) == 0  # no residual
-        jrt = ca.densify(jrt)
+        with_residual = np.diff(np.asarray(jrt.sparsity().colind())) > 0
+        order = np.concatenate([np.flatnonzero(with_residual), np.flatnonzero(~with_residual)])
+        F, fl = F[order], F[order].tolist()
+        T_s, jrt = T_s[:, order.tolist()], jrt[:, order[: with_residual.sum()].tolist()]
+        self._F, self._nf, self._nl = F, len(F), int(with_residual.sum())
+        self._linear = np.arange(len(F)) >= self._nl
         grad = ca.gradient(f, x)
         r_t = jac_r[:, sl] @ t_s
         g_t = grad + 2 * (jac_r.T @ r_t)
         q = T_s.T @ g_t[sl] + g_t[fl]
         jgi = jac_g[il, :]
-        a_rows = ca.densify(ca.vertcat(T_s, jgi[:, sl] @ T_s + jgi[:, fl]))
+        a_rows = ca.vertcat(T_s, jgi[:, sl] @ T_s + jgi[:, fl])
         offset = ca.vertcat(t_s, g[il] + jgi[:, sl] @ t_s)
-        self._nf, self._nr = len(F), int(r.shape[0])
-        self._cut = np.cumsum([self._nr * len(F), len(F), a_rows.numel(), a_rows.shape[0]])
+        self._nr = int(r.shape[0])
+        # structural non-zeros only (half of a dense output is zeros): scattered into
+        # dense arrays whose other entries stay zero
+        self._jrt = _Scatter(jrt, transposed=True)
+        self._rows = _Scatter(a_rows)
+        self._cut = np.cumsum([jrt.nnz(), len(F), a_rows.nnz(), a_rows.shape[0]])
         condensed = ca.Function(
             f"{label}_condensed",
             [x, p, b],
-            [ca.vertcat(ca.vec(jrt), q, ca.vec(a_rows.T), offset)],
+            [ca.vertcat(ca.vec(jrt), ca.densify(q), ca.vec(a_rows), ca.densify(offset))],
             CSE,
         )
-        self._condensed_shape = (a_rows.shape[0], len(F))
         self._multiplier_fn = self._multiplier_function(label, (x, p, g, grad, jac_g, jac_r))
         self._objective = ca.Function(f"{label}_objective", [x, p], [f])
         if s.compile:
@@ -228,12 +264,12 @@ class CondensedRTIBackend(RTIBackend):
             out = self._condensed(x, p, lbg[E])
         except RuntimeError as exc:  # evaluation errors inside CasADi
             return (f"exception: {exc}", False)
-        if not np.all(np.isfinite(out)):
+        if not np.isfinite(out).all():
             return ("non-finite model evaluation", False)
         a, b, c, d = self._cut
-        jrt = out[:a].reshape(nf, self._nr).T  # Fortran order, as dsyrk wants it
+        jrt = self._jrt(out[:a])
         q = out[a:b]
-        rows = out[b:c].reshape(-1, nf)
+        rows = self._rows(out[b:c])
         t_s, base_i = out[c : c + len(S)], out[c + len(S) : d]
         hess = self._hessian(jrt)
         # rows: the bounds of S, then the inequality rows (one gather from [w, g])
@@ -255,16 +291,23 @@ class CondensedRTIBackend(RTIBackend):
         dy = res.y
         dw = np.empty(self.n)
         dw[F], dw[S] = dy, t_s + rows[: len(S)] @ dy
-        new_lx, new_lg = self._multipliers(x, p, dw, res.lam_box, res.lam_rows, keep)
+        new_lx, new_lg = self._multipliers(res.lam_box, res.lam_rows, keep)
         return ("Solve_Succeeded", True, dw, new_lx, new_lg)
 
     def _hessian(self, jrt: np.ndarray) -> np.ndarray:
-        """``2 jrt' jrt + eps I`` (BLAS syrk: half the products of a general product, and
-        single-threaded at this size, so that it never waits for a busy core)."""
+        """``2 jrt' jrt + eps I`` in the variables with a residual, ``eps I`` in the others
+        (BLAS syrk: half the products of a general product, and single-threaded at this
+        size, so that it never waits for a busy core)."""
+        nl, nf = self._nl, self._nf
+        hess = np.zeros((nf, nf))
+        if nl == 0:
+            hess.flat[:: nf + 1] = self.eps
+            return hess
         upper = dsyrk(2.0, jrt, trans=1)  # the upper triangle; the lower one zero
-        hess = upper + upper.T  # (one pass: cheaper than a triangle gather at this size)
-        hess.flat[:: self._nf + 1] *= 0.5  # the diagonal counted twice (exact: x 2 x 0.5)
-        hess.flat[:: self._nf + 1] += self.eps
+        top = hess[:nl, :nl]
+        np.add(upper, upper.T, out=top)  # (one pass: cheaper than a triangle gather here)
+        top.flat[:: nl + 1] *= 0.5  # the diagonal counted twice (exact: x 2 x 0.5)
+        hess.flat[:: nf + 1] += self.eps
         return hess
 
     def _warm_sense(self, lam_x, lam_g, keep, fixed) -> tuple[np.ndarray, np.ndarray]:
@@ -276,15 +319,21 @@ class CondensedRTIBackend(RTIBackend):
         box_sense[fixed] = EQUALITY
         return box_sense, row_sense
 
-    def _multipliers(self, x, p, dw, lam_box, lam_kept, keep):
-        """The QP's multipliers on the NLP's bounds and rows (CasADi's sign: positive at
-        an upper bound)."""
+    def _multipliers(self, lam_box, lam_kept, keep):
+        """The QP's multipliers on the NLP's bounds and inequality rows (CasADi's sign:
+        positive at an upper bound); the equality rows' zero (see the module docstring)."""
         lam = np.zeros(self.n + self.m)
         lam[self._F] = lam_box
         lam[self._row_at[keep]] = lam_kept
-        lam_x, lam_g = lam[: self.n], lam[self.n :]
-        lam_g[self._E] = self._mult(x, p, dw, lam_x, lam_g)
-        return lam_x, lam_g
+        return lam[: self.n], lam[self.n :]
+
+    def equality_multipliers(self, x, p, dw, lam_x, lam_g) -> np.ndarray:
+        """``lam_g`` with the equality rows' multipliers of the QP at ``x`` filled in, from
+        its step ``dw`` and the other multipliers (as :meth:`_step` returns them): the
+        stationarity of the QP's Lagrangian in the variables the equalities define."""
+        full = np.array(lam_g, float)
+        full[self._E] = self._mult(x, p, dw, lam_x, full)
+        return full
 
 
 @register_nlp_backend("rti_condensed")

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import daqp
 import numpy as np
+from scipy.linalg.lapack import dposv
 
 from chem_apc.control.exact_qp import DAQP_EXIT_FLAGS
 
@@ -93,46 +94,66 @@ class CondensedQP:
         return self._reduced(fixed, box_sense, row_sense, "whole QP")
 
     def _working_set_solution(self, box_sense, row_sense) -> QPResult | None:
-        """Stage 1: the warm active set held as equalities, if that is the optimum."""
+        """Stage 1: the warm active set held as equalities, if that is the optimum.
+
+        The equality-constrained QP in the free variables by one Cholesky factorisation of
+        their Hessian block (positive definite: ``eps I`` regularises it), the working rows'
+        multipliers from the Schur complement; then the certificate: every bound and row
+        met, every multiplier of the right sign."""
         at_box = box_sense != 0
         y = np.where(box_sense == ACTIVE_UPPER, self.box_hi, self.box_lo)
         y[~at_box] = 0.0
-        work = np.flatnonzero(row_sense)
+        work = row_sense.nonzero()[0]
         c_w = np.where(row_sense[work] == ACTIVE_UPPER, self.hi[work], self.lo[work])
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(c_w))):
-            return None
-        free = np.flatnonzero(~at_box)
+        free = (~at_box).nonzero()[0]
         nf, nw = len(free), len(work)
-        if nw > nf:  # more active rows than free variables: dependent, not a vertex guess
+        # (more active rows than free variables: dependent, not a vertex guess)
+        if nw > nf or not np.isfinite(y.sum() + c_w.sum()):
             return None
-        a_w = self.rows[work]
-        a_wf = a_w[:, free]
         h_f = self.hess[free]  # rows of the free variables
-        kkt = np.zeros((nf + nw, nf + nw))
-        kkt[:nf, :nf] = h_f[:, free]
-        kkt[:nf, nf:], kkt[nf:, :nf] = a_wf.T, a_wf
-        y_f = y.copy()  # (zero at the free variables)
-        rhs = np.concatenate([-(self.q[free] + h_f @ y_f), c_w - a_w @ y_f])
-        try:
-            sol = np.linalg.solve(kkt, rhs)
-        except np.linalg.LinAlgError:
+        rhs = -(h_f @ y + self.q[free])  # (y is zero at the free variables)
+        a_w = self.rows[work]
+        if nw:
+            a_wf = a_w[:, free]
+            rhs = np.column_stack([rhs, a_wf.T])
+        chol, sol, info = dposv(h_f[:, free], rhs, lower=1)
+        if info != 0:
             return None
-        y[free], mu = sol[:nf], sol[nf:]
-        lam_box = -(self.hess @ y + self.q + a_w.T @ mu)
-        lam_box[free] = 0.0
+        if nw:  # A H^-1 A' mu = A H^-1 r - (c - A y_fixed)
+            schur = a_wf @ sol[:, 1:]
+            try:
+                mu = np.linalg.solve(schur, a_wf @ sol[:, 0] - (c_w - a_w @ y))
+            except np.linalg.LinAlgError:
+                return None
+            y[free] = sol[:, 0] - sol[:, 1:] @ mu
+        else:
+            mu = np.zeros(0)
+            y[free] = sol
+        return self._certified(y, mu, at_box, free, work, box_sense, row_sense)
+
+    def _certified(self, y, mu, at_box, free, work, box_sense, row_sense) -> QPResult | None:
+        """The stage-1 candidate ``y`` (working rows' multipliers ``mu``) as the optimum,
+        or None if a bound, a row or a multiplier's sign says it is not."""
         tol = self.VIOLATION_TOL
-        if np.any(y[free] > self.box_hi[free] + tol) or np.any(y[free] < self.box_lo[free] - tol):
+        y_f = y[free]
+        if (y_f > self.box_hi[free] + tol).any() or (y_f < self.box_lo[free] - tol).any():
             return None
         if self._violated(y, work).size:  # (the working rows hold by construction)
             return None
-        signs = np.concatenate([box_sense[at_box], row_sense[work]])
-        lam = np.concatenate([lam_box[at_box], mu])
-        ok_upper = (signs != ACTIVE_UPPER) | (lam >= -self.dual_tol)
-        ok_lower = (signs != ACTIVE_LOWER) | (lam <= self.dual_tol)
-        if not (np.all(ok_upper) and np.all(ok_lower)):
+        at = at_box.nonzero()[0]
+        lam_at = -(self.hess[at] @ y + self.q[at] + self.rows[work][:, at].T @ mu)
+        sense = box_sense[at]
+        if ((sense == ACTIVE_UPPER) & (lam_at < -self.dual_tol)).any() or (
+            (sense == ACTIVE_LOWER) & (lam_at > self.dual_tol)
+        ).any():
             return None
-        lam_rows = np.zeros(len(self.lo))
-        lam_rows[work] = mu
+        sense = row_sense[work]
+        if ((sense == ACTIVE_UPPER) & (mu < -self.dual_tol)).any() or (
+            (sense == ACTIVE_LOWER) & (mu > self.dual_tol)
+        ).any():
+            return None
+        lam_box, lam_rows = np.zeros(len(self.q)), np.zeros(len(self.lo))
+        lam_box[at], lam_rows[work] = lam_at, mu
         return QPResult("optimal", y, lam_box, lam_rows, "warm active set")
 
     def _violated(self, y: np.ndarray, trusted: np.ndarray) -> np.ndarray:

@@ -165,7 +165,8 @@ def test_condensed_rti_within_one_percent_of_the_full_nlp(full_run, fast_run, co
 def test_condensed_qp_step_equals_hpipms_on_the_sparse_qp(condensed_run):
     """At states of the closed loop, the condensed backend's QP step against the sparse
     QP of the same linearisation solved by HPIPM (an interior point, another algorithm):
-    the same step, and multipliers that satisfy the sparse QP's stationarity."""
+    the same step, and multipliers (the equalities' by equality_multipliers) that satisfy
+    the sparse QP's stationarity."""
     mpc = condensed_run["mpc"]
     p, lbx, ubx, lbg, ubg = mpc.last_problem
     x, lam_x, lam_g = mpc._warm
@@ -180,7 +181,9 @@ def test_condensed_qp_step_equals_hpipms_on_the_sparse_qp(condensed_run):
         assert np.max(np.abs(a[2] - b[2])) < 1e-5
         h, grad, _, jac = (np.asarray(v.full()) for v in sparse._data(xs, p, lam_g))
         grad = grad.ravel()
-        stationarity = h @ b[2] + grad + jac.T @ b[4] + b[3]
+        lam_full = mpc.solver.equality_multipliers(xs, p, b[2], b[3], b[4])
+        assert np.array_equal(lam_full[mpc.solver._I], b[4][mpc.solver._I])
+        stationarity = h @ b[2] + grad + jac.T @ lam_full + b[3]
         # (1e-6 I on the states in the sparse QP, on the free variables here)
         assert np.max(np.abs(stationarity)) < 1e-4 * (1 + np.max(np.abs(grad)))
 
