@@ -116,7 +116,9 @@ class CondensedQP:
         if nw:
             a_wf = a_w[:, free]
             rhs = np.column_stack([rhs, a_wf.T])
-        chol, sol, info = dposv(h_f[:, free], rhs, lower=1)
+        # (both in Fortran order: otherwise LAPACK's wrapper copies them, and with several
+        # right-hand sides the call took seven times as long here)
+        chol, sol, info = dposv(np.asfortranarray(h_f[:, free]), np.asfortranarray(rhs), lower=1)
         if info != 0:
             return None
         if nw:  # A H^-1 A' mu = A H^-1 r - (c - A y_fixed)

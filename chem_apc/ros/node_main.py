@@ -12,6 +12,7 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from chem_apc.blas import limit_blas_threads
 from chem_apc.errors import ConfigError
 
 EXIT_CONFIG_ERROR = 2
@@ -56,8 +57,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     of its run); ``self.exit_code`` overrides the code. Every start-up error (a params file
     that rcl cannot parse, a configuration error, a user module that fails or exits on
     import) prints one ``[FATAL]`` line and gives exit code 2. SIGINT and SIGTERM end with
-    exit code 0.
+    exit code 0. BLAS is limited to one thread per library first (:mod:`chem_apc.blas`;
+    ``CHEM_APC_BLAS_THREADS`` overrides).
     """
+    try:
+        limit_blas_threads()
+    except ConfigError as exc:
+        return _fatal(f"configuration error: {exc}")
     try:
         rclpy.init(args=args if args is not None else sys.argv)
     except RCLError as exc:

@@ -224,3 +224,9 @@ def test_infinite_soft_limits_mean_none_and_are_accepted(tmp_path, launch):
         time.sleep(0.2)
     assert "ready" in proc.output(), proc.output()
     assert proc.signal() == 0
+
+
+def test_a_bad_blas_thread_count_exits_2_naming_the_variable(tmp_path, launch, monkeypatch):
+    monkeypatch.setenv("CHEM_APC_BLAS_THREADS", "two")
+    code, out = _run(launch, write_yaml(tmp_path / "plant.yaml", PLANT.format(extra="")))
+    _assert_one_fatal_line(code, out, "CHEM_APC_BLAS_THREADS", "'two'")
