@@ -3,9 +3,10 @@
 ``min 1/2 y'Hy + q'y  s.t.  box_lo <= y <= box_hi,  lo <= A y <= hi``, with variables whose
 box is a point held there, solved exactly, fastest first:
 
-1. **the warm active set**: the constraints whose (shifted) previous multipliers are
-   non-zero held as equalities, one KKT solve; accepted when every bound and row holds and
-   every multiplier has the right sign (the certificate an active-set solver ends with);
+1. **the warm active set** (when it has at most ``STAGE_ONE_ROWS`` rows): the constraints
+   whose (shifted) previous multipliers are non-zero held as equalities, one KKT solve;
+   accepted when every bound and row holds and every multiplier has the right sign (the
+   certificate an active-set solver ends with);
 2. **limits held**: the variables that enter the cost only linearly (the soft limits'
    slacks: no residual depends on them) held at their lower bound, the rest solved by
    DAQP; accepted when the held bounds' multipliers have the right sign (then zero slacks
@@ -65,6 +66,10 @@ class CondensedQP:
     """The QP of the module docstring (``linear``: the variables with no quadratic cost
     but the regularisation, candidates for stage 2)."""
 
+    STAGE_ONE_ROWS = 3
+    """Stage 1 only when at most this many rows are in the warm active set: with more, its
+    Schur complement in NumPy cost more than DAQP from the same warm start (on the
+    chapter CSTR's QPs: 0.13 against 0.08 ms with 20 rows; with none, 0.05 ms)."""
     MAX_ROUNDS = 4
     """DAQP solves per stage; the last one has every row."""
     VIOLATION_TOL = 1e-9
@@ -83,9 +88,10 @@ class CondensedQP:
     def solve(self, box_sense: np.ndarray, row_sense: np.ndarray) -> QPResult:
         """The exact optimum (stages 1-3 of the module docstring)."""
         fixed = box_sense == EQUALITY
-        guess = self._working_set_solution(box_sense, row_sense)
-        if guess is not None:
-            return guess
+        if np.count_nonzero(row_sense) <= self.STAGE_ONE_ROWS:
+            guess = self._working_set_solution(box_sense, row_sense)
+            if guess is not None:
+                return guess
         held = fixed | (self.linear & np.isfinite(self.box_lo))
         if np.any(held & ~fixed):
             res = self._reduced(held, box_sense, row_sense, "limits held")
@@ -170,22 +176,25 @@ class CondensedQP:
     def _reduced(self, held, box_sense, row_sense, stage: str) -> QPResult:
         """The QP with the ``held`` variables at their lower bound, by DAQP on a growing
         working set of rows (rows in DAQP's working set are DAQP's to meet)."""
-        free = ~held
-        y = np.where(held, self.box_lo, 0.0)
-        h_ff = np.ascontiguousarray(self.hess[np.ix_(free, free)])
-        q_f = self.q[free] + self.hess[np.ix_(free, held)] @ y[held]
+        free, hold = (~held).nonzero()[0], held.nonzero()[0]
+        y = np.zeros(len(self.q))
+        y[hold] = self.box_lo[hold]
+        h_f = self.hess[free]
+        h_ff = np.ascontiguousarray(h_f[:, free])
+        q_f = h_f @ y + self.q[free]  # (y is zero at the free variables)
         rows_f = self.rows[:, free]
-        shift = self.rows[:, held] @ y[held]
+        shift = self.rows @ y
         lo, hi = _clip(self.lo - shift), _clip(self.hi - shift)
         box = (_clip(self.box_lo[free]), _clip(self.box_hi[free]))
-        b_sense = np.where(box_sense[free] == EQUALITY, 0, box_sense[free]).astype(np.int32)
-        r_sense = row_sense.copy()
-        work = np.flatnonzero(row_sense)
-        nb = int(free.sum())
-        lam = np.zeros(nb)
+        b_sense = box_sense[free].astype(np.int32)
+        b_sense[b_sense == EQUALITY] = 0
+        r_sense = row_sense.astype(np.int32)
+        in_work = row_sense != 0
+        nb, m = len(free), len(self.lo)
         for round_ in range(self.MAX_ROUNDS):
-            if round_ == self.MAX_ROUNDS - 1 or 2 * len(work) > len(self.lo):
-                work = np.arange(len(self.lo))
+            if round_ == self.MAX_ROUNDS - 1 or 2 * in_work.sum() > m:
+                in_work[:] = True
+            work = in_work.nonzero()[0]
             flag, y_f, lam = self._daqp(
                 h_ff, q_f, rows_f[work], box, (lo[work], hi[work]),
                 np.concatenate([b_sense, r_sense[work]]),
@@ -195,19 +204,26 @@ class CondensedQP:
             y[free] = y_f
             violated = self._violated(y, work)
             if not violated.size:
-                lam_rows = np.zeros(len(self.lo))
-                lam_rows[work] = lam[nb:]
-                lam_box = np.zeros(len(self.q))
-                lam_box[free] = lam[:nb]
-                grad = self.hess @ y + self.q + self.rows[work].T @ lam[nb:]
-                lam_box[held] = -grad[held]
-                return QPResult("optimal", y, lam_box, lam_rows, stage)
-            b_sense = sense_of(lam[:nb])
-            r_sense[:] = 0
-            r_sense[work] = sense_of(lam[nb:])
-            work = np.union1d(work, violated)
+                return self._reduced_result(y, lam, free, hold, work, stage)
+            sense = sense_of(lam)
+            b_sense, r_sense = sense[:nb], np.zeros(m, np.int32)
+            r_sense[work] = sense[nb:]
+            in_work[violated] = True
         zeros = np.zeros(len(self.q))
         return QPResult(DAQP_FLAGS.get(flag, f"exit flag {flag}"), y, zeros, zeros, stage)
+
+    def _reduced_result(self, y, lam, free, hold, work, stage: str) -> QPResult:
+        """DAQP's optimum with the multipliers of every bound and row (the held bounds'
+        from the stationarity of the whole QP's Lagrangian)."""
+        nb = len(free)
+        lam_rows = np.zeros(len(self.lo))
+        lam_rows[work] = lam[nb:]
+        lam_box = np.zeros(len(self.q))
+        lam_box[free] = lam[:nb]
+        lam_box[hold] = -(
+            self.hess[hold] @ y + self.q[hold] + self.rows[work][:, hold].T @ lam[nb:]
+        )
+        return QPResult("optimal", y, lam_box, lam_rows, stage)
 
     def _daqp(self, h, q, a, box, bounds, sense) -> tuple[int, np.ndarray, np.ndarray]:
         a = np.ascontiguousarray(a)
@@ -222,10 +238,11 @@ class CondensedQP:
                 break
             sense = np.zeros_like(sense)  # an inconsistent warm active set: start cold
         y = np.asarray(y, float)
-        if not np.all(np.isfinite(y)):
+        if not np.isfinite(y).all():
             return -98, y, np.zeros(len(bl))
         return int(flag), y, np.asarray(info["lam"], float)
 
 
 def _clip(v: np.ndarray) -> np.ndarray:
-    return np.clip(v, -DAQP_INF, DAQP_INF)
+    """``v`` within DAQP's infinity (``np.clip`` costs several times two ufuncs here)."""
+    return np.minimum(np.maximum(v, -DAQP_INF), DAQP_INF)

@@ -2,8 +2,8 @@
 interior point the controller never uses, on random QPs shaped like the condensed NMPC's:
 moves with a Gauss-Newton Hessian, soft-limit slacks that enter the cost linearly, fixed
 variables, rows with one or two finite sides, soft rows that bind. Each is solved from a
-cold start, from the exact active set (which stage 1 must accept as it is), and from a wrong
-warm start."""
+cold start, from the exact active set (which stage 1 must accept as it is), and from wrong
+warm starts."""
 
 from __future__ import annotations
 
@@ -67,14 +67,17 @@ def objective(qp: dict, y: np.ndarray) -> float:
     return float(0.5 * y @ qp["hess"] @ y + qp["q"] @ y)
 
 
-def solve(qp: dict, box_sense: np.ndarray, row_sense: np.ndarray):
+def solve(qp: dict, box_sense: np.ndarray, row_sense: np.ndarray, stage_one: bool = False):
+    """The QP solved from the warm start (``stage_one``: stage 1's answer alone, None if it
+    refuses the guess)."""
     fixed = qp["box"][0] == qp["box"][1]
     box_sense = box_sense.copy()
     box_sense[fixed] = EQUALITY
     problem = CondensedQP(
         qp["hess"], qp["q"], qp["box"], qp["rows"], qp["lo"], qp["hi"], qp["linear"]
     )
-    return problem.solve(box_sense.astype(np.int32), row_sense.astype(np.int32))
+    senses = box_sense.astype(np.int32), row_sense.astype(np.int32)
+    return problem._working_set_solution(*senses) if stage_one else problem.solve(*senses)
 
 
 def check(qp: dict, res, y_ref: np.ndarray, f_ref: float) -> None:
@@ -98,7 +101,10 @@ def test_condensed_qp_equals_clarabel_cold_warm_and_wrongly_warm(seed):
 
     exact = solve(qp, sense_of(cold.lam_box), sense_of(cold.lam_rows))
     check(qp, exact, y_ref, f_ref)
-    assert exact.stage == "warm active set"  # the exact active set is certified as it is
+    # stage 1 certifies the exact active set as it is (whatever the number of its rows)
+    certified = solve(qp, sense_of(cold.lam_box), sense_of(cold.lam_rows), stage_one=True)
+    assert certified is not None
+    check(qp, certified, y_ref, f_ref)
 
     rng = np.random.default_rng(100 + seed)
     wrong = solve(qp, rng.choice([0, 1, 3], n), rng.choice([0, 1, 3], m))
@@ -154,6 +160,7 @@ def test_stage_one_refuses_a_feasible_guess_whose_multiplier_has_the_wrong_sign(
                 guesses.append((guess, np.zeros(2)))
     guesses += [(exact, np.array([ACTIVE_UPPER, 0])), (exact, np.array([0, ACTIVE_LOWER]))]
     for box_sense, row_sense in guesses:
+        assert solve(qp, box_sense, row_sense, stage_one=True) is None, (box_sense, row_sense)
         res = solve(qp, box_sense, row_sense)
         assert res.stage != "warm active set", (box_sense, row_sense)
         assert res.status == "optimal" and np.allclose(res.y, y_star, atol=1e-9)
