@@ -164,6 +164,15 @@ class QPInstance:
         if self._daqp_ready:
             self.daqp.update(H=self._p)
 
+    def share_q(self, q: np.ndarray) -> None:
+        """Take ``q`` (C-contiguous floats, ``n + 1`` entries) as :attr:`q` from now on, with
+        the current values: a caller that computes the linear term can then write it in
+        place (the last entry, the extra variable's, must stay -1)."""
+        if q.shape != self.q.shape or not q.flags.c_contiguous or q.dtype != np.float64:
+            raise ValueError(f"q must be {self.q.shape[0]} contiguous floats")
+        np.copyto(q, self.q)
+        self.q = q
+
     def reset_warm_start(self) -> None:
         self.solver.warm_start(x=np.zeros(self.nt), y=np.zeros(self.m))
         if self._daqp_ready:

@@ -58,7 +58,7 @@ import numpy as np
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.linear_plan import PlanLimits, moves_of
 from chem_apc.control.mpc_base import PredictiveController
-from chem_apc.control.qp import MoveQP, StepData, StepSolution, condense
+from chem_apc.control.qp import MoveQP, StepSolution, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.control.targets import SteadyStateTarget, TargetLimits
 from chem_apc.errors import ConfigError
@@ -187,12 +187,7 @@ class LinearMPC(PredictiveController):
             (self.u0, self._dm0),
         )
         self.qps = self.qp.instances
-        na, nu = self.aug.na, model.nu
-        self._w = np.zeros(na + nu + len(self._dm_index))  # [z; u_prev; measured d]
-        self._w_parts = (slice(0, na), slice(na, na + nu), slice(na + nu, None))
         self._d0_est = self.d0[self.aug.disturbance_index]
-        self._sy_rows = np.tile(self.sy, (self.np_ + 1, 1))  # scaled CVs -> model units
-        self._ycv0_rows = np.tile(self.ycv0, (self.np_ + 1, 1))
         self._cache_settings()
         self._zero_u = np.zeros(model.nu)
         self._u_ref = self._zero_u
@@ -208,10 +203,10 @@ class LinearMPC(PredictiveController):
         """Arrays derived from the tunable settings."""
         s = self.settings
         self._cv_active = np.asarray(self.modes.cv_active(s.cv_names), bool)
+        self._cv_subset = None if self._cv_active.all() else self._cv_active  # (None: all)
         self.limits = PlanLimits(s, self.model.input_names, self.nc, self.su, self.sy)
-        self._whole = np.array([self.np_])
         self._step_targets: tuple = (None, None)  # (inputs, targets) of the last step
-        self._segments = (b"", np.zeros(1, int), self._whole)
+        self._segments = (b"", np.zeros(1, int), np.array([self.np_]))
 
     # ------------------------------------------------------------------ hooks of the base
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
@@ -268,15 +263,20 @@ class LinearMPC(PredictiveController):
             )
         return rows
 
-    def _targets(self, r: np.ndarray, rows: np.ndarray | None):
-        """Target of the current setpoint, and per-step targets (``Np x ncv``, ``Np x nu``).
+    def _targets(self, r: np.ndarray, rows: np.ndarray | None) -> tuple | None:
+        """The target of the current setpoint and the CV and MV targets per prediction step:
+        ``(current, y_rows, u_rows, failed)`` (deviations; ``y_rows`` ``Np x ncv`` and
+        ``u_rows`` ``Np x nu``, or one row each for the whole horizon without a previewed
+        trajectory; ``failed``: the target that failed, else None). None: a non-finite
+        trajectory.
 
-        ``rows`` (a previewed trajectory) gets one target per run of equal rows. When the
-        setpoints, the trajectory, the disturbance estimate and the reference are those of
-        the last step bit for bit, its targets are returned as they are (the target's own
-        cache, :mod:`chem_apc.control.targets`, covers inputs that differ by a little).
-        ``p`` is the disturbance estimate followed by the measured disturbances
-        (deviations). None: a non-finite trajectory.
+        ``rows`` (a previewed trajectory): every row's exact target in one product
+        (:meth:`~chem_apc.control.targets.SteadyStateTarget.exact_rows`) or, when a row
+        needs the target QP, one target per run of equal rows. When the setpoints, the
+        trajectory, the disturbance estimate and the reference are those of the last step
+        bit for bit, its targets are returned as they are (the target's own cache,
+        :mod:`chem_apc.control.targets`, covers inputs that differ by a little). ``p`` is
+        the disturbance estimate followed by the measured disturbances (deviations).
         """
         p = self.estimator.z[self.aug.nx :]
         if self._dm_index.size:
@@ -293,25 +293,32 @@ class LinearMPC(PredictiveController):
         if rows is not None and not np.isfinite(rows).all():
             return None
         out = self._computed_targets(r, rows, p)
-        if out[0].ok and all(t.ok for t in out[1]):
+        if out[3] is None:
             self._step_targets = (key, out)
         return out
 
     def _computed_targets(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray):
-        ycv0 = self.ycv0
-        active = self._cv_active
-        current = self.target.compute(p, r - ycv0, self._u_ref, active)
+        ycv0, active, target = self.ycv0, self._cv_active, self.target
+        current = target.compute(p, r - ycv0, self._u_ref, active)
+        if not current.ok:
+            return current, None, None, current
         if rows is None:
-            return current, [current], self._whole
+            return current, current.y[None, :], current.u[None, :], None
+        d_rows = rows - ycv0
+        exact = target.exact_rows(p, d_rows, self._u_ref, self._cv_subset)
+        if exact is not None:
+            return current, exact[0], exact[1], None
         starts, runs = self._runs(rows)
         listed, now = rows.tolist(), r.tolist()
         found = [
-            current
-            if listed[i] == now
-            else self.target.compute(p, rows[i] - ycv0, self._u_ref, active)
+            current if listed[i] == now else target.compute(p, d_rows[i], self._u_ref, active)
             for i in starts.tolist()
         ]
-        return current, found, runs
+        for t in found:
+            if not t.ok:
+                return current, None, None, t
+        y_rows = np.repeat(np.array([t.y for t in found]), runs, axis=0)
+        return current, y_rows, np.repeat(np.array([t.u for t in found]), runs, axis=0), None
 
     def _runs(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """First row and length of each run of equal rows (kept for the last trajectory)."""
@@ -335,54 +342,43 @@ class LinearMPC(PredictiveController):
             timing.target += t1 - t0
         if targets is None:
             return self._not_solved(u_prev, "non-finite setpoint; holding u_prev")
-        current, found, runs = targets
-        reused = targets is self._step_targets[1]  # (kept only when every one is ok)
-        if not reused and (not current.ok or not all(t.ok for t in found)):
-            bad = current if not current.ok else next(t for t in found if not t.ok)
-            return self._fail(u_prev, bad.message, current)
+        current, y_rows, u_rows, failed = targets
+        if failed is not None:
+            return self._fail(u_prev, failed.message, current)
         try:
-            solved = self._run_qp(u_prev, found, runs)
+            solved = self._run_qp(u_prev, y_rows, u_rows)
         finally:
             timing.optimisation += time.perf_counter() - t1
         if not isinstance(solved, _Solved):
             return self._fail(u_prev, solved, current)
         return self._success(solved, current)
 
-    def _run_qp(self, u_prev: np.ndarray, found: list, runs: np.ndarray) -> _Solved | str:
+    def _run_qp(self, u_prev: np.ndarray, y_rows: np.ndarray, u_rows: np.ndarray) -> _Solved | str:
         """Update and solve the step's QP; the projected plan with its true cost (soft-limit
         penalty included), or the reason nothing was found."""
-        limits = self.limits
+        limits, qp = self.limits, self.qp
         bounds = limits.bounds(u_prev)
-        w, (zs, us, ms) = self._w, self._w_parts
-        w[zs], w[us], w[ms] = self.estimator.z, u_prev, self._dm
-        step: StepData = self.qp.load(w, u_prev, found, runs, bounds, limits.signed[: self.qp.nv])
+        step = qp.load(self.estimator.z, u_prev, self._dm, y_rows, u_rows, bounds, limits.signed)
         try:
-            sol: StepSolution = self.qp.solve(step)
+            sol: StepSolution = qp.solve(step)
         except (ValueError, RuntimeError) as exc:
             return f"QP solver raised {exc!r}"
         if not sol.ok:
             self._last_iterations = sol.iterations
             return sol.reason
-        v, nv = sol.v, self.qp.nv
-        out = self.qp.out_map.dot(v)  # [plan - u_prev; u_prev - plan; moves; -moves; G v]
-        gaps = limits.gaps(out[: 4 * nv], bounds)
-        plan = out[:nv].reshape(self.nc, -1)
-        if not max(gaps.tolist()) <= 0.0:  # (by rounding, or an uncertified plan; finite)
+        out = qp.evaluate(sol.v)
+        excess, gaps = limits.check(out[: 4 * qp.nv], bounds)  # (out[:nv]: the plan now)
+        plan = out[: qp.nv].reshape(self.nc, -1)
+        if not excess <= 0.0:  # (by rounding, or an uncertified plan; finite)
             plan = limits.project(plan, u_prev, limits.box_of(bounds))
             gaps = limits.plan_gaps(plan, u_prev, bounds)
-            v = (moves_of(plan, u_prev) / self.su).ravel()
-            out[4 * nv :] = self.pred.g @ v
-        ncv = len(self.cv)
-        y_s = step.response.copy()  # current and predicted CVs, scaled
-        y_s[ncv:] += out[4 * nv :]
-        y_pred = y_s.reshape(-1, ncv) * self._sy_rows
-        y_pred += self._ycv0_rows
+            out = qp.evaluate((moves_of(plan, u_prev) / self.su).ravel())
         return _Solved(
             plan,
-            y_pred,
+            qp.prediction(out, step),
             gaps,
             _status(sol.solver, sol.stage, sol.certified),
-            self.qp.cost(v, step, y_s[ncv:]),
+            qp.cost(out, step),
             sol.iterations,
             sol.solve_time,
             sol.certified,
@@ -455,12 +451,7 @@ class LinearMPC(PredictiveController):
     def _hold_prediction(self, u: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """CV prediction with ``u`` held over the horizon, the current CVs first (model
         units)."""
-        w, (zs, us, ms) = self._w.copy(), self._w_parts
-        w[zs], w[us], w[ms] = self.estimator.z, u_prev, self._dm
-        now = self.qp.response(w)[: len(self.cv)]
-        w[us] = u
-        y = np.concatenate([now, self.qp.response(w)[len(self.cv) :]])
-        return y.reshape(self.np_ + 1, -1) * self.sy + self.ycv0
+        return self.qp.held_prediction(self.estimator.z, u_prev, self._dm, u)
 
     def _not_solved(self, u_hold: np.ndarray, message: str) -> MPCResult:
         u = np.asarray(u_hold, float).copy()

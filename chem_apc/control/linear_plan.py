@@ -45,6 +45,8 @@ class PlanLimits:
         self.cv_lo, self.cv_hi = np.asarray(s.cv_lower, float), np.asarray(s.cv_upper, float)
         self.soft = bool(np.isfinite(self.cv_lo).any() or np.isfinite(self.cv_hi).any())
         self._tol_u = -np.tile(ACTIVE_TOL * su, 3)
+        self._far = float(self._tol_u.min())  # (an excess below this: no limit is active)
+        self._none_near = np.zeros(3 * nu, bool)
         self._tol_y = -np.tile(ACTIVE_TOL * sy, 2)
         self.names = [f"{n}:{k}" for k in ("upper", "lower", "rate") for n in input_names] + [
             f"{n}:{k}" for k in ("soft_upper", "soft_lower") for n in s.cv_names
@@ -96,14 +98,30 @@ class PlanLimits:
         return -bounds[nv : 2 * nv].reshape(self.n_c, -1), bounds[:nv].reshape(self.n_c, -1)
 
     # ------------------------------------------------------------------ a plan against it
+    def check(self, rows: np.ndarray, bounds: np.ndarray) -> tuple[float, np.ndarray | None]:
+        """The plan's largest excess over any hard limit (positive: a limit is broken) and
+        its :meth:`gaps`, or None for the gaps when every limit is farther from the plan
+        than :data:`ACTIVE_TOL` (none is active).
+
+        ``rows = [plan - u_prev; u_prev - plan; moves; -moves]`` (flat, as :meth:`bounds`),
+        to which ``u_prev`` is added in place: ``rows[:Nc*nu]`` is the plan afterwards.
+        ``bounds`` from :meth:`bounds` for the same ``u_prev``.
+        """
+        rows[: 2 * self.nv] += self._signed
+        excess = rows - bounds
+        largest = max(excess.tolist())
+        if largest < self._far:
+            return largest, None
+        return largest, self._worst(excess)
+
     def gaps(self, rows: np.ndarray, bounds: np.ndarray) -> np.ndarray:
         """Largest excess over each hard limit (``3 nu``: upper, lower, rate; negative
-        where not reached), from ``rows = [plan - u_prev; u_prev - plan; moves; -moves]``
-        (flat, as :meth:`bounds`), to which ``u_prev`` is added in place: ``rows[:Nc*nu]``
-        is the plan afterwards. ``bounds`` from :meth:`bounds` for the same ``u_prev``."""
-        nv2 = 2 * self.nv
-        rows[:nv2] += self._signed
-        worst = (rows - bounds).reshape(4, self.n_c, -1).max(axis=1)
+        where not reached), from ``rows`` as in :meth:`check` (``u_prev`` added in place)."""
+        rows[: 2 * self.nv] += self._signed
+        return self._worst(rows - bounds)
+
+    def _worst(self, excess: np.ndarray) -> np.ndarray:
+        worst = excess.reshape(4, self.n_c, -1).max(axis=1)
         np.maximum(worst[2], worst[3], out=worst[2])
         return worst[:3].ravel()
 
@@ -111,9 +129,7 @@ class PlanLimits:
         """:meth:`gaps` of a plan given as inputs (after a projection)."""
         moves = moves_of(plan, u_prev)
         rows = np.concatenate([plan.ravel(), -plan.ravel(), moves.ravel(), -moves.ravel()])
-        worst = (rows - bounds).reshape(4, self.n_c, -1).max(axis=1)
-        np.maximum(worst[2], worst[3], out=worst[2])
-        return worst[:3].ravel()
+        return self._worst(rows - bounds)
 
     def project(self, plan: np.ndarray, u_prev: np.ndarray, box) -> np.ndarray:
         """Plan projected, move by move, onto the hard MV limits and rates.
@@ -137,12 +153,16 @@ class PlanLimits:
         return out
 
     # ------------------------------------------------------------------ what it touches
-    def active(self, gaps: np.ndarray, y_pred: np.ndarray) -> list[str]:
-        """Names of the limits that the plan (its ``gaps``) or the prediction touches."""
-        flags = gaps >= self._tol_u
-        if self.soft:
-            cv = np.concatenate([y_pred - self.cv_hi, self.cv_lo - y_pred], axis=1)
-            flags = np.concatenate([flags, cv.max(axis=0) >= self._tol_y])
+    def active(self, gaps: np.ndarray | None, y_pred: np.ndarray) -> list[str]:
+        """Names of the limits that the plan (its ``gaps``; None: none is near,
+        :meth:`check`) or the prediction touches."""
+        if not self.soft:
+            if gaps is None:
+                return []
+            return [n for n, f in zip(self.names, (gaps >= self._tol_u).tolist()) if f]
+        flags = self._none_near if gaps is None else gaps >= self._tol_u
+        cv = np.concatenate([y_pred - self.cv_hi, self.cv_lo - y_pred], axis=1)
+        flags = np.concatenate([flags, cv.max(axis=0) >= self._tol_y])
         return [n for n, f in zip(self.names, flags.tolist()) if f]
 
     def violation(self, y_pred: np.ndarray) -> float:

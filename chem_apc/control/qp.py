@@ -109,15 +109,16 @@ def condense(
 # ---------------------------------------------------------------------- the step's QP
 @dataclass(slots=True)
 class StepData:
-    """The data of one step (scaled units).
+    """The data of one step (scaled units): views of the step's product (:meth:`MoveQP.load`)
+    and of stage 1's bounds, the same objects from step to step while the targets stay.
 
     Attributes:
-        response: ``now`` followed by ``free`` (views of one array).
+        response: ``now`` followed by ``free``.
         now: the current CVs (``ncv``).
         free: free response of the CVs (inputs held at u_prev), ``Np * ncv``.
-        y_ref: the CV targets per step (``Np * ncv``).
         q: the linear cost term of the moves (normalised, ``Nc * nu``).
-        hold: scaled distance of the held input to the MV targets, per move (``Nc * nu``).
+        residual: the cost's residual vector with no move (:meth:`MoveQP.cost`).
+        y_pred: the CVs with no move (current, then ``Np`` steps; model units).
         const_u: the MV-target cost that no move changes (targets varying after ``Nc``).
         box_lo, box_hi: limits of ``cum(v)``, the inputs relative to u_prev (``Nc * nu``).
         soft_lo, soft_hi: soft CV limits per CV and step (``Np * ncv``, may be infinite).
@@ -126,9 +127,9 @@ class StepData:
     response: np.ndarray
     now: np.ndarray
     free: np.ndarray
-    y_ref: np.ndarray
     q: np.ndarray
-    hold: np.ndarray
+    residual: np.ndarray
+    y_pred: np.ndarray
     const_u: float
     box_lo: np.ndarray
     box_hi: np.ndarray
@@ -184,12 +185,15 @@ class MoveQP:
     """The step's QP in the scaled moves (see the module docstring): three stages built
     once; weights, rates and limits are updated in place (:meth:`configure`).
 
-    The step's data is affine in ``w = [z; u_prev; m]`` (augmented deviation state, the
-    applied input and the measured disturbances, both in model units): one product
-    ``M w + m0`` gives the current CVs, the free response and the linear cost term
-    (:meth:`load`); ``m0`` holds the operating point and the targets' part, kept while the
-    targets are the same objects (the controller reuses its targets while their inputs
-    stay).
+    The step's data is affine in ``w = [z; u_prev; m; 1]`` (augmented deviation state,
+    the applied input and the measured disturbances, both in model units): one product
+    ``w' M`` (:meth:`load`) gives the current CVs, the free response, the linear cost term
+    (written where stage 1's solvers read it), the cost's residual with no move and the
+    CV prediction with no move in model units. The last row of ``M`` holds the operating
+    point and the targets' part, rewritten when the targets change (the controller
+    reuses its target arrays while their inputs stay). One product of the moves
+    (:meth:`evaluate`) then gives the plan's rows against its limits, its cost's
+    residual and its prediction.
 
     Args:
         pred: the condensed prediction.
@@ -219,16 +223,20 @@ class MoveQP:
         nv, ns, g = self.nv, self.ns, pred.g
         self.cum = np.kron(np.tril(np.ones((n_c, n_c))), np.eye(self.nu))
         self._inv_su = 1.0 / su
+        self._inv_sy = 1.0 / sy
         self._neg_inv_su = -np.tile(self._inv_su, n_c)
         self._inv_su_rep = np.tile(self._inv_su, n_c)
-        self._origin = np.concatenate([np.zeros(pred.phi.shape[1]), *origin])
+        na = pred.phi.shape[1]
+        self._origin = np.concatenate([np.zeros(na), *origin, [0.0]])
+        self._w = np.zeros(len(self._origin))
+        self._w[-1] = 1.0
+        nm = len(origin[1])
+        self._w_parts = (slice(0, na), slice(na, na + self.nu), slice(na + self.nu, -1), nm > 0)
         self._u0_s = np.asarray(origin[0], float) * self._inv_su
         self._cv_of_row = np.tile(np.arange(self.ncv), n_p)
-        self._no_hold = np.zeros(nv)
-        to_plan, to_moves = self.cum * np.tile(su, n_c), np.diag(np.tile(su, n_c))
-        self.out_map = np.vstack([to_plan, -to_plan, to_moves, -to_moves, g])
-        """``v`` to ``[plan - u_prev; u_prev - plan; moves; -moves; G v]`` (model units,
-        the last scaled)."""
+        self._no_hold = np.zeros((n_c, self.nu))
+        self._box = np.zeros(2 * nv)
+        its = settings.max_iterations
         self._weights(settings)
         h = self.hessians()
         structure = (np.abs(g).T @ np.abs(g) + np.eye(nv) + self.cum.T @ self.cum) != 0
@@ -236,16 +244,14 @@ class MoveQP:
         pattern[:nv, :nv] = structure
         pattern[nv:, nv:] = np.eye(ns, dtype=bool)
         slack_rows = np.block([[self.cum, np.zeros((nv, ns))], [g, np.eye(ns)], [g, -np.eye(ns)]])
-        its = settings.max_iterations
         budget = min(its, SOFT_STAGE_ADMM_ITERATIONS)
         self.instances = {
             "free": QPInstance(h["free"], self.cum, its, structure),
             "hard": QPInstance(h["free"], np.vstack([self.cum, g]), its, structure, budget),
             "slack": QPInstance(h["slack"], slack_rows, its, pattern, budget),
         }
-        free = self.instances["free"]
-        self._box_views = (free.l[free.nt :], free.u[free.nt :])
         self._static_bounds()
+        self._step_data()
 
     # ------------------------------------------------------------------ settings
     def _weights(self, s: MPCSettings) -> None:
@@ -268,20 +274,84 @@ class MoveQP:
         """Cost scale: the solvers minimise ``J / c`` (largest Hessian diagonal 1)."""
         self._gw = (2.0 / self.c) * g.T * self.wy
         self._cw = (2.0 / self.c) * cum.T * self.wu
+        self._root_wy, self._root_wu = np.sqrt(self.wy), np.sqrt(self.wu)
         self._affine_map()
+        self._plan_map()
 
     def _affine_map(self) -> None:
-        """``M`` and the target-free part of ``m0`` (class docstring)."""
-        p, nu = self.pred, self.nu
-        response = np.hstack([p.phi, p.g1, p.gm])
-        held = np.zeros((self.nv, response.shape[1]))  # w -> the held input, scaled, per move
+        """``M`` (class docstring), stored transposed, its last row without the targets'
+        part, and where each block of ``w' M`` lies."""
+        p, nu, nv, ns, ncv = self.pred, self.nu, self.nv, self.ns, self.ncv
+        response = np.hstack([p.phi, p.g1, p.gm, np.zeros((ns, 1))])  # (w -> free - f)
+        now = np.hstack([p.now, np.zeros((ncv, 1))])
+        held = np.zeros((nv, response.shape[1]))  # w -> the held input, scaled, per move
         na = p.phi.shape[1]
         held[:, na : na + nu] = np.tile(np.diag(self._inv_su), (self.n_c, 1))
-        self._map = np.vstack([p.now, response, self._gw @ response + self._cw @ held])
-        self._m0 = np.concatenate([np.zeros(self.ncv), p.f, self._gw @ p.f]) - (
-            self._map @ self._origin
+        rows_of_y = np.tile(self.sy, self.n_p + 1)[:, None]
+        blocks = [  # (rows acting on w - origin, their constant)
+            (now, np.zeros(ncv)),
+            (response, p.f),
+            (self._gw @ response + self._cw @ held, self._gw @ p.f),
+            (np.zeros((1, len(self._w))), np.array([-1.0])),  # (QPInstance's extra variable)
+            (self._root_wy[:, None] * response, self._root_wy * p.f),
+            (np.zeros((nv, len(self._w))), np.zeros(nv)),
+            (self._root_wu[:, None] * held, np.zeros(nv)),
+            (rows_of_y * np.vstack([now, response]), rows_of_y[:, 0] * np.r_[np.zeros(ncv), p.f]),
+        ]
+        sizes = np.cumsum([0] + [len(k) for _, k in blocks])
+        self._at = {
+            name: slice(int(sizes[i]), int(sizes[j]))
+            for name, i, j in [
+                ("response", 0, 2), ("q", 2, 4), ("residual", 4, 7), ("fit", 4, 5),
+                ("hold", 6, 7), ("y_pred", 7, 8),
+            ]
+        }  # fmt: skip
+        m = np.vstack([r for r, _ in blocks])
+        base = np.concatenate([k for _, k in blocks]) - m @ self._origin
+        base[self._at["y_pred"]] += np.tile(self.y_offset, self.n_p + 1)
+        m[:, -1] = base
+        self._map_t = np.ascontiguousarray(m.T)
+        self._base = base
+        self._buffer = np.zeros(len(base))
+        self._for_targets: tuple = (None, None)  # (y_rows, u_rows) of the last row of M
+
+    def _plan_map(self) -> None:
+        """``v`` to ``[plan - u_prev; u_prev - plan; moves; -moves]`` (model units), the
+        residual's change, the prediction's change (model units, the current CVs first)
+        and ``G v`` (scaled): :meth:`evaluate`."""
+        g, nv, n_c = self.pred.g, self.nv, self.n_c
+        to_plan, to_moves = self.cum * np.tile(self.su, n_c), np.diag(np.tile(self.su, n_c))
+        root_wm, root_wu = np.diag(np.sqrt(self.wm)), self._root_wu[:, None]
+        residual = np.vstack([self._root_wy[:, None] * g, root_wm, root_wu * self.cum])
+        y_pred = np.vstack([np.zeros((self.ncv, nv)), np.tile(self.sy, self.n_p)[:, None] * g])
+        blocks = [to_plan, -to_plan, to_moves, -to_moves, residual, y_pred, g]
+        ends = np.cumsum([len(b) for b in blocks])
+        self._of_plan = {
+            "residual": slice(int(ends[3]), int(ends[4])),
+            "y_pred": slice(int(ends[4]), int(ends[5])),
+            "gv": slice(int(ends[5]), int(ends[6])),
+        }
+        self._out_map = np.vstack(blocks)
+
+    def _step_data(self) -> None:
+        """The step's :class:`StepData`: views of the product and of stage 1's bounds."""
+        at, buf, free = self._at, self._buffer, self.instances["free"]
+        q = buf[at["q"]]
+        free.share_q(q)
+        top = at["response"].start + self.ncv
+        self._data = StepData(
+            buf[at["response"]],
+            buf[:top],
+            buf[top : at["response"].stop],
+            q[: self.nv],
+            buf[at["residual"]],
+            buf[at["y_pred"]],
+            0.0,
+            free.l[free.nt :],
+            free.u[free.nt :],
+            self.soft_lo,
+            self.soft_hi,
         )
-        self._for_targets: tuple = (None, None, None)  # (targets, runs, their data)
 
     def hessians(self) -> dict[str, np.ndarray]:
         """Normalised Hessians ``2 H / c`` of the stages (the slack one block-diagonal)."""
@@ -314,109 +384,107 @@ class MoveQP:
         self.instances["hard"].set_hessian(h["free"])
         self.instances["slack"].set_hessian(h["slack"])
         self._static_bounds()
+        self._step_data()
 
     def reset_warm_start(self) -> None:
         for qp in self.instances.values():
             qp.reset_warm_start()
 
     # ------------------------------------------------------------------ data
-    def _target_data(self, targets: list, runs: np.ndarray) -> tuple:
-        """``(m0, y_ref, b, const_u)`` of the targets: ``m0`` with their part of the
-        cost, the CV targets per step, the scaled MV targets per move (``Nc x nu``, model
-        units over the scale) and their constant cost. Kept for the same target and run
-        objects."""
-        last = self._for_targets
-        if targets is last[0] and runs is last[1]:
-            return last[2]
-        if len(targets) == 1:
-            y_ref = (targets[0].y / self.sy)[self._cv_of_row]
-        else:  # (a few runs: built as a Python list, one array at the end)
-            flat: list[float] = []
-            for t, n in zip(targets, runs.tolist()):
-                flat.extend((t.y / self.sy).tolist() * n)
-            y_ref = np.array(flat)
-        q_t = -self._gw.dot(y_ref)
-        b, const_u = self._no_hold.reshape(self.n_c, self.nu), 0.0
+    def _target_rows(self, y_rows: np.ndarray, u_rows: np.ndarray) -> None:
+        """The targets' part of ``M``'s last row, and their constant cost. Kept for the same
+        ``y_rows`` and ``u_rows`` objects (:meth:`load`)."""
+        if y_rows is self._for_targets[0] and u_rows is self._for_targets[1]:
+            return
+        if len(y_rows) == 1:
+            y_ref = (y_rows[0] * self._inv_sy)[self._cv_of_row]
+        else:
+            y_ref = (y_rows * self._inv_sy).ravel()
+        b_dev, const_u = self._no_hold, 0.0  # (scaled MV targets per move, deviations)
         if self.has_wu:
-            u_t = np.repeat(np.array([t.u for t in targets]) * self._inv_su, runs, axis=0)
+            u_t = np.broadcast_to(u_rows * self._inv_su, (self.n_p, self.nu))
             tail = u_t[self.n_c - 1 :]
             mean = tail.mean(axis=0)
             b_dev = np.vstack([u_t[: self.n_c - 1], mean])
             const_u = float(((tail - mean) ** 2 * self.wu_step).sum())
-            q_t -= self._cw @ b_dev.ravel()
-            b = b_dev + self._u0_s
-        m0 = self._m0.copy()
-        m0[self.ncv + self.ns :] += q_t
-        data = (m0, y_ref, b, const_u)
-        self._for_targets = (targets, runs, data)
-        return data
+        last, at = self._base.copy(), self._at
+        q = last[at["q"]][: self.nv]
+        q -= self._gw.dot(y_ref)
+        last[at["fit"]] -= self._root_wy * y_ref
+        if self.has_wu:
+            q -= self._cw.dot(b_dev.ravel())
+            last[at["hold"]] -= self._root_wu * b_dev.ravel()
+        self._map_t[-1] = last
+        self._data.const_u = const_u
+        self._for_targets = (y_rows, u_rows)
 
     def load(
         self,
-        w: np.ndarray,
+        z: np.ndarray,
         u_prev: np.ndarray,
-        targets: list,
-        runs: np.ndarray,
-        limits: np.ndarray,
-        u_rep: np.ndarray,
+        dm: np.ndarray,
+        y_rows: np.ndarray,
+        u_rows: np.ndarray,
+        bounds: np.ndarray,
+        signed: np.ndarray,
     ) -> StepData:
-        """The step's data, and stage 1's bounds written into its instance.
+        """The step's data, and stage 1's vectors written into its instance.
 
-        ``w = [z; u_prev; m]`` (deviation state; input and measured disturbances in model
-        units), ``limits`` the MV limits per move as ``[hi; -lo]`` (flat, move-major, model
-        units; :meth:`chem_apc.control.linear_plan.PlanLimits.bounds`) and ``u_rep``
-        ``u_prev`` repeated per move (``Nc * nu``), the
-        steady-state targets (deviations, with ``.y`` and ``.u``) holding for ``runs``
-        consecutive prediction steps each (one target for the whole horizon when not
-        previewing). ``targets`` and ``runs`` must not be changed afterwards (their data
-        is kept while they are the same objects).
+        ``z`` the augmented deviation state, ``u_prev`` and ``dm`` (the measured
+        disturbances) in model units; ``y_rows`` and ``u_rows`` the steady-state CV and MV
+        targets (deviations) of each prediction step (``Np x ncv``, ``Np x nu``), or one
+        row each for the whole horizon; ``bounds`` the MV limits per move, flat and
+        move-major, ``[hi; -lo; ...]`` and ``signed`` ``[u_prev; -u_prev]`` per move
+        (:meth:`chem_apc.control.linear_plan.PlanLimits.bounds`, model units).
+        ``y_rows`` and ``u_rows`` must not be changed afterwards (their part is kept while
+        they are the same objects). The returned data is overwritten by the next call.
         """
-        m0, y_ref, b, const_u = self._target_data(targets, runs)
-        out = self._map.dot(w)  # (.dot: matmul's iterator set-up costs more here)
-        out += m0
-        ncv, top = self.ncv, self.ncv + self.ns
-        if self.has_wu:
-            hold = (u_prev * self._inv_su - b).ravel()
-        else:
-            hold = self._no_hold
-        lo, hi, nv = self._box_views[0], self._box_views[1], self.nv
-        np.add(limits[nv : 2 * nv], u_rep, out=lo)  # (-(lo - u_prev), exactly)
-        lo *= self._neg_inv_su
-        np.subtract(limits[:nv], u_rep, out=hi)
-        hi *= self._inv_su_rep
-        return StepData(
-            out[:top],
-            out[:ncv],
-            out[ncv:top],
-            y_ref,
-            out[top:],
-            hold,
-            const_u,
-            lo,
-            hi,
-            self.soft_lo,
-            self.soft_hi,
-        )
+        self._target_rows(y_rows, u_rows)
+        w, (zs, us, ms, measured) = self._w, self._w_parts
+        w[zs] = z
+        w[us] = u_prev
+        if measured:
+            w[ms] = dm
+        np.dot(w, self._map_t, out=self._buffer)  # (w' M: the fastest form of the product)
+        d, nv = self._data, self.nv
+        # cum(v) <= hi - u_prev and >= lo - u_prev, scaled: [hi - u_prev; u_prev - lo] first
+        box = np.subtract(bounds[: 2 * nv], signed, out=self._box)
+        np.multiply(box[:nv], self._inv_su_rep, out=d.box_hi)
+        np.multiply(box[nv:], self._neg_inv_su, out=d.box_lo)
+        return d
 
-    def response(self, w: np.ndarray) -> np.ndarray:
-        """The current and free-response CVs (scaled, ``ncv + Np * ncv``) at ``w``."""
-        top = self.ncv + self.ns
-        return self._map[:top] @ w + self._m0[:top]
+    def held_prediction(
+        self, z: np.ndarray, u_prev: np.ndarray, dm: np.ndarray, u: np.ndarray
+    ) -> np.ndarray:
+        """The CVs (current, then ``Np`` steps, ``Np + 1 x ncv``, model units) with ``u``
+        held over the horizon from the state ``z`` reached under ``u_prev``."""
+        w, (zs, us, ms, _) = self._w.copy(), self._w_parts
+        w[zs], w[us], w[ms] = z, u_prev, dm
+        m = self._map_t[:, self._at["y_pred"]]
+        now = w.dot(m)[: self.ncv]
+        w[us] = u
+        return np.concatenate([now, w.dot(m)[self.ncv :]]).reshape(self.n_p + 1, -1)
 
-    def cost(self, v: np.ndarray, d: StepData, y: np.ndarray | None = None) -> float:
-        """``J(v)``, the plan's true cost, soft-limit penalty included (module docstring).
+    def evaluate(self, v: np.ndarray) -> np.ndarray:
+        """``[plan - u_prev; u_prev - plan; moves; -moves]`` (model units, ``4 Nc nu``) of
+        the moves ``v``, followed by what :meth:`cost` and :meth:`prediction` read."""
+        return self._out_map.dot(v)
 
-        ``y``: the predicted scaled CVs ``free + G v`` if the caller has them already.
-        """
-        y = d.free + self.pred.g.dot(v) if y is None else y
-        e = y - d.y_ref
-        total = e.dot(self.wy * e) + v.dot(self.wm * v)
-        if self.has_wu:
-            u = d.hold + self.cum @ v
-            total += u @ (self.wu * u) + d.const_u
+    def prediction(self, out: np.ndarray, d: StepData) -> np.ndarray:
+        """The CVs of the plan (current, then ``Np`` steps: ``Np + 1 x ncv``, model units),
+        from :meth:`evaluate`'s ``out``."""
+        return (d.y_pred + out[self._of_plan["y_pred"]]).reshape(self.n_p + 1, self.ncv)
+
+    def cost(self, out: np.ndarray, d: StepData) -> float:
+        """``J(v)``, the plan's true cost, soft-limit penalty included (module docstring),
+        from :meth:`evaluate`'s ``out``: the weighted residuals ``r = r_0 + R v`` (CV error
+        per step, moves, MV-target error per move, each times the root of its weight)
+        give ``|r|^2``."""
+        r = d.residual + out[self._of_plan["residual"]]
+        total = r.dot(r) + d.const_u
         if self.soft:
-            s = self._violations(y)
-            total += self.rho * (s.sum() + SOFT_QUADRATIC * s @ s)
+            s = self._violations(d.free + out[self._of_plan["gv"]])
+            total += self.rho * (s.sum() + SOFT_QUADRATIC * s.dot(s))
         return float(total)
 
     def violations(self, v: np.ndarray, d: StepData) -> np.ndarray:
@@ -431,14 +499,11 @@ class MoveQP:
         """The optimum of ``J`` for the data ``d`` of :meth:`load` (stages 1-3; ``ok``
         False: none found)."""
         nv, ns = self.nv, self.ns
-        q = d.q
         free = self.instances["free"]
-        free.q[:nv] = q
-        sol = free.solve()
+        sol = free.solve()  # (its q, l and u hold the data: load)
         if sol.ok and not self.soft and not sol.note:  # (the common case, in short)
-            x = sol.x[:nv].copy()
             return StepSolution(
-                True, x, "free", sol.solver, sol.certified, sol.iterations, sol.solve_time
+                True, sol.x, "free", sol.solver, sol.certified, sol.iterations, sol.solve_time
             )
         tally = StepSolution()
         tally.add(sol, "free")
@@ -446,6 +511,7 @@ class MoveQP:
             return tally
         if not self.soft or self.violations(sol.x, d).max() <= VIOLATION_TOL:
             return tally.accept(sol, nv)
+        q = d.q
         rows = (np.maximum(d.soft_lo - d.free, -INF), np.minimum(d.soft_hi - d.free, INF))
         hard = self.instances["hard"]
         hard.q[:nv] = q

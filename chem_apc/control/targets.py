@@ -129,7 +129,8 @@ class SteadyStateTarget:
             [np.full(len(x_scale), STATE_REFERENCE_WEIGHT**-0.5), np.ones(len(u_scale))]
         )
         self._maps: dict[tuple[bool, ...], tuple | None] = {}
-        self.full_rank = self._maps_for(np.ones(self.ncv, bool)) is not None
+        self._all_active = np.ones(self.ncv, bool)
+        self.full_rank = self._maps_for(self._all_active) is not None
         self.limits = limits
         self._limit_vectors()
         self._build_qp(max_iterations)
@@ -312,6 +313,35 @@ class SteadyStateTarget:
         nu = self.aug.nu
         u = np.clip(w[nx : nx + nu], self.limits.u_lower, self.limits.u_upper)
         return TargetResult(w[:nx], u, w[nx + nu :], True)
+
+    def exact_rows(
+        self, p: np.ndarray, rows: np.ndarray, u_ref: np.ndarray, active: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The exact-path targets of many setpoints at once: ``(Y, U)``, one row per row of
+        ``rows`` (``n x ncv`` setpoints, deviations; ``Y`` ``n x ncv``, ``U`` ``n x nu``).
+
+        The same formula as :meth:`compute`'s exact path (:meth:`_maps_for`), evaluated
+        for every row in one product; None when that path does not give every row's
+        target (the system is not of full row rank, or a row's target is outside a
+        limit), for the caller to use :meth:`compute` row by row. Nothing is cached and
+        :attr:`solves` is not counted (there is nothing to solve). ``active``: as in
+        :meth:`compute` (None: every CV).
+        """
+        maps = self._maps_for(self._all_active if active is None else active)
+        if maps is None:
+            return None
+        w_ref, w_r, w_p, w_0 = maps
+        offset = w_ref[:, self.aug.nx :].dot(u_ref) + w_0  # (the state reference is 0)
+        if p.size:
+            offset += w_p.dot(p)
+        w = (rows if active is None else rows[:, active]).dot(w_r.T)
+        w += offset
+        uy = w[:, self.aug.nx :]
+        if not ((uy >= self._lo).all() and (uy <= self._hi).all()):
+            return None
+        nx, nu = self.aug.nx, self.aug.nu
+        u = np.minimum(np.maximum(w[:, nx : nx + nu], self.limits.u_lower), self.limits.u_upper)
+        return w[:, nx + nu :], u
 
     def _solve_qp(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult:
         nx, nu, ncv = self._sizes()
