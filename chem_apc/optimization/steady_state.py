@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from chem_apc.casadi_buffer import BufferedFunction
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 
@@ -153,11 +154,15 @@ class SteadyStateTarget:
             },
         }
         self.solver = ca.nlpsol("steady_state_target", "ipopt", nlp, opts)
-        self._y_all_p = ca.Function("y_all", [zx, zu, d, bias, pm], [y_all])
+        # (through its buffer: a plain call of this small function cost 0.1 ms)
+        self._y_all_p = BufferedFunction(
+            ca.Function("y_all", [zx, zu, d, bias, pm], [ca.densify(y_all)])
+        )
         self._p_model = m.parameter_vector()
 
-    def _y_all(self, zx, zu, d, bias):
-        return self._y_all_p(zx, zu, d, bias, self._p_model)
+    def _y_all(self, zx, zu, d, bias) -> np.ndarray:
+        """Every model output at the scaled state and input [output units] (a new array)."""
+        return self._y_all_p(zx, zu, d, bias, self._p_model)[0].copy()
 
     @property
     def has_guess(self) -> bool:
