@@ -37,6 +37,7 @@ import numpy as np
 
 from benchmarks.nmpc_before import NonlinearMPCBefore
 from benchmarks.report import machine_line, write_section
+from chem_apc.blas import limit_blas_threads
 from chem_apc.control.config import resolve_settings
 from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend
 from chem_apc.control.nmpc import NonlinearMPC, TargetCache
@@ -610,7 +611,9 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         "Np=20, Nc=20 (do-mpc has no control horizon) unless stated, dt=0.5 min, 2 RK4 "
         "substeps per interval, weights on scaled variables (C/20)^2 x 1, (T/250)^2 x 78.125, "
         "(dF/0.18)^2 x 0.01, (dQ/1e4)^2 x 0.25; F in [0.02, 0.2], Q in [-5000, 5000]; "
-        "chem_apc's NLPs also hold the rate limits and soft CV limits with slacks.",
+        "chem_apc's NLPs also hold the rate limits and soft CV limits with slacks. BLAS "
+        "limited to one thread per library for the whole process, every variant alike, as "
+        "in every chem_apc node (`chem_apc/blas.py`).",
         "",
         "- solve: the solver call only (for RTI: QP data + QP + objective). optimisation: "
         "the whole optimisation part of the step (bounds, parameters, warm start, solver, "
@@ -621,8 +624,9 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         "(`chem_apc/control/rti_condensed.py`: forward substitution on the structural "
         "non-zeros, built once as CasADi expressions, evaluated in one call through a "
         "zero-copy buffer), the dense QP in the moves, slacks and fixed initial stage solved "
-        "exactly (`rti_condensed_qp.py`: the warm active set checked by its KKT conditions, "
-        "else DAQP with the slacks held at zero, else DAQP on the whole QP); the "
+        "exactly (`rti_condensed_qp.py`: the warm active set, when it has at most 3 rows, "
+        "checked by its KKT conditions, else DAQP from the same warm start with the slacks "
+        "held at zero, else DAQP on the whole QP); the "
         "steady-state target solved again only when the estimated disturbances, bias, "
         "setpoints or MV references move by more than 0.3 % of their scale (one target "
         "repeated over the horizon when there is no setpoint preview), and the EKF as one "
@@ -720,6 +724,7 @@ def main() -> None:
     parser.add_argument("--no-write", action="store_true", help="print only")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")  # do-mpc warns about optional features
+    limit_blas_threads(1)  # as every chem_apc node does; the same for every variant
     load = " ".join(f"{v:.1f}" for v in os.getloadavg())
     model = create_model("nonlinear_cstr")
     soft = soft_limit_case(model)

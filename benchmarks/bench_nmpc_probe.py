@@ -74,5 +74,6 @@ def hpipm_probe(model, repeats: int = 300) -> str:
         f"states and {st['nu'][0]} controls), each further iteration {per_iter:.3f} ms. "
         f"The QP-data call (Hessian, gradient, constraints, Jacobian) {t_data:.3f} ms. The "
         f"condensed RTI's (the fast default's) whole step at the same point (linearisation "
-        f"and condensing in one call, Hessian, QP, expansion, multipliers) {t_cond:.3f} ms."
+        f"and condensing in one call, Hessian, QP, the step and the bounds' and "
+        f"inequalities' multipliers expanded) {t_cond:.3f} ms."
     )

@@ -43,7 +43,7 @@ from chem_apc.errors import ConfigError
 CSE = {"cse": True}
 """The per-step functions built with CasADi's common-subexpression elimination: the same
 operations on the same inputs, about 12 % fewer instructions to interpret (the condensed
-function has some 60,000)."""
+function has some 30,000)."""
 
 COLD_START_STEPS = 50
 """At most this many SQP steps from a cold start (``max_iterations`` above it is the
