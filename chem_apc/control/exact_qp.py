@@ -103,6 +103,9 @@ class QPInstance:
         max_iter: iteration limit of each solver.
         pattern: structural nonzeros of ``p`` (default: its nonzeros).
         admm_iter: OSQP's own limit, if lower (default ``max_iter``).
+        admm_tol: OSQP's ``eps_abs`` and ``eps_rel`` (default :data:`OSQP_OPTIONS`'):
+            when ADMM stops, polishing and the certificate decide, so a looser tolerance
+            costs exactness nothing, only more DAQP rescues where the active set is wrong.
     """
 
     def __init__(
@@ -112,6 +115,7 @@ class QPInstance:
         max_iter: int,
         pattern: np.ndarray | None = None,
         admm_iter: int | None = None,
+        admm_tol: float | None = None,
     ) -> None:
         n = p.shape[0]
         self.n, self.nt = n, n + 1
@@ -132,6 +136,9 @@ class QPInstance:
         self.solver = osqp.OSQP()
         p_csc = sp.csc_matrix((self._p[rows, cols], (rows, cols)), shape=(self.nt, self.nt))
         self._px_order = np.lexsort((rows, cols))
+        options = dict(OSQP_OPTIONS)
+        if admm_tol is not None:
+            options.update(eps_abs=float(admm_tol), eps_rel=float(admm_tol))
         self.solver.setup(
             p_csc,
             self.q,
@@ -139,7 +146,7 @@ class QPInstance:
             self.l,
             self.u,
             max_iter=int(max_iter if admm_iter is None else admm_iter),
-            **OSQP_OPTIONS,
+            **options,
         )
         # The public update()/solve() add ~40 us of Python bookkeeping per call (a
         # derivative cache, a namespace of every info field); this is the same solver.

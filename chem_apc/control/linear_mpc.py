@@ -50,6 +50,7 @@ the :class:`~chem_apc.control.result.FallbackPolicy`.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -60,7 +61,7 @@ from chem_apc.control.linear_plan import PlanLimits, moves_of
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.qp import MoveQP, StepSolution, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
-from chem_apc.control.targets import SteadyStateTarget, TargetLimits
+from chem_apc.control.targets import SteadyStateTarget, TargetLimits, TargetResult
 from chem_apc.errors import ConfigError
 from chem_apc.estimation.factory import linear_estimator
 from chem_apc.estimation.kalman import LinearEstimator, linear_deviation_model
@@ -188,12 +189,13 @@ class LinearMPC(PredictiveController):
         )
         self.qps = self.qp.instances
         self._d0_est = self.d0[self.aug.disturbance_index]
+        self._input_model = self.aug.kind == "input"  # (d_hat: model disturbances)
         self._cache_settings()
         self._zero_u = np.zeros(model.nu)
         self._u_ref = self._zero_u
         self._u_last = self.u0.copy()
         self._last_iterations = 0
-        self._reported: tuple = (None, {})  # (target, its y_target/u_target in model units)
+        self._reported: tuple = (None, ())  # (target, its y_target, u_target, reachable)
 
     # ------------------------------------------------------------------ set-up
     def _target_limits(self, s: MPCSettings) -> TargetLimits:
@@ -233,7 +235,7 @@ class LinearMPC(PredictiveController):
     def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
         est = self.estimator
         known = (self._dm - self._dm0,) if self._dm_index.size else ()
-        if not np.isfinite(y).all():
+        if not (math.isfinite(y.dot(y)) or np.isfinite(y).all()):  # (the dot: a quick yes)
             est.predict(u_prev - self.u0, *known)
         elif fresh:
             est.update(y - self.y0, u_prev - self.u0, *known)
@@ -270,9 +272,10 @@ class LinearMPC(PredictiveController):
         trajectory; ``failed``: the target that failed, else None). None: a non-finite
         trajectory.
 
-        ``rows`` (a previewed trajectory): every row's exact target in one product
-        (:meth:`~chem_apc.control.targets.SteadyStateTarget.exact_rows`) or, when a row
-        needs the target QP, one target per run of equal rows. When the setpoints, the
+        The current setpoint's and every row's exact target come from one product
+        (:meth:`~chem_apc.control.targets.SteadyStateTarget.exact_rows`); when one of them
+        needs the target QP, they come from the target's ``compute`` (cached), one per run
+        of equal rows of ``rows`` (a previewed trajectory). When the setpoints, the
         trajectory, the disturbance estimate and the reference are those of the last step
         bit for bit, its targets are returned as they are (the target's own cache,
         :mod:`chem_apc.control.targets`, covers inputs that differ by a little). ``p`` is
@@ -288,37 +291,56 @@ class LinearMPC(PredictiveController):
             p.tobytes(),
             b"" if u_ref is self._zero_u else u_ref.tobytes(),
         )
-        if key == self._step_targets[0]:
+        last = self._step_targets[0]
+        if key == last:
             return self._step_targets[1]
         if rows is not None and not np.isfinite(rows).all():
             return None
-        out = self._computed_targets(r, rows, p)
+        out = self._computed_targets(r, rows, p, last is not None and last[2:] == key[2:])
         if out[3] is None:
             self._step_targets = (key, out)
         return out
 
-    def _computed_targets(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray):
-        ycv0, active, target = self.ycv0, self._cv_active, self.target
-        current = target.compute(p, r - ycv0, self._u_ref, active)
+    def _computed_targets(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, same: bool):
+        """:meth:`_targets` for new inputs. ``same``: the disturbance estimate and the
+        reference are the last step's, so the target's cache likely holds every target
+        (a few lookups: ``compute``); else every exact target in one product, and the
+        target QP (``compute``) only when one of them is not reachable exactly."""
+        ycv0, u_ref, target, active = self.ycv0, self._u_ref, self.target, self._cv_active
+        d_r = r - ycv0
+        if not same:
+            stacked = d_r[None, :] if rows is None else np.concatenate([r[None, :], rows]) - ycv0
+            exact = target.exact_rows(p, stacked, u_ref, self._cv_subset)
+            if exact is not None:  # (every row reachable: one product)
+                x, u, y = exact
+                current = TargetResult(x[0], u[0], y[0], True)
+                target.last = current  # (the last good target, which a failed one reports)
+                return (current, y, u, None) if rows is None else (current, y[1:], u[1:], None)
+        current = target.compute(p, d_r, u_ref, active)
         if not current.ok:
             return current, None, None, current
+        return self._per_run(current, r, rows, p)
+
+    def _per_run(self, current, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray):
+        """The step's targets from ``current`` and, per run of equal rows of ``rows``, from
+        the target's ``compute``."""
         if rows is None:
             return current, current.y[None, :], current.u[None, :], None
-        d_rows = rows - ycv0
-        exact = target.exact_rows(p, d_rows, self._u_ref, self._cv_subset)
-        if exact is not None:
-            return current, exact[0], exact[1], None
+        ycv0, u_ref, active, compute = self.ycv0, self._u_ref, self._cv_active, self.target.compute
         starts, runs = self._runs(rows)
         listed, now = rows.tolist(), r.tolist()
-        found = [
-            current if listed[i] == now else target.compute(p, d_rows[i], self._u_ref, active)
-            for i in starts.tolist()
-        ]
-        for t in found:
+        found = []
+        for i in starts.tolist():
+            t = current if listed[i] == now else compute(p, rows[i] - ycv0, u_ref, active)
             if not t.ok:
                 return current, None, None, t
-        y_rows = np.repeat(np.array([t.y for t in found]), runs, axis=0)
-        return current, y_rows, np.repeat(np.array([t.u for t in found]), runs, axis=0), None
+            found.append(t)
+        if len(found) == 1:
+            return current, found[0].y[None, :], found[0].u[None, :], None
+        counts = runs.tolist()  # (a few rows: lists are quicker than numpy's small calls)
+        y_rows = np.array([t.y.tolist() for t, n in zip(found, counts) for _ in range(n)])
+        u_rows = np.array([t.u.tolist() for t, n in zip(found, counts) for _ in range(n)])
+        return current, y_rows, u_rows, None
 
     def _runs(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """First row and length of each run of equal rows (kept for the last trajectory)."""
@@ -386,12 +408,13 @@ class LinearMPC(PredictiveController):
         )
 
     def _success(self, sol: _Solved, current) -> MPCResult:
-        plan = sol.plan
+        plan, limits = sol.plan, self.limits
         self.fallback.accept(plan)
         u = plan[0].copy()
         self._u_last = u.copy()
         y_pred = sol.y_pred[1:]
-        limits = self.limits
+        x_hat, d_hat = self._state_estimates()
+        y_target, u_target, reachable = self._reported_target(current)
         return MPCResult(
             status=SolveStatus.OPTIMAL,
             u=u,
@@ -406,26 +429,34 @@ class LinearMPC(PredictiveController):
             consecutive_failures=0,
             active_constraints=limits.active(sol.gaps, y_pred),
             soft_violation=limits.violation(y_pred) if limits.soft else 0.0,
-            **self._estimates(current),
+            x_hat=x_hat,
+            d_hat=d_hat,
+            y_target=y_target,
+            u_target=u_target,
+            target_reachable=reachable,
         )
 
+    def _state_estimates(self) -> tuple[np.ndarray, np.ndarray]:
+        """``x_hat`` and ``d_hat`` of the result (model units)."""
+        z, nx = self.estimator.z, self.aug.nx
+        p = z[nx:]
+        return self.x0 + z[:nx], (self._d0_est + p if self._input_model else p.copy())
+
+    def _reported_target(self, target) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``y_target``, ``u_target`` (model units, fresh arrays) and ``target_reachable``."""
+        last, reported = self._reported
+        if target is not last:  # (the step reuses its targets while the inputs stay)
+            reported = (target.y + self.ycv0, target.u + self.u0, bool(target.reachable))
+            self._reported = (target, reported)
+        return reported[0].copy(), reported[1].copy(), reported[2]
+
     def _estimates(self, target) -> dict:
-        a, z = self.aug, self.estimator.z
-        p = z[a.nx :]
-        d_hat = self._d0_est + p if a.kind == "input" else p.copy()
-        out = {"x_hat": self.x0 + z[: a.nx], "d_hat": d_hat}
+        """The result's estimates and, with a ``target``, its target fields."""
+        x_hat, d_hat = self._state_estimates()
+        out = {"x_hat": x_hat, "d_hat": d_hat}
         if target is not None:
-            last, reported = self._reported
-            if target is not last:  # (the step reuses its targets while the inputs stay)
-                reported = {
-                    "y_target": target.y + self.ycv0,
-                    "u_target": target.u + self.u0,
-                    "target_reachable": bool(target.reachable),
-                }
-                self._reported = (target, reported)
-            out["y_target"] = reported["y_target"].copy()
-            out["u_target"] = reported["u_target"].copy()
-            out["target_reachable"] = reported["target_reachable"]
+            y_target, u_target, reachable = self._reported_target(target)
+            out.update(y_target=y_target, u_target=u_target, target_reachable=reachable)
         return out
 
     # ------------------------------------------------------------------ failure paths

@@ -46,6 +46,15 @@ thousands of iterations and DAQP, exact, takes tens of microseconds. On the bind
 limit case of ``bench_linear_mpc`` (3 x 50 steps, default weights) budgets of 100, 200 and
 500 let OSQP settle 114, 126 and 129 of the 150 steps, at a median step CPU time of
 0.35, 0.48 and 0.56 ms (shared 2-core machine)."""
+FREE_STAGE_ADMM_TOL = 1e-4
+"""OSQP's ``eps_abs``/``eps_rel`` in stage 1 (the others keep ``exact_qp.OSQP_OPTIONS``'
+1e-5): ADMM only has to find the active set; polishing solves its KKT system and the
+certificate (1e-8) or DAQP decides. On ``bench_linear_mpc``'s 50 states this halves the
+ADMM iterations (median 10 instead of 20; OSQP's own time 9.6 us instead of 12.8 us) with
+49 of 50 solutions still certified; over the 12 scenarios of the step tests 369 of 373
+stage-1 QPs stayed OSQP's (373 of 373 at 1e-5). Stages 2 and 3, degenerate when soft
+limits bind, keep 1e-5: at 1e-4 DAQP had to take over 72 instead of 44 of 121 stage-2
+QPs, each after OSQP's whole budget."""
 VIOLATION_TOL = 1e-10
 """A stage-1 plan whose largest scaled soft-limit violation is at most this is final."""
 
@@ -232,9 +241,6 @@ class MoveQP:
         self._w[-1] = 1.0
         nm = len(origin[1])
         self._w_parts = (slice(0, na), slice(na, na + self.nu), slice(na + self.nu, -1), nm > 0)
-        self._u0_s = np.asarray(origin[0], float) * self._inv_su
-        self._cv_of_row = np.tile(np.arange(self.ncv), n_p)
-        self._no_hold = np.zeros((n_c, self.nu))
         self._box = np.zeros(2 * nv)
         its = settings.max_iterations
         self._weights(settings)
@@ -246,7 +252,7 @@ class MoveQP:
         slack_rows = np.block([[self.cum, np.zeros((nv, ns))], [g, np.eye(ns)], [g, -np.eye(ns)]])
         budget = min(its, SOFT_STAGE_ADMM_ITERATIONS)
         self.instances = {
-            "free": QPInstance(h["free"], self.cum, its, structure),
+            "free": QPInstance(h["free"], self.cum, its, structure, admm_tol=FREE_STAGE_ADMM_TOL),
             "hard": QPInstance(h["free"], np.vstack([self.cum, g]), its, structure, budget),
             "slack": QPInstance(h["slack"], slack_rows, its, pattern, budget),
         }
@@ -314,6 +320,7 @@ class MoveQP:
         self._base = base
         self._buffer = np.zeros(len(base))
         self._for_targets: tuple = (None, None)  # (y_rows, u_rows) of the last row of M
+        self._target_maps()
 
     def _plan_map(self) -> None:
         """``v`` to ``[plan - u_prev; u_prev - plan; moves; -moves]`` (model units), the
@@ -392,31 +399,43 @@ class MoveQP:
 
     # ------------------------------------------------------------------ data
     def _target_rows(self, y_rows: np.ndarray, u_rows: np.ndarray) -> None:
-        """The targets' part of ``M``'s last row, and their constant cost. Kept for the same
-        ``y_rows`` and ``u_rows`` objects (:meth:`load`)."""
+        """The targets' part of ``M``'s last row (linear in the targets: one product each),
+        and their constant cost. Kept for the same ``y_rows`` and ``u_rows`` objects
+        (:meth:`load`)."""
         if y_rows is self._for_targets[0] and u_rows is self._for_targets[1]:
             return
-        if len(y_rows) == 1:
-            y_ref = (y_rows[0] * self._inv_sy)[self._cv_of_row]
-        else:
-            y_ref = (y_rows * self._inv_sy).ravel()
-        b_dev, const_u = self._no_hold, 0.0  # (scaled MV targets per move, deviations)
+        one = len(y_rows) == 1
+        last = (self._of_y1 if one else self._of_y).dot(y_rows.ravel())
+        const_u = 0.0
         if self.has_wu:
+            last += (self._of_u1 if one else self._of_u).dot(u_rows.ravel())
             u_t = np.broadcast_to(u_rows * self._inv_su, (self.n_p, self.nu))
             tail = u_t[self.n_c - 1 :]
-            mean = tail.mean(axis=0)
-            b_dev = np.vstack([u_t[: self.n_c - 1], mean])
-            const_u = float(((tail - mean) ** 2 * self.wu_step).sum())
-        last, at = self._base.copy(), self._at
-        q = last[at["q"]][: self.nv]
-        q -= self._gw.dot(y_ref)
-        last[at["fit"]] -= self._root_wy * y_ref
-        if self.has_wu:
-            q -= self._cw.dot(b_dev.ravel())
-            last[at["hold"]] -= self._root_wu * b_dev.ravel()
-        self._map_t[-1] = last
+            const_u = float(((tail - tail.mean(axis=0)) ** 2 * self.wu_step).sum())
+        np.add(last, self._base, out=self._map_t[-1])
         self._data.const_u = const_u
         self._for_targets = (y_rows, u_rows)
+
+    def _target_maps(self) -> None:
+        """The maps of :meth:`_target_rows`: CV targets per step (``Np * ncv``,
+        deviations, model units) and MV targets per step (``Np * nu``) to their part of
+        ``M``'s last row, and the same for one target for the whole horizon. The MV
+        targets' part goes through their scaled value per move (the last move's: the
+        mean over the steps it is held)."""
+        at, n_p, n_c, nu = self._at, self.n_p, self.n_c, self.nu
+        y_ref = np.diag(np.tile(self._inv_sy, n_p))  # (y targets -> scaled, per step)
+        of_y = np.zeros((len(self._base), self.ns))
+        of_y[at["q"].start : at["q"].start + self.nv] = -self._gw @ y_ref
+        of_y[at["fit"]] = -self._root_wy[:, None] * y_ref
+        per_move = np.zeros((n_c, n_p))  # (u targets per step -> per move)
+        per_move[np.arange(n_c - 1), np.arange(n_c - 1)] = 1.0
+        per_move[n_c - 1, n_c - 1 :] = 1.0 / (n_p - n_c + 1)
+        b_dev = np.kron(per_move, np.diag(self._inv_su))
+        of_u = np.zeros((len(self._base), n_p * nu))
+        of_u[at["q"].start : at["q"].start + self.nv] = -self._cw @ b_dev
+        of_u[at["hold"]] = -self._root_wu[:, None] * b_dev
+        self._of_y, self._of_y1 = of_y, of_y @ np.tile(np.eye(self.ncv), (n_p, 1))
+        self._of_u, self._of_u1 = of_u, of_u @ np.tile(np.eye(nu), (n_p, 1))
 
     def load(
         self,

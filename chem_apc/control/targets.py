@@ -130,7 +130,8 @@ class SteadyStateTarget:
         )
         self._maps: dict[tuple[bool, ...], tuple | None] = {}
         self._all_active = np.ones(self.ncv, bool)
-        self.full_rank = self._maps_for(self._all_active) is not None
+        self._all_maps = self._maps_for(self._all_active)
+        self.full_rank = self._all_maps is not None
         self.limits = limits
         self._limit_vectors()
         self._build_qp(max_iterations)
@@ -177,9 +178,11 @@ class SteadyStateTarget:
         return (out @ n_ref, out @ k[:, nx:], out @ k @ b_p + y_p, out @ k[:, :nx] @ self.c_off)
 
     def _limit_vectors(self) -> None:
-        lim = self.limits
+        lim, free = self.limits, np.full(self.aug.nx, np.inf)
         self._lo = np.concatenate([lim.u_lower - 1e-12 * self.su, lim.y_lower])
         self._hi = np.concatenate([lim.u_upper + 1e-12 * self.su, lim.y_upper])
+        self._lo_all = np.concatenate([-free, self._lo])  # (the states: free)
+        self._hi_all = np.concatenate([free, self._hi])
 
     def _sizes(self) -> tuple[int, int, int]:
         return self.aug.nx, self.aug.nu, self.ncv
@@ -266,23 +269,31 @@ class SteadyStateTarget:
         """
         act = np.ones(self.ncv, bool) if active is None else np.asarray(active, bool)
         key, inputs = tuple(act.tolist()), np.concatenate([p, r, u_ref]) * self._input_scale
-        if self._cache:
-            exact = inputs.tobytes()
-            for cached_key, cached_inputs, cached in self._cache:
-                if cached_key == key and cached_inputs.tobytes() == exact:
-                    self.last = cached  # (the same inputs bit for bit: no arithmetic)
-                    return cached
-            near = (np.abs(self._cached_inputs - inputs).max(axis=1) <= CACHE_TOL).tolist()
-            for (cached_key, _, cached), close in zip(self._cache, near):
-                if close and cached_key == key:
-                    self.last = cached
-                    return cached
+        kept = self._kept(key, inputs)
+        if kept is not None:
+            return kept
         res = self._computed(p, r, u_ref, act)
         if res.ok:
             self.last = res
             self._cache = [(key, inputs, res), *self._cache[: CACHE_SIZE - 1]]
             self._cached_inputs = np.array([entry[1] for entry in self._cache])
         return res
+
+    def _kept(self, key: tuple[bool, ...], inputs: np.ndarray) -> TargetResult | None:
+        """The kept target of these active CVs and scaled inputs (it becomes :attr:`last`)."""
+        if not self._cache:
+            return None
+        exact = inputs.tobytes()
+        for cached_key, cached_inputs, cached in self._cache:
+            if cached_key == key and cached_inputs.tobytes() == exact:
+                self.last = cached  # (the same inputs bit for bit: no arithmetic)
+                return cached
+        near = (np.abs(self._cached_inputs - inputs).max(axis=1) <= CACHE_TOL).tolist()
+        for (cached_key, _, cached), close in zip(self._cache, near):
+            if close and cached_key == key:
+                self.last = cached
+                return cached
+        return None
 
     def _computed(
         self, p: np.ndarray, r: np.ndarray, u_ref: np.ndarray, act: np.ndarray
@@ -316,32 +327,32 @@ class SteadyStateTarget:
 
     def exact_rows(
         self, p: np.ndarray, rows: np.ndarray, u_ref: np.ndarray, active: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The exact-path targets of many setpoints at once: ``(Y, U)``, one row per row of
-        ``rows`` (``n x ncv`` setpoints, deviations; ``Y`` ``n x ncv``, ``U`` ``n x nu``).
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The exact-path targets of many setpoints at once: ``(X, U, Y)``, one row per row
+        of ``rows`` (``n x ncv`` setpoints, deviations; ``n x nx``, ``n x nu``, ``n x ncv``).
 
         The same formula as :meth:`compute`'s exact path (:meth:`_maps_for`), evaluated
-        for every row in one product; None when that path does not give every row's
-        target (the system is not of full row rank, or a row's target is outside a
-        limit), for the caller to use :meth:`compute` row by row. Nothing is cached and
-        :attr:`solves` is not counted (there is nothing to solve). ``active``: as in
-        :meth:`compute` (None: every CV).
+        for every row in one product: every such target is reachable. None when that path
+        does not give every row's target (the system is not of full row rank, or a row's
+        target is outside a limit), for the caller to use :meth:`compute`. Nothing is
+        cached and :attr:`solves` is not counted (there is nothing to solve). ``active``:
+        as in :meth:`compute` (None: every CV).
         """
-        maps = self._maps_for(self._all_active if active is None else active)
+        maps = self._all_maps if active is None else self._maps_for(active)
         if maps is None:
             return None
         w_ref, w_r, w_p, w_0 = maps
-        offset = w_ref[:, self.aug.nx :].dot(u_ref) + w_0  # (the state reference is 0)
+        offset = w_ref[:, self.aug.nx :].dot(u_ref)  # (the state reference is 0)
+        offset += w_0
         if p.size:
             offset += w_p.dot(p)
         w = (rows if active is None else rows[:, active]).dot(w_r.T)
         w += offset
-        uy = w[:, self.aug.nx :]
-        if not ((uy >= self._lo).all() and (uy <= self._hi).all()):
-            return None
         nx, nu = self.aug.nx, self.aug.nu
+        if not np.maximum(self._lo_all - w, w - self._hi_all).max() <= 0.0:  # (NaN: not)
+            return None
         u = np.minimum(np.maximum(w[:, nx : nx + nu], self.limits.u_lower), self.limits.u_upper)
-        return w[:, nx + nu :], u
+        return w[:, :nx], u, w[:, nx + nu :]
 
     def _solve_qp(self, p: np.ndarray, r: np.ndarray, ref: np.ndarray) -> TargetResult:
         nx, nu, ncv = self._sizes()
