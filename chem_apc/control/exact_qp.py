@@ -237,12 +237,14 @@ class QPInstance:
             core.solve()
             info, sol = core.info, core.solution
             x, y = sol.x, sol.y
-        if info.status_val == 1 and info.status_polish == 1:
-            certified = self._certified_residuals(
+        if (
+            info.status_val == 1
+            and info.status_polish == 1
+            and self._certified_residuals(
                 info.prim_res, info.dual_res, info.duality_gap, info.obj_val
             )
-            if certified:
-                return "solved", info.iter, x, y, True
+        ):
+            return "solved", info.iter, x, y, True
         return str(info.status), int(info.iter), x, y, False
 
     def _certified_residuals(self, prim: float, dual: float, gap: float, obj: float) -> bool:

@@ -67,6 +67,10 @@ from chem_apc.estimation.factory import linear_estimator
 from chem_apc.estimation.kalman import LinearEstimator, linear_deviation_model
 from chem_apc.models.base import ProcessModel
 
+ROW_TARGETS_KEPT = 32
+"""Setpoint rows whose targets :meth:`LinearMPC._kept_target` keeps (then it starts
+again)."""
+
 
 @dataclass(slots=True)
 class _Solved:
@@ -208,6 +212,7 @@ class LinearMPC(PredictiveController):
         self._cv_subset = None if self._cv_active.all() else self._cv_active  # (None: all)
         self.limits = PlanLimits(s, self.model.input_names, self.nc, self.su, self.sy)
         self._step_targets: tuple = (None, None)  # (inputs, targets) of the last step
+        self._kept_rows: dict[bytes, tuple] = {}  # (_kept_target; these settings')
         self._segments = (b"", np.zeros(1, int), np.array([self.np_]))
 
     # ------------------------------------------------------------------ hooks of the base
@@ -303,44 +308,57 @@ class LinearMPC(PredictiveController):
 
     def _computed_targets(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, same: bool):
         """:meth:`_targets` for new inputs. ``same``: the disturbance estimate and the
-        reference are the last step's, so the target's cache likely holds every target
-        (a few lookups: ``compute``); else every exact target in one product, and the
-        target QP (``compute``) only when one of them is not reachable exactly."""
-        ycv0, u_ref, target, active = self.ycv0, self._u_ref, self.target, self._cv_active
-        d_r = r - ycv0
+        reference are the last step's, so most targets are kept (:meth:`_kept_target`, one
+        dictionary look-up each); else every exact target in one product, and the
+        target's ``compute`` (its QP) only when one of them is not reachable exactly."""
+        target = self.target
         if not same:
-            stacked = d_r[None, :] if rows is None else np.concatenate([r[None, :], rows]) - ycv0
-            exact = target.exact_rows(p, stacked, u_ref, self._cv_subset)
+            self._kept_rows.clear()
+            stacked = r[None, :] if rows is None else np.concatenate([r[None, :], rows])
+            exact = target.exact_rows(p, stacked - self.ycv0, self._u_ref, self._cv_subset)
             if exact is not None:  # (every row reachable: one product)
                 x, u, y = exact
                 current = TargetResult(x[0], u[0], y[0], True)
                 target.last = current  # (the last good target, which a failed one reports)
                 return (current, y, u, None) if rows is None else (current, y[1:], u[1:], None)
-        current = target.compute(p, d_r, u_ref, active)
+        current = self._kept_target(p, r)[0]
         if not current.ok:
             return current, None, None, current
         return self._per_run(current, r, rows, p)
 
+    def _kept_target(self, p: np.ndarray, r: np.ndarray) -> tuple:
+        """The target's ``compute`` for setpoint ``r`` (model units) and its ``y`` and
+        ``u`` as one list, kept per setpoint while the disturbance estimate and the
+        reference stay (:meth:`_computed_targets` empties it when they change; the
+        target's own cache keeps the last few only)."""
+        key, kept = r.tobytes(), self._kept_rows
+        found = kept.get(key)
+        if found is None:
+            t = self.target.compute(p, r - self.ycv0, self._u_ref, self._cv_active)
+            found = (t, t.y.tolist() + t.u.tolist())
+            if t.ok:
+                if len(kept) >= ROW_TARGETS_KEPT:
+                    kept.clear()
+                kept[key] = found
+        return found
+
     def _per_run(self, current, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray):
         """The step's targets from ``current`` and, per run of equal rows of ``rows``, from
-        the target's ``compute``."""
+        :meth:`_kept_target`."""
         if rows is None:
             return current, current.y[None, :], current.u[None, :], None
-        ycv0, u_ref, active, compute = self.ycv0, self._u_ref, self._cv_active, self.target.compute
         starts, runs = self._runs(rows)
-        listed, now = rows.tolist(), r.tolist()
-        found = []
-        for i in starts.tolist():
-            t = current if listed[i] == now else compute(p, rows[i] - ycv0, u_ref, active)
+        found = [self._kept_target(p, rows[i]) for i in starts.tolist()]
+        for t, _ in found:
             if not t.ok:
                 return current, None, None, t
-            found.append(t)
         if len(found) == 1:
-            return current, found[0].y[None, :], found[0].u[None, :], None
-        counts = runs.tolist()  # (a few rows: lists are quicker than numpy's small calls)
-        y_rows = np.array([t.y.tolist() for t, n in zip(found, counts) for _ in range(n)])
-        u_rows = np.array([t.u.tolist() for t, n in zip(found, counts) for _ in range(n)])
-        return current, y_rows, u_rows, None
+            t = found[0][0]
+            return current, t.y[None, :], t.u[None, :], None
+        # (a few rows: one array from lists is quicker than numpy's small calls)
+        table = np.array([yu for (_, yu), n in zip(found, runs.tolist()) for _ in range(n)])
+        ncv = len(self.cv)
+        return current, table[:, :ncv], table[:, ncv:], None
 
     def _runs(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """First row and length of each run of equal rows (kept for the last trajectory)."""

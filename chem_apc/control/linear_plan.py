@@ -121,7 +121,7 @@ class PlanLimits:
         return self._worst(rows - bounds)
 
     def _worst(self, excess: np.ndarray) -> np.ndarray:
-        worst = excess.reshape(4, self.n_c, -1).max(axis=1)
+        worst = np.maximum.reduce(excess.reshape(4, self.n_c, -1), axis=1)
         np.maximum(worst[2], worst[3], out=worst[2])
         return worst[:3].ravel()
 

@@ -256,6 +256,7 @@ class MoveQP:
             "hard": QPInstance(h["free"], np.vstack([self.cum, g]), its, structure, budget),
             "slack": QPInstance(h["slack"], slack_rows, its, pattern, budget),
         }
+        self._free = self.instances["free"]
         self._static_bounds()
         self._step_data()
 
@@ -518,8 +519,7 @@ class MoveQP:
         """The optimum of ``J`` for the data ``d`` of :meth:`load` (stages 1-3; ``ok``
         False: none found)."""
         nv, ns = self.nv, self.ns
-        free = self.instances["free"]
-        sol = free.solve()  # (its q, l and u hold the data: load)
+        sol = self._free.solve()  # (its q, l and u hold the data: load)
         if sol.ok and not self.soft and not sol.note:  # (the common case, in short)
             return StepSolution(
                 True, sol.x, "free", sol.solver, sol.certified, sol.iterations, sol.solve_time
