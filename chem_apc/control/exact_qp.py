@@ -29,7 +29,10 @@ OSQP_OPTIONS = dict(
 """ADMM only has to find the active set; polishing then solves the KKT system of that set.
 Termination is checked every 10 iterations (OSQP's default 25): a warm-started step's QP
 often meets the tolerances sooner (on ``bench_linear_mpc``'s states: median 20 iterations
-instead of 25, every solution still certified)."""
+instead of 25, every solution still certified). Measured and not taken: 1e-4 for the
+linear MPC's first stage halves its ADMM iterations (OSQP's own time 9.6 instead of
+12.8 us) but leaves 1 of those 50 solutions uncertified; DAQP then solves it, and that
+step (+100 us) raised the step time's p99 by about 30 % for 3 % off its median."""
 DAQP_OPTIONS = dict(primal_tol=1e-10)
 """Constraints met to 1e-10 of the scale (the default 1e-6 would cost ``rho * 1e-6``)."""
 KKT_TOL = 1e-8
@@ -103,9 +106,6 @@ class QPInstance:
         max_iter: iteration limit of each solver.
         pattern: structural nonzeros of ``p`` (default: its nonzeros).
         admm_iter: OSQP's own limit, if lower (default ``max_iter``).
-        admm_tol: OSQP's ``eps_abs`` and ``eps_rel`` (default :data:`OSQP_OPTIONS`'):
-            when ADMM stops, polishing and the certificate decide, so a looser tolerance
-            costs exactness nothing, only more DAQP rescues where the active set is wrong.
     """
 
     def __init__(
@@ -115,7 +115,6 @@ class QPInstance:
         max_iter: int,
         pattern: np.ndarray | None = None,
         admm_iter: int | None = None,
-        admm_tol: float | None = None,
     ) -> None:
         n = p.shape[0]
         self.n, self.nt = n, n + 1
@@ -136,9 +135,6 @@ class QPInstance:
         self.solver = osqp.OSQP()
         p_csc = sp.csc_matrix((self._p[rows, cols], (rows, cols)), shape=(self.nt, self.nt))
         self._px_order = np.lexsort((rows, cols))
-        options = dict(OSQP_OPTIONS)
-        if admm_tol is not None:
-            options.update(eps_abs=float(admm_tol), eps_rel=float(admm_tol))
         self.solver.setup(
             p_csc,
             self.q,
@@ -146,7 +142,7 @@ class QPInstance:
             self.l,
             self.u,
             max_iter=int(max_iter if admm_iter is None else admm_iter),
-            **options,
+            **OSQP_OPTIONS,
         )
         # The public update()/solve() add ~40 us of Python bookkeeping per call (a
         # derivative cache, a namespace of every info field); this is the same solver.

@@ -61,15 +61,11 @@ from chem_apc.control.linear_plan import PlanLimits, moves_of
 from chem_apc.control.mpc_base import PredictiveController
 from chem_apc.control.qp import MoveQP, StepSolution, condense
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
-from chem_apc.control.targets import SteadyStateTarget, TargetLimits, TargetResult
+from chem_apc.control.targets import SteadyStateTarget, StepTargets, TargetLimits
 from chem_apc.errors import ConfigError
 from chem_apc.estimation.factory import linear_estimator
 from chem_apc.estimation.kalman import LinearEstimator, linear_deviation_model
 from chem_apc.models.base import ProcessModel
-
-ROW_TARGETS_KEPT = 32
-"""Setpoint rows whose targets :meth:`LinearMPC._kept_target` keeps (then it starts
-again)."""
 
 
 @dataclass(slots=True)
@@ -194,6 +190,7 @@ class LinearMPC(PredictiveController):
         self.qps = self.qp.instances
         self._d0_est = self.d0[self.aug.disturbance_index]
         self._input_model = self.aug.kind == "input"  # (d_hat: model disturbances)
+        self.step_targets = StepTargets(self.target, self.ycv0, self.np_)
         self._cache_settings()
         self._zero_u = np.zeros(model.nu)
         self._u_ref = self._zero_u
@@ -209,11 +206,8 @@ class LinearMPC(PredictiveController):
         """Arrays derived from the tunable settings."""
         s = self.settings
         self._cv_active = np.asarray(self.modes.cv_active(s.cv_names), bool)
-        self._cv_subset = None if self._cv_active.all() else self._cv_active  # (None: all)
         self.limits = PlanLimits(s, self.model.input_names, self.nc, self.su, self.sy)
-        self._step_targets: tuple = (None, None)  # (inputs, targets) of the last step
-        self._kept_rows: dict[bytes, tuple] = {}  # (_kept_target; these settings')
-        self._segments = (b"", np.zeros(1, int), np.array([self.np_]))
+        self.step_targets.reset(self._cv_active)
 
     # ------------------------------------------------------------------ hooks of the base
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
@@ -271,105 +265,16 @@ class LinearMPC(PredictiveController):
         return rows
 
     def _targets(self, r: np.ndarray, rows: np.ndarray | None) -> tuple | None:
-        """The target of the current setpoint and the CV and MV targets per prediction step:
-        ``(current, y_rows, u_rows, failed)`` (deviations; ``y_rows`` ``Np x ncv`` and
-        ``u_rows`` ``Np x nu``, or one row each for the whole horizon without a previewed
-        trajectory; ``failed``: the target that failed, else None). None: a non-finite
-        trajectory.
-
-        The current setpoint's and every row's exact target come from one product
-        (:meth:`~chem_apc.control.targets.SteadyStateTarget.exact_rows`); when one of them
-        needs the target QP, they come from the target's ``compute`` (cached), one per run
-        of equal rows of ``rows`` (a previewed trajectory). When the setpoints, the
-        trajectory, the disturbance estimate and the reference are those of the last step
-        bit for bit, its targets are returned as they are (the target's own cache,
-        :mod:`chem_apc.control.targets`, covers inputs that differ by a little). ``p`` is
-        the disturbance estimate followed by the measured disturbances (deviations).
-        """
+        """The target of the current setpoint and the CV and MV targets per prediction step
+        (:meth:`~chem_apc.control.targets.StepTargets.get`); ``p`` is the disturbance
+        estimate followed by the measured disturbances (deviations)."""
         p = self.estimator.z[self.aug.nx :]
         if self._dm_index.size:
             p = np.concatenate([p, self._dm - self._dm0])
         u_ref = self._u_ref
-        key = (
-            r.tobytes(),
-            b"" if rows is None else rows.tobytes(),
-            p.tobytes(),
-            b"" if u_ref is self._zero_u else u_ref.tobytes(),
+        return self.step_targets.get(
+            r, rows, p, u_ref, b"" if u_ref is self._zero_u else u_ref.tobytes()
         )
-        last = self._step_targets[0]
-        if key == last:
-            return self._step_targets[1]
-        if rows is not None and not np.isfinite(rows).all():
-            return None
-        out = self._computed_targets(r, rows, p, last is not None and last[2:] == key[2:])
-        if out[3] is None:
-            self._step_targets = (key, out)
-        return out
-
-    def _computed_targets(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, same: bool):
-        """:meth:`_targets` for new inputs. ``same``: the disturbance estimate and the
-        reference are the last step's, so most targets are kept (:meth:`_kept_target`, one
-        dictionary look-up each); else every exact target in one product, and the
-        target's ``compute`` (its QP) only when one of them is not reachable exactly."""
-        target = self.target
-        if not same:
-            self._kept_rows.clear()
-            stacked = r[None, :] if rows is None else np.concatenate([r[None, :], rows])
-            exact = target.exact_rows(p, stacked - self.ycv0, self._u_ref, self._cv_subset)
-            if exact is not None:  # (every row reachable: one product)
-                x, u, y = exact
-                current = TargetResult(x[0], u[0], y[0], True)
-                target.last = current  # (the last good target, which a failed one reports)
-                return (current, y, u, None) if rows is None else (current, y[1:], u[1:], None)
-        current = self._kept_target(p, r)[0]
-        if not current.ok:
-            return current, None, None, current
-        return self._per_run(current, r, rows, p)
-
-    def _kept_target(self, p: np.ndarray, r: np.ndarray) -> tuple:
-        """The target's ``compute`` for setpoint ``r`` (model units) and its ``y`` and
-        ``u`` as one list, kept per setpoint while the disturbance estimate and the
-        reference stay (:meth:`_computed_targets` empties it when they change; the
-        target's own cache keeps the last few only)."""
-        key, kept = r.tobytes(), self._kept_rows
-        found = kept.get(key)
-        if found is None:
-            t = self.target.compute(p, r - self.ycv0, self._u_ref, self._cv_active)
-            found = (t, t.y.tolist() + t.u.tolist())
-            if t.ok:
-                if len(kept) >= ROW_TARGETS_KEPT:
-                    kept.clear()
-                kept[key] = found
-        return found
-
-    def _per_run(self, current, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray):
-        """The step's targets from ``current`` and, per run of equal rows of ``rows``, from
-        :meth:`_kept_target`."""
-        if rows is None:
-            return current, current.y[None, :], current.u[None, :], None
-        starts, runs = self._runs(rows)
-        found = [self._kept_target(p, rows[i]) for i in starts.tolist()]
-        for t, _ in found:
-            if not t.ok:
-                return current, None, None, t
-        if len(found) == 1:
-            t = found[0][0]
-            return current, t.y[None, :], t.u[None, :], None
-        # (a few rows: one array from lists is quicker than numpy's small calls)
-        table = np.array([yu for (_, yu), n in zip(found, runs.tolist()) for _ in range(n)])
-        ncv = len(self.cv)
-        return current, table[:, :ncv], table[:, ncv:], None
-
-    def _runs(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """First row and length of each run of equal rows (kept for the last trajectory)."""
-        key = rows.tobytes()
-        if key != self._segments[0]:
-            listed = rows.tolist()  # (a few rows: plain Python is quicker than numpy here)
-            starts = [0] + [i for i in range(1, len(listed)) if listed[i] != listed[i - 1]]
-            ends = starts[1:] + [self.np_]
-            lengths = [b - a for a, b in zip(starts, ends)]
-            self._segments = (key, np.array(starts), np.array(lengths))
-        return self._segments[1], self._segments[2]
 
     def _solve(self, r: np.ndarray, rows: np.ndarray | None, u_prev: np.ndarray) -> MPCResult:
         timing, t0 = self._timing, time.perf_counter()

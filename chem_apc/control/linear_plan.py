@@ -138,19 +138,20 @@ class PlanLimits:
         limits hold exactly (it moves the plan by at most that tolerance).
         """
         lo, hi = box
-        rate = self.rate
         plan = np.clip(plan, lo[: len(plan)], hi[: len(plan)])
-        if (np.abs(moves_of(plan, u_prev)) <= rate).all():
+        if (np.abs(moves_of(plan, u_prev)) <= self.rate).all():
             return plan
-        out, last = np.empty_like(plan), u_prev
-        for j, row in enumerate(plan):
-            last = np.clip(
-                row,
-                np.maximum(lo[min(j, len(lo) - 1)], last - rate),
-                np.minimum(hi[min(j, len(hi) - 1)], last + rate),
-            )
-            out[j] = last
-        return out
+        # move by move (each from the last; a few numbers: plain Python floats)
+        lows, highs, rate = lo.tolist(), hi.tolist(), self.rate.tolist()
+        last, out, end = u_prev.tolist(), [], len(lows) - 1
+        for j, row in enumerate(plan.tolist()):
+            low, high = lows[min(j, end)], highs[min(j, end)]
+            last = [
+                min(max(v, max(a, p - r)), min(b, p + r))  # (np.clip's order: the max first)
+                for v, a, b, p, r in zip(row, low, high, last, rate)
+            ]
+            out.append(last)
+        return np.array(out)
 
     # ------------------------------------------------------------------ what it touches
     def active(self, gaps: np.ndarray | None, y_pred: np.ndarray) -> list[str]:

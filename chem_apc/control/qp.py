@@ -46,15 +46,6 @@ thousands of iterations and DAQP, exact, takes tens of microseconds. On the bind
 limit case of ``bench_linear_mpc`` (3 x 50 steps, default weights) budgets of 100, 200 and
 500 let OSQP settle 114, 126 and 129 of the 150 steps, at a median step CPU time of
 0.35, 0.48 and 0.56 ms (shared 2-core machine)."""
-FREE_STAGE_ADMM_TOL = 1e-4
-"""OSQP's ``eps_abs``/``eps_rel`` in stage 1 (the others keep ``exact_qp.OSQP_OPTIONS``'
-1e-5): ADMM only has to find the active set; polishing solves its KKT system and the
-certificate (1e-8) or DAQP decides. On ``bench_linear_mpc``'s 50 states this halves the
-ADMM iterations (median 10 instead of 20; OSQP's own time 9.6 us instead of 12.8 us) with
-49 of 50 solutions still certified; over the 12 scenarios of the step tests 369 of 373
-stage-1 QPs stayed OSQP's (373 of 373 at 1e-5). Stages 2 and 3, degenerate when soft
-limits bind, keep 1e-5: at 1e-4 DAQP had to take over 72 instead of 44 of 121 stage-2
-QPs, each after OSQP's whole budget."""
 VIOLATION_TOL = 1e-10
 """A stage-1 plan whose largest scaled soft-limit violation is at most this is final."""
 
@@ -252,7 +243,7 @@ class MoveQP:
         slack_rows = np.block([[self.cum, np.zeros((nv, ns))], [g, np.eye(ns)], [g, -np.eye(ns)]])
         budget = min(its, SOFT_STAGE_ADMM_ITERATIONS)
         self.instances = {
-            "free": QPInstance(h["free"], self.cum, its, structure, admm_tol=FREE_STAGE_ADMM_TOL),
+            "free": QPInstance(h["free"], self.cum, its, structure),
             "hard": QPInstance(h["free"], np.vstack([self.cum, g]), its, structure, budget),
             "slack": QPInstance(h["slack"], slack_rows, its, pattern, budget),
         }

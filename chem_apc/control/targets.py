@@ -374,3 +374,137 @@ class SteadyStateTarget:
         weighted = self.limits.cv_weights > 0
         reached = np.all(np.abs((y - r) / self.sy)[weighted] <= REACHED_TOL)
         return TargetResult(x, u, y, bool(reached), message=sol.note)
+
+
+ROW_TARGETS_KEPT = 32
+"""Setpoint rows whose targets :class:`StepTargets` keeps (then it starts again)."""
+
+
+class StepTargets:
+    """The targets of one control step of a linear MPC: the current setpoint's, and one
+    per prediction step (a previewed trajectory, ``Np x ncv``; without one, the current
+    target holds for the whole horizon), from a :class:`SteadyStateTarget`.
+
+    Reuse, cheapest first: the last step's targets when every input is the same bit for
+    bit; while the disturbance estimate and the reference stay, the targets kept per
+    setpoint row (one dictionary look-up per run of equal rows); else every row's exact
+    target in one product (:meth:`SteadyStateTarget.exact_rows`); and the target's
+    :meth:`~SteadyStateTarget.compute` (its own cache, its QP) per run only when a row is
+    not reachable exactly.
+
+    Args:
+        target: the steady-state target calculator.
+        y_offset: the CVs at the operating point (setpoints are in model units).
+        n_p: prediction horizon.
+    """
+
+    def __init__(self, target: SteadyStateTarget, y_offset: np.ndarray, n_p: int) -> None:
+        self.target, self.y_offset, self.n_p = target, np.asarray(y_offset, float), n_p
+        self.reset(np.ones(target.ncv, bool))
+
+    def reset(self, active: np.ndarray) -> None:
+        """New settings (``active``: the CVs in the objective): nothing kept is reused."""
+        self._active = np.asarray(active, bool)
+        self._subset = None if self._active.all() else self._active  # (None: every CV)
+        self._last: tuple = (None, None)  # (inputs, targets) of the last step
+        self._kept: dict[bytes, tuple] = {}  # setpoint row -> (target, its y and u listed)
+        self._segments = (b"", np.zeros(1, int), np.array([self.n_p]))
+
+    def get(
+        self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, u_ref: np.ndarray, ref: bytes
+    ) -> tuple | None:
+        """``(current, y_rows, u_rows, failed)`` for setpoints ``r`` and the trajectory
+        ``rows`` (model units), disturbance estimate ``p`` and reference ``u_ref``
+        (deviations; ``ref`` its bytes, or ``b""`` for the nominal one): the current
+        target, the CV and MV targets per prediction step (deviations, ``Np x ncv`` and
+        ``Np x nu``, or one row each for the whole horizon) and the target that failed
+        (else None). None: a non-finite trajectory. The arrays must not be changed (they
+        are reused while the inputs stay)."""
+        key = (r.tobytes(), b"" if rows is None else rows.tobytes(), p.tobytes(), ref)
+        last = self._last[0]
+        if key == last:
+            return self._last[1]
+        if rows is not None and not np.isfinite(rows).all():
+            return None
+        out = None
+        if last is not None and last[2:] == key[2:]:
+            out = self._from_kept(r, rows)
+        else:
+            self._kept.clear()
+        if out is None:
+            out = self._computed(r, rows, p, u_ref)
+        if out[3] is None:
+            self._last = (key, out)
+        return out
+
+    def _from_kept(self, r: np.ndarray, rows: np.ndarray | None) -> tuple | None:
+        kept = self._kept
+        current = kept.get(r.tobytes())
+        if current is None:
+            return None
+        if rows is None:
+            t = current[0]
+            return t, t.y[None, :], t.u[None, :], None
+        starts, runs = self._runs(rows)
+        found = [kept.get(rows[i].tobytes()) for i in starts.tolist()]
+        if None in found:
+            return None
+        return self._assembled(current[0], found, runs)
+
+    def _computed(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, u_ref):
+        target = self.target
+        stacked = r[None, :] if rows is None else np.concatenate([r[None, :], rows])
+        exact = target.exact_rows(p, stacked - self.y_offset, u_ref, self._subset)
+        if exact is not None:  # (every row reachable: one product)
+            x, u, y = exact
+            current = TargetResult(x[0], u[0], y[0], True)
+            target.last = current  # (the last good target, which a failed one reports)
+            self._keep(r, current)
+            if rows is None:
+                return current, y, u, None
+            for i in self._runs(rows)[0].tolist():
+                self._keep(rows[i], TargetResult(x[i + 1], u[i + 1], y[i + 1], True))
+            return current, y[1:], u[1:], None
+        current = self._compute(p, r, u_ref)[0]
+        if not current.ok:
+            return current, None, None, current
+        if rows is None:
+            return current, current.y[None, :], current.u[None, :], None
+        starts, runs = self._runs(rows)
+        found = [self._compute(p, rows[i], u_ref) for i in starts.tolist()]
+        for t, _ in found:
+            if not t.ok:
+                return current, None, None, t
+        return self._assembled(current, found, runs)
+
+    def _compute(self, p: np.ndarray, r: np.ndarray, u_ref: np.ndarray) -> tuple:
+        """``compute``'s target of setpoint ``r`` (model units), kept when it succeeds."""
+        t = self.target.compute(p, r - self.y_offset, u_ref, self._active)
+        return self._keep(r, t) if t.ok else (t, [])
+
+    def _keep(self, r: np.ndarray, t: TargetResult) -> tuple:
+        if len(self._kept) >= ROW_TARGETS_KEPT:
+            self._kept.clear()
+        entry = self._kept[r.tobytes()] = (t, t.y.tolist() + t.u.tolist())
+        return entry
+
+    def _assembled(self, current: TargetResult, found: list, runs: np.ndarray) -> tuple:
+        """The step's targets from one kept entry per run of equal rows."""
+        if len(found) == 1:
+            t = found[0][0]
+            return current, t.y[None, :], t.u[None, :], None
+        # (a few rows: one array from lists is quicker than numpy's small calls)
+        table = np.array([yu for (_, yu), n in zip(found, runs.tolist()) for _ in range(n)])
+        ncv = self.target.ncv
+        return current, table[:, :ncv], table[:, ncv:], None
+
+    def _runs(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First row and length of each run of equal rows (kept for the last trajectory)."""
+        key = rows.tobytes()
+        if key != self._segments[0]:
+            listed = rows.tolist()  # (a few rows: plain Python is quicker than numpy here)
+            starts = [0] + [i for i in range(1, len(listed)) if listed[i] != listed[i - 1]]
+            ends = starts[1:] + [self.n_p]
+            lengths = [b - a for a, b in zip(starts, ends)]
+            self._segments = (key, np.array(starts), np.array(lengths))
+        return self._segments[1], self._segments[2]
