@@ -426,13 +426,12 @@ class StepTargets:
             return self._last[1]
         if rows is not None and not np.isfinite(rows).all():
             return None
-        out = None
-        if last is not None and last[2:] == key[2:]:
-            out = self._from_kept(r, rows)
-        else:
+        same = last is not None and last[2:] == key[2:]  # (the same estimate and reference)
+        out = self._from_kept(r, rows) if same else None
+        if not same:
             self._kept.clear()
         if out is None:
-            out = self._computed(r, rows, p, u_ref)
+            out = self._computed(r, rows, p, u_ref, keep=same)
         if out[3] is None:
             self._last = (key, out)
         return out
@@ -451,7 +450,9 @@ class StepTargets:
             return None
         return self._assembled(current[0], found, runs)
 
-    def _computed(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, u_ref):
+    def _computed(self, r: np.ndarray, rows: np.ndarray | None, p: np.ndarray, u_ref, keep: bool):
+        """The targets when the kept ones do not answer; the exact ones are kept only when
+        ``keep`` (the estimate and reference stayed: they will likely be asked again)."""
         target = self.target
         stacked = r[None, :] if rows is None else np.concatenate([r[None, :], rows])
         exact = target.exact_rows(p, stacked - self.y_offset, u_ref, self._subset)
@@ -459,12 +460,11 @@ class StepTargets:
             x, u, y = exact
             current = TargetResult(x[0], u[0], y[0], True)
             target.last = current  # (the last good target, which a failed one reports)
-            self._keep(r, current)
-            if rows is None:
-                return current, y, u, None
-            for i in self._runs(rows)[0].tolist():
-                self._keep(rows[i], TargetResult(x[i + 1], u[i + 1], y[i + 1], True))
-            return current, y[1:], u[1:], None
+            if keep:
+                self._keep(r, current)
+                for i in [] if rows is None else self._runs(rows)[0].tolist():
+                    self._keep(rows[i], TargetResult(x[i + 1], u[i + 1], y[i + 1], True))
+            return (current, y, u, None) if rows is None else (current, y[1:], u[1:], None)
         current = self._compute(p, r, u_ref)[0]
         if not current.ok:
             return current, None, None, current
