@@ -276,13 +276,11 @@ class CondensedRTIBackend(RTIBackend):
         offset = np.concatenate([x[S] + t_s, base_i])
         lo = np.concatenate([lbx, lbg])[self._row_at] - offset
         hi = np.concatenate([ubx, ubg])[self._row_at] - offset
-        keep = np.flatnonzero(np.isfinite(lo) | np.isfinite(hi))
         box = (lbx[F] - x[F], ubx[F] - x[F])
-        qp = CondensedQP(
-            hess, q, box, rows[keep], lo[keep], hi[keep], self._linear, self.daqp_settings
-        )
-        self.qp_size = (nf, len(keep))
-        box_sense, row_sense = self._warm_sense(lam_x, lam_g, keep, box[0] == box[1])
+        # every row, those with no finite side too (a copy of the bounded ones cost more)
+        qp = CondensedQP(hess, q, box, rows, lo, hi, self._linear, self.daqp_settings)
+        self.qp_size = (nf, int(np.count_nonzero(np.isfinite(lo) | np.isfinite(hi))))
+        box_sense, row_sense = self._warm_sense(lam_x, lam_g, box[0] == box[1])
         res = qp.solve(box_sense, row_sense)
         self.qp_iterations += qp.iterations
         self.qp_stage = res.stage
@@ -291,7 +289,7 @@ class CondensedRTIBackend(RTIBackend):
         dy = res.y
         dw = np.empty(self.n)
         dw[F], dw[S] = dy, t_s + rows[: len(S)] @ dy
-        new_lx, new_lg = self._multipliers(res.lam_box, res.lam_rows, keep)
+        new_lx, new_lg = self._multipliers(res.lam_box, res.lam_rows)
         return ("Solve_Succeeded", True, dw, new_lx, new_lg)
 
     def _hessian(self, jrt: np.ndarray) -> np.ndarray:
@@ -310,21 +308,21 @@ class CondensedRTIBackend(RTIBackend):
         hess.flat[:: nf + 1] += self.eps
         return hess
 
-    def _warm_sense(self, lam_x, lam_g, keep, fixed) -> tuple[np.ndarray, np.ndarray]:
+    def _warm_sense(self, lam_x, lam_g, fixed) -> tuple[np.ndarray, np.ndarray]:
         """DAQP's constraint types for the box and the rows: equalities for the fixed
         variables; the constraints whose (shifted) previous multiplier is non-zero marked
         active on that side."""
         lam = np.concatenate([lam_x, lam_g])
-        box_sense, row_sense = sense_of(lam[self._F]), sense_of(lam[self._row_at[keep]])
+        box_sense, row_sense = sense_of(lam[self._F]), sense_of(lam[self._row_at])
         box_sense[fixed] = EQUALITY
         return box_sense, row_sense
 
-    def _multipliers(self, lam_box, lam_kept, keep):
+    def _multipliers(self, lam_box, lam_rows):
         """The QP's multipliers on the NLP's bounds and inequality rows (CasADi's sign:
         positive at an upper bound); the equality rows' zero (see the module docstring)."""
         lam = np.zeros(self.n + self.m)
         lam[self._F] = lam_box
-        lam[self._row_at[keep]] = lam_kept
+        lam[self._row_at] = lam_rows
         return lam[: self.n], lam[self.n :]
 
     def equality_multipliers(self, x, p, dw, lam_x, lam_g) -> np.ndarray:

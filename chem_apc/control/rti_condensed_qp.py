@@ -64,7 +64,8 @@ class QPResult:
 
 class CondensedQP:
     """The QP of the module docstring (``linear``: the variables with no quadratic cost
-    but the regularisation, candidates for stage 2)."""
+    but the regularisation, candidates for stage 2). A row may have both sides infinite:
+    it is never violated and never given to DAQP."""
 
     STAGE_ONE_ROWS = 3
     """Stage 1 only when at most this many rows are in the warm active set: with more, its
@@ -189,11 +190,12 @@ class CondensedQP:
         b_sense = box_sense[free].astype(np.int32)
         b_sense[b_sense == EQUALITY] = 0
         r_sense = row_sense.astype(np.int32)
-        in_work = row_sense != 0
         nb, m = len(free), len(self.lo)
+        bounded = np.isfinite(self.lo) | np.isfinite(self.hi)  # (the others never bind)
+        in_work = (row_sense != 0) & bounded
         for round_ in range(self.MAX_ROUNDS):
-            if round_ == self.MAX_ROUNDS - 1 or 2 * in_work.sum() > m:
-                in_work[:] = True
+            if round_ == self.MAX_ROUNDS - 1 or 2 * in_work.sum() > bounded.sum():
+                in_work |= bounded
             work = in_work.nonzero()[0]
             flag, y_f, lam = self._daqp(
                 h_ff, q_f, rows_f[work], box, (lo[work], hi[work]),

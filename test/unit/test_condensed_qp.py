@@ -1,7 +1,7 @@
 """The condensed RTI's dense QP (chem_apc/control/rti_condensed_qp.py) against Clarabel, an
 interior point the controller never uses, on random QPs shaped like the condensed NMPC's:
 moves with a Gauss-Newton Hessian, soft-limit slacks that enter the cost linearly, fixed
-variables, rows with one or two finite sides, soft rows that bind. Each is solved from a
+variables, rows with none, one or two finite sides, soft rows that bind. Each is solved from a
 cold start, from the exact active set (which stage 1 must accept as it is), and from wrong
 warm starts."""
 
@@ -37,6 +37,7 @@ def random_qp(seed: int) -> dict:
     rows[:, :N_RESIDUAL] = rng.normal(size=(N_ROWS, N_RESIDUAL))
     row_lo, row_hi = -rng.uniform(0.05, 1.0, N_ROWS), rng.uniform(0.05, 1.0, N_ROWS)
     row_lo[rng.random(N_ROWS) < 0.4] = -np.inf  # one-sided rows
+    row_lo[-2:], row_hi[-2:] = -np.inf, np.inf  # rows with no finite side (never binding)
     for i in range(N_SLACK):  # soft rows: a'y - s <= hi
         rows[i, N_RESIDUAL + i] = -1.0
         row_lo[i], row_hi[i] = -np.inf, rng.uniform(0.01, 0.2)
