@@ -177,6 +177,7 @@ class LinearMPC(PredictiveController):
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
         self._dm0 = self.d0[self._dm_index]
+        self._measured = bool(self._dm_index.size)  # (measured disturbances: known inputs)
         self.qp = MoveQP(
             self.pred,
             self.np_,
@@ -233,7 +234,7 @@ class LinearMPC(PredictiveController):
 
     def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
         est = self.estimator
-        known = (self._dm - self._dm0,) if self._dm_index.size else ()
+        known = (self._dm - self._dm0,) if self._measured else ()
         if not (math.isfinite(y.dot(y)) or np.isfinite(y).all()):  # (the dot: a quick yes)
             est.predict(u_prev - self.u0, *known)
         elif fresh:
@@ -269,7 +270,7 @@ class LinearMPC(PredictiveController):
         (:meth:`~chem_apc.control.targets.StepTargets.get`); ``p`` is the disturbance
         estimate followed by the measured disturbances (deviations)."""
         p = self.estimator.z[self.aug.nx :]
-        if self._dm_index.size:
+        if self._measured:
             p = np.concatenate([p, self._dm - self._dm0])
         u_ref = self._u_ref
         return self.step_targets.get(

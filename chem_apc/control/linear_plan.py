@@ -109,7 +109,7 @@ class PlanLimits:
         """
         rows[: 2 * self.nv] += self._signed
         excess = rows - bounds
-        largest = max(excess.tolist())
+        largest = float(np.maximum.reduce(excess))  # (NaN stays NaN: no limit passes)
         if largest < self._far:
             return largest, None
         return largest, self._worst(excess)
