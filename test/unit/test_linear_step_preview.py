@@ -135,3 +135,24 @@ def test_exact_rows_equal_each_rows_target_and_refuse_an_unreachable_row():
         np.testing.assert_allclose(single.u, np.linalg.solve(GAIN, row), atol=1e-12)
     far = np.vstack([LEVELS, [15.0, -15.0]])  # (needs inputs far beyond their limits)
     assert target.exact_rows(p, far, u_ref, None) is None
+
+
+def test_new_limits_are_not_answered_by_targets_kept_under_the_old_ones():
+    """The step's targets are kept while their inputs stay (StepTargets); new MV limits
+    must not reuse them: with the reflux ratio's upper limit below its steady-state input
+    the target is no longer reachable and respects the new limit."""
+    mpc = LinearMPC(COLUMN, resolve_settings(COLUMN, VALUES))
+    rows = np.tile([-1.5, 1.0], (mpc.np_, 1))
+    x, u = np.zeros(2), np.zeros(2)
+    mpc.initialize(x, u)
+    for _ in range(3):
+        first = mpc.step(x, rows[0], u, setpoint_trajectory=rows)
+    u_free = np.linalg.solve(GAIN, rows[0])
+    np.testing.assert_allclose(first.u_target, u_free, atol=1e-10)
+    assert first.target_reachable and u_free[0] < -0.7
+    tight = resolve_settings(COLUMN, {**VALUES, "mv_lower": [-0.5, -5.0]})
+    mpc.update_settings(tight)
+    after = mpc.step(x, rows[0], u, setpoint_trajectory=rows)
+    assert after.status is SolveStatus.OPTIMAL, after.message
+    assert not after.target_reachable
+    assert after.u_target[0] >= -0.5 - 1e-9 and after.u_plan[:, 0].min() >= -0.5
