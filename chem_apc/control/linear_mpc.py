@@ -24,8 +24,9 @@ answer when its plan meets them), with the soft limits as hard rows (the answer 
 feasible and no multiplier exceeds ``rho``), and with slacks (the exact penalty itself).
 Each stage runs OSQP first (polished, warm-started, cost normalised) and accepts its
 solution only when the KKT conditions hold to 1e-8; otherwise DAQP, a dual active-set
-solver, solves the same QP exactly. This module holds the controller: the estimator,
-targets, projection and the result.
+solver, solves the same QP exactly. The step's targets come from
+:class:`~chem_apc.control.targets.StepTargets` (reused while their inputs stay). This
+module holds the controller: the estimator, the step, projection and the result.
 
 Measured on the column: OSQP needs 25-75 ADMM iterations without binding soft limits.
 With binding soft limits and ``soft_limit_weight`` far above the CV weights the slack
@@ -36,9 +37,12 @@ is the applied plan's true cost: constant terms and the soft-limit penalty of it
 predicted violations included.
 
 ``y_t, u_t`` come from the target calculation (setpoint per step when
-``setpoint_preview`` is on and a trajectory is given, else the current setpoint). The L1
-term is an exact penalty: a soft limit is violated only if no plan within the hard
-limits meets it (for ``rho`` above the constraint's multiplier; stage 2 checks this).
+``setpoint_preview`` is on and a trajectory is given, else the current setpoint); after
+``Nc`` the held input's MV-target term is against the mean of the steps' targets plus a
+constant (the spread of those targets), which :meth:`~chem_apc.control.qp.MoveQP.cost`
+includes. The L1 term is an exact penalty: a soft limit is violated only if no plan within
+the hard limits meets it (for ``rho`` above the constraint's multiplier; stage 2 checks
+this).
 
 Solver outcomes: a certified optimum (OSQP or DAQP) is applied with level OK, the
 solver and stage in ``solver_status``; an OSQP solution that is not certified while DAQP
