@@ -76,12 +76,13 @@ from chem_apc.models.base import ProcessModel
 class _Solved:
     """A solved step: projected plan (Nc x nu), CV prediction (current CVs, then Np
     steps: ``Np + 1 x ncv``, model units), the plan's hard-limit gaps
-    (:meth:`LinearMPC._gaps`), its true cost and how the QP was solved
+    (:meth:`~chem_apc.control.linear_plan.PlanLimits.check`; None: no limit is near), its
+    true cost and how the QP was solved
     (:class:`~chem_apc.control.qp.MoveQP`)."""
 
     plan: np.ndarray
     y_pred: np.ndarray
-    gaps: np.ndarray
+    gaps: np.ndarray | None
     status: str
     objective: float
     iterations: int

@@ -100,8 +100,9 @@ class PlanLimits:
     # ------------------------------------------------------------------ a plan against it
     def check(self, rows: np.ndarray, bounds: np.ndarray) -> tuple[float, np.ndarray | None]:
         """The plan's largest excess over any hard limit (positive: a limit is broken) and
-        its :meth:`gaps`, or None for the gaps when every limit is farther from the plan
-        than :data:`ACTIVE_TOL` (none is active).
+        its gaps, the largest excess over each hard limit (``3 nu``: upper, lower, rate;
+        negative where not reached), or None for the gaps when every limit is farther from
+        the plan than :data:`ACTIVE_TOL` (none is active).
 
         ``rows = [plan - u_prev; u_prev - plan; moves; -moves]`` (flat, as :meth:`bounds`),
         to which ``u_prev`` is added in place: ``rows[:Nc*nu]`` is the plan afterwards.
@@ -114,19 +115,13 @@ class PlanLimits:
             return largest, None
         return largest, self._worst(excess)
 
-    def gaps(self, rows: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-        """Largest excess over each hard limit (``3 nu``: upper, lower, rate; negative
-        where not reached), from ``rows`` as in :meth:`check` (``u_prev`` added in place)."""
-        rows[: 2 * self.nv] += self._signed
-        return self._worst(rows - bounds)
-
     def _worst(self, excess: np.ndarray) -> np.ndarray:
         worst = np.maximum.reduce(excess.reshape(4, self.n_c, -1), axis=1)
         np.maximum(worst[2], worst[3], out=worst[2])
         return worst[:3].ravel()
 
     def plan_gaps(self, plan: np.ndarray, u_prev: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-        """:meth:`gaps` of a plan given as inputs (after a projection)."""
+        """The gaps of :meth:`check` of a plan given as inputs (after a projection)."""
         moves = moves_of(plan, u_prev)
         rows = np.concatenate([plan.ravel(), -plan.ravel(), moves.ravel(), -moves.ravel()])
         return self._worst(rows - bounds)
