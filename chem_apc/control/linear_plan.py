@@ -56,6 +56,8 @@ class PlanLimits:
         self.nv = nv
         self._bounds = np.empty(4 * nv)  # [hi; -lo; rate; rate] per move
         self._bounds[2 * nv :] = np.tile(self.rate, 2 * n_c)
+        self._box_part = self._bounds[: 2 * nv]  # (a view: [hi; -lo])
+        self._plan_part = slice(0, 2 * nv)  # (of check's rows: [plan - u_prev; u_prev - plan])
         self._signed_copies = np.vstack(
             [np.tile(np.eye(nu), (n_c, 1)), -np.tile(np.eye(nu), (n_c, 1))]
         )
@@ -80,12 +82,12 @@ class PlanLimits:
         """The box of :meth:`box` as one flat vector ``[hi; -lo; rate; rate]`` (each
         ``Nc * nu``, move-major; kept until the next call). :attr:`signed` then holds
         ``[u_prev; -u_prev]`` per move."""
-        b, nv2 = self._bounds, 2 * self.nv
+        box = self._box_part
         self._signed = signed = self._signed_copies.dot(u_prev)
         # hi = max(mv_hi, u_prev - reach); -lo = max(-mv_lo, -u_prev - reach) (exactly)
-        np.subtract(signed, self._reach2, out=b[:nv2])
-        np.maximum(b[:nv2], self._limits2, out=b[:nv2])
-        return b
+        np.subtract(signed, self._reach2, out=box)
+        np.maximum(box, self._limits2, out=box)
+        return self._bounds
 
     @property
     def signed(self) -> np.ndarray:
@@ -108,7 +110,7 @@ class PlanLimits:
         to which ``u_prev`` is added in place: ``rows[:Nc*nu]`` is the plan afterwards.
         ``bounds`` from :meth:`bounds` for the same ``u_prev``.
         """
-        rows[: 2 * self.nv] += self._signed
+        rows[self._plan_part] += self._signed
         excess = rows - bounds
         largest = float(np.maximum.reduce(excess))  # (NaN stays NaN: no limit passes)
         if largest < self._far:

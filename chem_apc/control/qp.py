@@ -233,6 +233,7 @@ class MoveQP:
         nm = len(origin[1])
         self._w_parts = (slice(0, na), slice(na, na + self.nu), slice(na + self.nu, -1), nm > 0)
         self._box = np.zeros(2 * nv)
+        self._box_halves = (self._box[:nv], self._box[nv:])
         its = settings.max_iterations
         self._weights(settings)
         h = self.hessians()
@@ -325,11 +326,9 @@ class MoveQP:
         y_pred = np.vstack([np.zeros((self.ncv, nv)), np.tile(self.sy, self.n_p)[:, None] * g])
         blocks = [to_plan, -to_plan, to_moves, -to_moves, residual, y_pred, g]
         ends = np.cumsum([len(b) for b in blocks])
-        self._of_plan = {
-            "residual": slice(int(ends[3]), int(ends[4])),
-            "y_pred": slice(int(ends[4]), int(ends[5])),
-            "gv": slice(int(ends[5]), int(ends[6])),
-        }
+        self._residual_rows = slice(int(ends[3]), int(ends[4]))
+        self._y_pred_rows = slice(int(ends[4]), int(ends[5]))
+        self._gv_rows = slice(int(ends[5]), int(ends[6]))
         self._out_map = np.vstack(blocks)
 
     def _step_data(self) -> None:
@@ -457,11 +456,11 @@ class MoveQP:
         if measured:
             w[ms] = dm
         np.dot(w, self._map_t, out=self._buffer)  # (w' M: the fastest form of the product)
-        d, nv = self._data, self.nv
+        d, (hi, lo) = self._data, self._box_halves
         # cum(v) <= hi - u_prev and >= lo - u_prev, scaled: [hi - u_prev; u_prev - lo] first
-        box = np.subtract(bounds[: 2 * nv], signed, out=self._box)
-        np.multiply(box[:nv], self._inv_su_rep, out=d.box_hi)
-        np.multiply(box[nv:], self._neg_inv_su, out=d.box_lo)
+        np.subtract(bounds[: 2 * self.nv], signed, out=self._box)
+        np.multiply(hi, self._inv_su_rep, out=d.box_hi)
+        np.multiply(lo, self._neg_inv_su, out=d.box_lo)
         return d
 
     def held_prediction(
@@ -484,17 +483,17 @@ class MoveQP:
     def prediction(self, out: np.ndarray, d: StepData) -> np.ndarray:
         """The CVs of the plan (current, then ``Np`` steps: ``Np + 1 x ncv``, model units),
         from :meth:`evaluate`'s ``out``."""
-        return (d.y_pred + out[self._of_plan["y_pred"]]).reshape(self.n_p + 1, self.ncv)
+        return (d.y_pred + out[self._y_pred_rows]).reshape(self.n_p + 1, self.ncv)
 
     def cost(self, out: np.ndarray, d: StepData) -> float:
         """``J(v)``, the plan's true cost, soft-limit penalty included (module docstring),
         from :meth:`evaluate`'s ``out``: the weighted residuals ``r = r_0 + R v`` (CV error
         per step, moves, MV-target error per move, each times the root of its weight)
         give ``|r|^2``."""
-        r = d.residual + out[self._of_plan["residual"]]
+        r = d.residual + out[self._residual_rows]
         total = r.dot(r) + d.const_u
         if self.soft:
-            s = self._violations(d.free + out[self._of_plan["gv"]])
+            s = self._violations(d.free + out[self._gv_rows])
             total += self.rho * (s.sum() + SOFT_QUADRATIC * s.dot(s))
         return float(total)
 

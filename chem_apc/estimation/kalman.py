@@ -438,7 +438,8 @@ class MeasuredStateEstimator(LinearEstimator):
         self.z = self._read(dy, du)
 
     def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
-        self._take(dm)
+        if dm is not None:
+            self._take(dm)
         self.z = self._read(dy, du_prev)
 
 
