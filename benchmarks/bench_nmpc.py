@@ -526,6 +526,7 @@ def summarize(name: str, logs: list[dict], ref_cost: float | None, model) -> dic
         "step_p90": np.percentile(step, 90),
         "step_mean": np.mean(step),
         "step_spread": (min(per_rep), max(per_rep)),
+        "step_per_repeat": per_rep,
         "iters": (np.median(iters), int(np.max(iters))),
         "fails": (int(np.sum(~ok)), ok.size),
         "cost": cost,
@@ -533,6 +534,13 @@ def summarize(name: str, logs: list[dict], ref_cost: float | None, model) -> dic
         "target_solves": logs[0]["target_solves"],
         "qp_stages": _stages(logs),
     }
+
+
+def _paired(slow: dict, fast: dict) -> str:
+    """The lowest and highest ratio of per-repeat median steps, repeat by repeat (the two
+    ran round-robin in the same repeat)."""
+    ratios = [s / f for s, f in zip(slow["step_per_repeat"], fast["step_per_repeat"])]
+    return f"{min(ratios):.1f}x-{max(ratios):.1f}x"
 
 
 def _stages(logs: list[dict]) -> dict[str, int]:
@@ -668,7 +676,8 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
         f"{before['step'] / fast['step']:.1f}x median "
         f"({before['step_mean'] / fast['step_mean']:.1f}x mean; per-repeat medians "
         f"{fast['step_spread'][0]:.3f}-{fast['step_spread'][1]:.3f} ms against "
-        f"{before['step_spread'][0]:.3f}-{before['step_spread'][1]:.3f} ms); the backend "
+        f"{before['step_spread'][0]:.3f}-{before['step_spread'][1]:.3f} ms; the ratio "
+        f"within each repeat {_paired(before, fast)}); the backend "
         f"alone {fast['solve']:.3f} ms of its {fast['opt']:.3f} ms optimisation; its QPs, by "
         "the stage that settled them (pooled): "
         + ", ".join(f"{k} {v}" for k, v in fast["qp_stages"].items())
