@@ -7,4 +7,4 @@ scripts/setup.sh
 . scripts/env.sh
 ruff check .
 ruff format --check .
-python -m pytest test "$@"
+python -m pytest test --durations=15 "$@"
