@@ -38,7 +38,7 @@ from chem_apc.control.interface import VariableModes, held_values, vector
 from chem_apc.control.result import DiagnosticLevel, MPCResult, StepTiming
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
-from chem_apc.models.plausibility import MEASUREMENT_MARGIN, plausible_bounds
+from chem_apc.models.plausibility import MEASUREMENT_MARGIN, implausible, plausible_bounds
 
 
 class PredictiveController:
@@ -64,6 +64,8 @@ class PredictiveController:
             [model.disturbances[i] for i in self._dm_index], MEASUREMENT_MARGIN
         )
         self._dm_bad: list[str] = []
+        self._cv_variables = [model.outputs[i] for i in settings.cv_index]
+        self._sp_range = plausible_bounds(self._cv_variables, MEASUREMENT_MARGIN)
         """``mv_targets`` of a step that gave none (one read-only array: a subclass may
         test ``mv_targets is self._no_mv_targets`` to skip the work)."""
 
@@ -260,8 +262,10 @@ class PredictiveController:
         if not finite_y:
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
             return self._not_solved(u_prev, f"non-finite measurement of {bad}; holding u_prev")
-        if not np.isfinite(sp).all():
-            return self._not_solved(u_prev, f"non-finite setpoint {sp.tolist()}; holding u_prev")
+        lo, hi = self._sp_range
+        if not (np.isfinite(sp).all() and (sp >= lo).all() and (sp <= hi).all()):
+            problems = "; ".join(implausible(sp, self._cv_variables, MEASUREMENT_MARGIN))
+            return self._not_solved(u_prev, f"setpoint refused: {problems}; holding u_prev")
         return self._solve_step(sp, u_prev, trajectory, mvt)
 
     @contextmanager

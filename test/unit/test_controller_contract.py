@@ -93,15 +93,19 @@ def test_wrong_lengths_are_wiring_errors(ctrl):
         ctrl.step(Y0, sp, U0, mv_targets=[1.0])
 
 
-@pytest.mark.parametrize("bad", ["measurement", "setpoint"])
+@pytest.mark.parametrize("bad", ["measurement", "setpoint", "absurd setpoint"])
 def test_non_finite_input_holds_u_prev_with_warn(ctrl, bad):
+    """A NaN measurement, an infinite setpoint and an absurd but finite one (1e300 K: the
+    target and the QP would overflow) are held alike, with a message that names them."""
     y = np.array([np.nan, 360.0]) if bad == "measurement" else Y0
-    sp = np.array([5.0, np.inf]) if bad == "setpoint" else np.array([5.0, 360.0])
+    sp = {"setpoint": [5.0, np.inf], "absurd setpoint": [5.0, 1e300]}.get(bad, [5.0, 360.0])
     u_prev = U0 + [0.001, 10.0]
-    r = ctrl.step(y, sp, u_prev)
+    r = ctrl.step(y, np.array(sp), u_prev)
     assert (r.status, r.level) == (SolveStatus.NOT_SOLVED, DiagnosticLevel.WARN)
     np.testing.assert_array_equal(r.u, u_prev)
-    assert bad in r.message
+    assert bad.split()[-1] in r.message
+    if bad == "absurd setpoint":
+        assert "T = 1e+300 K is outside its plausible range" in r.message, r.message
     assert ctrl.step(Y0, [5.0, 360.0], u_prev).status is SolveStatus.OPTIMAL
 
 
