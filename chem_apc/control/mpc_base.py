@@ -262,8 +262,8 @@ class PredictiveController:
         if not finite_y:
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
             return self._not_solved(u_prev, f"non-finite measurement of {bad}; holding u_prev")
-        lo, hi = self._sp_range
-        if not (np.isfinite(sp).all() and (sp >= lo).all() and (sp <= hi).all()):
+        lo, hi = self._sp_range  # (finite: NaN and inf fail these comparisons too)
+        if not ((sp >= lo).all() and (sp <= hi).all()):
             problems = "; ".join(implausible(sp, self._cv_variables, MEASUREMENT_MARGIN))
             return self._not_solved(u_prev, f"setpoint refused: {problems}; holding u_prev")
         return self._solve_step(sp, u_prev, trajectory, mvt)
