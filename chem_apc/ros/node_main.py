@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import sys
+import time
 from collections.abc import Callable
 
 import rclpy
@@ -16,8 +17,25 @@ from chem_apc.blas import limit_blas_threads
 from chem_apc.errors import ConfigError
 
 EXIT_CONFIG_ERROR = 2
+SHUTDOWN_GRACE_S = 1.0
+"""After an executor error, how long to wait for a signal's shutdown of the context [s]."""
 TRACEBACK_ENV = "CHEM_APC_TRACEBACK"
 """Set to 1 to print the traceback of a start-up error as well as its one-line message."""
+
+
+def shutting_down(grace_s: float = SHUTDOWN_GRACE_S) -> bool:
+    """Whether rclpy's default context is shut down or is being shut down: waits up to
+    ``grace_s`` [s] for a signal's asynchronous shutdown to land (a SIGINT that arrives
+    meanwhile counts as one)."""
+    deadline = time.monotonic() + grace_s
+    try:
+        while rclpy.ok():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+    except KeyboardInterrupt:
+        return True
+    return True
 
 
 def _fatal(text: str) -> int:
@@ -83,9 +101,11 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         code = int(getattr(node, "exit_code", 0)) if node is not None else 0
     except RuntimeError:
-        # A signal can shut the context down between rclpy.ok() and the executor's wait
-        # (RCLError: "the given context is not valid"): that is a clean shutdown too.
-        if rclpy.ok():
+        # A signal shuts the context down from rclpy's own thread, racing the executor:
+        # its wait ("the given context is not valid") or a take ("Unable to convert call
+        # argument '0' to Python object", seen under load) can fail before rclpy.ok()
+        # turns False. That is a clean shutdown too; any other error is raised.
+        if not shutting_down():
             raise
         code = int(getattr(node, "exit_code", 0)) if node is not None else 0
     finally:
