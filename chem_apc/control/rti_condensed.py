@@ -36,6 +36,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg.blas import dsyrk
 
+from chem_apc.casadi_buffer import BufferedFunction
 from chem_apc.control.nlp_backends import NLPBackendSettings, RTIBackend, register_nlp_backend
 from chem_apc.control.rti_condensed_qp import DAQP_SETTINGS, EQUALITY, CondensedQP, sense_of
 from chem_apc.errors import ConfigError
@@ -111,26 +112,6 @@ def _backward(lower: ca.SX, rhs: ca.SX) -> ca.SX:
     return ca.vertcat(*out)
 
 
-class _Buffered:
-    """A CasADi function evaluated through its zero-copy buffer: inputs written into
-    :attr:`args` in place, the single output read from :attr:`out`."""
-
-    def __init__(self, fn: ca.Function) -> None:
-        self.fn = fn
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.out = np.zeros(fn.nnz_out(0))
-        self._buf, self._eval = fn.buffer()
-        for i, a in enumerate(self.args):
-            self._buf.set_arg(i, memoryview(a))
-        self._buf.set_res(0, memoryview(self.out))
-
-    def __call__(self, *values) -> np.ndarray:
-        for a, v in zip(self.args, values):
-            a[:] = v
-        self._eval()
-        return self.out
-
-
 class _Scatter:
     """A sparse CasADi matrix's non-zeros (column-major) written into a dense array kept
     between calls (its structural zeros are never written, so they stay zero); with
@@ -195,7 +176,6 @@ class CondensedRTIBackend(RTIBackend):
         jgi = jac_g[il, :]
         a_rows = ca.vertcat(T_s, jgi[:, sl] @ T_s + jgi[:, fl])
         offset = ca.vertcat(t_s, g[il] + jgi[:, sl] @ t_s)
-        self._nr = int(r.shape[0])
         # structural non-zeros only (half of a dense output is zeros): scattered into
         # dense arrays whose other entries stay zero
         self._jrt = _Scatter(jrt, transposed=True)
@@ -214,8 +194,9 @@ class CondensedRTIBackend(RTIBackend):
 
             condensed, self._objective = compiled(condensed), compiled(self._objective)
             self._multiplier_fn = compiled(self._multiplier_fn)
-        self._condensed, self._mult = _Buffered(condensed), _Buffered(self._multiplier_fn)
-        self._objective_buffer = _Buffered(self._objective)
+        self._condensed = BufferedFunction(condensed)
+        self._mult = BufferedFunction(self._multiplier_fn)
+        self._objective_buffer = BufferedFunction(self._objective)
         self.daqp_settings = {
             **DAQP_SETTINGS,
             **{k: v for k, v in s.options.items() if k != "hessian_regularization"},
@@ -253,7 +234,7 @@ class CondensedRTIBackend(RTIBackend):
         return ca.Function(f"{label}_eq_multipliers", [x, p, dw, lam_x, lam_g], [lam_e], CSE)
 
     def objective(self, x: np.ndarray, p: np.ndarray) -> float:
-        return float(self._objective_buffer(x, p)[0])
+        return float(self._objective_buffer(x, p)[0][0])
 
     # ------------------------------------------------------------------ one step
     def _step(self, x, lam_x, lam_g, p, bounds) -> tuple:
@@ -261,7 +242,7 @@ class CondensedRTIBackend(RTIBackend):
         lbx, ubx, lbg, ubg = (np.asarray(v, float) for v in bounds)
         S, F, E, nf = self._S, self._F, self._E, self._nf
         try:
-            out = self._condensed(x, p, lbg[E])
+            out = self._condensed(x, p, lbg[E])[0]
         except RuntimeError as exc:  # evaluation errors inside CasADi
             return (f"exception: {exc}", False)
         if not np.isfinite(out).all():
@@ -279,7 +260,7 @@ class CondensedRTIBackend(RTIBackend):
         box = (lbx[F] - x[F], ubx[F] - x[F])
         # every row, those with no finite side too (a copy of the bounded ones cost more)
         qp = CondensedQP(hess, q, box, rows, lo, hi, self._linear, self.daqp_settings)
-        self.qp_size = (nf, int(np.count_nonzero(np.isfinite(lo) | np.isfinite(hi))))
+        self.qp_size = (nf, int(np.count_nonzero(qp.bounded)))
         box_sense, row_sense = self._warm_sense(lam_x, lam_g, box[0] == box[1])
         res = qp.solve(box_sense, row_sense)
         self.qp_iterations += qp.iterations
@@ -330,7 +311,7 @@ class CondensedRTIBackend(RTIBackend):
         its step ``dw`` and the other multipliers (as :meth:`_step` returns them): the
         stationarity of the QP's Lagrangian in the variables the equalities define."""
         full = np.array(lam_g, float)
-        full[self._E] = self._mult(x, p, dw, lam_x, full)
+        full[self._E] = self._mult(x, p, dw, lam_x, full)[0]
         return full
 
 

@@ -82,6 +82,8 @@ class CondensedQP:
         self.linear = linear
         self.settings = dict(DAQP_SETTINGS if settings is None else settings)
         self.iterations = 0
+        self.bounded = np.isfinite(lo) | np.isfinite(hi)
+        """The rows with a finite side (the others never bind and never go to DAQP)."""
         scale = 1.0 + np.abs(q).max(initial=0.0)
         self.dual_tol = self.VIOLATION_TOL * scale
 
@@ -150,20 +152,26 @@ class CondensedQP:
         if self._violated(y, work).size:  # (the working rows hold by construction)
             return None
         at = at_box.nonzero()[0]
-        lam_at = -(self.hess[at] @ y + self.q[at] + self.rows[work][:, at].T @ mu)
-        sense = box_sense[at]
-        if ((sense == ACTIVE_UPPER) & (lam_at < -self.dual_tol)).any() or (
-            (sense == ACTIVE_LOWER) & (lam_at > self.dual_tol)
-        ).any():
-            return None
-        sense = row_sense[work]
-        if ((sense == ACTIVE_UPPER) & (mu < -self.dual_tol)).any() or (
-            (sense == ACTIVE_LOWER) & (mu > self.dual_tol)
-        ).any():
+        lam_at = self._bound_multipliers(at, y, work, mu)
+        if not (self._signs_hold(box_sense[at], lam_at) and self._signs_hold(row_sense[work], mu)):
             return None
         lam_box, lam_rows = np.zeros(len(self.q)), np.zeros(len(self.lo))
         lam_box[at], lam_rows[work] = lam_at, mu
         return QPResult("optimal", y, lam_box, lam_rows, "warm active set")
+
+    def _bound_multipliers(self, at, y, work, mu) -> np.ndarray:
+        """Multipliers of the bounds of the variables ``at`` (held at a bound) from the
+        stationarity of the Lagrangian at ``y``, the rows ``work`` having multipliers ``mu``
+        (CasADi's and DAQP's sign: positive at an upper bound)."""
+        return -(self.hess[at] @ y + self.q[at] + self.rows[work][:, at].T @ mu)
+
+    def _signs_hold(self, sense: np.ndarray, lam: np.ndarray) -> bool:
+        """Whether each multiplier has the sign of its side: >= 0 at an upper bound,
+        <= 0 at a lower one (to the dual tolerance)."""
+        return not (
+            ((sense == ACTIVE_UPPER) & (lam < -self.dual_tol)).any()
+            or ((sense == ACTIVE_LOWER) & (lam > self.dual_tol)).any()
+        )
 
     def _violated(self, y: np.ndarray, trusted: np.ndarray) -> np.ndarray:
         """Rows not in ``trusted`` that ``y`` violates by more than ``VIOLATION_TOL``."""
@@ -191,7 +199,7 @@ class CondensedQP:
         b_sense[b_sense == EQUALITY] = 0
         r_sense = row_sense.astype(np.int32)
         nb, m = len(free), len(self.lo)
-        bounded = np.isfinite(self.lo) | np.isfinite(self.hi)  # (the others never bind)
+        bounded = self.bounded
         in_work = (row_sense != 0) & bounded
         for round_ in range(self.MAX_ROUNDS):
             if round_ == self.MAX_ROUNDS - 1 or 2 * in_work.sum() > bounded.sum():
@@ -222,9 +230,7 @@ class CondensedQP:
         lam_rows[work] = lam[nb:]
         lam_box = np.zeros(len(self.q))
         lam_box[free] = lam[:nb]
-        lam_box[hold] = -(
-            self.hess[hold] @ y + self.q[hold] + self.rows[work][:, hold].T @ lam[nb:]
-        )
+        lam_box[hold] = self._bound_multipliers(hold, y, work, lam[nb:])
         return QPResult("optimal", y, lam_box, lam_rows, stage)
 
     def _daqp(self, h, q, a, box, bounds, sense) -> tuple[int, np.ndarray, np.ndarray]:
