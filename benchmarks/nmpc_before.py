@@ -277,7 +277,7 @@ class NonlinearMPCBefore(PredictiveController):
         self._warm = None
         self.policy.accept(np.tile(self._u_last, (self.nc, 1)))
 
-    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
+    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool, finite: bool) -> None:
         if fresh:  # non-finite entries of y are skipped by the update
             self.estimator.step(y, u_prev)
 

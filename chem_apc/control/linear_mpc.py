@@ -54,7 +54,6 @@ the :class:`~chem_apc.control.result.FallbackPolicy`.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -237,10 +236,10 @@ class LinearMPC(PredictiveController):
         self.fallback.u_upper = np.asarray(settings.mv_upper, float)
         self.fallback.max_consecutive_failures = int(settings.max_consecutive_failures)
 
-    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
+    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool, finite: bool) -> None:
         est = self.estimator
         known = (self._dm - self._dm0,) if self._measured else ()
-        if not (math.isfinite(y.dot(y)) or np.isfinite(y).all()):  # (the dot: a quick yes)
+        if not finite:
             est.predict(u_prev - self.u0, *known)
         elif fresh:
             est.update(y - self.y0, u_prev - self.u0, *known)

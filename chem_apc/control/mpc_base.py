@@ -56,6 +56,8 @@ class PredictiveController:
         self._initialized = False
         self._no_mv_targets = np.full(model.nu, np.nan)
         self._no_mv_targets.flags.writeable = False
+        """``mv_targets`` of a step that gave none (one read-only array: a subclass may
+        test ``mv_targets is self._no_mv_targets`` to skip the work)."""
         self._dm_index = np.array(
             [model.index("disturbances", n) for n in settings.measured_disturbances], int
         )
@@ -66,8 +68,6 @@ class PredictiveController:
         self._dm_bad: list[str] = []
         self._cv_variables = [model.outputs[i] for i in settings.cv_index]
         self._sp_range = plausible_bounds(self._cv_variables, MEASUREMENT_MARGIN)
-        """``mv_targets`` of a step that gave none (one read-only array: a subclass may
-        test ``mv_targets is self._no_mv_targets`` to skip the work)."""
 
     @property
     def cv_names(self) -> tuple[str, ...]:
@@ -257,7 +257,7 @@ class PredictiveController:
         if self._initialized:
             fresh = sample is None or not np.array_equal(sample, y)
             t0 = time.perf_counter()  # (inline: a context manager costs microseconds)
-            self._estimate(y, u_prev, fresh)
+            self._estimate(y, u_prev, fresh, finite_y)
             self._timing.estimator += time.perf_counter() - t0
         if not finite_y:
             bad = [n for n, v in zip(self.model.output_names, y) if not np.isfinite(v)]
@@ -286,8 +286,9 @@ class PredictiveController:
     def _initialize(self, y: np.ndarray, u: np.ndarray) -> None:
         raise NotImplementedError
 
-    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool) -> None:
-        """Feed the estimator sample ``y`` (``fresh`` False: it already has it)."""
+    def _estimate(self, y: np.ndarray, u_prev: np.ndarray, fresh: bool, finite: bool) -> None:
+        """Feed the estimator sample ``y`` (``fresh`` False: it already has it; ``finite``
+        False: an entry of ``y`` is NaN or infinite)."""
         raise NotImplementedError
 
     def _solve_step(self, sp, u_prev, trajectory, mv_targets) -> MPCResult:

@@ -438,8 +438,7 @@ class MeasuredStateEstimator(LinearEstimator):
         self.z = self._read(dy, du)
 
     def update(self, dy: np.ndarray, du_prev: np.ndarray, dm: np.ndarray | None = None) -> None:
-        if dm is not None:
-            self._take(dm)
+        self._take(dm)
         self.z = self._read(dy, du_prev)
 
 
