@@ -2,12 +2,15 @@
 
 These imports are the ones the nodes, the recorder and the controllers need; each is a
 plain import, so a broken environment is a test failure. A scan of the test tree keeps
-anyone from bringing skips on missing dependencies back.
+anyone from bringing skips on missing dependencies back, and at run time
+``test/skip_guard.py`` (loaded by ``test/conftest.py``) fails any test that skips anyway
+(a skip raised by a dependency, say).
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import re
 import subprocess
 import sys
@@ -90,3 +93,32 @@ def test_no_test_skips_on_missing_dependencies():
         if SKIP_PATTERNS.search(line)
     ]
     assert not offenders, "tests must fail, not skip:\n" + "\n".join(offenders)
+
+
+SKIPPING_TEST = """
+import pytest
+
+def test_skips():
+    pytest.skip("a dependency is missing")
+
+def test_skips_on_import():
+    pytest.importorskip("a_module_that_is_not_installed")
+"""
+
+
+@pytest.mark.parametrize("guarded", [False, True])
+def test_a_skip_fails_the_run_under_the_guard(tmp_path, guarded):
+    """The suite's guard (test/skip_guard.py, loaded by test/conftest.py) turns every skip
+    into a failure; without it the same file would pass with two skips."""
+    (tmp_path / "test_skipping.py").write_text(SKIPPING_TEST)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_skipping.py"]
+    if guarded:
+        cmd[3:3] = ["-p", "skip_guard"]
+    path = os.pathsep.join([str(TEST_ROOT), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": path}
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
+    if guarded:
+        assert proc.returncode == 1, proc.stdout
+        assert "2 failed" in proc.stdout and "tests must not skip" in proc.stdout, proc.stdout
+    else:
+        assert proc.returncode == 0 and "2 skipped" in proc.stdout, proc.stdout
