@@ -17,6 +17,18 @@ if [ "$(cat .venv/.chem_apc_requirements 2>/dev/null)" != "$want" ]; then
   .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt -c constraints.txt
   echo "$want" > .venv/.chem_apc_requirements
 fi
+# Debian's Chromium for the operator view's browser tests (Playwright drives /usr/bin/chromium;
+# playwright's own browser download cannot be fetched here). As root, install it once.
+if ! command -v chromium > /dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ]; then
+    echo "setup: installing Debian's chromium (browser tests)"
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium > /tmp/chem_apc-apt-chromium.txt 2>&1 \
+      || { cat /tmp/chem_apc-apt-chromium.txt; echo "setup: apt-get install chromium failed" >&2; exit 1; }
+    rm -f /tmp/chem_apc-apt-chromium.txt
+  else
+    echo "setup: chromium is missing and this is not root: run 'apt-get install chromium' as root" >&2
+  fi
+fi
 echo "setup: colcon build"
 mkdir -p log
 if ! env -u AMENT_PREFIX_PATH .venv/bin/colcon --log-base log build --base-paths . \
