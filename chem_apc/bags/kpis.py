@@ -125,7 +125,12 @@ def context_for(data: BagData, namespace: str, scenario: str | Path | None = Non
             for k, v in plant.items()
             if k.startswith("model_parameters.")
         }
-        model = create_model(plant["model"], overrides, plant.get("model_module", ""))
+        model = create_model(
+            plant.get("model", ""),
+            overrides,
+            plant.get("model_module", ""),
+            plant.get("model_file", ""),
+        )
     except Exception as exc:  # noqa: BLE001 - a report never fails over its decoration
         return UnitContext(note=f"model unknown ({type(exc).__name__}: {exc})")
     ctx = UnitContext(model.time_unit, float(model.seconds_per_time_unit), model=model.name)

@@ -238,12 +238,25 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 MODEL_SELECTION_SPECS = (
-    ParamSpec("model", "string", REQUIRED, "registered model name", read_only=True),
+    ParamSpec(
+        "model",
+        "string",
+        "",
+        "registered model name (empty with model_file: the file's)",
+        read_only=True,
+    ),
     ParamSpec(
         "model_module",
         "string",
         "",
         "a user's model module (.py path or dotted name)",
+        read_only=True,
+    ),
+    ParamSpec(
+        "model_file",
+        "string",
+        "",
+        "a model JSON file (an identified model of chem_apc_ident); its name is the model's",
         read_only=True,
     ),
 )

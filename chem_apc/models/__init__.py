@@ -10,6 +10,7 @@ from chem_apc.models.base import (
     ProcessModel,
     Variable,
 )
+from chem_apc.models.discrete_linear import DiscreteLinearModel
 from chem_apc.models.registry import (
     available_models,
     create_model,
@@ -19,6 +20,7 @@ from chem_apc.models.registry import (
 )
 
 __all__ = [
+    "DiscreteLinearModel",
     "LinearStateSpaceModel",
     "Objective",
     "Parameter",

@@ -61,7 +61,29 @@ def model_class(name: str, module: str = "") -> type[ProcessModel]:
 
 
 def create_model(
-    name: str, parameters: Mapping[str, float] | None = None, module: str = ""
+    name: str,
+    parameters: Mapping[str, float] | None = None,
+    module: str = "",
+    model_file: str = "",
 ) -> ProcessModel:
-    """Instantiate model ``name`` with parameter overrides."""
+    """Instantiate model ``name`` with parameter overrides.
+
+    With ``model_file`` (a JSON file of :mod:`chem_apc.models.model_file`, for example an
+    identified model) the model comes from the file and its name from the file; ``name``
+    may then be empty or must equal the file's.
+    """
+    if model_file:
+        if module:
+            raise ConfigError("give either 'model_file' or 'model_module', not both")
+        from chem_apc.models.model_file import load_model_file
+
+        cls = load_model_file(model_file)
+        if name and name != cls.name:
+            raise ConfigError(
+                f"model '{name}' differs from the name '{cls.name}' in model_file "
+                f"'{model_file}'; leave 'model' empty to take the file's"
+            )
+        return cls(**dict(parameters or {}))
+    if not name:
+        raise ConfigError("no model: set 'model' (a registered name) or 'model_file'")
     return model_class(name, module)(**dict(parameters or {}))

@@ -287,7 +287,7 @@ def rto_schema_for(values: Mapping[str, Any]) -> tuple[Schema, dict, ProcessMode
     checks = (_limits_consistent, _moves_consistent)
     first = Schema("rto_node", RTO_SPECS, checks).validate(values, allow_prefixes=(MODEL_PREFIX,))
     overrides = {k[len(MODEL_PREFIX) :]: v for k, v in first.items() if k.startswith(MODEL_PREFIX)}
-    model = create_model(first["model"], overrides, first["model_module"])
+    model = create_model(first["model"], overrides, first["model_module"], first["model_file"])
     schema = Schema("rto_node", RTO_SPECS + model_parameter_specs(model), checks)
     return schema, schema.validate(values), model
 

@@ -59,7 +59,9 @@ class PIDNode(Node):
     def __init__(self) -> None:
         super().__init__("pid_node")
         values = PID_NODE_SCHEMA.validate(overrides_of(self))
-        self.model = create_model(values["model"], None, values["model_module"])
+        self.model = create_model(
+            values["model"], None, values["model_module"], values["model_file"]
+        )
         check_against_model(self.model, values)
         self.guard = ParameterGuard(self, PID_NODE_SCHEMA, values, self._on_change)
         self.loop_sp = tuple(values["loop_setpoints"])

@@ -292,7 +292,12 @@ def model_from_config(values: Mapping[str, Any]) -> ProcessModel:
         for k, v in values.items()
         if k.startswith("model_parameters.")
     }
-    return create_model(values["model"], overrides, values.get("model_module", ""))
+    return create_model(
+        values["model"],
+        overrides,
+        values.get("model_module", ""),
+        values.get("model_file", ""),
+    )
 
 
 def plant_schema_for(values: Mapping[str, Any]) -> tuple[Schema, dict, ProcessModel]:
