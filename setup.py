@@ -34,6 +34,7 @@ setup(
         "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES]
         + [f"chem_apc_study = {PACKAGE}.studies.cli:main"]
         + [f"chem_apc_train = {PACKAGE}.learning.train:main"]
-        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"],
+        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"]
+        + [f"chem_apc_ident = {PACKAGE}.identification.cli:main"],
     },
 )

@@ -105,7 +105,7 @@ def _model_block(doc: Mapping, namespace: str) -> dict:
     preferred = ["plant_sim_node", "mpc_node", "rl_policy_node", "rto_node"]
     for node in preferred + [n for n in nodes if n not in preferred]:
         block = _block(doc, namespace, node)
-        if "model" in block:
+        if "model" in block or "model_file" in block:
             return block
     raise BagError(f"the scenario has no node naming a model in {namespace!r}")
 
