@@ -176,7 +176,6 @@ def identify(data: StepTestData, settings: IdentificationSettings | None = None)
     lags = settings.lags(data.sample_time)
     fir = fit_fir(u, y, lags)
     rng = np.random.default_rng(settings.seed)
-    dt = data.sample_time
     fir_steps = np.zeros((lags + 1, len(data.outputs), len(data.inputs)))
     fir_sd = np.zeros_like(fir_steps)
     for i in range(len(data.outputs)):
