@@ -11,6 +11,7 @@ NODES = [
     "rto_node",
     "rl_policy_node",
     "pid_node",
+    "step_test_node",
 ]
 
 setup(

@@ -23,3 +23,11 @@ def nonlinear_mpc(model: ProcessModel, settings: MPCSettings):
 
     estimator, target = nonlinear_parts(model, settings)
     return NonlinearMPC(model, settings, estimator=estimator, target=target)
+
+
+@register_controller("step_test")
+def step_test(model: ProcessModel, settings):
+    """The step-test signal generator (GBN/PRBS per MV, backs off near CV limits)."""
+    from chem_apc.identification.step_test import StepTestController
+
+    return StepTestController(model, settings)
