@@ -21,7 +21,8 @@ from chem_apc.errors import ChemApcError
 
 def _info(args: argparse.Namespace) -> int:
     data = read_bag(args.bag)
-    print(f"bag {data.path}: run status: {data.run_status or 'not recorded'}")
+    print(f"run status: {data.run_status or 'not recorded'}")
+    print(f"bag {data.path}:")
     for topic, summary in data.topics.items():
         durabilities = sorted({q.durability.name.lower() for q in data.offered_qos.get(topic, [])})
         print(f"  {topic:32s} {summary.msgtype:40s} {summary.count:7d}  {','.join(durabilities)}")

@@ -133,7 +133,7 @@ def _plot(
     axes[-1].set_xlabel(f"time [{ctx.time_unit}]")
     heading = title or str(data.path.name)
     if data.cut_short:
-        heading += f"  (CUT SHORT: {data.run_status})"
+        heading += f"  ({_status_label(data.run_status)}: {data.run_status})"
     fig.suptitle(heading, fontsize=10)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.3 / fig.get_figheight()))  # room for the title
     fig.savefig(path, dpi=100)
@@ -337,10 +337,19 @@ def _solve_time_lines(times: dict) -> list[str]:
     return [*lines, ""]
 
 
+def _status_label(status: str) -> str:
+    """'CUT SHORT', 'CONTROL FAILED', ...: the kind of a run status that is not complete."""
+    from chem_apc.bags.writer import run_status_kind
+
+    kind = run_status_kind(status)
+    return (kind if kind not in ("", "unknown") else "not complete").upper()
+
+
 def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitContext) -> str:
     lines = [f"# {title or 'Run report'}", ""]
     if kpis["cut_short"]:
-        lines += [f"**Cut short**: {kpis['run_status']}. The KPIs cover the recorded part.", ""]
+        label = _status_label(kpis["run_status"]).capitalize()
+        lines += [f"**{label}**: {kpis['run_status']}. The KPIs cover the recorded part.", ""]
     lines += [
         f"Bag: `{kpis['bag']}`, namespace `{kpis['namespace']}`, model "
         f"`{kpis['model'] or 'unknown'}`: {kpis['steps']} steps over "

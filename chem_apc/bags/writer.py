@@ -35,6 +35,18 @@ STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 BAG_VERSION = 9
 ROS_DISTRO = "jazzy"
 """Written as ``ros_distro`` in metadata.yaml (rosbags itself writes 'rosbags')."""
+RUN_STATUS_KINDS = (
+    "complete",
+    "cut short",
+    "failed",
+    "foreign publisher",
+    "lost messages",
+    "control failed",
+    "recovered",
+)
+"""How a bag's ``chem_apc.run_status`` (``RUN_STATUS_KEY``) begins: the scenario runner's
+verdict (its exit code in words: 0 complete, 128+n and 4 cut short, 1 failed, 6 foreign
+publisher, 3 lost messages, 5 control failed) or ``chem_apc_bag recover``'s mark."""
 MAX_KEPT_ERRORS = 1000
 """Error texts kept by a writer; ``skipped`` still counts every skipped message."""
 
@@ -254,6 +266,14 @@ class BagWriter:
             raise BagError(
                 f"{self.path}: topic {topic!r} was not added; call add_topic(topic, msgtype) first"
             ) from None
+
+
+def run_status_kind(status: str) -> str:
+    """The kind of a run status (one of ``RUN_STATUS_KINDS``), '' when none is recorded,
+    'unknown' for a text of another writer."""
+    if not status:
+        return ""
+    return next((k for k in RUN_STATUS_KINDS if status.startswith(k)), "unknown")
 
 
 def _with_ros_distro(metadata_text: str) -> str:

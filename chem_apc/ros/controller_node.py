@@ -78,6 +78,7 @@ The schema must contain :data:`~chem_apc.control.config.CONTROLLER_NODE_SPECS`.
 from __future__ import annotations
 
 import time
+import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -185,6 +186,7 @@ class ControllerNode(Node):
         )
         self.modes = self._modes_of(values)
         self.held: dict[str, float] = {}
+        self._raised_logged: set[tuple] = set()  # where a controller step raised, logged
         self._modes_pending = bool(self.modes.cv_out or self.modes.mv_out)
         self.targets_received = False
         self.last_y: np.ndarray | None = None
@@ -459,8 +461,9 @@ class ControllerNode(Node):
         self.notes.add(text)
         self.get_logger().warn(text, throttle_duration_sec=5.0)
 
-    def _hold(self, reason: str, level: DiagnosticLevel) -> None:
-        self.get_logger().warn(reason, throttle_duration_sec=5.0)
+    def _hold(self, reason: str, level: DiagnosticLevel, log: bool = True) -> None:
+        if log:
+            self.get_logger().warn(reason, throttle_duration_sec=5.0)
         result = MPCResult(
             status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), level=level, message=reason
         )
@@ -496,8 +499,7 @@ class ControllerNode(Node):
                 **self._disturbances_now(),
             )
         except Exception as exc:  # noqa: BLE001 - a controller bug must not stop the unit
-            self.get_logger().error(f"controller step raised {exc!r}; holding the move")
-            self._hold(f"controller step raised {exc!r}", DiagnosticLevel.ERROR)
+            self._step_raised(exc)
             return
         self._filter(result)
         self.u_current = np.asarray(result.u, float).copy()
@@ -507,6 +509,18 @@ class ControllerNode(Node):
         self.publish_extra(result)
         self._publish_diagnostics(result)
         self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
+
+    def _step_raised(self, exc: Exception) -> None:
+        """An ERROR diagnostic every step; the traceback in the log once per place that
+        raised (exception type, file and line; the diagnostics say every step)."""
+        reason = f"controller step raised {exc!r}"
+        frames = traceback.extract_tb(exc.__traceback__)
+        where = (type(exc).__name__, *(frames[-1][:2] if frames else ()))
+        if where not in self._raised_logged:
+            self._raised_logged.add(where)
+            trace = "".join(traceback.format_exception(exc)).rstrip()
+            self.get_logger().error(f"{reason}; holding the move (logged once)\n{trace}")
+        self._hold(reason, DiagnosticLevel.ERROR, log=False)
 
     def _disturbances_now(self) -> dict[str, np.ndarray]:
         """``{"disturbances": values}`` for the controller, or {} without feedforward (a

@@ -2,10 +2,11 @@
 
 Two things can make runs on one host see each other, or the network see them:
 
-* the **domain**: the caller's ``ROS_DOMAIN_ID`` is respected; otherwise
-  :class:`DomainLease` takes a domain that no other chem_apc run on this host holds (an
-  exclusive ``flock`` on ``<lock dir>/domain-<id>.lock``, released when the run ends or
-  its process dies), within 0..101, the range whose ports are safe on Linux;
+* the **domain**: :class:`DomainLease` locks the domain a run uses, the caller's
+  ``ROS_DOMAIN_ID`` or one it picks that no other chem_apc run on this host holds (an
+  ``flock`` on ``<lock dir>/domain-<id>.lock``, released when the run ends or its
+  process dies), within 0..101, the range whose ports are safe on Linux; a domain another
+  run holds is refused, unless both share it knowingly (``share=True``);
 * the **sockets**: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` limits discovery peers
   but Fast DDS still binds sockets on every interface (measured: 0.0.0.0 and the host's
   external address). :func:`loopback_env` supplies a Fast DDS XML profile
@@ -209,19 +210,34 @@ def default_env(env: dict[str, str] | None = None) -> dict[str, str]:
 
 
 class DomainLease:
-    """A ROS domain for one run: the caller's ``ROS_DOMAIN_ID``, or a free locked one.
+    """A ROS domain owned by one run: the requested one, the caller's ``ROS_DOMAIN_ID``,
+    or a free one in 1..101; locked in every case.
+
+    The lock is an ``flock`` on ``<state dir>/domain-<id>.lock`` (so a run killed by
+    SIGKILL frees its domain at once): exclusive for a run that owns its domain, shared
+    with ``share=True`` (several sharing runs may hold it together; a run that wants it
+    exclusively is then refused, and a sharing run is refused while another run owns
+    it). A domain held by an ancestor of this process (the test harness, or a script
+    that leased it for the runs it starts) counts as this process's own: it is used
+    without a second lock.
 
     Use as a context manager; ``domain`` is the ID; ``owned`` is True when this lease
-    picked it (and holds its lock). The lock is an ``flock``, so a run killed by SIGKILL
-    frees its domain at once.
+    picked it; ``inherited`` is the pid of the ancestor that holds it, if one does.
     """
 
-    def __init__(self, requested: int | None = None, env: dict[str, str] | None = None):
+    def __init__(
+        self,
+        requested: int | None = None,
+        env: dict[str, str] | None = None,
+        share: bool = False,
+    ):
         self.requested = requested
+        self.share = share
         self._env = os.environ if env is None else env
         self._fh = None
         self.domain: int | None = None
         self.owned = False
+        self.inherited: int | None = None
 
     def __enter__(self) -> DomainLease:
         self.acquire()
@@ -231,13 +247,23 @@ class DomainLease:
         self.release()
 
     def acquire(self) -> int:
-        """Take the domain (see the class docstring); ConfigError if none is free."""
+        """Take the domain (see the class docstring).
+
+        Raises:
+            ConfigError: an unsafe or malformed ID, a domain another chem_apc run holds
+                (one line naming it, its pid and how to proceed), or no free domain.
+        """
         explicit = self.requested
         if explicit is None and self._env.get("ROS_DOMAIN_ID", "").strip():
             explicit = _parse_domain(self._env["ROS_DOMAIN_ID"])
         if explicit is not None:
             if explicit not in SAFE_DOMAINS:
                 raise ConfigError(f"ROS domain {explicit} is outside 0..101, the safe range")
+            if not self._try_lock(explicit):
+                holder = _holder_pid(explicit)
+                if holder is None or not _is_ancestor(holder):
+                    raise ConfigError(_held_text(explicit, holder, self.share))
+                self.inherited = holder
             self.domain = explicit
             return explicit
         start = os.getpid() % len(SAFE_DOMAINS)
@@ -254,16 +280,18 @@ class DomainLease:
         )
 
     def _try_lock(self, domain: int) -> bool:
-        fh = open(_state_dir() / f"domain-{domain}.lock", "a+")  # noqa: SIM115 - held open
+        fh = open(_lock_path(domain), "a+")  # noqa: SIM115 - held open
+        mode = fcntl.LOCK_SH if self.share else fcntl.LOCK_EX
         try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fh, mode | fcntl.LOCK_NB)
         except BlockingIOError:
             fh.close()
             return False
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()}\n")
-        fh.flush()
+        if not self.share:  # the owner's pid, for the refusal of others and for children
+            fh.seek(0)
+            fh.truncate()
+            fh.write(f"{os.getpid()}\n")
+            fh.flush()
         self._fh = fh
         return True
 
@@ -273,6 +301,50 @@ class DomainLease:
             self._fh.close()
             self._fh = None
         self.owned = False
+
+
+def _lock_path(domain: int) -> Path:
+    return _state_dir() / f"domain-{domain}.lock"
+
+
+def _holder_pid(domain: int) -> int | None:
+    """The pid written by the run that holds ``domain`` exclusively (None: a sharing run
+    holds it, or the file says nothing readable)."""
+    try:
+        return int(_lock_path(domain).read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _is_ancestor(pid: int) -> bool:
+    """Whether ``pid`` is this process's parent, grandparent, ... (Linux /proc)."""
+    current = os.getppid()
+    for _ in range(64):
+        if current == pid:
+            return True
+        if current <= 1:
+            return False
+        try:
+            stat = Path(f"/proc/{current}/stat").read_text()
+        except OSError:
+            return False
+        current = int(stat.rsplit(")", 1)[1].split()[1])
+    return False
+
+
+def _held_text(domain: int, holder: int | None, share: bool) -> str:
+    who = f"chem_apc run (pid {holder})" if holder is not None else "chem_apc run sharing it"
+    if share:
+        return (
+            f"ROS domain {domain} is owned by another {who}: a run never shares a domain "
+            "another run owns; wait for it to finish or choose another --domain"
+        )
+    return (
+        f"ROS domain {domain} is held by another {who}: two runs on one domain record each "
+        "other; use another --domain / ROS_DOMAIN_ID (or none: the runner picks a free "
+        "one), or pass --share-domain to share it knowingly (the run then fails if a "
+        "foreign node publishes on its topics)"
+    )
 
 
 def _parse_domain(text: str) -> int:

@@ -26,7 +26,7 @@ import importlib
 import itertools
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
@@ -52,6 +52,8 @@ GLOBAL_TOPICS = ("/diagnostics", "/clock")
 DISCOVERY_PERIOD_S = 0.05
 MEASUREMENTS_SETTLE_S = 0.2
 """How long the other topics of the measurements' publisher must have been subscribed."""
+GRAPH_WATCH_PERIOD_S = 0.25
+"""How often a recorder that watches for foreign publishers looks at the graph."""
 CLOCK_HISTORY = 1000
 """How many of the latest /clock samples are kept for stamping (messages are written as
 soon as a later /clock arrives, so only the last few are ever looked up)."""
@@ -126,8 +128,36 @@ class BagRecorder(Node):
         self._lock = threading.Lock()  # pending and the flush: executor vs close()
         self._refused: set[str] = set()
         self.deferred: set[str] = set()  # published, wanted, not subscribed yet
+        self.taps: dict[str, Callable[[str, bytes], None]] = {}
+        """topic -> a function also handed every raw message of it (in the executor)."""
+        self.own_nodes: set[tuple[str, str]] | None = None
+        self.foreign: dict[str, str] = {}
+        """'<ns>/<node>' -> the first recorded topic it published on (when watching)."""
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = steady
         self.create_timer(DISCOVERY_PERIOD_S, self._discover, clock=steady)
+
+    def watch_foreign_publishers(self, own_nodes: set[tuple[str, str]]) -> None:
+        """From now on, note every publisher of a recorded topic whose (namespace, node
+        name) is not in ``own_nodes`` (the recorder itself is always its own) in
+        ``foreign``; the graph is looked at every ``GRAPH_WATCH_PERIOD_S`` and at close."""
+        self.own_nodes = set(own_nodes) | {(self.get_namespace(), self.get_name())}
+        self.create_timer(GRAPH_WATCH_PERIOD_S, self.check_foreign, clock=self._steady)
+
+    def check_foreign(self) -> None:
+        """Look once at the publishers of every recorded topic (see the method above)."""
+        if self.own_nodes is None:
+            return
+        for topic in list(self.subscriptions_by_topic):
+            try:
+                publishers = self.get_publishers_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - the graph changes under the query at shutdown
+                continue
+            for info in publishers:
+                key = (info.node_namespace, info.node_name)
+                if key not in self.own_nodes:
+                    name = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                    self.foreign.setdefault(name, topic)
 
     # -- discovery ---------------------------------------------------------------------------
 
@@ -229,10 +259,14 @@ class BagRecorder(Node):
     # -- messages ----------------------------------------------------------------------------
 
     def _queue_for(self, topic: str):
+        tap = self.taps.get(topic)
+
         def queue(raw: bytes, info: dict) -> None:
             with self._lock:
                 self.received[topic] += 1
                 self.pending.append((int(info["source_timestamp"]), next(self._seq), topic, raw))
+            if tap is not None:
+                tap(topic, bytes(raw))
 
         return queue
 
@@ -271,8 +305,23 @@ class BagRecorder(Node):
             self.writer.write_raw(topic, self._sim_time_at(source), bytes(raw))
         del self.pending[:n]
 
+    def drain(self, timeout_s: float = 60.0) -> None:
+        """Hand everything pending to the writer thread and wait until it has written it
+        (or has failed: :meth:`close` reports that), so ``writer.writer.counts`` is final."""
+        with self._lock:
+            if not self.writer.is_open:
+                return
+            self._flush()
+        done = threading.Event()
+        self.writer.submit(done.set)
+        deadline = time.monotonic() + timeout_s
+        while not done.wait(0.05) and time.monotonic() < deadline:
+            if self.writer.error is not None or not self.writer.is_open:
+                return
+
     def close(self, run_status: str = "complete") -> None:
-        """Write what is pending and close the bag with its metadata.
+        """Write what is pending and close the bag with its metadata, ``run_status`` in
+        its ``custom_data``.
 
         Raises:
             BagError: recording failed somewhere; the message says why.
@@ -290,7 +339,12 @@ class Recording:
     so a signal to the runner never shuts the recording down under it."""
 
     def __init__(
-        self, bag_path: Path, namespaces: Sequence[str], storage: str, scenario_path: Path
+        self,
+        bag_path: Path,
+        namespaces: Sequence[str],
+        storage: str,
+        scenario_path: Path,
+        taps: dict[str, Callable[[str, bytes], None]] | None = None,
     ) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -299,9 +353,11 @@ class Recording:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.path = bag_path
         self.node = BagRecorder(bag_path, namespaces, storage)
+        self.node.taps = dict(taps or {})
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.failure: str | None = None
+        self._stopped: list[str] | None = None
         self.thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
         self.thread.start()
         # The report finds the model (units, limits, time unit) in the bag's own copy.
@@ -316,20 +372,20 @@ class Recording:
     def count(self, topic: str) -> int:
         return self.node.received.get(topic, 0)
 
-    def close(self, run_status: str) -> list[str]:
-        """Stop spinning, close the bag; return what went wrong with the recording."""
-        import rclpy
-
+    def stop(self) -> list[str]:
+        """Stop spinning and write everything received; return what went wrong with the
+        recording (lost, unwritten or never recorded messages). The bag stays open for
+        :meth:`close`, which gives it the run's status."""
+        if self._stopped is not None:
+            return self._stopped
         problems = [self.failure] if self.failure else []
         self.executor.shutdown(timeout_sec=10.0)
         self.thread.join(timeout=30.0)
         if self.thread.is_alive():
             problems.append("the recorder's executor did not stop within 30 s")
+        self.node.check_foreign()
         received = dict(self.node.received)
-        try:
-            self.node.close(run_status)
-        except BagError as exc:
-            problems.append(str(exc))
+        self.node.drain()
         problems += [
             f"{t} was published but never recorded (its recording could not start)"
             for t in sorted(self.node.deferred - set(self.node.subscriptions_by_topic))
@@ -339,6 +395,20 @@ class Recording:
         problems += [f"{t}: {n} messages received but {w} written" for t, (n, w) in lost.items()]
         if self.node.writer.writer.skipped:
             problems += self.node.writer.writer.errors[:5]
+        self._stopped = problems
+        return problems
+
+    def close(self, run_status: str) -> list[str]:
+        """Stop (see :meth:`stop`) and close the bag with ``run_status`` in its
+        ``custom_data``; return what went wrong (``stop``'s findings, unless already
+        returned by it, and a failed close)."""
+        import rclpy
+
+        problems = [] if self._stopped is not None else self.stop()
+        try:
+            self.node.close(run_status)
+        except BagError as exc:
+            problems.append(str(exc))
         self.node.destroy_node()
         rclpy.try_shutdown()
         return problems

@@ -16,7 +16,11 @@ replay waits for as many answers as the golden bag holds up to the next phase
 the last measurement goes once that is answered. Answers are stamped with the step's
 time; :func:`chem_apc.bags.regression.compare_answers` compares them with the recorded
 ones, so a changed RTO price and a changed MPC weight both fail with the topic and time.
-Exit code of the command: 0 same answers, 1 different, 2 bad input.
+The controllers' ``/diagnostics`` answers are judged as the scenario runner judges a run
+(:class:`chem_apc.ros.runner_verdict.ControlJudge`, the scenario's ``max_bad_step_share``;
+the CV bounds are not judged: the measurements are the recording's, not the controllers'
+doing). Exit code of the command: 0 same answers, 1 different, 2 bad input, 5 control
+failed (a controller raised, held or fell back too often; whatever the comparison).
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from chem_apc.bags.regression import (
 )
 from chem_apc.errors import ChemApcError, ConfigError
 from chem_apc.ros.recorder import message_class
+from chem_apc.ros.runner_verdict import EXIT_CONTROL_FAILED, control_judge
 from chem_apc.ros.scenario_runner import NODE_ROLES, NodeProcess, parse_scenario
 
 STEP_TIMEOUT_S = 30.0
@@ -60,6 +65,8 @@ class ReplayOutcome:
     answers: list[RawMessage] = field(default_factory=list)
     logs: list[Path] = field(default_factory=list)
     steps: int = 0
+    control: list[str] = field(default_factory=list)
+    """The control verdict of the replayed controllers (empty: they controlled)."""
 
 
 def _profile(offered: list) -> QoSProfile:
@@ -283,6 +290,12 @@ def replay(
             p.stop()
         replayer.close()
     outcome.answers = replayer.answers
+    judge = control_judge(spec, bounds=False)
+    if judge is not None:
+        for answer in outcome.answers:
+            if answer.topic == "/diagnostics":
+                judge.taps()["/diagnostics"](answer.topic, answer.data)
+        outcome.control = judge.failures()
     if outcome.result.passed:
         kept = {*replayer.answer_topics, "/diagnostics"}
         golden_answers = [m for m in golden.messages if m.topic in kept]
@@ -344,6 +357,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[FATAL] {exc}", file=sys.stderr)
         return 2
     print(f"{outcome.steps} steps replayed; {outcome.result.summary()}")
+    for text in outcome.control:
+        print(f"FAILED: control: {text}", file=sys.stderr)
+    if outcome.control:
+        return EXIT_CONTROL_FAILED
     return 0 if outcome.result.passed else 1
 
 

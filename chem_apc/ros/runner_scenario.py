@@ -36,6 +36,8 @@ class NodeSpec:
         role = NODE_ROLES[self.executable]
         if role == "controller":
             return self.namespace
+        if self.executable == "setpoint_node":  # publishes setpoints, reads nothing
+            return None
         if role == "targets":  # rto_node, unless a regulatory layer relays to it
             topic = str(self.parameters.get("measurement_topic", "measurements"))
             return self.namespace if topic == "measurements" else None
@@ -54,6 +56,12 @@ class Scenario:
     path: Path
     nodes: list[NodeSpec]
     settings: dict = field(default_factory=dict)
+    shared: dict = field(default_factory=dict)
+    """The ``/**`` block's ``ros__parameters`` (every node reads them too)."""
+
+    def parameters_of(self, node: NodeSpec) -> dict:
+        """What ``node`` reads from the file: the ``/**`` block, its own block over it."""
+        return {**self.shared, **node.parameters}
 
     @property
     def namespaces(self) -> list[str]:
@@ -68,11 +76,12 @@ def parse_scenario(path: Path) -> Scenario:
         raise ConfigError(f"scenario '{path}' cannot be read: {exc}") from exc
     if not isinstance(doc, dict):
         raise ConfigError(f"scenario '{path}' must map node names to ros__parameters")
-    nodes, settings = [], {}
+    nodes, settings, shared = [], {}, {}
     for key, block in doc.items():
         if key == "/**":  # parameters for every node: each reads them from the same file
             if not isinstance(block, dict) or "ros__parameters" not in block:
                 raise ConfigError(f"scenario '{path}': '/**' must contain 'ros__parameters'")
+            shared = dict(block["ros__parameters"] or {})
             continue
         namespace, _, name = str(key).rpartition("/")
         namespace = namespace or "/"
@@ -99,13 +108,61 @@ def parse_scenario(path: Path) -> Scenario:
         )
     if not any(n.executable == "plant_sim_node" for n in nodes):
         raise ConfigError(f"scenario '{path}' has no plant_sim_node: nothing would end the run")
-    unknown = set(settings) - {"timeout_s", "storage"}
+    nodes.sort(key=lambda n: START_ORDER[NODE_ROLES[n.executable]])
+    return Scenario(path, nodes, runner_settings(settings, path), shared)
+
+
+RUNNER_SETTINGS = {
+    "timeout_s": (600.0, "wall-clock limit of the run [s] (> 0); --timeout overrides it"),
+    "storage": ("mcap", "bag storage: mcap, sqlite3 or none; --storage overrides it"),
+    "judge_control": (True, "judge the controllers from what they published (exit 5)"),
+    "max_bad_step_share": (
+        0.1,
+        "share of a controller's steps (0..1) that may raise, hold or fall back before the "
+        "run fails; holds while it waits for its first setpoint or measurement do not count",
+    ),
+    "cv_bound_noise_factor": (
+        3.0,
+        "a CV may leave the plant model's bounds by this many measurement-noise standard "
+        "deviations (plant_sim_node's measurement_noise_std) before the run fails (>= 0)",
+    ),
+}
+"""The keys of a scenario's ``scenario_runner: {ros__parameters: ...}`` block: default and
+meaning (docs/scenario_runner.md shows this table)."""
+
+
+def runner_settings(given: dict, path: Path) -> dict:
+    """The runner's settings: ``given`` checked, with the defaults of ``RUNNER_SETTINGS``.
+
+    Raises:
+        ConfigError: an unknown key or a value of the wrong type or range.
+    """
+    unknown = set(given) - set(RUNNER_SETTINGS)
     if unknown:
         raise ConfigError(
-            f"scenario_runner: unknown setting(s) {sorted(unknown)}; known: timeout_s, storage"
+            f"scenario '{path}': scenario_runner: unknown setting(s) {sorted(unknown)}; "
+            f"known: {', '.join(RUNNER_SETTINGS)}"
         )
-    nodes.sort(key=lambda n: START_ORDER[NODE_ROLES[n.executable]])
-    return Scenario(path, nodes, settings)
+    values = {key: default for key, (default, _) in RUNNER_SETTINGS.items()}
+    values.update(given)
+    checks = {
+        "timeout_s": lambda v: _number(v) and v > 0,
+        "storage": lambda v: v in ("mcap", "sqlite3", "none"),
+        "judge_control": lambda v: isinstance(v, bool),
+        "max_bad_step_share": lambda v: _number(v) and 0.0 <= v <= 1.0,
+        "cv_bound_noise_factor": lambda v: _number(v) and 0.0 <= v < float("inf"),
+    }
+    for key, ok in checks.items():
+        if not ok(values[key]):
+            raise ConfigError(
+                f"scenario '{path}': scenario_runner: {key} = {values[key]!r} is invalid: "
+                f"{RUNNER_SETTINGS[key][1]}"
+            )
+    return values
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
 
 
 def measurement_readers(scenario: Scenario, namespace: str) -> int:

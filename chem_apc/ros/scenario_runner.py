@@ -67,18 +67,23 @@ from chem_apc.ros.runner_scenario import (
 from chem_apc.ros.runner_verdict import (
     EXIT_CODES,
     EXIT_CONFIG_ERROR,
+    EXIT_CONTROL_FAILED,
+    EXIT_FOREIGN_PUBLISHER,
     EXIT_NODE_FAILED,
     EXIT_OK,
     EXIT_RECORDING_INCOMPLETE,
     EXIT_SIGNAL_BASE,
     EXIT_TIMEOUT,
     Outcome,
+    control_judge,
 )
 
 _measurement_readers = measurement_readers  # the name the tests knew
 __all__ = [
     "EXIT_CODES",
     "EXIT_CONFIG_ERROR",
+    "EXIT_CONTROL_FAILED",
+    "EXIT_FOREIGN_PUBLISHER",
     "EXIT_NODE_FAILED",
     "EXIT_OK",
     "EXIT_RECORDING_INCOMPLETE",
@@ -110,32 +115,48 @@ def run_scenario(
     timeout_s: float | None = None,
     domain: int | None = None,
     report: bool = True,
+    share_domain: bool = False,
 ) -> int:
-    """Run the scenario; return an exit code of ``EXIT_CODES`` (0: complete and clean)."""
+    """Run the scenario; return an exit code of ``EXIT_CODES`` (0: complete and clean).
+
+    Raises:
+        ConfigError: a bad scenario or option, an ``out_dir`` that holds files already, or
+            a domain another chem_apc run holds (exit 2 in :func:`main`).
+    """
     scenario = parse_scenario(path)
-    storage = storage or scenario.settings.get("storage", "mcap")
-    timeout_s = float(timeout_s or scenario.settings.get("timeout_s", 600.0))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "logs").mkdir(exist_ok=True)
-    bag_path = out_dir / "bag"
-    lease = DomainLease(domain)
-    env = isolated_env(lease.acquire())  # ConfigError (exit 2): no free or an unsafe domain
-    for key in ISOLATION_KEYS:  # the recorder in this process joins the same graph
-        if key in env:
-            os.environ[key] = env[key]
-        else:
-            os.environ.pop(key, None)
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    print(f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, output {out_dir}", flush=True)
-    stop = StopRequest()
-    stop.install()
+    storage = storage or scenario.settings["storage"]
+    timeout_s = float(timeout_s or scenario.settings["timeout_s"])
+    _check_out_dir(out_dir)
+    lease = DomainLease(domain, share=share_domain)
+    env = isolated_env(lease.acquire())  # ConfigError (exit 2): a held, unsafe or no domain
     try:
-        outcome = _run(scenario, path, out_dir, bag_path, storage, timeout_s, env, stop)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "logs").mkdir(exist_ok=True)
+        bag_path = out_dir / "bag"
+        for key in ISOLATION_KEYS:  # the recorder in this process joins the same graph
+            if key in env:
+                os.environ[key] = env[key]
+            else:
+                os.environ.pop(key, None)
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        shared = " (shared: foreign publishers fail the run)" if share_domain else ""
+        print(
+            f"scenario {path} on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}{shared}, output {out_dir}",
+            flush=True,
+        )
+        stop = StopRequest()
+        stop.install()
+        try:
+            run = _Run(scenario, path, out_dir, bag_path, storage, env, share_domain)
+            outcome = run.execute(timeout_s, stop)
+        finally:
+            stop.restore()
     finally:
-        stop.restore()
         lease.release()
-    for text in outcome.failures + outcome.recording:
+    for text in outcome.failures + outcome.foreign + outcome.recording:
         print(f"FAILED: {text}", file=sys.stderr, flush=True)
+    for text in outcome.control:
+        print(f"FAILED: control: {text}", file=sys.stderr, flush=True)
     if outcome.cut_short:
         print(f"CUT SHORT: {outcome.cut_short}", file=sys.stderr, flush=True)
     if storage != "none" and report and bag_path.exists():
@@ -144,54 +165,101 @@ def run_scenario(
     return outcome.code
 
 
-def _run(
-    scenario: Scenario,
-    path: Path,
-    out_dir: Path,
-    bag_path: Path,
-    storage: str,
-    timeout_s: float,
-    env: dict,
-    stop: StopRequest,
-) -> Outcome:
-    recording = (
-        Recording(bag_path, scenario.namespaces, storage, scenario.path)
-        if storage != "none"
-        else None
-    )
-    procs: list[NodeProcess] = []
-    outcome = Outcome()
-    timed_out = False
-    try:
-        for spec in scenario.nodes:
+def _check_out_dir(out_dir: Path) -> None:
+    """A run never writes into the folder of another: ``out_dir`` must be new or empty."""
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise ConfigError(
+            f"--out {out_dir} exists and is not empty: a run never overwrites another "
+            "run's bag, logs and report; choose a new folder or delete this one"
+        )
+
+
+class _Run:
+    """One run of a scenario: its nodes, its recording and its verdict."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        path: Path,
+        out_dir: Path,
+        bag_path: Path,
+        storage: str,
+        env: dict,
+        share_domain: bool,
+    ) -> None:
+        self.scenario, self.path, self.out_dir, self.env = scenario, path, out_dir, env
+        self.judge = control_judge(scenario) if storage != "none" else None
+        self.recording = (
+            Recording(
+                bag_path,
+                scenario.namespaces,
+                storage,
+                scenario.path,
+                taps=self.judge.taps() if self.judge is not None else None,
+            )
+            if storage != "none"
+            else None
+        )
+        if share_domain and self.recording is not None:
+            own = {(n.namespace, n.executable) for n in scenario.nodes}
+            self.recording.node.watch_foreign_publishers(own)
+        self.procs: list[NodeProcess] = []
+        self.outcome = Outcome()
+
+    def execute(self, timeout_s: float, stop: StopRequest) -> Outcome:
+        """Start the nodes, wait for the plant, stop them, close the bag; the outcome."""
+        outcome, procs, recording = self.outcome, self.procs, self.recording
+        timed_out = False
+        try:
+            self._start_nodes(stop)
+            started = time.monotonic()
+            if not stop.event.is_set():
+                outcome.failures = wait_for_plant(procs, timeout_s, stop)
+            plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+            timed_out = (
+                not stop.event.is_set()
+                and any(p.running for p in plants)
+                and time.monotonic() - started >= timeout_s
+            )
+            if stop.reason:
+                outcome.cut_short = stop.reason
+            elif timed_out:
+                outcome.cut_short = f"cut short: the plant did not finish within {timeout_s:g} s"
+        finally:
+            cut = outcome.cut_short is not None or bool(outcome.failures)
+            outcome.failures += stop_nodes(procs, self.scenario, recording, cut, outcome.failures)
+            if recording is not None:
+                self._judge(recording)
+        outcome.decide(stop, timed_out)
+        if recording is not None:
+            outcome.recording += recording.close(outcome.run_status)
+            outcome.decide(stop, timed_out)  # a close that failed: exit 3 all the same
+        return outcome
+
+    def _start_nodes(self, stop: StopRequest) -> None:
+        for spec in self.scenario.nodes:
             if stop.event.is_set():
                 break
-            if spec.executable == "plant_sim_node" and recording is not None:
-                wait_until_recorded(recording, procs, stop)
-            readers = measurement_readers(scenario, spec.namespace) + (recording is not None)
-            procs.append(NodeProcess(spec, path.resolve(), out_dir / "logs", env, readers))
-        started = time.monotonic()
-        if not stop.event.is_set():
-            outcome.failures = wait_for_plant(procs, timeout_s, stop)
-        plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
-        timed_out = (
-            not stop.event.is_set()
-            and any(p.running for p in plants)
-            and time.monotonic() - started >= timeout_s
-        )
-        if stop.reason:
-            outcome.cut_short = stop.reason
-        elif timed_out:
-            outcome.cut_short = f"cut short: the plant did not finish within {timeout_s:g} s"
-    finally:
-        cut = outcome.cut_short is not None or bool(outcome.failures)
-        outcome.failures += stop_nodes(procs, scenario, recording, cut, outcome.failures)
-        if recording is not None:
-            if not outcome.cut_short and not outcome.failures:
-                outcome.recording += missed_steps(recording, procs)
-            outcome.recording += recording.close(outcome.run_status)
-    outcome.decide(stop, timed_out)
-    return outcome
+            if spec.executable == "plant_sim_node" and self.recording is not None:
+                wait_until_recorded(self.recording, self.procs, stop)
+            readers = measurement_readers(self.scenario, spec.namespace)
+            readers += self.recording is not None
+            logs = self.out_dir / "logs"
+            self.procs.append(NodeProcess(spec, self.path.resolve(), logs, self.env, readers))
+
+    def _judge(self, recording: Recording) -> None:
+        """What the recording lost, foreign publishers, and the control verdict."""
+        outcome = self.outcome
+        outcome.recording += recording.stop()
+        if not outcome.cut_short and not outcome.failures:
+            outcome.recording[:0] = missed_steps(recording, self.procs)
+        outcome.foreign = [
+            f"foreign node {name} published on {topic} (not a node of this scenario; "
+            "the domain is shared, so its messages may be in the bag)"
+            for name, topic in sorted(recording.node.foreign.items())
+        ]
+        if self.judge is not None:
+            outcome.control = self.judge.failures()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -204,12 +272,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--storage", choices=("mcap", "sqlite3", "none"), default=None)
     parser.add_argument("--timeout", type=float, default=None, help="wall-clock limit [s]")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID to use")
+    parser.add_argument(
+        "--share-domain",
+        action="store_true",
+        help="use a domain other runs or nodes may use too; the run fails if a node "
+        "outside the scenario publishes on its recorded topics",
+    )
     parser.add_argument("--no-report", action="store_true", help="skip the plot and KPIs")
     args = parser.parse_args(argv)
     out = args.out or Path("runs") / args.scenario.stem
     try:
         return run_scenario(
-            args.scenario, out, args.storage, args.timeout, args.domain, not args.no_report
+            args.scenario,
+            out,
+            args.storage,
+            args.timeout,
+            args.domain,
+            not args.no_report,
+            args.share_domain,
         )
     except ConfigError as exc:
         print(f"[FATAL] {exc}", file=sys.stderr)
