@@ -155,6 +155,8 @@ class BagRecorder(Node):
                 continue
             for info in publishers:
                 key = (info.node_namespace, info.node_name)
+                if not info.node_namespace.startswith("/"):
+                    continue  # '_NODE_NAMESPACE_UNKNOWN_': half discovered, named later
                 if key not in self.own_nodes:
                     name = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                     self.foreign.setdefault(name, topic)

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from chem_apc.control import MPCResult, SolveStatus, StepTiming, register_controller
-from chem_apc.control.result import DiagnosticLevel
 from chem_apc.control.interface import VariableModes
+from chem_apc.control.result import DiagnosticLevel
 
 
 class _Base:

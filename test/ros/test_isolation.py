@@ -145,6 +145,39 @@ def test_domain_lease_respects_the_callers_domain():
         DomainLease(env={"ROS_DOMAIN_ID": "x"}).acquire()
 
 
+def test_a_given_domain_is_locked_and_shared_only_knowingly():
+    with DomainLease(env={}) as free:
+        domain = free.domain
+    code = (
+        "import sys, time; from chem_apc.ros.isolation import DomainLease\n"
+        f"lease = DomainLease({domain}, env={{}}, share=sys.argv[1] == 'share')\n"
+        "print(lease.acquire(), flush=True); time.sleep(30)\n"
+    )
+    for how in ("own", "share"):
+        other = subprocess.Popen(
+            [sys.executable, "-c", code, how],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=dict(os.environ),
+        )
+        try:
+            assert int(other.stdout.readline()) == domain
+            with pytest.raises(ConfigError, match=f"ROS domain {domain} is held by another"):
+                DomainLease(env={"ROS_DOMAIN_ID": str(domain)}).acquire()  # inherited ID
+            shared = DomainLease(domain, env={}, share=True)
+            if how == "own":
+                with pytest.raises(ConfigError, match="is owned by another chem_apc run"):
+                    shared.acquire()
+            else:
+                assert shared.acquire() == domain  # two sharing runs: both hold it
+                shared.release()
+        finally:
+            other.kill()
+            other.wait()
+    with DomainLease(env={"ROS_DOMAIN_ID": str(domain)}) as mine:  # free again
+        assert mine.domain == domain and mine.inherited is None
+
+
 def test_concurrent_leases_get_distinct_domains_and_release_them():
     held = [DomainLease(env={}) for _ in range(5)]
     domains = [lease.acquire() for lease in held]

@@ -28,6 +28,16 @@ def test_each_measurement_reader_of_the_plant_is_counted():
     assert _measurement_readers(scenario, "/cstr/plant") == 1
 
 
+def test_setpoint_node_is_not_counted_as_a_reader_of_measurements():
+    """It reads nothing: counted, the plant waited out startup_timeout_s for it (issue 18)."""
+    from chem_apc.ros.scenario_runner import _measurement_readers
+
+    scenario = parse_scenario(CONFIG / "cstr_nmpc.yaml")
+    readers = {n.executable: n.reads_measurements_of() for n in scenario.nodes}
+    assert readers == {"setpoint_node": None, "mpc_node": "/cstr", "plant_sim_node": None}
+    assert _measurement_readers(scenario, "/cstr") == 1
+
+
 def test_pid_hierarchy_bag_holds_every_relayed_topic(tmp_path):
     doc = yaml.safe_load((CONFIG / "cstr_pid_hierarchy.yaml").read_text())
     plant = doc["/cstr/plant/plant_sim_node"]["ros__parameters"]

@@ -48,6 +48,18 @@ def test_a_failing_node_fails_the_run_and_is_named(tmp_path):
     assert "column_mpc_node exited early with code 2" in proc.stderr
     log = (tmp_path / "out" / "logs" / "column_mpc_node.log").read_text()
     assert "unknown parameter(s) ['bogus_key']" in log
+    status = read_bag(tmp_path / "out" / "bag").run_status  # what exit 1 says, never complete
+    assert status.startswith("failed: column_mpc_node exited early with code 2"), status
+
+
+def test_an_out_folder_that_holds_files_is_refused_with_one_line(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "report.md").write_text("an earlier run's\n")
+    proc = run_scenario(CONFIG / "cstr_open_loop.yaml", out)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith(f"[FATAL] --out {out} exists")
+    assert sorted(p.name for p in out.iterdir()) == ["report.md"]
 
 
 def test_open_loop_scenario_is_recorded_with_plot(tmp_path):
