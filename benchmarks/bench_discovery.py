@@ -246,7 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gap", type=float, default=0.3, help="seconds between starts")
     parser.add_argument("--deadline", type=float, default=10.0)
     parser.add_argument("--only", default="", help="run the configurations containing this")
-    parser.add_argument("--doc", action="store_true", help="write docs/benchmarks.md")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args(argv)
     from benchmarks.report import machine_line, write_section
 
@@ -280,7 +282,7 @@ Method: {__doc__.split(chr(10) + chr(10))[1].strip()}
 {chr(10).join(rows)}
 """
     print(text)
-    if args.doc:
+    if args.write_docs:
         write_section("discovery", text)
     return 0
 

@@ -24,6 +24,7 @@ steps where the soft limit is missed although a linear program finds it can be m
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 from collections import Counter
@@ -460,12 +461,18 @@ def report(data: dict, soft: list[dict], load: tuple[tuple, tuple]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
+    args = parser.parse_args(argv)
     start = os.getloadavg()
     data = run()
     soft = soft_limit_cases()
     text = report(data, soft, (start, os.getloadavg()))
-    write_section("linear_mpc", text)
+    if args.write_docs:
+        write_section("linear_mpc", text)
     print(text)
 
 

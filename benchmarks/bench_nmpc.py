@@ -730,7 +730,9 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args()
     warnings.filterwarnings("ignore")  # do-mpc warns about optional features
     limit_blas_threads(1)  # as every chem_apc node does; the same for every variant
@@ -764,7 +766,7 @@ def main() -> None:
     load = f"{load} at the start, {end} at the end (1, 5, 15 min)"
     md = markdown(rows, others, soft, chapter, args.repeats, load, probe)
     print(md)
-    if not args.no_write:
+    if args.write_docs:
         write_section("nmpc", md)
 
 

@@ -14,6 +14,7 @@ Run: ``python -m benchmarks.bench_pareto`` (a few minutes on a loaded 2-core mac
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
@@ -100,7 +101,12 @@ def bench_pair(pair: tuple[str, str]) -> list[str]:
     return head + rows + [""]
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
+    args = parser.parse_args(argv)
     lines = [
         "## Pareto fronts: chapter GA, NSGA-II, NSGA-II + IPOPT against the exact front "
         "(3.8 reactor)",
@@ -121,7 +127,8 @@ def main() -> None:
     for pair in PAIRS:
         lines += bench_pair(pair)
         print("\n".join(lines[-12:]), flush=True)
-    write_section("pareto", "\n".join(lines))
+    if args.write_docs:
+        write_section("pareto", "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -55,7 +55,9 @@ def _fmt(s: dict, scale: float = 1.0, digits: int = 3) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=len(EVALUATION_SEEDS))
-    parser.add_argument("--no-write", action="store_true")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args(argv)
     seeds = tuple(range(EVALUATION_SEEDS[0], EVALUATION_SEEDS[0] + args.seeds))
     torch.set_num_threads(1)
@@ -121,7 +123,7 @@ time (`time.thread_time`) leaves it out.
 | NMPC `step` (CasADi + IPOPT, EKF, target) in the same loops | {_stats(t_mpc)} |
 """
     print(md)
-    if not args.no_write:
+    if args.write_docs:
         write_section("bench_policies", md)
         strip = lambda rows: [{k: v for k, v in r.items() if "times" not in k} for r in rows]  # noqa: E731
         RESULTS.write_text(

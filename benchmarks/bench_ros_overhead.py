@@ -12,7 +12,8 @@ For each scenario YAML, in this run, interleaved, ``--repeats`` times each:
   (``chem_apc.ros.pingpong``, the same message type, QoS and isolated environment), the
   least a lockstep step over ROS can cost.
 
-Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_ros_overhead [--repeats 5]``.
+Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_ros_overhead [--repeats 5]
+[--write-docs]`` (the figures go into docs/benchmarks.md only with ``--write-docs``).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from benchmarks.report import machine_line, write_section
 from chem_apc.config.schema import flatten
 from chem_apc.control import controller_from_config
 from chem_apc.control.config import controller_values
+from chem_apc.ros.isolation import DomainLease
 from chem_apc.ros.scenario_runner import isolated_env
 from chem_apc.sim.config import (
     SetpointSchedule,
@@ -122,8 +124,13 @@ def ros_rate(doc: dict, name: str) -> float:
 
 
 def ping_pong() -> np.ndarray:
-    """Round trips [s] of a raw rclpy ping-pong between two processes."""
-    env = isolated_env(None)
+    """Round trips [s] of a raw rclpy ping-pong between two processes, on a domain of
+    their own (leased as the runner leases its domains)."""
+    with DomainLease(env={}) as lease:
+        return _ping_pong(isolated_env(lease.domain))
+
+
+def _ping_pong(env: dict) -> np.ndarray:
     cmd = [sys.executable, "-m", "chem_apc.ros.pingpong"]
     echo = subprocess.Popen([*cmd, "echo"], env=env, cwd=REPO)
     try:
@@ -192,7 +199,9 @@ def markdown(rates: dict, floors: list[np.ndarray], repeats: int, load: str) -> 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args()
     load = " ".join(f"{v:.1f}" for v in os.getloadavg())
     docs = {n: (REPO / "config" / f"{n}.yaml").read_text() for n in SCENARIOS}
@@ -206,7 +215,7 @@ def main() -> None:
         print(f"repeat {rep + 1}: {rates}", flush=True)
     md = markdown(rates, floors, args.repeats, load)
     print(md)
-    if not args.no_write:
+    if args.write_docs:
         write_section("ros_overhead", md)
 
 

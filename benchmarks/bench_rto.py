@@ -206,11 +206,13 @@ def run(repeats: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args()
     section = run(args.repeats)
     print(section)
-    if not args.no_write:
+    if args.write_docs:
         write_section("rto", section)
 
 

@@ -163,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cycles", type=int, default=100_000)
     parser.add_argument("--every", type=float, default=2.0, help="sampling period [s]")
-    parser.add_argument("--no-doc", action="store_true", help="print, do not write the doc")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args(argv)
     # a domain no other chem_apc run on this host holds (or the caller's ROS_DOMAIN_ID)
     with DomainLease() as lease, tempfile.TemporaryDirectory(prefix="chem_apc_soak_") as tmp:
@@ -215,11 +217,9 @@ timeouts (missed or late answers) in the plant's log: {timeouts}; recorded measu
 {TABLE_HEAD}
 {rows}
 """
-    if args.no_doc:
-        print(text)
-    else:
+    if args.write_docs:
         write_section("soak", text)
-        print(text)
+    print(text)
     if proc.returncode != 0:
         print(log[-4000:], file=sys.stderr)
     return proc.returncode

@@ -16,6 +16,7 @@ Run: ``python -m benchmarks.bench_sweep`` (a few minutes).
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
@@ -71,7 +72,12 @@ def _cell(times: list[float]) -> str:
     return f"{np.median(t):.3f} ({t.min():.3f}-{t.max():.3f})"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
+    args = parser.parse_args(argv)
     load = os.getloadavg()[0]
     started = {}
     t0 = time.perf_counter()
@@ -92,7 +98,8 @@ def main() -> None:
         ex.close()
     text = _report(started, overhead, growth, cost, load)
     print(text)
-    write_section("sweep", text)
+    if args.write_docs:
+        write_section("sweep", text)
 
 
 def _report(started, overhead, growth, cost, load) -> str:

@@ -168,3 +168,12 @@ def _number(value: object) -> bool:
 def measurement_readers(scenario: Scenario, namespace: str) -> int:
     """How many of the scenario's nodes subscribe to ``<namespace>/measurements``."""
     return sum(n.reads_measurements_of() == namespace for n in scenario.nodes)
+
+
+def settings_table() -> str:
+    """The markdown table of ``RUNNER_SETTINGS`` that docs/runner.md shows."""
+    rows = ["| key | default | meaning |", "|---|---|---|"]
+    for key, (default, text) in RUNNER_SETTINGS.items():
+        shown = str(default).lower() if isinstance(default, bool) else default
+        rows.append(f"| `{key}` | `{shown}` | {text} |")
+    return "\n".join(rows)

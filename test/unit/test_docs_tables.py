@@ -70,3 +70,11 @@ def test_descriptor_ranges_come_from_the_schema():
                 r = d.integer_range[0]
                 assert (r.from_value, r.to_value) == (spec.lower, spec.upper), spec.name
             assert d.read_only == spec.read_only
+
+
+def test_runner_settings_table_in_docs_is_current():
+    """docs/runner.md shows chem_apc.ros.runner_scenario.settings_table() verbatim
+    (regenerate: paste its output into the 'Settings' section)."""
+    from chem_apc.ros.runner_scenario import settings_table
+
+    assert settings_table() in (README.parent / "docs" / "runner.md").read_text()
