@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      590efc749dc38673645a4c267e47d7982c9aa97488341ccc7b7cc2ea312cdaa6
+      5bf56ebf1e7fb3d213fc3d5570496004dbe7c971358af70cc8a340ae5267b699
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's nonlinear MPC example (section 3.5), closed
       loop over ROS.\n# Start C = 2 kmol/m3, T = 350 K; setpoint C = 5, T = 360 K
@@ -69,29 +69,6 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 101
     topic_metadata:
-      name: /cstr/mpc/prediction
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: volatile
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: reliable
-      serialization_format: cdr
-      type: std_msgs/msg/Float64MultiArray
-      type_description_hash: 
-        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 101
-    topic_metadata:
       name: /cstr/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
@@ -136,6 +113,29 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 101
+    topic_metadata:
+      name: /cstr/mpc/prediction
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 101
     topic_metadata:
       name: /clock
