@@ -6,9 +6,12 @@ Each top-level key of the scenario YAML that names a chem_apc node (``/cstr/mpc_
 is started as that installed executable, in that namespace, with the same YAML as its
 ``--params-file``, on a ROS domain of its own with DDS on the loopback (see below). The runner
 records the units' topics into a bag (sim-time stamps), waits until the plant finishes,
-stops the other nodes with SIGINT, writes a plot and KPIs, and exits non-zero if any node
-failed. An optional ``scenario_runner: {ros__parameters: {...}}`` block holds runner
-settings (``timeout_s``, ``storage``).
+stops the other nodes with SIGINT, judges the controllers from what they published
+(:class:`~chem_apc.ros.runner_verdict.ControlJudge`), writes a plot and KPIs, and exits
+non-zero if a node failed, the recording lost messages or control failed (the bag's
+``chem_apc.run_status`` says the same). An optional ``scenario_runner: {ros__parameters:
+{...}}`` block holds runner settings (``runner_scenario.RUNNER_SETTINGS``). ``--out`` must
+be new or empty (exit 2 otherwise).
 
 SIGINT and SIGTERM to the runner cut the run short the same orderly way: the plant is
 stopped, the controllers may answer its last step, the other nodes are stopped, the bag is
@@ -19,8 +22,10 @@ leaves no node behind; its MCAP bag lacks metadata.yaml and is rebuilt with
 ``chem_apc_bag recover``. Exit codes: see ``EXIT_CODES``.
 
 Isolation (:mod:`chem_apc.ros.isolation`): the domain is ``--domain``, else the caller's
-``ROS_DOMAIN_ID``, else one in 1..101 that no other chem_apc run on the host holds (an
-``flock`` held for the run, freed when it ends or dies); every node, and the runner's
+``ROS_DOMAIN_ID``, else one in 1..101 that no other chem_apc run on the host holds; it is
+locked in every case (an ``flock`` held for the run, freed when it ends or dies), and a
+domain another run holds is refused (exit 2) unless both share it with ``--share-domain``
+(then a foreign publisher on a recorded topic fails the run, exit 6); every node, and the runner's
 recorder, runs on the Fast DDS loopback profile (``isolation.loopback_env``: every socket
 on 127.0.0.1, discovery by unicast over the loopback), unless the caller names a Fast DDS
 profile file of their own (it wins) or sets ``CHEM_APC_DDS_LOOPBACK=0`` (discovery range
