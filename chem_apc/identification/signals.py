@@ -9,8 +9,10 @@ stream of one seeded ``numpy.random.SeedSequence``, so the MVs are independent a
 design is the same for the same seed; :func:`max_cross_correlation` reports how
 uncorrelated they came out.
 
-A PRBS is a maximum-length sequence (``scipy.signal.max_len_seq``) held ``switching_time``
-per bit; MV j uses the sequence shifted by ``j / nu`` of its period, which makes the
+A PRBS is a maximum-length sequence (``scipy.signal.max_len_seq``), each bit held
+``switching_time / 2`` (its runs average two bits, so switches come every
+``switching_time`` on average); MV j uses the sequence shifted by ``j / nu`` of its
+period, which makes the
 MVs' cross-correlation -1/period (practically zero).
 """
 
@@ -106,9 +108,10 @@ def prbs_design(
     sample_time: float,
     seed: int = 0,
 ) -> SignalDesign:
-    """A PRBS design (maximum-length sequence, each bit held ``switching_time``)."""
+    """A PRBS design (maximum-length sequence, mean time between switches
+    ``switching_time``)."""
     samples = _check(names, means, amplitudes, switching_time, duration, sample_time)
-    hold = max(int(round(switching_time / sample_time)), 1)
+    hold = max(int(round(switching_time / (2.0 * sample_time))), 1)  # runs average 2 bits
     bits_needed = math.ceil(samples / hold)
     nbits = max(int(math.ceil(math.log2(bits_needed + 1))), 3)
     rng = np.random.default_rng(seed)

@@ -7,7 +7,9 @@ applies ``mean + signal`` of the design (:mod:`~chem_apc.identification.signals`
 PRBS from the seed) to the tested MVs and holds the others.
 
 Limits, as closed-loop automated testers keep them: a CV within ``cv_margin`` x its range
-(default 10 %) of a limit backs off the tested MVs that push it there (those whose
+(default 10 %) of a limit, judged where its last change would take it in ``lookahead``
+intervals (default 3: the dead time and lag still to come), backs off the tested MVs that
+push it there (those whose
 deviation times ``gain_signs`` points at the limit; every deviating MV when no signs are
 given): they return to their operating value, and the step says so (WARN, the CV, its
 value and the limit, the MVs). An MV stays backed off until the CV is out of
@@ -138,6 +140,7 @@ class StepTestSettings:
     signal: str
     seed: int
     cv_margin: float
+    lookahead: float
     cv_lower: np.ndarray
     cv_upper: np.ndarray
     gain_signs: np.ndarray | None
@@ -186,6 +189,7 @@ def resolve_step_test(model: ProcessModel, values: dict) -> StepTestSettings:
         signal=values.get("signal", "gbn"),
         seed=int(values.get("seed", 0)),
         cv_margin=float(values.get("cv_margin", 0.1)),
+        lookahead=float(values.get("lookahead", 3.0)),
         cv_lower=_limits(model, values, "cv_lower", lo),
         cv_upper=_limits(model, values, "cv_upper", hi),
         gain_signs=np.sign(np.asarray(signs, float)).reshape(model.ny, len(mvs)) if signs else None,
@@ -216,6 +220,7 @@ class StepTestController:
         self.backoffs = 0
         self._u_last = self.mean.copy()
         self._started = False
+        self._y_last: np.ndarray | None = None
 
     @property
     def cv_names(self) -> tuple[str, ...]:
@@ -266,8 +271,11 @@ class StepTestController:
         the resume test for those inside ``RESUME_FACTOR`` x margin (text '')."""
         s = self.settings
         out = []
-        for i, value in enumerate(y):
+        slope = y - self._y_last if self._y_last is not None else np.zeros_like(y)
+        self._y_last = y.copy()
+        for i, now in enumerate(y):
             lo, hi = s.cv_lower[i], s.cv_upper[i]
+            value = now + s.lookahead * slope[i]
             if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
                 continue
             margin = s.cv_margin * (hi - lo)

@@ -15,6 +15,7 @@ NODE_ROLES = {
     "rto_node": "targets",
     "mpc_node": "controller",
     "rl_policy_node": "controller",
+    "step_test_node": "controller",
     "pid_node": "regulatory",
     "plant_sim_node": "plant",
 }

@@ -279,7 +279,12 @@ def _model_of(params: dict):
     overrides.update(
         {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("model_parameters.")}
     )
-    return create_model(str(params["model"]), overrides, str(params.get("model_module", "")))
+    return create_model(
+        str(params.get("model", "")),
+        overrides,
+        str(params.get("model_module", "")),
+        str(params.get("model_file", "")),
+    )
 
 
 def _cv_bounds(scenario: Scenario, node, fqn: str, factor: float) -> CvBounds | None:
