@@ -79,9 +79,12 @@ def test_a_large_test_is_backed_off_and_keeps_the_cv_inside_its_limits():
     assert ys.min() >= 340.0 and ys.max() <= 360.0
     assert test.backoffs > 5
     warned = [r.message for r in results if r.diagnostics["backed_off"]]
-    assert warned and "within 2 of its upper limit 360" in " ".join(warned) + " ".join(
-        r.message for r in results
-    ) or any("lower limit 340" in m for m in warned)
+    assert (
+        warned
+        and "within 2 of its upper limit 360"
+        in " ".join(warned) + " ".join(r.message for r in results)
+        or any("lower limit 340" in m for m in warned)
+    )
     assert all(r.level == 1 for r in results if r.diagnostics["backed_off"])  # WARN
 
 
@@ -100,7 +103,10 @@ def test_gain_signs_back_off_only_the_mv_that_pushes():
     """A drift of T toward its upper limit: with signs, only the MV whose deviation raises
     T is backed off; the other keeps testing."""
     values = {
-        "amplitudes": [1.0, 1.0], "switching_time": 5.0, "duration": 400.0, "seed": 1,
+        "amplitudes": [1.0, 1.0],
+        "switching_time": 5.0,
+        "duration": 400.0,
+        "seed": 1,
         "gain_signs": [1.0, -1.0],
     }
     ys, results, test = _run(values, 400, ramp=0.03)  # +12 K over the test
