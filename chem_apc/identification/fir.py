@@ -11,13 +11,16 @@ residuals assumed: coloured noise makes the bands too narrow).
 
 Per pair then:
 
-* dead time ``theta`` [samples]: the first lag ``l`` whose coefficient is significant
-  (``|h[l]| > 3 sigma[l]`` and ``> 5 %`` of the pair's largest coefficient), minus one
-  (``theta = 0``: the response starts one sample after the move, the zero-order hold's);
+* a first estimate of the dead time ``theta`` [samples]: the earlier of the first lag
+  whose coefficient is significant (``|h[l]| > 3 sigma[l]`` and ``> 5 %`` of the pair's
+  largest coefficient) and the first sample whose step response is above 3 sigma, minus
+  one (``theta = 0``: the response starts one sample after the move, the hold's);
 * a first- or second-order-plus-dead-time model fitted to the impulse coefficients by
   generalised least squares (weighted with the FIR covariance; ``scipy.optimize``),
-  ``theta`` searched over the estimate +-2 samples; the order per pair is the one with the
-  smaller AIC, ``m ln(WSSE/m) + 2 p`` (m coefficients, p = 2 or 3 parameters);
+  ``theta`` searched on 8 values from 0 to the estimate + 2 and refined +-3 around the
+  best; the order per pair is the one with the smaller AIC, ``m ln(WSSE/m) + 2 p``
+  (m coefficients, p = 2 or 3 parameters); a pair whose FIR gain is within 3 sigma of 0
+  and no coefficient above 4.5 sigma is a zero of the model (no states);
 * bands: gain and time constant +-2 sigma from the fitted parameters' covariance
   ``(J' J)^-1`` (which carries the FIR covariance through the whitening); dead time: the
   2.5 and 97.5 percentiles of the dead-time rule applied to 200 coefficient vectors drawn
@@ -84,6 +87,25 @@ def fit_fir(u: np.ndarray, y: np.ndarray, length: int) -> FirFit:
     return FirFit(h, cov, np.sqrt(var), length)
 
 
+def responds(h: np.ndarray, cov: np.ndarray) -> bool:
+    """Whether a pair has a response at all: its FIR gain ``sum(h)`` above 3 sigma, or one
+    coefficient above 4.5 sigma (an inverse or integrating response with a small sum).
+    A pair without is a zero of the model matrix, as APC engineers zero such curves."""
+    sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    gain_sd = math.sqrt(max(float(np.sum(cov)), 1e-300))
+    return abs(float(np.sum(h))) > 3.0 * gain_sd or bool(np.any(np.abs(h) > 4.5 * sd))
+
+
+def step_onset(h: np.ndarray, cov: np.ndarray) -> int:
+    """First sample whose step response is above 3 sigma (and of its final sign), minus
+    one [samples]: sees slow responses whose single coefficients stay in the noise."""
+    c = np.tril(np.ones((len(h), len(h))))
+    s = c @ h
+    sd = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", c, cov, c), 1e-300))
+    hits = np.flatnonzero((np.abs(s) > 3.0 * sd) & (np.sign(s) == np.sign(s[-1])))
+    return int(hits[0]) if hits.size else len(h) - 1
+
+
 def dead_time_rule(h: np.ndarray, sd: np.ndarray) -> int:
     """First significant lag minus one [samples]; the last lag when none is significant."""
     peak = float(np.max(np.abs(h))) if h.size else 0.0
@@ -133,8 +155,10 @@ class PairModel:
 def _fit_order(h, whiten, order, theta, dt, gain0, tau0):
     n = len(h)
 
+    tau_max = n * dt  # one FIR horizon: a slower lag is not resolved by this FIR length
+
     def residual(p):
-        taus = tuple(abs(t) for t in p[1:])
+        taus = tuple(min(abs(t), tau_max) for t in p[1:])
         return whiten @ (lag_impulse(p[0], taus, theta, n, dt) - h)
 
     start = [gain0, tau0] if order == 1 else [gain0, 0.7 * tau0, 0.3 * tau0]
@@ -147,7 +171,10 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
     h = fir.h[i, j]
     cov = fir.pair_cov(i, j)
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
-    theta0 = dead_time_rule(h, sd)
+    if not responds(h, cov):
+        band = 2.0 * math.sqrt(max(float(np.sum(cov)), 0.0))
+        return PairModel(0.0, (-band, band), 0, (0, 0), (), (math.nan, math.nan), 0, math.nan)
+    theta0 = min(dead_time_rule(h, sd), step_onset(h, cov))
     chol = np.linalg.cholesky(cov + 1e-12 * np.max(np.diag(cov)) * np.eye(len(h)))
     whiten = np.linalg.inv(chol)
     gain0 = float(np.sum(h)) or 1e-6
@@ -156,13 +183,25 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
     tau0 = max(dt * (reach[0] - theta0) if reach.size else dt, 0.5 * dt)
     best: dict[int, tuple] = {}
     m = len(h)
+    coarse = sorted({int(t) for t in np.round(np.linspace(0, min(m - 1, theta0 + 2), 8))})
     for order in (1, 2):
-        for theta in range(max(0, theta0 - 2), min(m - 1, theta0 + 2) + 1):
+        tried: set[int] = set()
+
+        def attempt(theta: int, order: int = order, tried: set = tried) -> None:
+            if theta in tried or not 0 <= theta < m:
+                return
+            tried.add(theta)
             res = _fit_order(h, whiten, order, theta, dt, gain0, tau0)
             wsse = float(np.sum(res.fun**2))
             aic = m * math.log(max(wsse, 1e-300) / m) + 2 * (order + 1)
             if order not in best or aic < best[order][0]:
                 best[order] = (aic, theta, res)
+
+        for theta in coarse:
+            attempt(theta)
+        centre = best[order][1]
+        for theta in range(centre - 3, centre + 4):  # refine around the coarse best
+            attempt(theta)
     order = min(best, key=lambda o: best[o][0])
     aic, theta, res = best[order]
     p = res.x
@@ -171,7 +210,8 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
     except np.linalg.LinAlgError:
         pcov = np.full((len(p), len(p)), np.inf)
     psd = np.sqrt(np.maximum(np.diag(pcov), 0.0))
-    taus = tuple(sorted((abs(float(t)) for t in p[1:]), reverse=True))
+    tau_max = m * dt
+    taus = tuple(sorted((min(abs(float(t)), tau_max) for t in p[1:]), reverse=True))
     dominant = 1 + int(np.argmax(np.abs(p[1:])))
     draws = rng.multivariate_normal(h, cov, size=DRAWS, method="cholesky")
     thetas = [dead_time_rule(d, sd) for d in draws]
@@ -203,12 +243,14 @@ def pair_state_space(pairs: list[list[PairModel]], dt: float):
         for j in range(nu):
             blocks.append((i, j, pairs[i][j]))
     n = sum(len(p.taus) for _, _, p in blocks)
-    lags = max(p.dead_time for _, _, p in blocks)
+    lags = max((p.dead_time for _, _, p in blocks if p.taus), default=0)
     a = np.zeros((n, n))
     taps = [np.zeros((n, nu)) for _ in range(lags + 1)]
     c = np.zeros((ny, n))
     row = 0
     for i, j, p in blocks:
+        if not p.taus:  # a zero of the model matrix: no states
+            continue
         poles = [math.exp(-dt / t) if t > 1e-9 else 0.0 for t in p.taus]
         for m, pole in enumerate(poles):
             a[row + m, row + m] = pole

@@ -22,8 +22,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from chem_apc.identification.data import StepTestData, check_identifiable
-from chem_apc.identification.fir import FirFit, dead_time_rule, fit_fir, fit_pair, pair_state_space
+from chem_apc.identification.data import IdentificationRefused, StepTestData, check_identifiable
+from chem_apc.identification.fir import (
+    FirFit,
+    fit_fir,
+    fit_pair,
+    pair_state_space,
+)
 from chem_apc.identification.subspace import identify_n4sid, state_space_step, step_metrics
 from chem_apc.models.base import Variable
 from chem_apc.models.discrete_linear import DiscreteLinearModel
@@ -209,6 +214,11 @@ def _fir_method(data, fir: FirFit, rng, fir_steps, fir_sd):
         for i in range(len(data.outputs))
     ]
     a, taps, c = pair_state_space(fitted, dt)
+    if a.shape[0] == 0:
+        raise IdentificationRefused(
+            "no CV responds to any MV above the noise: the test moved the MVs too little "
+            "for this noise; use larger amplitudes or a longer test"
+        )
     steps = state_space_step(a, taps, c, lags)
     pairs = []
     for i, cv in enumerate(data.outputs):
@@ -247,10 +257,11 @@ def _fir_method(data, fir: FirFit, rng, fir_steps, fir_sd):
 def _n4sid_method(data, fir: FirFit, u, y, settings, fir_steps):
     dt = data.sample_time
     nu, ny = len(data.inputs), len(data.outputs)
-    theta = np.zeros((ny, nu), int)
+    rng = np.random.default_rng(settings.seed)
+    theta = np.zeros((ny, nu), int)  # the FIR method's dead times shift the MVs per CV
     for i in range(ny):
         for j in range(nu):
-            theta[i, j] = dead_time_rule(fir.h[i, j], np.sqrt(np.diag(fir.pair_cov(i, j))))
+            theta[i, j] = fit_pair(fir, i, j, dt, rng).dead_time
     found = identify_n4sid(u, y, theta, settings.max_order, settings.horizon)
     lags = fir.length
     steps = state_space_step(found["A"], found["B_taps"], found["C"], lags)

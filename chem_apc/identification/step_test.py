@@ -103,6 +103,23 @@ STEP_TEST_SPECS = (
         upper=0.5,
     ),
     ParamSpec(
+        "lookahead",
+        "double",
+        3.0,
+        "a CV is judged where its last change would take it in this many intervals (the "
+        "dead time and lag still to come)",
+        "intervals",
+        lower=0.0,
+        upper=100.0,
+    ),
+    ParamSpec(
+        "watch_cvs",
+        "string_array",
+        (),
+        "CVs whose limits the test keeps; empty: every output with finite limits",
+        unique=True,
+    ),
+    ParamSpec(
         "cv_lower",
         "double_array",
         (),
@@ -141,6 +158,7 @@ class StepTestSettings:
     seed: int
     cv_margin: float
     lookahead: float
+    watched: np.ndarray
     cv_lower: np.ndarray
     cv_upper: np.ndarray
     gain_signs: np.ndarray | None
@@ -153,6 +171,15 @@ def _limits(model: ProcessModel, values: dict, key: str, default: np.ndarray) ->
     if len(given) != model.ny:
         raise ConfigError(f"'{key}' needs one value per output ({model.ny}), got {len(given)}")
     return np.asarray(given, float)
+
+
+def _watched(model: ProcessModel, names) -> np.ndarray:
+    if not names:
+        return np.ones(model.ny, bool)
+    mask = np.zeros(model.ny, bool)
+    for name in names:
+        mask[model.index("outputs", name)] = True
+    return mask
 
 
 def resolve_step_test(model: ProcessModel, values: dict) -> StepTestSettings:
@@ -190,6 +217,7 @@ def resolve_step_test(model: ProcessModel, values: dict) -> StepTestSettings:
         seed=int(values.get("seed", 0)),
         cv_margin=float(values.get("cv_margin", 0.1)),
         lookahead=float(values.get("lookahead", 3.0)),
+        watched=_watched(model, values.get("watch_cvs") or ()),
         cv_lower=_limits(model, values, "cv_lower", lo),
         cv_upper=_limits(model, values, "cv_upper", hi),
         gain_signs=np.sign(np.asarray(signs, float)).reshape(model.ny, len(mvs)) if signs else None,
@@ -275,6 +303,8 @@ class StepTestController:
         self._y_last = y.copy()
         for i, now in enumerate(y):
             lo, hi = s.cv_lower[i], s.cv_upper[i]
+            if not s.watched[i]:
+                continue
             value = now + s.lookahead * slope[i]
             if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
                 continue
