@@ -41,6 +41,7 @@ from chem_apc.bags.kpis import (
 from chem_apc.bags.reader import BagData, NamedSeries, read_bag
 from chem_apc.bags.regression import IGNORED_FIELDS, is_wall_time_field
 from chem_apc.bags.report_economics import EconomicsSeries, economics_series
+from chem_apc.bags.report_model_quality import model_quality_kpis, model_quality_lines
 
 __all__ = [
     "Comparison",
@@ -374,6 +375,7 @@ def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitCo
             "",
         ]
     lines += _economics_lines(kpis.get("economics"), ctx)
+    lines += model_quality_lines(kpis.get("model_quality"))
     lines += _solve_time_lines(kpis.get("solve_times") or {})
     for step in kpis["disturbance_steps"]:
         lines.append(
@@ -417,6 +419,7 @@ def write_report(
     limits = {**ctx.mv_limits, **dict(mv_limits or {})}
     econ = economics_series(data, namespace, ctx)
     kpis = compute_kpis(data, namespace, final_window, limits, ctx, econ)
+    kpis["model_quality"] = model_quality_kpis(data, namespace)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out / PNG_NAME, out / KPIS_NAME, out / MARKDOWN_NAME, kpis)
