@@ -85,6 +85,7 @@ def step_test_doc(p: Plant, seed: int = 1) -> dict:
         "mode": "lockstep",
         "lockstep_timeout_s": 20.0,
         "duration": p.test_duration,
+        "sample_time": p.sample_time,
         "measurement_noise_std": p.noise,
         "seed": seed,
     }
@@ -129,6 +130,7 @@ def loop_doc(p: Plant, model_keys: dict, seed: int = 2) -> dict:
         "mode": "lockstep",
         "lockstep_timeout_s": 20.0,
         "duration": p.loop_duration,
+        "sample_time": p.sample_time,
         "measurement_noise_std": p.noise,
         "seed": seed,
         "setpoint_schedule": {
@@ -279,6 +281,26 @@ REACTOR_COLUMN = Plant(
     mpc={
         "prediction_horizon": 30,
         "control_horizon": 5,
+        "cv_weights": [1.0, 1.0],
+        "move_weights": [0.1, 0.1],
+        "estimator": "bias",
+    },
+)
+
+CSTR_RTO_JACKET = Plant(
+    model="cstr_rto_jacket",
+    cvs=["T", "conversion"],
+    mvs=["Q", "F"],
+    amplitudes=[40.0, 0.3],
+    settling_time=10.0,
+    test_duration=100.0,
+    sample_time=0.1,
+    noise=[0.002, 0.002, 2.0, 5.0, 1.0, 0.1, 1.0],
+    disturbance=("T_feed", 6.7),
+    loop_duration=40.0,
+    mpc={
+        "prediction_horizon": 60,
+        "control_horizon": 8,
         "cv_weights": [1.0, 1.0],
         "move_weights": [0.1, 0.1],
         "estimator": "bias",

@@ -12,16 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 import yaml
+from test_identification import truth
 
 from chem_apc.bags import BagWriter
 from chem_apc.bags.kpis import SCENARIO_KEY
+from chem_apc.bags.reader import read_bag
 from chem_apc.bags.report import write_report
 from chem_apc.bags.report_model_quality import REIDENTIFY_FIT, model_quality_kpis
-from chem_apc.bags.reader import read_bag
 from chem_apc.bags.writer import named_array_msg
 from chem_apc.identification.signals import gbn_design
 from chem_apc.models.model_file import write_model_file
-from test_identification import truth
 
 
 def _bag(tmp_path, gain_factor: float, offset: float = 0.0):
