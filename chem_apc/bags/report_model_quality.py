@@ -15,8 +15,8 @@ third of the record), step W/2:
 (the window's mean error is left out: a constant offset is an unmeasured disturbance the
 bias takes, not a model error). A window counts only where the CV moved: its standard
 deviation above ``MOVED_NOISE_FACTOR`` x the measurement noise (estimated robustly from
-the sample-to-sample differences: 1.4826 x their median absolute deviation / sqrt 2). **Re-identify** when the median fit of the counted windows
-of a CV is below ``REIDENTIFY_FIT`` (50 %): then the model explains less than half of how
+the sample-to-sample differences: 1.4826 x their median absolute deviation / sqrt 2).
+**Re-identify** when the median fit of the counted windows of a CV is below ``REIDENTIFY_FIT`` (50 %): then the model explains less than half of how
 the CV moved with the MVs.
 """
 
