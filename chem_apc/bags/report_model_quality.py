@@ -16,8 +16,9 @@ third of the record), step W/2:
 bias takes, not a model error). A window counts only where the CV moved: its standard
 deviation above ``MOVED_NOISE_FACTOR`` x the measurement noise (estimated robustly from
 the sample-to-sample differences: 1.4826 x their median absolute deviation / sqrt 2).
-**Re-identify** when the median fit of the counted windows of a CV is below ``REIDENTIFY_FIT`` (50 %): then the model explains less than half of how
-the CV moved with the MVs.
+**Re-identify** when the median fit of the counted windows of a CV is below
+``REIDENTIFY_FIT`` (50 %): then the model explains less than half of how the CV moved
+with the MVs.
 """
 
 from __future__ import annotations
