@@ -28,6 +28,7 @@ from chem_apc.identification.fir import (
     fit_fir,
     fit_pair,
     pair_state_space,
+    responds,
 )
 from chem_apc.identification.subspace import identify_n4sid, state_space_step, step_metrics
 from chem_apc.models.base import Variable
@@ -225,7 +226,6 @@ def _fir_method(data, fir: FirFit, rng, fir_steps, fir_sd):
         row = []
         for j, mv in enumerate(data.inputs):
             p = fitted[i][j]
-            lo, hi = p.gain_band
             _, theta, tau = step_metrics(steps[:, i, j], dt)  # effective, as for N4SID
             half = 0.5 * (p.tau_band[1] - p.tau_band[0])
             row.append(
@@ -241,7 +241,7 @@ def _fir_method(data, fir: FirFit, rng, fir_steps, fir_sd):
                     steps[:, i, j],
                     fir_steps[:, i, j] - 2 * fir_sd[:, i, j],
                     fir_steps[:, i, j] + 2 * fir_sd[:, i, j],
-                    significant=not (lo <= 0.0 <= hi),
+                    significant=responds(fir.h[i, j], fir.pair_cov(i, j)),
                     detail=f"order {p.order} (AIC {p.aics})",
                 )
             )
