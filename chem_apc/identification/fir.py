@@ -15,12 +15,15 @@ Per pair then:
   whose coefficient is significant (``|h[l]| > 3 sigma[l]`` and ``> 5 %`` of the pair's
   largest coefficient) and the first sample whose step response is above 3 sigma, minus
   one (``theta = 0``: the response starts one sample after the move, the hold's);
-* a first- or second-order-plus-dead-time model fitted to the impulse coefficients by
+* a first-order, second-order or lead-lag (a direct path beside a first-order lag, as
+  ``product_rate = F C_B`` responds to F) plus-dead-time model fitted to the impulse
+  coefficients by
   generalised least squares (weighted with the FIR covariance; ``scipy.optimize``),
   ``theta`` searched on 8 values from 0 to the estimate + 2 and refined +-3 around the
-  best; the order per pair is the one with the smaller AIC, ``m ln(WSSE/m) + 2 p``
-  (m coefficients, p = 2 or 3 parameters); a pair whose FIR gain is within 3 sigma of 0
-  and no coefficient above 4.5 sigma is a zero of the model (no states);
+  best; the structure per pair is the one with the smallest AIC, ``m ln(WSSE/m) + 2 p``
+  (m coefficients, p = 3 or 4 parameters with the dead time); a pair whose FIR gain is
+  within 3 sigma of 0 and no coefficient above 4.5 sigma is a zero of the model (no
+  states);
 * bands: gain and time constant +-2 sigma from the fitted parameters' covariance
   ``(J' J)^-1`` (which carries the FIR covariance through the whitening); dead time: the
   2.5 and 97.5 percentiles of the dead-time rule applied to 200 coefficient vectors drawn
@@ -150,20 +153,40 @@ class PairModel:
     order: int
     aic: float
     aics: dict[int, float] = field(default_factory=dict)
+    paths: tuple = ()
+    """(gain, lags) of each parallel path; empty: one path (``gain``, ``taus``)."""
+
+    def path_list(self) -> tuple:
+        return self.paths or (((self.gain, self.taus),) if self.taus else ())
+
+
+PARAMETERS = {1: 2, 2: 3, 3: 3}
+"""Parameters per structure (dead time aside): 1 first order (K, tau), 2 second order
+(K, tau1, tau2), 3 lead-lag (K_direct, K_lag, tau: a direct path in parallel with a lag)."""
+
+
+def _structure_impulse(p, order: int, theta: int, n: int, dt: float, tau_max: float):
+    if order == 3:
+        tau = min(abs(p[2]), tau_max)
+        return lag_impulse(p[0], (0.0,), theta, n, dt) + lag_impulse(p[1], (tau,), theta, n, dt)
+    taus = tuple(min(abs(t), tau_max) for t in p[1:])
+    return lag_impulse(p[0], taus, theta, n, dt)
 
 
 def _fit_order(h, whiten, order, theta, dt, gain0, tau0):
     n = len(h)
-
     tau_max = n * dt  # one FIR horizon: a slower lag is not resolved by this FIR length
 
     def residual(p):
-        taus = tuple(min(abs(t), tau_max) for t in p[1:])
-        return whiten @ (lag_impulse(p[0], taus, theta, n, dt) - h)
+        return whiten @ (_structure_impulse(p, order, theta, n, dt, tau_max) - h)
 
-    start = [gain0, tau0] if order == 1 else [gain0, 0.7 * tau0, 0.3 * tau0]
-    res = least_squares(residual, start, method="lm", max_nfev=400)
-    return res
+    first = float(h[theta]) if theta < n else 0.0
+    start = {
+        1: [gain0, tau0],
+        2: [gain0, 0.7 * tau0, 0.3 * tau0],
+        3: [first, gain0 - first, tau0],
+    }[order]
+    return least_squares(residual, start, method="lm", max_nfev=400)
 
 
 def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -> PairModel:
@@ -184,7 +207,7 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
     best: dict[int, tuple] = {}
     m = len(h)
     coarse = sorted({int(t) for t in np.round(np.linspace(0, min(m - 1, theta0 + 2), 8))})
-    for order in (1, 2):
+    for order in (1, 2, 3):
         tried: set[int] = set()
 
         def attempt(theta: int, order: int = order, tried: set = tried) -> None:
@@ -193,7 +216,7 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
             tried.add(theta)
             res = _fit_order(h, whiten, order, theta, dt, gain0, tau0)
             wsse = float(np.sum(res.fun**2))
-            aic = m * math.log(max(wsse, 1e-300) / m) + 2 * (order + 1)
+            aic = m * math.log(max(wsse, 1e-300) / m) + 2 * (PARAMETERS[order] + 1)
             if order not in best or aic < best[order][0]:
                 best[order] = (aic, theta, res)
 
@@ -211,13 +234,22 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
         pcov = np.full((len(p), len(p)), np.inf)
     psd = np.sqrt(np.maximum(np.diag(pcov), 0.0))
     tau_max = m * dt
-    taus = tuple(sorted((min(abs(float(t)), tau_max) for t in p[1:]), reverse=True))
-    dominant = 1 + int(np.argmax(np.abs(p[1:])))
+    if order == 3:
+        gain = float(p[0] + p[1])
+        gain_sd = math.sqrt(max(float(pcov[0, 0] + pcov[1, 1] + 2 * pcov[0, 1]), 0.0))
+        tau = min(abs(float(p[2])), tau_max)
+        taus, dominant = (tau,), 2
+        paths = ((float(p[0]), (0.0,)), (float(p[1]), (tau,)))
+    else:
+        gain, gain_sd = float(p[0]), float(psd[0])
+        taus = tuple(sorted((min(abs(float(t)), tau_max) for t in p[1:]), reverse=True))
+        dominant = 1 + int(np.argmax(np.abs(p[1:])))
+        paths = ()
     draws = rng.multivariate_normal(h, cov, size=DRAWS, method="cholesky")
     thetas = [dead_time_rule(d, sd) for d in draws]
     return PairModel(
-        gain=float(p[0]),
-        gain_band=(float(p[0] - 2 * psd[0]), float(p[0] + 2 * psd[0])),
+        gain=gain,
+        gain_band=(gain - 2 * gain_sd, gain + 2 * gain_sd),
         dead_time=int(theta),
         dead_time_band=(int(np.percentile(thetas, 2.5)), int(np.percentile(thetas, 97.5))),
         taus=taus,
@@ -228,36 +260,37 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
         order=order,
         aic=aic,
         aics={o: best[o][0] for o in best},
+        paths=paths,
     )
 
 
 def pair_state_space(pairs: list[list[PairModel]], dt: float):
     """``A``, ``B_taps``, ``C`` of the model whose states are every pair's lags.
 
-    Each pair (i, j) contributes its first-order lags in series (``order`` states), fed
-    by ``u_j`` delayed ``dead_time`` samples; ``y_i`` sums its pairs' last states.
+    Each pair (i, j) contributes, per path, its first-order lags in series (one state
+    each, a lag of 0 being a one-sample state), fed by ``u_j`` delayed ``dead_time``
+    samples; ``y_i`` sums its paths' last states times their gains.
     """
     ny, nu = len(pairs), len(pairs[0])
     blocks = []
     for i in range(ny):
         for j in range(nu):
             blocks.append((i, j, pairs[i][j]))
-    n = sum(len(p.taus) for _, _, p in blocks)
-    lags = max((p.dead_time for _, _, p in blocks if p.taus), default=0)
+    n = sum(len(lags) for _, _, p in blocks for _, lags in p.path_list())
+    delay = max((p.dead_time for _, _, p in blocks if p.path_list()), default=0)
     a = np.zeros((n, n))
-    taps = [np.zeros((n, nu)) for _ in range(lags + 1)]
+    taps = [np.zeros((n, nu)) for _ in range(delay + 1)]
     c = np.zeros((ny, n))
     row = 0
     for i, j, p in blocks:
-        if not p.taus:  # a zero of the model matrix: no states
-            continue
-        poles = [math.exp(-dt / t) if t > 1e-9 else 0.0 for t in p.taus]
-        for m, pole in enumerate(poles):
-            a[row + m, row + m] = pole
-            if m == 0:
-                taps[p.dead_time][row, j] = 1.0 - pole
-            else:
-                a[row + m, row + m - 1] = 1.0 - pole
-        c[i, row + len(poles) - 1] = p.gain
-        row += len(poles)
+        for gain, lags in p.path_list():  # none for a zero of the model matrix
+            poles = [math.exp(-dt / t) if t > 1e-9 else 0.0 for t in lags]
+            for m, pole in enumerate(poles):
+                a[row + m, row + m] = pole
+                if m == 0:
+                    taps[p.dead_time][row, j] = 1.0 - pole
+                else:
+                    a[row + m, row + m - 1] = 1.0 - pole
+            c[i, row + len(poles) - 1] = gain
+            row += len(poles)
     return a, taps, c
