@@ -227,6 +227,8 @@ def _fir_method(data, fir: FirFit, rng, fir_steps, fir_sd):
         for j, mv in enumerate(data.inputs):
             p = fitted[i][j]
             _, theta, tau = step_metrics(steps[:, i, j], dt)  # effective, as for N4SID
+            if p.order == 3:  # lead-lag: not monotonic, so the structure's own figures
+                theta, tau = p.dead_time, p.taus[0]
             half = 0.5 * (p.tau_band[1] - p.tau_band[0])
             row.append(
                 PairReport(
