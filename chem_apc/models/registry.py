@@ -85,5 +85,8 @@ def create_model(
             )
         return cls(**dict(parameters or {}))
     if not name:
-        raise ConfigError("no model: set 'model' (a registered name) or 'model_file'")
+        raise ConfigError(
+            "missing required parameter 'model' (a registered model name), or give "
+            "'model_file' (a model JSON file)"
+        )
     return model_class(name, module)(**dict(parameters or {}))
