@@ -25,9 +25,10 @@ Per pair then:
   within 3 sigma of 0 and no coefficient above 4.5 sigma is a zero of the model (no
   states);
 * bands: gain and time constant +-2 sigma from the fitted parameters' covariance
-  ``(J' J)^-1`` (which carries the FIR covariance through the whitening); dead time: the
-  2.5 and 97.5 percentiles of the dead-time rule applied to 200 coefficient vectors drawn
-  from the FIR covariance; step response +-2 sigma from the FIR covariance.
+  ``(J' J)^-1`` (which carries the FIR covariance through the whitening; the time
+  constant's capped at the FIR horizon); dead time: the 2.5 and 97.5 percentiles of the
+  first estimate's rule applied to 200 coefficient vectors drawn from the FIR covariance;
+  step response +-2 sigma from the FIR covariance.
 """
 
 from __future__ import annotations
@@ -99,12 +100,17 @@ def responds(h: np.ndarray, cov: np.ndarray) -> bool:
     return abs(float(np.sum(h))) > 3.0 * gain_sd or bool(np.any(np.abs(h) > 4.5 * sd))
 
 
-def step_onset(h: np.ndarray, cov: np.ndarray) -> int:
+def step_sd(cov: np.ndarray) -> np.ndarray:
+    """Standard deviation of the step response samples 1..n from the FIR covariance."""
+    c = np.tril(np.ones((len(cov), len(cov))))
+    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", c, cov, c), 1e-300))
+
+
+def step_onset(h: np.ndarray, cov: np.ndarray, sd: np.ndarray | None = None) -> int:
     """First sample whose step response is above 3 sigma (and of its final sign), minus
     one [samples]: sees slow responses whose single coefficients stay in the noise."""
-    c = np.tril(np.ones((len(h), len(h))))
-    s = c @ h
-    sd = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", c, cov, c), 1e-300))
+    s = np.cumsum(h)
+    sd = step_sd(cov) if sd is None else sd
     hits = np.flatnonzero((np.abs(s) > 3.0 * sd) & (np.sign(s) == np.sign(s[-1])))
     return int(hits[0]) if hits.size else len(h) - 1
 
@@ -246,16 +252,17 @@ def fit_pair(fir: FirFit, i: int, j: int, dt: float, rng: np.random.Generator) -
         dominant = 1 + int(np.argmax(np.abs(p[1:])))
         paths = ()
     draws = rng.multivariate_normal(h, cov, size=DRAWS, method="cholesky")
-    thetas = [dead_time_rule(d, sd) for d in draws]
+    s_sd = step_sd(cov)
+    thetas = [min(dead_time_rule(d, sd), step_onset(d, cov, s_sd)) for d in draws]
     return PairModel(
         gain=gain,
         gain_band=(gain - 2 * gain_sd, gain + 2 * gain_sd),
         dead_time=int(theta),
         dead_time_band=(int(np.percentile(thetas, 2.5)), int(np.percentile(thetas, 97.5))),
         taus=taus,
-        tau_band=(
-            max(0.0, abs(float(p[dominant])) - 2 * psd[dominant]),
-            abs(float(p[dominant])) + 2 * psd[dominant],
+        tau_band=(  # capped at the FIR horizon, beyond which no lag is resolved
+            min(max(0.0, abs(float(p[dominant])) - 2 * psd[dominant]), tau_max),
+            min(abs(float(p[dominant])) + 2 * psd[dominant], tau_max),
         ),
         order=order,
         aic=aic,
