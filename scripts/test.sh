@@ -8,3 +8,10 @@ scripts/setup.sh
 ruff check .
 ruff format --check .
 python -m pytest test --durations=15 "$@"
+if [ "$#" = 0 ]; then
+  # Portability: the golden replays again on another torch kernel path (the portable default
+  # instead of AVX2/AVX-512) and another BLAS thread count, the test of the test included.
+  echo "test: golden replays on a second kernel path (ATEN_CPU_CAPABILITY=default CHEM_APC_BLAS_THREADS=2)"
+  ATEN_CPU_CAPABILITY=default CHEM_APC_BLAS_THREADS=2 \
+    python -m pytest test/ros/test_bag_regression.py test/unit/test_regression_tolerances.py -q
+fi

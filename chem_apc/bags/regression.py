@@ -6,17 +6,33 @@ A golden bag holds a closed-loop run: the plant side (``measurements``, ``mv_app
 (:mod:`chem_apc.ros.replay`) feeds the recorded plant side into the controller node under
 test in lockstep; this module compares what it answered with what the bag holds.
 
-Tolerances are per topic, in the variables' own units, ``|new - golden| <= atol + rtol *
-|golden|`` (see ``TOLERANCES``); ``/diagnostics`` statuses are compared field by field
-(:func:`compare_status`): level, message and every value, numbers within
-``DIAGNOSTIC_TOLERANCE`` (the nodes print 6 significant digits), text exactly, except the
-wall-time fields (``*_ms``: solve and step times) and ``IGNORED_FIELDS``. A difference
-is reported with the topic, the sim time, the variable and the size of the difference.
+Every number is compared numerically, ``|new - golden| <= atol + rtol * |golden|`` in the
+variable's own units, with a tolerance that follows from the arithmetic that produced it
+(``TOLERANCES`` and :class:`AnswerTolerances`; docs/bags.md, "Tolerances"):
+
+- a float64 controller (QP, NLP, Kalman filter): its answers are solutions of linear systems
+  solved in float64 (unit round-off 1.1e-16) whose condition numbers stay below about 1e8,
+  so another BLAS or LAPACK kernel moves them by about 1e-8 relative at most; 1e-6 leaves
+  two decades of room and is still far below the effect of any real change (a changed weight,
+  horizon or price moves the moves by 1e-3 of their range or more);
+- a float32 learned policy: the replay derives its bound from the network's weights
+  (:func:`chem_apc.learning.float_error.policy_disagreement`, a worst case over every input)
+  and passes it in, per action and per MV;
+- a number printed in a diagnostic string (``'0.05,355'``, ``'[-1.0, -0.057308]'``,
+  ``'T=380'``): the text around the numbers must be the same, and each number may differ by
+  the tolerance of its value plus the rounding of both printed values (the nodes print at most
+  6 significant digits or 6 decimals: :func:`printed_rounding`).
+
+Wall-time fields (``*_ms``: solve and step times) and ``IGNORED_FIELDS`` are not compared.
+A difference is reported with the topic, the sim time, the variable and the size of the
+difference.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -28,10 +44,11 @@ from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, BagError, typestore
 
 
 class Tolerance(NamedTuple):
-    """``|new - golden| <= atol + rtol * |golden|``, in the variable's units."""
+    """``|new - golden| <= atol + rtol * |golden|``, in the variable's units; ``atol`` may be
+    one value per element (per MV of an ``mv`` message, per component of a printed list)."""
 
     rtol: float
-    atol: float
+    atol: float | Sequence[float]
 
 
 TOLERANCES: dict[str, Tolerance] = {
@@ -42,7 +59,12 @@ TOLERANCES: dict[str, Tolerance] = {
 bytes into the same deterministic solvers, so answers agree to solver round-off; these
 bounds leave room for a different CPU or BLAS, not for a changed controller."""
 DEFAULT_TOLERANCE = Tolerance(rtol=1e-6, atol=1e-6)
-DIAGNOSTIC_TOLERANCE = Tolerance(rtol=1e-5, atol=1e-6)
+DIAGNOSTIC_TOLERANCE = Tolerance(rtol=1e-6, atol=1e-6)
+"""The values a float64 controller prints in its diagnostics (targets, estimates, moves):
+the same arithmetic as its moves, so the same bound; printing adds :func:`printed_rounding`."""
+PRINTED_DIGITS = 6
+"""The nodes print numbers with 6 significant digits (``:.6g``) or 6 decimals
+(``round(x, 6)``)."""
 WALL_TIME_FIELDS = ("solve_time_ms", "solve_time_s")
 WALL_TIME_SUFFIXES = ("_ms",)
 """Values that measure wall time (``solve_time_ms``, ``step_ms`` and every other ``*_ms`` of
@@ -188,7 +210,8 @@ def _compare_array(
         )
         return
     diff = np.abs(n - g)
-    limit = tol.atol + tol.rtol * np.abs(g)
+    atol = _atol(tol, g.shape[-1]) if g.ndim >= 1 and g.size else np.asarray(tol.atol, float)
+    limit = atol + tol.rtol * np.abs(g)
     bad = ~(diff <= limit) & ~(np.isnan(n) & np.isnan(g))
     if (
         g.ndim == 1 and len(g_names) == g.size
@@ -199,17 +222,79 @@ def _compare_array(
         index = np.unravel_index(flat, g.shape)
         name = g_names[index[-1]] if g_names else str(index)
         row = f" (prediction step {index[0]})" if g.ndim == 2 else ""
+        element_atol = float(np.broadcast_to(atol, g.shape)[index])
         out.add(
             f"{topic} at t={t_s:g} s: {name}{row} is {n[index]:.9g}, golden {g[index]:.9g}: "
-            f"differs by {diff[index]:.3g} (tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
+            f"differs by {diff[index]:.3g} (tolerance {element_atol:g} + {tol.rtol:g}*|golden|)"
         )
 
 
-def _numbers(text: str) -> np.ndarray | None:
-    try:
-        return np.asarray([float(x) for x in text.split(",")], dtype=float) if text else None
-    except ValueError:
+NUMBER = re.compile(r"[-+]?(?:nan|inf(?:inity)?|(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)", re.I)
+"""A number as Python, ``:g`` or ``str(list)`` print it."""
+
+
+def text_numbers(text: str) -> tuple[str, list[str]]:
+    """The text with every number replaced by ``#``, and the numbers' tokens, in order."""
+    return NUMBER.sub("#", text), NUMBER.findall(text)
+
+
+def printed_rounding(token: str) -> float:
+    """How far a printed number may be from the value it printed [the value's unit].
+
+    Half a unit in its last printed digit, and at most what the nodes' own printing rounds
+    off (:data:`PRINTED_DIGITS` significant digits or decimals; ``str`` drops trailing zeros,
+    so ``'0.5'`` may stand for 0.4999996): ``max(0.5e-6, 0.5 * 10**(e - 5))`` for a number of
+    decimal exponent ``e``. Not a finite number: 0.
+    """
+    value = float(token)
+    if not math.isfinite(value):
+        return 0.0
+    mantissa, _, exponent = token.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    half_unit = 0.5 * 10.0 ** (int(exponent or 0) - decimals)
+    magnitude = math.floor(math.log10(abs(value))) if value else -PRINTED_DIGITS
+    convention = max(0.5 * 10.0**-PRINTED_DIGITS, 0.5 * 10.0 ** (magnitude - PRINTED_DIGITS + 1))
+    return min(half_unit, convention)
+
+
+def _atol(tol: Tolerance, count: int) -> np.ndarray:
+    atol = np.asarray(tol.atol, dtype=float)
+    if atol.ndim == 0 or atol.size != count:
+        return np.full(count, float(np.max(atol)))
+    return atol
+
+
+def compare_printed(golden: str, new: str, tol: Tolerance) -> str | None:
+    """None when two printed values agree; else why not (text or the largest difference).
+
+    The text around the numbers must be equal; each number within the tolerance of its
+    value plus both printings' rounding (:func:`printed_rounding`); NaN matches NaN and an
+    infinity the same infinity.
+    """
+    g_text, g_tokens = text_numbers(golden)
+    n_text, n_tokens = text_numbers(new)
+    if g_text != n_text or len(g_tokens) != len(n_tokens):
+        return f"is {new!r}, golden {golden!r}"
+    if not g_tokens:
         return None
+    g = np.array([float(t) for t in g_tokens])
+    n = np.array([float(t) for t in n_tokens])
+    rounding = np.array(
+        [printed_rounding(a) + printed_rounding(b) for a, b in zip(g_tokens, n_tokens)]
+    )
+    with np.errstate(invalid="ignore"):
+        diff = np.abs(n - g)
+        limit = _atol(tol, g.size) + tol.rtol * np.abs(g) + rounding
+        same = (n == g) | (np.isnan(n) & np.isnan(g))
+        ok = same | (diff <= limit)
+    if ok.all():
+        return None
+    worst = int(np.argmax(np.where(ok, -1.0, np.nan_to_num(diff, nan=np.inf))))
+    return (
+        f"is {new}, golden {golden}: {g_tokens[worst]} -> {n_tokens[worst]} differs by "
+        f"{diff[worst]:.3g} (tolerance {limit[worst]:.3g}: {_atol(tol, g.size)[worst]:g} + "
+        f"{tol.rtol:g}*|golden| + printed rounding {rounding[worst]:.3g})"
+    )
 
 
 def _diagnostic_statuses(raw: RawMessage, fqns: Sequence[str]) -> list[Any]:
@@ -235,32 +320,43 @@ def is_wall_time_field(key: str) -> bool:
     return key in WALL_TIME_FIELDS or key.endswith(WALL_TIME_SUFFIXES)
 
 
-def compare_status(where: str, golden: Any, new: Any, out: RegressionResult) -> None:
+def compare_status(
+    where: str,
+    golden: Any,
+    new: Any,
+    out: RegressionResult,
+    tolerances: Mapping[str, Tolerance] | None = None,
+) -> None:
     """Compare two DiagnosticStatus messages by the fields that matter: the level, the
-    message, and every value except wall-time fields and ``IGNORED_FIELDS``; numbers (and
-    comma-separated number lists) within ``DIAGNOSTIC_TOLERANCE``, text exactly."""
+    message, and every value except wall-time fields and ``IGNORED_FIELDS``: the numbers in
+    a message or value within their tolerance (``tolerances[key]``, else
+    ``DIAGNOSTIC_TOLERANCE``) plus printing (:func:`compare_printed`), the text exactly."""
     g_values, n_values = _values(golden), _values(new)
     g_level, n_level = _level(golden), _level(new)
-    if g_level != n_level or golden.message != new.message:
+    message_diff = compare_printed(golden.message, new.message, DIAGNOSTIC_TOLERANCE)
+    if g_level != n_level or message_diff is not None:
         out.add(f"{where}: level {n_level} {new.message!r}, golden {g_level} {golden.message!r}")
-    tol = DIAGNOSTIC_TOLERANCE
+    tolerances = tolerances or {}
     for key in sorted(set(g_values) | set(n_values)):
         if is_wall_time_field(key) or key in IGNORED_FIELDS:
             continue
         g_text, n_text = g_values.get(key), n_values.get(key)
-        g, n = _numbers(g_text or ""), _numbers(n_text or "")
-        if g is None or n is None or g.shape != n.shape:
-            if g_text != n_text:
-                out.add(f"{where}: {key} is {n_text!r}, golden {g_text!r}")
+        if g_text is None or n_text is None:
+            out.add(f"{where}: {key} is {n_text!r}, golden {g_text!r}")
             continue
-        diff = np.abs(n - g)
-        ok = (diff <= tol.atol + tol.rtol * np.abs(g)) | (np.isnan(n) & np.isnan(g))
-        if not np.all(ok):
-            out.add(
-                f"{where}: {key} is {n_text}, golden {g_text}: differs by "
-                f"{float(np.max(np.where(ok, 0.0, np.nan_to_num(diff, nan=np.inf)))):.3g} "
-                f"(tolerance {tol.atol:g} + {tol.rtol:g}*|golden|)"
-            )
+        problem = compare_printed(g_text, n_text, tolerances.get(key, DIAGNOSTIC_TOLERANCE))
+        if problem is not None:
+            out.add(f"{where}: {key} {problem}")
+
+
+@dataclass(frozen=True)
+class AnswerTolerances:
+    """One node's tolerances where its arithmetic is not the float64 default: per answered
+    topic (relative name: ``mv``) and per diagnostic key (``action``), with the reason."""
+
+    topics: Mapping[str, Tolerance] = field(default_factory=dict)
+    diagnostics: Mapping[str, Tolerance] = field(default_factory=dict)
+    reason: str = ""
 
 
 def compare_answers(
@@ -269,19 +365,28 @@ def compare_answers(
     namespace: str,
     controller_fqns: Sequence[str],
     answered: Sequence[str] = CONTROLLER_SIDE,
+    tolerances: Mapping[str, AnswerTolerances] | None = None,
 ) -> RegressionResult:
     """Compare the answers (``answered``: the nodes under test's topics, relative to
     ``namespace``) of a golden bag with a replay's, and the statuses of ``controller_fqns``.
 
     Both are lists of :class:`RawMessage` stamped with the step's sim time; messages are
-    paired per topic in order, and each pair must carry the same stamp.
+    paired per topic in order, and each pair must carry the same stamp. ``tolerances``
+    (per node name, as in ``controller_fqns``) replace ``TOLERANCES`` for the nodes whose
+    arithmetic differs (a float32 policy).
     """
     out = RegressionResult()
+    tolerances = tolerances or {}
+    own = [tolerances[f] for f in controller_fqns if f in tolerances]
     topics = [unit_topic(namespace, name) for name in answered]
     for topic in topics:
         g = [m for m in golden if m.topic == topic]
         n = [m for m in new if m.topic == topic]
-        tol = TOLERANCES.get(topic[len(namespace.rstrip("/")) + 1 :], DEFAULT_TOLERANCE)
+        name = topic[len(namespace.rstrip("/")) + 1 :]
+        tol = next(
+            (t.topics[name] for t in own if name in t.topics),
+            TOLERANCES.get(name, DEFAULT_TOLERANCE),
+        )
         _compare_sequence(topic, g, n, tol, out)
     g_diag = _statuses(golden, controller_fqns)
     n_diag = _statuses(new, controller_fqns)
@@ -294,7 +399,9 @@ def compare_answers(
         where = f"/diagnostics {g.name} at t={gs * 1e-9:g} s"
         if gs != ns:
             out.add(f"{where}: the replay's status is stamped t={ns * 1e-9:g} s")
-        compare_status(where, g, n, out)
+        fqn = next((f for f in controller_fqns if controller_status(g.name, [f])), "")
+        node = tolerances.get(fqn)
+        compare_status(where, g, n, out, node.diagnostics if node else None)
     return out
 
 

@@ -44,6 +44,7 @@ from chem_apc.bags.regression import (
 )
 from chem_apc.errors import ChemApcError, ConfigError
 from chem_apc.ros.recorder import message_class
+from chem_apc.ros.replay_tolerances import node_tolerances
 from chem_apc.ros.scenario_runner import NODE_ROLES, NodeProcess, parse_scenario
 
 STEP_TIMEOUT_S = 30.0
@@ -286,15 +287,16 @@ def replay(
     if outcome.result.passed:
         kept = {*replayer.answer_topics, "/diagnostics"}
         golden_answers = [m for m in golden.messages if m.topic in kept]
-        outcome.result = _compare_all(golden_answers, outcome.answers, answered, fqns)
+        tolerances = node_tolerances(nodes, spec.path.resolve().parent)
+        outcome.result = _compare_all(golden_answers, outcome.answers, answered, fqns, tolerances)
     return outcome
 
 
-def _compare_all(golden, new, answered: Answered, fqns) -> RegressionResult:
+def _compare_all(golden, new, answered: Answered, fqns, tolerances) -> RegressionResult:
     total = RegressionResult()
     for ns, names in sorted(answered.items()):
         mine = [f for f in fqns if f.startswith(ns.rstrip("/") + "/")]
-        part = compare_answers(golden, new, ns, mine, names)
+        part = compare_answers(golden, new, ns, mine, names, tolerances)
         total.compared.update(part.compared)
         for text in part.problems:
             total.add(text)

@@ -110,3 +110,46 @@ def test_a_changed_mpc_weight_fails_the_hierarchy_regression(tmp_path):
     assert float(match.group(1)) > 1e-6
     # the RTO under it is unchanged: none of its answers differ
     assert not any(RTO_DIFFERENCE.match(p) for p in outcome.result.problems)
+
+
+def test_a_changed_policy_file_fails_the_rl_regression(tmp_path):
+    """The float32 policy's tolerance (its worst-case kernel bound, ~1e-3 of the action) still
+    catches an edited network: the output layer's bias moved by 0.01 (one percent of the
+    action range) fails the replay on the moves."""
+    import shutil
+
+    import torch
+
+    from chem_apc.learning.policy import shipped_path
+
+    stem = shipped_path("cstr_ppo")
+    changed = tmp_path / "cstr_ppo_changed"
+    shutil.copy(stem.with_suffix(".json"), changed.with_suffix(".json"))
+    state = torch.load(stem.with_suffix(".pt"), weights_only=True)
+    last_bias = [k for k in state if k.endswith("bias")][-1]
+    state[last_bias] = state[last_bias] + 0.01
+    torch.save(state, changed.with_suffix(".pt"))
+    doc = yaml.safe_load((golden_dir("cstr_rl") / "scenario.yaml").read_text())
+    block = next(v for k, v in doc.items() if k.endswith("/rl_policy_node"))["ros__parameters"]
+    block["policy"] = str(changed)
+    path = tmp_path / "cstr_rl_changed.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    outcome = replay(golden_dir("cstr_rl"), scenario=path, log_dir=tmp_path)
+    assert not outcome.result.passed
+    text = outcome.result.summary()
+    assert "/cstr/mv at t=" in text and "tolerance" in text, text
+
+
+def test_the_kernel_path_is_the_one_the_pass_asks_for():
+    """The second pass of scripts/test.sh forces torch's portable kernels: the replayed nodes
+    inherit the environment, and so does this process, which checks torch took it."""
+    import os
+
+    import torch
+
+    forced = os.environ.get("ATEN_CPU_CAPABILITY")
+    capability = torch.backends.cpu.get_cpu_capability()
+    if forced:
+        assert capability == forced.upper(), capability
+    else:
+        assert capability in ("DEFAULT", "AVX2", "AVX512", "ZVECTOR", "NEON", "SVE256")
