@@ -5,9 +5,12 @@ controller node, via ``controller_module: chem_apc.learning.controller``) runs i
 MPC: same ``initialize``/``step`` contract, same result type, and the node base's safety
 filter on every move. What it adds to the contract:
 
-* an observation outside the policy's training range (a feature outside the range the
-  network was trained on, see :class:`~chem_apc.learning.features.ObservationScaling`)
-  holds ``u_prev`` with status ``NOT_SOLVED``, WARN, and names the features;
+* a setpoint outside the range the policy was trained on (the artifact's
+  ``setpoint_range``, bounds inclusive), or an observation outside its training range (a
+  feature outside the range the network was trained on, see
+  :class:`~chem_apc.learning.features.ObservationScaling`), holds ``u_prev`` with status
+  ``NOT_SOLVED``, WARN, and says why; after ``max_consecutive_holds`` holds in a row
+  (counted in ``consecutive_failures``) the hold is reported at ERROR;
 * ``result.timing.step`` and ``diagnostics['inference_ms']`` are the inference time;
 * batch policies count time from the last ``initialize`` (or the first step), one
   sample per ``step``: the batch starts when the controller is switched on.
@@ -40,17 +43,23 @@ class PolicySettings:
     Attributes:
         policy: a shipped artifact name ('batch_dqn', 'cstr_ppo') or a ``<stem>`` path.
         sample_time: control interval [model time unit]; must be the policy's.
+        max_consecutive_holds: holds in a row (setpoint or observation outside the
+            training range, non-finite input) after which a hold is reported at ERROR.
     """
 
     policy: str
     sample_time: float = 0.0
+    max_consecutive_holds: int = 3
 
 
 class PolicyController:
     """Runs a :class:`LearnedPolicy` under the controller contract."""
 
     def __init__(self, model: ProcessModel, settings: PolicySettings) -> None:
-        self.policy = LearnedPolicy.load(settings.policy)
+        try:
+            self.policy = LearnedPolicy.load(settings.policy)
+        except ConfigError as exc:
+            raise ConfigError(f"'policy' {settings.policy!r}: {exc}") from exc
         if self.policy.model.name != model.name:
             raise ConfigError(
                 f"policy '{settings.policy}' was trained on model '{self.policy.model.name}', "
@@ -68,6 +77,7 @@ class PolicyController:
         self._cv_names: tuple[str, ...] = (str(cv),) if features.kind == "tracking" else ()
         self.modes = VariableModes()
         self.steps = 0
+        self.holds = 0
         self._u_last: np.ndarray | None = None
 
     @property
@@ -78,10 +88,43 @@ class PolicyController:
         """Restart: the features forget their memory and time starts at 0."""
         self.policy.reset()
         self.steps = 0
+        self.holds = 0
         self._u_last = np.asarray(u, float).copy()
 
+    def resume(self, u: np.ndarray) -> None:
+        """Take over again after another controller ran (the batch clock runs on): the
+        features forget their memory, as at a start, and the hold count restarts."""
+        self.policy.reset()
+        self.holds = 0
+        self._u_last = np.asarray(u, float).copy()
+
+    def tick(self) -> None:
+        """One interval passed under another controller (the batch clock counts it)."""
+        self.steps += 1
+
     def _refused(self, u: np.ndarray, message: str) -> MPCResult:
-        return MPCResult(SolveStatus.NOT_SOLVED, u.copy(), DiagnosticLevel.WARN, message)
+        self.holds += 1
+        limit = self.settings.max_consecutive_holds
+        level = DiagnosticLevel.WARN
+        if self.holds >= limit:
+            level = DiagnosticLevel.ERROR
+            message += f" ({self.holds} holds in a row, limit {limit} 'max_consecutive_holds')"
+        result = MPCResult(SolveStatus.NOT_SOLVED, u.copy(), level, message)
+        result.consecutive_failures = self.holds
+        return result
+
+    def range_problem(self, y: np.ndarray, setpoints: np.ndarray, u_prev: np.ndarray) -> str:
+        """Why the policy would refuse this sample as outside its training range ('' if
+        it would not), without changing its memory; the integrated error is taken as it
+        would be after :meth:`resume` (0)."""
+        sp = float(setpoints[0]) if len(setpoints) else 0.0
+        problem = self.policy.setpoint_problem(sp)
+        if problem:
+            return problem
+        t = self.steps * self.settings.sample_time
+        raw = self.policy.features.peek(y, u_prev, sp, t)
+        bad = self.policy.scaling.out_of_range(raw)
+        return f"observation {bad} outside the policy's training range" if bad else ""
 
     def step(
         self,
@@ -103,7 +146,13 @@ class PolicyController:
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(sp))):
             return self._refused(u_prev, "measurement or setpoint not finite; holding")
         t = self.steps * self.settings.sample_time
-        step = self.policy.act(y, u_prev, float(sp[0]) if sp.size else 0.0, t)
+        setpoint = float(sp[0]) if sp.size else 0.0
+        problem = self.policy.setpoint_problem(setpoint)
+        if problem:  # refused before the features integrate an error it was not trained on
+            self.steps += 1
+            self._u_last = u_prev.copy()
+            return self._refused(u_prev, f"{problem}; holding the current move")
+        step = self.policy.act(y, u_prev, setpoint, t)
         self.steps += 1
         elapsed = time.perf_counter() - start
         info = {"inference_ms": step.inference_time_s * 1e3, "policy_time": t}
@@ -114,6 +163,7 @@ class PolicyController:
                 "holding the current move",
             )
         else:
+            self.holds = 0
             result = MPCResult(SolveStatus.OPTIMAL, step.u, solver_status="inference")
             info["action"] = str(np.round(step.action, 6).tolist())
         result.solve_time_s = step.inference_time_s
@@ -128,6 +178,7 @@ class PolicyController:
             settings.sample_time and not np.isclose(settings.sample_time, self.settings.sample_time)
         ):
             raise ConfigError("'policy' and 'sample_time' are structural: restart the node")
+        self.settings = replace(self.settings, max_consecutive_holds=settings.max_consecutive_holds)
 
     def set_modes(self, modes: VariableModes, u_current: Sequence[float]) -> None:
         """Accept modes (the node's safety filter holds out-of-service MVs)."""
@@ -145,7 +196,11 @@ def learned_policy(model: ProcessModel, settings) -> PolicyController:
                 "controller 'learned_policy' needs a 'policy' artifact: run it in "
                 "rl_policy_node (parameter 'policy'), not mpc_node"
             )
-        settings = PolicySettings(str(settings.policy), float(getattr(settings, "sample_time", 0)))
+        settings = PolicySettings(
+            str(settings.policy),
+            float(getattr(settings, "sample_time", 0)),
+            int(getattr(settings, "max_consecutive_holds", 3)),
+        )
     return PolicyController(model, settings)
 
 
@@ -167,7 +222,22 @@ RL_POLICY_SPECS = (
         read_only=True,
     ),
     ParamSpec(
-        "setpoints", "double_array", (), "CV targets; empty: the CV's nominal value", "output units"
+        "setpoints",
+        "double_array",
+        (),
+        "CV targets; empty: the CV's nominal value; outside the range the policy was trained "
+        "on (its artifact's setpoint_range) the policy holds, or the fallback takes over",
+        "output units",
+    ),
+    ParamSpec(
+        "max_consecutive_holds",
+        "integer",
+        3,
+        "holds in a row (setpoint or observation outside the policy's training range) after "
+        "which the hold is reported at ERROR",
+        "steps",
+        lower=1,
+        upper=1_000_000,
     ),
     ParamSpec(
         "mv_lower",
@@ -195,11 +265,21 @@ RL_POLICY_SPECS = (
 """rl_policy_node's own parameters (with MODEL_SELECTION_SPECS and CONTROLLER_NODE_SPECS)."""
 
 
-def rl_policy_schema() -> Schema:
-    """The full parameter schema of rl_policy_node."""
+def rl_policy_schema(with_fallback: bool = False) -> Schema:
+    """The full parameter schema of rl_policy_node: with ``with_fallback`` also the
+    fallback controller's settings (``fallback.<mpc_node parameter>``)."""
     from chem_apc.control.config import CONTROLLER_NODE_SPECS
+    from chem_apc.learning.fallback import FALLBACK_CONTROLLER, fallback_specs
 
-    return Schema("rl_policy_node", MODEL_SELECTION_SPECS + RL_POLICY_SPECS + CONTROLLER_NODE_SPECS)
+    extra = fallback_specs() if with_fallback else ()
+    return Schema(
+        "rl_policy_node",
+        MODEL_SELECTION_SPECS
+        + RL_POLICY_SPECS
+        + (FALLBACK_CONTROLLER,)
+        + CONTROLLER_NODE_SPECS
+        + extra,
+    )
 
 
 def _array(values: dict, key: str, default: np.ndarray) -> np.ndarray:

@@ -11,6 +11,10 @@ rewinds the simulator, it never rebuilds it) and one registered model:
   concentration setpoint that can be reached inside the MV and CV limits (4.5-6.5 mol/L,
   see ``rl_cstr``'s docstring: the chapter's C = 3 needs T >= 373 K).
 
+Both put the raw measurement (every model output, ``model.output_names`` order, with its
+noise, as a controller would read it) in ``info['y']`` at reset and at every step, so a
+model-based controller can run on the same environment (see ``CSTRTrackingEnv.step_mv``).
+
 Constraint handling (both): the action map clips MVs to their bounds and its step size is
 the rate limit, so MV limits hold by construction. The CV limit (reactor temperature at or
 below ``model.cv_limits``, 375 K) is learned: crossing it ends the episode (``terminated``)
@@ -63,7 +67,10 @@ class BatchEnvConfig:
         initial_charge: (low, high) of the initial C_A drawn at reset [mol/L].
         measurement_noise_std: per output (C_A, C_B, C_C, T) [output units].
         violation_penalty: return when the CV limit is crossed [mol/L of C_B].
-        discount: the learner's gamma; the shaping below is exact for it.
+        discount: the learner's gamma, for which the shaping below is exact: the
+            return discounted by it is ``discount**(N-1)`` x the final C_B (N steps);
+            with the default 1 (the shipped DQN's gamma, a finite batch) the return is
+            exactly the final C_B.
         reward_scale: rewards are multiplied by it (1/reward_scale mol/L per unit).
         terminate_on_violation: end the episode at a CV violation (training); False
             (evaluation) counts it in ``info`` and carries on.
@@ -74,7 +81,7 @@ class BatchEnvConfig:
     initial_charge: tuple[float, float] = (9.5, 10.5)
     measurement_noise_std: tuple[float, ...] = (0.02, 0.02, 0.02, 0.1)
     violation_penalty: float = 2.0
-    discount: float = 0.99
+    discount: float = 1.0
     reward_scale: float = 1.0
     terminate_on_violation: bool = True
 
@@ -85,8 +92,9 @@ class BatchReactorEnv(gym.Env):
     Observation (scaled, see :data:`BATCH_SCALING`): measured C_A, C_B [mol/L], the
     temperature set by the last move [K], time left [min]. Reward: the potential-based
     shaping ``gamma C_B[k+1] - C_B[k]`` (true C_B) with the terminal value C_B at the end,
-    so the discounted return ranks policies exactly as C_B at the batch end does
-    (Ng, Harada, Russell 1999); a CV violation ends the batch with ``-violation_penalty``.
+    so the return discounted by gamma is ``gamma**(N-1)`` x C_B at the batch end and ranks
+    policies exactly as it does (Ng, Harada, Russell 1999); a CV violation ends the batch
+    with ``-violation_penalty``. ``info['y']``: the measured outputs.
     """
 
     metadata = {"render_modes": []}
@@ -129,7 +137,11 @@ class BatchReactorEnv(gym.Env):
         )
         self.features.reset()
         self._y = self.sim.measure()
-        return self._obs(), {"C_B": 0.0, "T": T0, "C_A0": ca0}
+        return self._obs(), {"C_B": 0.0, "T": T0, "C_A0": ca0, "y": self._y.copy()}
+
+    def setpoint_ranges(self) -> dict[str, tuple[float, float]]:
+        """No setpoints: the batch maximises C_B at its end."""
+        return {}
 
     def step(self, action):
         u = self.actions.apply(action, self.sim.u)
@@ -147,7 +159,7 @@ class BatchReactorEnv(gym.Env):
         else:
             reward = self.config.discount * cb - cb_before
         reward *= self.config.reward_scale
-        info = {"C_B": cb, "T": float(u[0]), "violation": violation}
+        info = {"C_B": cb, "T": float(u[0]), "violation": violation, "y": self._y.copy()}
         stop = violation and self.config.terminate_on_violation
         return self._obs(), float(reward), bool(done or stop), False, info
 
@@ -210,7 +222,8 @@ class CSTRTrackingEnv(gym.Env):
     """CSTR concentration tracking with feed flow (absolute) and temperature (increment).
 
     Observation (scaled, see :func:`cstr_scaling`): C error and setpoint [mol/L], the
-    integrated error [mol/L min], the previous F [m3/min] and T [K]. Action in [-1, 1]^2:
+    integrated error [mol/L min], the previous F [m3/min] and T [K]; ``info['y']``: the
+    measured C [mol/L] and T_measured [K]. Action in [-1, 1]^2:
     F = 0.1 + 0.05 a0 (the chapter's map), T += 5 a1 K (the 10 K/min rate limit). Reward:
     ``-|C - C_sp| - move_penalty |a|_1`` on the true C; a CV violation ends the episode with
     ``-violation_penalty``; the time limit truncates.
@@ -277,7 +290,16 @@ class CSTRTrackingEnv(gym.Env):
         )
         self.features.reset()
         self._y = self.sim.measure()
-        return self._obs(), {"setpoint": self.setpoint(0.0)}
+        return self._obs(), {"setpoint": self.setpoint(0.0), "y": self._y.copy()}
+
+    def setpoint_ranges(self) -> dict[str, tuple[float, float]]:
+        """The setpoints this environment draws: ``setpoint_range`` for C [mol/L]
+        (the fixed scenario's two setpoints when one is set)."""
+        if self.config.fixed_scenario is not None:
+            s = self.config.fixed_scenario
+            pair = (s["setpoint"], s["setpoint_after"])
+            return {"C": (float(min(pair)), float(max(pair)))}
+        return {"C": tuple(float(v) for v in self.config.setpoint_range)}
 
     def step(self, action):
         u = self.actions.apply(action, self.sim.u)
@@ -309,6 +331,7 @@ class CSTRTrackingEnv(gym.Env):
             "u": u.copy(),
             "violation": violation,
             "cv": true_cv,
+            "y": self._y.copy(),
         }
         return self._obs(), float(reward), bool(stop), bool(truncated), info
 

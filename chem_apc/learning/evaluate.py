@@ -53,9 +53,10 @@ CSTR_MPC_CONFIG = {
 }
 """The NMPC oracle (IPOPT to convergence every step, not the real-time iteration): tracks
 C, estimates C_in with its EKF; T_measured equals the T move, so the CV limit of 375 K is
-a hard MV limit for it. T_measured is a second CV with weight 0
-only because the NMPC's NLP (nmpc_nlp.build_tracking_nlp) fails to build with a single CV
-and no soft state bounds (a 1x0 against 0x1 slack slice); its setpoint has no effect."""
+a hard MV limit for it. T_measured is a second CV with weight 0: it changes nothing but
+the predictions published (its setpoint has no effect), and keeps the shipped figures and
+the golden bag ``cstr_rl_mpc`` as measured. The NMPC with C as its only CV builds and gives
+the same moves (``test_learning_fallback.py`` checks it)."""
 
 
 @dataclass
@@ -70,11 +71,12 @@ class Episode:
 
 
 def _run_batch(env: BatchReactorEnv, seed: int, decide) -> Episode:
-    env.reset(seed=seed)
-    violations, times, done, info = 0, [], False, {}
+    """``decide(env, y)``: the action from the measured outputs ``y`` (``info['y']``)."""
+    _, info = env.reset(seed=seed)
+    violations, times, done = 0, [], False
     while not done:
         start = time.perf_counter()
-        action = decide(env)
+        action = decide(env, info["y"])
         times.append(time.perf_counter() - start)
         _, _, terminated, truncated, info = env.step(action)
         violations += int(info["violation"])
@@ -89,7 +91,7 @@ def evaluate_batch(policy: LearnedPolicy, seeds=EVALUATION_SEEDS) -> list[dict]:
     rows = []
     for seed in seeds:
         policy.reset()
-        ep = _run_batch(env, seed, lambda e: int(policy.act(e._y, e.sim.u, 0.0, e.sim.t).action))
+        ep = _run_batch(env, seed, lambda e, y: int(policy.act(y, e.sim.u, 0.0, e.sim.t).action))
         _, start = env.reset(seed=seed)
         # the kinetics are linear in the concentrations, so the optimal path does not
         # depend on the charge C_A0 and its value scales with it: one oracle per T0
@@ -97,7 +99,7 @@ def evaluate_batch(policy: LearnedPolicy, seeds=EVALUATION_SEEDS) -> list[dict]:
             oracles[start["T"]] = batch_oracle(start["T"], 10.0, env.config.batch_end_time)
         oracle = oracles[start["T"]]
         moves = iter(oracle.discrete_moves)
-        replay = _run_batch(env, seed, lambda e, m=moves: next(m))
+        replay = _run_batch(env, seed, lambda e, y, m=moves: next(m))
         rows.append(
             {
                 "seed": seed,
@@ -124,22 +126,23 @@ def cstr_mpc():
 
 
 def _run_cstr(env: CSTRTrackingEnv, seed: int, controller) -> Episode:
-    env.reset(seed=seed)
+    """One episode of the policy or the NMPC, both on the measurement ``info['y']``."""
+    _, info = env.reset(seed=seed)
     iae, violations, times, done = 0.0, 0, [], False
     is_policy = isinstance(controller, LearnedPolicy)
     if is_policy:
         controller.reset()
     else:
-        controller.initialize(env._y, env.sim.u.copy())
+        controller.initialize(info["y"], env.sim.u.copy())
     while not done:
         sp = env.setpoint(env.sim.t)
         start = time.perf_counter()
         if is_policy:
-            step = controller.act(env._y, env.sim.u, sp, env.sim.t)
+            step = controller.act(info["y"], env.sim.u, sp, env.sim.t)
             times.append(time.perf_counter() - start)
             result = env.step(step.action)
         else:
-            u = controller.step(env._y, [sp, 368.0], env.sim.u.copy()).u
+            u = controller.step(info["y"], [sp, 368.0], env.sim.u.copy()).u
             times.append(time.perf_counter() - start)
             result = env.step_mv(u)
         _, _, terminated, truncated, info = result

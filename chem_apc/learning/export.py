@@ -1,5 +1,9 @@
 """Export a trained stable-baselines3 policy to a torch-only artifact (training time only).
 
+The JSON (format :data:`~chem_apc.learning.artifact.FORMAT`) records, beside what inference
+needs, the setpoint range per CV the environment drew its setpoints from
+(``env.setpoint_ranges()``): the deployed policy refuses a setpoint outside it.
+
 DQN: the online Q-network (``q_net.q_net``). PPO: the actor (``mlp_extractor.policy_net``
 followed by ``action_net``; the deterministic action is the Gaussian mean, clipped to
 [-1, 1] as stable-baselines3's ``predict`` clips it). The value network is not shipped.
@@ -13,6 +17,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from chem_apc.learning.artifact import FORMAT, artifact_files
 from chem_apc.learning.policy import build_network
 
 
@@ -48,7 +53,7 @@ def export_policy(sb3_model, env, stem: Path, training: dict) -> Path:
     net, activation, output = actor_network(sb3_model)
     layers = [_linears(net)[0].in_features] + [m.out_features for m in _linears(net)]
     config = {
-        "format": "chem_apc.learned_policy/1",
+        "format": FORMAT,
         "model": env.model.name,
         "sample_time": env.model.sample_time,
         "features": env.features.kind,
@@ -57,10 +62,12 @@ def export_policy(sb3_model, env, stem: Path, training: dict) -> Path:
         "action": env.actions.spec,
         "network": {"layers": layers, "activation": activation, "output": output},
         "cv_limits": {k: list(v) for k, v in env.model.cv_limits.items()},
+        "setpoint_range": {k: list(v) for k, v in env.setpoint_ranges().items()},
         "training": training,
     }
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(net.state_dict(), stem.with_suffix(".pt"))
-    stem.with_suffix(".json").write_text(json.dumps(config, indent=2) + "\n")
+    json_path, pt_path = artifact_files(stem)
+    torch.save(net.state_dict(), pt_path)
+    json_path.write_text(json.dumps(config, indent=2) + "\n")
     return stem

@@ -37,7 +37,10 @@ class ObservationScaling:
     def __post_init__(self) -> None:
         if not len(self.names) == len(self.center) == len(self.scale):
             raise ConfigError("observation scaling: names, center, scale need equal lengths")
-        if any(s <= 0 for s in self.scale) or self.clip <= 0:
+        numbers = (*self.center, *self.scale, self.clip)
+        if not all(np.isfinite(numbers)):
+            raise ConfigError("observation scaling: center, scale and clip must be finite")
+        if not (all(s > 0 for s in self.scale) and self.clip > 0):
             raise ConfigError("observation scaling: every scale and the clip must be > 0")
 
     @classmethod
@@ -103,6 +106,14 @@ class FeatureBuilder:
     def reset(self) -> None:
         """Forget the integrated error (a new episode or a controller restart)."""
         self.integral = 0.0
+
+    def peek(self, y: Sequence[float], u_prev: Sequence[float], setpoint: float, t: float):
+        """The raw features after a :meth:`reset` (integral 0), changing nothing."""
+        saved, self.integral = self.integral, 0.0
+        try:
+            return self.build(y, u_prev, setpoint, t)
+        finally:
+            self.integral = saved
 
     def build(self, y: Sequence[float], u_prev: Sequence[float], setpoint: float, t: float):
         """Raw features at time ``t`` [model time unit] (and, for 'tracking', integrate)."""
