@@ -30,7 +30,7 @@
     nlp_solver: ipopt                   # the full NLP to convergence: the oracle
     prediction_horizon: 20
     control_horizon: 10
-    cv_names: [C, T_measured]           # T_measured unweighted (see evaluate.CSTR_MPC_CONFIG)
+    cv_names: [C, T_measured]           # T_measured unweighted: predicted, not tracked; [C] alone builds and moves the same (evaluate.CSTR_MPC_CONFIG)
     setpoints: [5.0, 368.0]
     cv_weights: [1.0, 0.0]
     estimated_disturbances: [C_in]

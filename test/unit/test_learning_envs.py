@@ -135,3 +135,37 @@ def test_exact_transitions_agree_with_the_simulator(oracle_340):
     exact = BatchTransitions(model, 1.0).final_state([10.0, 0.0, 0.0], temps)
     np.testing.assert_allclose(sim.x, exact, atol=1e-8)
     assert exact[1] == pytest.approx(oracle.discrete_value, abs=1e-12)
+
+
+def test_batch_default_discount_is_the_shipped_gamma_and_the_shaping_exact_for_any():
+    """The default return is exactly the final C_B (the shipped DQN's gamma is 1); with
+    another discount the discounted return is discount**(N-1) x the final C_B."""
+    from chem_apc.learning.train import RECIPES
+
+    assert BatchEnvConfig().discount == RECIPES["batch_dqn"].hyperparameters["gamma"] == 1.0
+    for gamma in (1.0, 0.99):
+        env = BatchReactorEnv(BatchEnvConfig(discount=gamma))
+        env.reset(seed=5)
+        moves = iter([0] * 20 + [1] * 40 + [2] * 15 + [1] * 45)
+        total, k, done = 0.0, 0, False
+        while not done:
+            _, reward, done, _, info = env.step(next(moves))
+            total += gamma**k * reward
+            k += 1
+        assert total == pytest.approx(gamma ** (k - 1) * info["C_B"], abs=1e-12)
+        assert k == env.n_steps
+
+
+@pytest.mark.parametrize("make", ENVS)
+def test_the_raw_measurement_is_in_info(make):
+    env = make()
+    _, info = env.reset(seed=2)
+    assert info["y"].shape == (env.model.ny,)
+    np.testing.assert_array_equal(info["y"], env._y)
+    true_y = env.model.evaluate_outputs(env.sim.x, env.sim.u, env.sim.disturbances())
+    assert not np.array_equal(info["y"], true_y)  # measured, with its noise
+    for _ in range(3):
+        _, _, _, _, info = env.step(env.action_space.sample())
+        np.testing.assert_array_equal(info["y"], env._y)
+    info["y"][0] = -1.0  # a copy: the caller cannot change the environment
+    assert env._y[0] != -1.0
