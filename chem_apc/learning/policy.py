@@ -67,8 +67,13 @@ def resolve_artifact(name_or_path: str) -> Path:
             "exported artifact (<stem>, <stem>.json or <stem>.pt)"
         )
     p = Path(name_or_path)
-    if not p.name or p.name in (".", ".."):
-        raise ConfigError(f"'{name_or_path}' names a directory, not an artifact <stem>")
+    if not p.name or p.name in (".", "..") or p.is_dir():
+        stems = sorted(q.stem for q in p.glob("*.json"))[:3] if p.is_dir() else []
+        hint = f" (it holds {stems})" if stems else ""
+        raise ConfigError(
+            f"'{name_or_path}' is a directory{hint}, not an artifact: give the <stem> of its "
+            "<stem>.json/<stem>.pt pair"
+        )
     return p.with_suffix("") if p.suffix in (".json", ".pt") else p
 
 

@@ -89,11 +89,9 @@ class RLPolicyNode(ControllerNode):
         return ControllerSetup(model, controller, schema, values, dt, sp, lo, hi, rate)
 
     def _policy_controller(self):
-        return (
-            getattr(self.controller, "policy", None)
-            if isinstance(self.controller, PolicyWithFallback)
-            else self.controller
-        )
+        """The PolicyController (inside the fallback supervisor when there is one)."""
+        c = self.controller
+        return c.policy if isinstance(c, PolicyWithFallback) else c
 
     def apply_changes(self, changes: dict[str, Any], values: dict[str, Any]) -> str | None:
         try:

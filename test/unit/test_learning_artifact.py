@@ -173,11 +173,15 @@ def test_every_unusable_artifact_is_refused_naming_the_file_and_policy(tmp_path,
     assert "\n" not in text
 
 
-@pytest.mark.parametrize("given", ["", "  ", ".", "/"])
-def test_an_empty_or_directory_policy_name_says_what_to_give(given):
+@pytest.mark.parametrize("given", ["", "  ", ".", "/", "folder"])
+def test_an_empty_or_directory_policy_name_says_what_to_give(given, tmp_path):
+    if given == "folder":
+        given = str(_copy(tmp_path).parent)
     with pytest.raises(ConfigError, match="'policy'") as err:
         create_controller("learned_policy", create_model("rl_cstr"), PolicySettings(given))
-    assert "shipped" in str(err.value) or "directory" in str(err.value)
+    assert "shipped" in str(err.value) or "is a directory" in str(err.value)
+    if given == str(tmp_path):
+        assert "['cstr_ppo']" in str(err.value)
 
 
 def test_a_stem_with_a_dot_keeps_it(tmp_path):
