@@ -52,6 +52,15 @@ def test_holds_outside_the_range_escalate_to_error_after_the_limit(cstr):
     assert ctrl.step(Y0, [7.2], U0).level is DiagnosticLevel.WARN  # counted afresh
 
 
+def test_the_hold_limit_is_tunable_and_the_artifact_is_not(cstr):
+    ctrl = _policy(cstr, holds=5)
+    ctrl.initialize(Y0, U0)
+    ctrl.update_settings(PolicySettings("cstr_ppo", 0.0, 1))
+    assert ctrl.step(Y0, [4.3], U0).level is DiagnosticLevel.ERROR  # the first hold now
+    with pytest.raises(ConfigError, match="structural"):
+        ctrl.update_settings(PolicySettings("batch_dqn", 0.0, 1))
+
+
 def test_a_one_cv_nmpc_builds_and_moves_as_the_two_cv_oracle(cstr):
     two = controller_from_config(cstr, CSTR_MPC_CONFIG)
     one = controller_from_config(
