@@ -63,6 +63,20 @@ def _recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recover_hint(args: argparse.Namespace) -> str:
+    """What to do with a bag directory that has a storage file but no metadata.yaml (a
+    killed recording)."""
+    bag = Path(getattr(args, "bag", "") or "")
+    if args.command == "recover" or not bag.is_dir() or (bag / "metadata.yaml").exists():
+        return ""
+    if not (any(bag.glob("*.mcap")) or any(bag.glob("*.db3"))):
+        return ""
+    return (
+        f"\n{bag} has a storage file but no metadata.yaml: the recording was killed before "
+        f"it could close the bag. Rebuild it with: chem_apc_bag recover {bag}"
+    )
+
+
 def parser() -> argparse.ArgumentParser:
     top = argparse.ArgumentParser(prog="chem_apc_bag", description=__doc__.splitlines()[0])
     sub = top.add_subparsers(dest="command", required=True)
@@ -96,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.run(args)
     except (BagError, ChemApcError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {exc}{_recover_hint(args)}", file=sys.stderr)
         return 2
 
 

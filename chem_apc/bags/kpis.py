@@ -10,12 +10,20 @@ Definitions (t in the report's time unit: the model's, e.g. min, or s without a 
 - ``iae`` = trapezoid integral of ``|e|`` [unit x time unit]; ``ise`` of ``e^2``;
 - ``final_mean_error``, ``steady_state_std``: mean and std (ddof 0) of ``e`` over the final
   window (the last ``final_window`` counted samples; default a tenth, at least one);
-- after the last change of the reference (or its first sample), with step size
-  ``s = r_after - y_then``: ``overshoot_pct`` = largest excursion beyond ``r_after`` in the
-  direction of ``s``, in % of ``|s|``; ``settling_time`` = time until ``|e|`` stays within
-  ``SETTLING_BAND`` x ``|s|`` (None if it never does, or ``|s|`` is 0);
+- the step response to the last change of the reference (or its first sample), up to the
+  next disturbance step the plant reports (after it the response is a load response), with
+  step size ``s = r_after - y_then``: ``overshoot_pct`` = largest excursion beyond
+  ``r_after`` in the direction of ``s``, in % of ``|s|``, only when the CV reached the
+  setpoint (crossed it) in that window, else ``None`` with ``reached`` False (an offset is
+  not an overshoot); ``settling_band`` = the larger of ``SETTLING_BAND`` x ``|s|`` and
+  ``NOISE_BANDS`` x the noise std the scenario gives the plant (measurement noise, or the
+  process noise of the state of the same name) (a band inside
+  the noise measures the noise); ``settling_time`` = time until ``|e|`` stays within the
+  band to the end of the window (``None``: not settled, or ``|s|`` is 0);
 - ``outside_limits``: samples outside the model's bounds (CVs) or the MV limits;
-- ``travel``: sum of ``|u_k - u_{k-1}|``; ``max_abs_move``: its largest term;
+- ``travel``: sum of ``|u_k - u_{k-1}|``; ``max_abs_move``: its largest term; ``u_{-1}``
+  is the MV in force before the first move (the first ``mv_applied`` sample at or before
+  it), so the first move counts;
 - controller: solve time p50/p99/max [ms] of its diagnostics, fallbacks (``fallback_*``),
   holds (``not_solved``);
 - ``profit``: mean and last value of a ``profit`` column on a ``*economics`` topic (the
@@ -32,13 +40,16 @@ Definitions (t in the report's time unit: the model's, e.g. min, or s without a 
   margins are the applied MVs' distance to the MV limits. The KPIs: time-weighted mean
   (trapezoid) and last profit, the RTO's last predicted optimum and the gap to it, and per
   constraint the smallest and last margin and the samples below zero;
-- ``solve_times``: per diagnostics status name, p50/p99/max of ``solve_time_ms`` [ms].
+- ``solve_times``: per diagnostics status name, p50/p99/max of ``solve_time_ms`` [ms];
+- ``end_state``: per measured variable and MV its last value, the mean over the final
+  window, its min and max over the run; the controller's last steady-state targets
+  (``u_target``, ``y_target`` of its diagnostics). The docs quote end values from here.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,6 +61,8 @@ from chem_apc.bags.reader import LEVEL_NAMES, BagData, BagError, NamedSeries
 
 SETTLING_BAND = 0.05
 """Settling band, as a fraction of the step size."""
+NOISE_BANDS = 3.0
+"""The settling band is at least this many measurement-noise standard deviations."""
 SCENARIO_KEY = "chem_apc.scenario"
 """custom_data key: the scenario YAML the runner ran (the report finds the model there)."""
 FALLBACK_STATUSES = ("fallback_shifted", "fallback_hold")
@@ -82,12 +95,21 @@ class UnitContext:
     disturbance_names: tuple[str, ...] = ()
     model: str = ""
     note: str = ""
+    cv_names: tuple[str, ...] = ()
+    """The controller's CVs (its ``cv_names``, else the model's outputs)."""
+    deviation: frozenset[str] = frozenset()
+    """Variables the model declares as deviations from an operating point."""
+    economics_unit: str = ""
+    noise_std: dict[str, float] = field(default_factory=dict)
+    """Measurement noise std of the plant per output (the scenario's), 0 where none."""
     process_model: Any = None
     """The model object itself (for its economics), ``None`` when unknown."""
 
     def label(self, name: str) -> str:
+        """``name [unit]``, with ``deviation`` where the model declares one."""
         unit = self.units.get(name)
-        return f"{name} [{unit}]" if unit else name
+        text = f"{name} [{unit}]" if unit else name
+        return f"{text}, deviation" if name in self.deviation else text
 
 
 def _block(doc: Mapping, namespace: str, node: str) -> dict:
@@ -108,6 +130,18 @@ def _model_block(doc: Mapping, namespace: str) -> dict:
         if "model" in block:
             return block
     raise BagError(f"the scenario has no node naming a model in {namespace!r}")
+
+
+def _noise_std(model: Any, plant: Mapping) -> dict[str, float]:
+    """Per output, the larger of the plant's measurement noise std and the process noise std
+    of the state of the same name (the scenario's ``measurement_noise_std``,
+    ``process_noise_std``)."""
+    meas = list(plant.get("measurement_noise_std") or [])
+    proc = dict(zip(model.state_names, plant.get("process_noise_std") or []))
+    out = {}
+    for i, name in enumerate(model.output_names):
+        out[name] = max(float(meas[i]) if i < len(meas) else 0.0, float(proc.get(name, 0.0)))
+    return out
 
 
 def context_for(data: BagData, namespace: str, scenario: str | Path | None = None) -> UnitContext:
@@ -135,7 +169,16 @@ def context_for(data: BagData, namespace: str, scenario: str | Path | None = Non
     ctx.mv_limits = {v.name: (v.lower, v.upper) for v in model.inputs}
     ctx.cv_limits = {v.name: (v.lower, v.upper) for v in model.outputs}
     ctx.disturbance_names = model.disturbance_names
-    controller = _block(doc, namespace, "mpc_node")
+    ctx.deviation = frozenset(
+        v.name
+        for v in (*model.inputs, *model.outputs, *model.disturbances, *model.states)
+        if getattr(v, "deviation", False)
+    )
+    ctx.economics_unit = getattr(model, "economics_unit", "")
+    ctx.noise_std = _noise_std(model, plant)
+    controller = _block(doc, namespace, "mpc_node") or _block(doc, namespace, "rl_policy_node")
+    if controller:
+        ctx.cv_names = tuple(controller.get("cv_names") or model.output_names)
     for i, name in enumerate(model.input_names):
         lo, hi = ctx.mv_limits[name]
         lower, upper = controller.get("mv_lower") or [], controller.get("mv_upper") or []
@@ -147,14 +190,6 @@ def context_for(data: BagData, namespace: str, scenario: str | Path | None = Non
 
 
 # -- series derived from the bag ---------------------------------------------------------------
-
-
-def reference_topic(data: BagData, namespace: str) -> str | None:
-    """The setpoint topic of the unit (``setpoints`` or a ``targets/*``)."""
-    for name in REFERENCE_TOPICS:
-        if topic_in(namespace, name) in data.series:
-            return topic_in(namespace, name)
-    return None
 
 
 def controller_records(data: BagData, namespace: str) -> list:
@@ -172,20 +207,6 @@ def _floats(text: str) -> list[float] | None:
         return [float(x) for x in text.split(",")] if text else None
     except ValueError:
         return None
-
-
-def reachable_target(data: BagData, namespace: str, names: tuple[str, ...]) -> NamedSeries | None:
-    """The controller's reachable CV target over time (``y_target``), named as ``names``."""
-    rows, stamps = [], []
-    for rec in controller_records(data, namespace):
-        values = _floats(rec.values.get("y_target", ""))
-        if values is not None and len(values) == len(names):
-            rows.append(values)
-            stamps.append(round(rec.t_s * 1e9))
-    if not rows:
-        return None
-    t_ns = np.asarray(stamps, dtype=np.int64)
-    return NamedSeries(t_ns * 1e-9, names, np.asarray(rows, dtype=float), t_ns)
 
 
 def disturbance_steps(
@@ -220,25 +241,45 @@ def _window(n: int, final_window: int | None) -> int:
     return min(int(final_window), n)
 
 
-def _step_response(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, float | None]:
+def _step_response(
+    t: np.ndarray, y: np.ndarray, r: np.ndarray, t_stop: float, noise_std: float
+) -> dict[str, Any]:
+    """Overshoot and settling after the reference's last change, up to ``t_stop``."""
     changes = np.flatnonzero(np.diff(r) != 0) + 1
     k0 = int(changes[-1]) if changes.size else 0
     step = float(r[k0] - y[k0])
     if step == 0.0 or not math.isfinite(step):
-        return {"overshoot_pct": None, "settling_time": None, "step_size": step}
-    e = (y[k0:] - r[k0:]) * math.copysign(1.0, step)
-    overshoot = max(0.0, float(np.max(e))) / abs(step) * 100.0
-    outside = np.flatnonzero(np.abs(e) > SETTLING_BAND * abs(step))
+        return {**_NO_STEP, "step_size": step}
+    end = k0 + int(np.sum(t[k0:] < t_stop)) if t_stop > t[k0] else t.size
+    e = (y[k0:end] - r[k0:end]) * math.copysign(1.0, step)
+    band = max(SETTLING_BAND * abs(step), NOISE_BANDS * noise_std)
+    reached = bool(np.any(e >= 0.0))
+    overshoot = max(0.0, float(np.max(e))) / abs(step) * 100.0 if reached else None
+    outside = np.flatnonzero(np.abs(e) > band)
     if outside.size == 0:
         settling = 0.0
     elif outside[-1] + 1 < e.size:
         settling = float(t[k0 + outside[-1] + 1] - t[k0])
     else:
         settling = None
-    return {"overshoot_pct": overshoot, "settling_time": settling, "step_size": step}
+    return {
+        "overshoot_pct": overshoot,
+        "reached": reached,
+        "settling_time": settling,
+        "settling_band": band,
+        "step_size": step,
+        "step_window": [float(t[k0]), float(t[end - 1])],
+    }
 
 
-_NO_STEP = {"overshoot_pct": None, "settling_time": None, "step_size": None}
+_NO_STEP = {
+    "overshoot_pct": None,
+    "reached": None,
+    "settling_time": None,
+    "settling_band": None,
+    "step_size": None,
+    "step_window": None,
+}
 
 
 def cv_kpis(
@@ -247,11 +288,15 @@ def cv_kpis(
     final_window: int | None = None,
     seconds_per_unit: float = 1.0,
     step_metrics: bool = True,
+    disturbance_times: Sequence[float] = (),
+    noise_std: Mapping[str, float] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """KPIs of every measured variable that has a reference (see the module docstring).
 
     ``step_metrics``: overshoot and settling time after the reference's last change (off
-    for a reachable target, which moves with every estimate)."""
+    for a reachable target, which moves with every estimate); ``disturbance_times`` [s]
+    end their window; ``noise_std``: the plant's measurement noise std per CV."""
+    noise_std = noise_std or {}
     held = reference.hold_at(measurements.t_s)
     out: dict[str, dict[str, Any]] = {}
     for j, name in enumerate(reference.names):
@@ -272,9 +317,26 @@ def cv_kpis(
             "final_reference": float(r[-1]),
             "samples": int(e.size),
             "final_window_samples": int(w),
-            **(_step_response(t, y, r) if step_metrics else _NO_STEP),
+            **(
+                _step_response(
+                    t,
+                    y,
+                    r,
+                    _next_after(disturbance_times, t, seconds_per_unit),
+                    noise_std.get(name, 0.0),
+                )
+                if step_metrics
+                else _NO_STEP
+            ),
         }
     return out
+
+
+def _next_after(times_s: Sequence[float], t: np.ndarray, spu: float) -> float:
+    """The first of ``times_s`` [s] after the reference's last change, in the time unit
+    (inf without one)."""
+    later = [ts / spu for ts in times_s if t.size and ts / spu > t[0]]
+    return min(later) if later else math.inf
 
 
 def _outside(values: np.ndarray, limits: tuple[float, float]) -> int:
@@ -283,11 +345,19 @@ def _outside(values: np.ndarray, limits: tuple[float, float]) -> int:
 
 
 def mv_kpis(
-    mv: NamedSeries, limits: Mapping[str, tuple[float, float]] | None = None
+    mv: NamedSeries,
+    limits: Mapping[str, tuple[float, float]] | None = None,
+    applied: NamedSeries | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Per MV: travel, max |move| per step, min, max, and samples outside ``limits``."""
+    """Per MV: travel, max |move| per step, min, max, and samples outside ``limits``;
+    ``applied`` (the plant's ``mv_applied``): its first sample at or before the first move
+    is the MV in force before it, so the first move is counted."""
     limits = limits or {}
-    moves = np.abs(np.diff(mv.values, axis=0)) if len(mv) > 1 else np.zeros((0, len(mv.names)))
+    values = mv.values
+    if applied is not None and applied.names == mv.names and len(applied) and len(mv):
+        if applied.t_ns[0] <= mv.t_ns[0]:
+            values = np.vstack([applied.values[:1], values])
+    moves = np.abs(np.diff(values, axis=0)) if len(values) > 1 else np.zeros((0, len(mv.names)))
     out: dict[str, dict[str, Any]] = {}
     for j, name in enumerate(mv.names):
         u = mv.values[:, j]
@@ -366,6 +436,40 @@ def _economics_kpis(economics: Any, rto: dict[str, Any] | None) -> dict[str, Any
     return economics_kpis(economics, rto)
 
 
+def _end(series: NamedSeries, w: int) -> dict[str, dict[str, float]]:
+    return {
+        name: {
+            "last": float(series.values[-1, j]),
+            "final_mean": float(np.mean(series.values[-w:, j])),
+            "min": float(np.min(series.values[:, j])),
+            "max": float(np.max(series.values[:, j])),
+        }
+        for j, name in enumerate(series.names)
+    }
+
+
+def end_state(
+    data: BagData, namespace: str, final_window: int | None, ctx: UnitContext
+) -> dict[str, Any]:
+    """Last values, final-window means, extremes, and the controller's last targets."""
+    out: dict[str, Any] = {}
+    for key in ("measurements", "mv"):
+        series = data.get(topic_in(namespace, key))
+        if series is not None and len(series):
+            out[key] = _end(series, _window(len(series), final_window))
+    records = controller_records(data, namespace)
+    mv = data.get(topic_in(namespace, "mv"))
+    if records and mv is not None:
+        u_target = _floats(records[-1].values.get("u_target", ""))
+        if u_target is not None and len(u_target) == len(mv.names):
+            out["u_target"] = dict(zip(mv.names, u_target))
+        y_target = _floats(records[-1].values.get("y_target", ""))
+        names = ctx.cv_names
+        if y_target is not None and len(y_target) == len(names):
+            out["y_target"] = dict(zip(names, y_target))
+    return out
+
+
 def diagnostic_counts(data: BagData) -> dict[str, Any]:
     """Diagnostic statuses counted by level, overall and per status name."""
     by_level = dict.fromkeys(LEVEL_NAMES, 0)
@@ -401,10 +505,13 @@ def compute_kpis(
             f"{data.path}: no named series {meas_topic!r}; the bag's series are "
             f"{sorted(data.series)}: check the namespace"
         )
-    ref_topic = reference_topic(data, namespace)
-    sp = data.get(ref_topic) if ref_topic else None
+    from chem_apc.bags import references  # imports this module
+
+    ref = references.setpoint_reference(data, namespace, ctx)
+    sp = ref.series if ref is not None else None
     mv = data.get(topic_in(namespace, "mv"))
-    target = reachable_target(data, namespace, sp.names) if sp is not None else None
+    target = references.reachable_target(data, namespace, ctx)
+    steps = disturbance_steps(data, namespace, ctx.disturbance_names)
     limits = {**ctx.mv_limits, **dict(mv_limits or {})}
     spu = ctx.seconds_per_unit
     if economics is None:
@@ -426,8 +533,12 @@ def compute_kpis(
         "duration_s": float(meas.t_s[-1] - meas.t_s[0]) if len(meas) else 0.0,
         "duration": float(meas.t_s[-1] - meas.t_s[0]) / spu if len(meas) else 0.0,
         "iae_rule": "trapezoid",
-        "reference_topic": ref_topic,
-        "cv": cv_kpis(meas, sp, final_window, spu) if sp is not None else {},
+        "reference_topic": ref.source if ref is not None else None,
+        "cv": (
+            cv_kpis(meas, sp, final_window, spu, True, [s[0] for s in steps], ctx.noise_std)
+            if sp is not None
+            else {}
+        ),
         "cv_vs_target": (
             cv_kpis(meas, target, final_window, spu, step_metrics=False)
             if target is not None
@@ -436,15 +547,17 @@ def compute_kpis(
         "cv_outside_limits": {
             n: _outside(meas.column(n), ctx.cv_limits[n]) for n in meas.names if n in ctx.cv_limits
         },
-        "mv": mv_kpis(mv, limits) if mv is not None else {},
+        "mv": mv_kpis(mv, limits, data.get(topic_in(namespace, "mv_applied")))
+        if mv is not None
+        else {},
         "controller": controller_kpis(data, namespace),
         "profit": profit_kpis(data, namespace),
         "economics": _economics_kpis(economics, profit_kpis(data, namespace)),
         "solve_times": solve_time_kpis(solve_time_series(data, namespace)),
         "disturbance_steps": [
-            {"t": t / spu, "name": n, "from": a, "to": b}
-            for t, n, a, b in disturbance_steps(data, namespace, ctx.disturbance_names)
+            {"t": t / spu, "name": n, "from": a, "to": b} for t, n, a, b in steps
         ],
         "diagnostics": diagnostic_counts(data),
+        "end_state": end_state(data, namespace, final_window, ctx),
         "messages_left_out": sum(data.left_out.values()),
     }

@@ -12,11 +12,15 @@
   commit. Topics come from the ``topics`` table.
 
 The recovered bag's ``custom_data`` ``chem_apc.run_status`` says it was recovered, and
-from what.
+from what; the other entries the recording had set (the scenario, so that the report has
+the model, its units and time unit) come from the side file the writer keeps in the bag
+directory while the bag is open. A file with no message in it gives an error and no new
+bag.
 """
 
 from __future__ import annotations
 
+import itertools
 import sqlite3
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -35,7 +39,7 @@ from rosbags.interfaces import (
 )
 
 from chem_apc.bags.reader import RUN_STATUS_KEY, BagError
-from chem_apc.bags.writer import BagWriter
+from chem_apc.bags.writer import CUSTOM_DATA_SIDE_FILE, DIGEST_KEY, BagWriter
 
 
 @dataclass
@@ -158,16 +162,33 @@ def recover_bag(bag: str | Path, out: str | Path | None = None) -> Recovered:
     storage = "sqlite3" if source.suffix == ".db3" else "mcap"
     result = Recovered(path=out, source=source)
     messages = (_sqlite_messages if storage == "sqlite3" else _mcap_messages)(source, result)
+    first = next(messages, None)
+    if first is None:
+        raise BagError(
+            f"{source}: no message could be recovered ({result.stopped or 'the file is empty'}); "
+            f"nothing written"
+        )
     with BagWriter(out, storage) as writer:
-        for topic, stamp, data in messages:
+        for key, value in _custom_data(source.parent).items():
+            writer.set_custom_data(key, value)
+        for topic, stamp, data in itertools.chain([first], messages):
             if topic.name not in writer.counts:
                 writer.add_topic(topic.name, topic.msgtype, topic.qos)
             writer.write_raw(topic.name, stamp, data)
         status = f"recovered from {source.name}" + (f"; {result.stopped}" if result.stopped else "")
         writer.set_custom_data(RUN_STATUS_KEY, status)
         result.counts = dict(writer.counts)
-    if not result.counts:
-        raise BagError(
-            f"{source}: no message could be recovered ({result.stopped or 'the file is empty'})"
-        )
     return result
+
+
+def _custom_data(folder: Path) -> dict[str, str]:
+    """The entries the killed writer had set (its side file), less status and digest."""
+    side = folder / CUSTOM_DATA_SIDE_FILE
+    try:
+        entries = yaml.safe_load(side.read_text()) if side.is_file() else {}
+    except (OSError, yaml.YAMLError):
+        return {}
+    if not isinstance(entries, dict):
+        return {}
+    skip = {RUN_STATUS_KEY, DIGEST_KEY}
+    return {str(k): str(v) for k, v in entries.items() if k not in skip}

@@ -22,8 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from chem_apc.bags.kpis import (
     UnitContext,
@@ -31,16 +29,13 @@ from chem_apc.bags.kpis import (
     context_for,
     cv_kpis,
     diagnostic_counts,
-    disturbance_steps,
     mv_kpis,
-    reachable_target,
-    reference_topic,
-    solve_time_series,
     topic_in,
 )
 from chem_apc.bags.reader import BagData, NamedSeries, read_bag
 from chem_apc.bags.regression import IGNORED_FIELDS, is_wall_time_field
-from chem_apc.bags.report_economics import EconomicsSeries, economics_series
+from chem_apc.bags.report_economics import economics_series
+from chem_apc.bags.report_plot import report_figure
 
 __all__ = [
     "Comparison",
@@ -69,163 +64,6 @@ class Report:
     kpis: dict[str, Any]
 
 
-def _step_to_end(series: NamedSeries, name: str, t_end: float, spu: float):
-    t, v = series.t_s / spu, series.column(name)
-    if len(t) and t_end > t[-1]:  # hold the last value to the end
-        t, v = np.append(t, t_end), np.append(v, v[-1])
-    return t, v
-
-
-def _plot(
-    data: BagData,
-    namespace: str,
-    title: str,
-    ctx: UnitContext,
-    mv_limits: Mapping[str, tuple[float, float]],
-    path: Path,
-    econ: EconomicsSeries | None = None,
-) -> None:
-    spu = ctx.seconds_per_unit
-    meas = data[topic_in(namespace, "measurements")]
-    ref_topic = reference_topic(data, namespace)
-    sp = data.get(ref_topic) if ref_topic else None
-    target = reachable_target(data, namespace, sp.names) if sp is not None else None
-    mv = data.get(topic_in(namespace, "mv"))
-    mv_names = mv.names if mv is not None else ()
-    extra = _extra_panels(data, namespace, econ)
-    rows = max(1, len(meas.names) + len(mv_names) + len(extra))
-    fig = Figure(figsize=(8.0, 1.9 * rows + 0.6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
-    t_end = meas.t_s[-1] / spu if len(meas) else 0.0
-    for ax, draw in zip(axes[len(meas.names) + len(mv_names) :], extra):
-        draw(ax, ctx, t_end)
-    for ax, name in zip(axes, meas.names):
-        ax.plot(meas.t_s / spu, meas.column(name), lw=1.2, label=name)
-        if sp is not None and name in sp.names:
-            t, r = _step_to_end(sp, name, t_end, spu)
-            ax.step(t, r, where="post", ls="--", color="k", lw=1.0, label="setpoint")
-        if target is not None and name in target.names:
-            t, r = _step_to_end(target, name, t_end, spu)
-            ax.step(
-                t, r, where="post", ls=":", color="tab:orange", lw=1.4, label="reachable target"
-            )
-        ax.set_ylabel(ctx.label(name))
-        ax.legend(loc="best", fontsize=7)
-    for ax, name in zip(axes[len(meas.names) :], mv_names):
-        assert mv is not None
-        ax.step(mv.t_s / spu, mv.column(name), where="post", color="tab:green", lw=1.2, label=name)
-        for limit in mv_limits.get(name, ()):
-            if math.isfinite(limit):
-                ax.axhline(limit, ls=":", color="tab:red", lw=1.0)
-        ax.set_ylabel(ctx.label(name))
-        ax.legend(loc="best", fontsize=7)
-    for t, name, before, after in disturbance_steps(data, namespace, ctx.disturbance_names):
-        for ax in axes:
-            ax.axvline(t / spu, color="0.5", ls="-.", lw=0.9)
-        axes[0].annotate(
-            f"{ctx.label(name)}: {before:g} -> {after:g}",
-            (t / spu, 1.0),
-            xycoords=("data", "axes fraction"),
-            fontsize=7,
-            va="bottom",
-        )
-    axes[-1].set_xlabel(f"time [{ctx.time_unit}]")
-    heading = title or str(data.path.name)
-    if data.cut_short:
-        heading += f"  (CUT SHORT: {data.run_status})"
-    fig.suptitle(heading, fontsize=10)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.3 / fig.get_figheight()))  # room for the title
-    fig.savefig(path, dpi=100)
-
-
-def _rto_steps(data: BagData, namespace: str, column: str, t_end: float, spu: float):
-    """The RTO's reported ``column`` as steps to the end, or ``None`` without one."""
-    for topic, series in sorted(data.series.items()):
-        if topic.startswith(topic_in(namespace, "")) and topic.endswith("economics"):
-            if column in series.names and len(series):
-                return _step_to_end(series, column, t_end, spu)
-    return None
-
-
-def _extra_panels(data: BagData, namespace: str, econ: EconomicsSeries | None) -> list:
-    """Drawers ``(ax, ctx, t_end)`` of the profit, constraint-margin and solve-time panels
-    the unit has data for."""
-    panels = []
-    if econ is not None and econ.profit is not None:
-
-        def profit(ax, ctx: UnitContext, t_end: float) -> None:
-            spu = ctx.seconds_per_unit
-            ax.plot(
-                econ.t_s / spu,
-                econ.profit,
-                color="tab:purple",
-                lw=1.2,
-                label="model steady state at the applied MVs",
-            )
-            steps = _rto_steps(data, namespace, "profit", t_end, spu)
-            if steps is not None:
-                ax.step(
-                    *steps, where="post", ls="--", color="k", lw=1.0, label="RTO predicted optimum"
-                )
-            unit = getattr(ctx.process_model, "profit_unit", "")  # models name none yet
-            ax.set_ylabel(f"profit rate [{unit}]" if unit else "profit rate\n(model's unit)")
-            ax.legend(loc="best", fontsize=7)
-
-        panels.append(profit)
-    for name in econ.constraint_names if econ is not None else ():
-        panels.append(_margin_panel(data, namespace, econ, name))
-    solve_times = solve_time_series(data, namespace)
-    if solve_times:
-
-        def solve(ax, ctx: UnitContext, t_end: float) -> None:
-            for status_name, (t, v) in solve_times.items():
-                line = "-" if len(t) >= 20 else "none"  # a few RTO runs: points only
-                ax.plot(
-                    t / ctx.seconds_per_unit,
-                    v,
-                    marker=".",
-                    ms=4,
-                    lw=0.8,
-                    ls=line,
-                    label=status_name,
-                )
-            ax.set_yscale("log")
-            ax.set_ylabel("solve time [ms]")
-            ax.legend(loc="best", fontsize=7)
-
-        panels.append(solve)
-    return panels
-
-
-def _margin_panel(data: BagData, namespace: str, econ: EconomicsSeries, name: str):
-    lo, hi = econ.bounds[name]
-
-    def margin(ax, ctx: UnitContext, t_end: float) -> None:
-        spu = ctx.seconds_per_unit
-        ax.plot(
-            econ.t_s / spu,
-            econ.margins[name],
-            color="tab:purple",
-            lw=1.2,
-            label="steady state at the applied MVs",
-        )
-        if name in econ.measured_margins:
-            t, m = econ.measured_margins[name]
-            ax.plot(t / spu, m, color="tab:blue", lw=0.9, alpha=0.8, label="measured")
-        steps = _rto_steps(data, namespace, f"margin.{name}", t_end, spu)
-        if steps is not None:
-            ax.step(*steps, where="post", ls="--", color="k", lw=1.0, label="RTO reported")
-        ax.axhline(0.0, color="tab:red", ls=":", lw=1.0)
-        ax.set_ylabel(f"margin {ctx.label(name)}")
-        ax.set_title(
-            f"{name} in [{lo:g}, {hi:g}]: distance to the nearest bound", fontsize=8, loc="left"
-        )
-        ax.legend(loc="best", fontsize=7)
-
-    return margin
-
-
 def _json_ready(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -248,23 +86,47 @@ def _cv_table(kpis: dict, key: str, heading: str, ctx: UnitContext) -> list[str]
         heading,
         "",
         f"| CV | IAE [CV unit x {tu}] | ISE [CV unit² x {tu}] | overshoot [%] "
-        f"| settling time [{tu}] | final mean error | steady-state std |",
+        f"| settling time [{tu}] (band) | final mean error | steady-state std |",
         "|---|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {ctx.label(n)} | {_fmt(k['iae'])} | {_fmt(k['ise'])} | {_fmt(k['overshoot_pct'])} "
-        f"| {_fmt(k['settling_time'])} | {_fmt(k['final_mean_error'])} "
+        f"| {ctx.label(n)} | {_fmt(k['iae'])} | {_fmt(k['ise'])} | {_overshoot(k)} "
+        f"| {_settling(k, ctx.units.get(n, ''))} | {_fmt(k['final_mean_error'])} "
         f"| {_fmt(k['steady_state_std'])} |"
         for n, k in kpis[key].items()
     ]
+    if key == "cv":
+        lines += [
+            "",
+            "Overshoot and settling: the response to the setpoint's last change, up to the "
+            "next disturbance step; overshoot only where the CV reached the setpoint; the "
+            "settling band is the larger of 5 % of the step and 3 x the plant's measurement "
+            "noise std.",
+        ]
     return [*lines, ""]
+
+
+def _overshoot(k: dict) -> str:
+    if k.get("reached") is False:
+        return "- (setpoint not reached)"
+    return _fmt(k.get("overshoot_pct"))
+
+
+def _settling(k: dict, unit: str) -> str:
+    band = k.get("settling_band")
+    if band is None:
+        return "-"
+    within = f"(± {band:.3g} {unit})".replace(" )", ")")
+    value = k.get("settling_time")
+    return f"{_fmt(value)} {within}" if value is not None else f"not settled {within}"
 
 
 def _mv_table(kpis: dict, ctx: UnitContext) -> list[str]:
     if not kpis["mv"]:
         return []
     lines = [
-        "| MV | travel | max move per step | min | max | limits | samples outside |",
+        "| MV | travel (from the MV in force before the first move) | max move per step "
+        "| min | max | limits | samples outside |",
         "|---|---|---|---|---|---|---|",
     ]
     for n, k in kpis["mv"].items():
@@ -304,10 +166,13 @@ def _economics_lines(econ: dict | None, ctx: UnitContext) -> list[str]:
         "",
     ]
     if "profit_mean" in econ:
+        unit = f" {ctx.economics_unit}" if ctx.economics_unit else " (the model names no unit)"
         lines += [
-            f"Steady-state profit rate: time-weighted mean {_fmt(econ['profit_mean'])}, last "
+            f"Steady-state profit rate [{ctx.economics_unit or '-'}]: time-weighted mean "
+            f"{_fmt(econ['profit_mean'])}, last "
             f"{_fmt(econ['profit_last'])}; RTO's last predicted optimum "
-            f"{_fmt(econ.get('rto_optimum_last'))}, gap {_fmt(econ.get('gap_to_rto_last'))}.",
+            f"{_fmt(econ.get('rto_optimum_last'))}, gap {_fmt(econ.get('gap_to_rto_last'))}"
+            f"{unit}.",
             "",
         ]
     lines += [
@@ -323,6 +188,27 @@ def _economics_lines(econ: dict | None, ctx: UnitContext) -> list[str]:
             f"| {_fmt(c.get('min_margin_measured'))} "
             f"| {c.get('samples_violated_measured', '-')} |"
         )
+    return [*lines, ""]
+
+
+def _end_lines(end: dict, ctx: UnitContext) -> list[str]:
+    """The end state table: last value, final-window mean, min and max of each variable."""
+    if not end:
+        return []
+    lines = [
+        "End state (final mean: over the final window; targets: the controller's last "
+        "steady-state target):",
+        "",
+        "| variable | last | final mean | min | max | controller's target |",
+        "|---|---|---|---|---|---|",
+    ]
+    targets = {**end.get("y_target", {}), **end.get("u_target", {})}
+    for key in ("measurements", "mv"):
+        for name, v in end.get(key, {}).items():
+            lines.append(
+                f"| {ctx.label(name)} | {_fmt(v['last'])} | {_fmt(v['final_mean'])} "
+                f"| {_fmt(v['min'])} | {_fmt(v['max'])} | {_fmt(targets.get(name))} |"
+            )
     return [*lines, ""]
 
 
@@ -360,8 +246,8 @@ def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitCo
     if kpis["profit"]:
         p = kpis["profit"]
         lines += [
-            f"RTO predicted profit (`{p['topic']}`, one message per execution): mean "
-            f"{_fmt(p['mean'])}, last {_fmt(p['last'])}.",
+            f"RTO predicted profit (`{p['topic']}`, one message per execution) "
+            f"[{ctx.economics_unit or '-'}]: mean {_fmt(p['mean'])}, last {_fmt(p['last'])}.",
             "",
         ]
     lines += _economics_lines(kpis.get("economics"), ctx)
@@ -373,6 +259,7 @@ def _markdown(kpis: dict[str, Any], title: str, problems: list[str], ctx: UnitCo
         )
     if kpis["disturbance_steps"]:
         lines.append("")
+    lines += _end_lines(kpis.get("end_state") or {}, ctx)
     counts = ", ".join(f"{lvl} {n}" for lvl, n in kpis["diagnostics"]["by_level"].items())
     lines += [f"Diagnostics by level: {counts}.", ""]
     if problems:
@@ -411,7 +298,8 @@ def write_report(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out / PNG_NAME, out / KPIS_NAME, out / MARKDOWN_NAME, kpis)
-    _plot(data, namespace, title, ctx, limits, report.png, econ)
+    fig = report_figure(data, namespace, title, ctx, limits, econ)
+    fig.savefig(report.png, dpi=100)
     report.kpis_json.write_text(json.dumps(_json_ready(kpis), indent=2, sort_keys=True) + "\n")
     report.markdown.write_text(_markdown(kpis, title, data.problems, ctx))
     return report

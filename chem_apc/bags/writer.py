@@ -16,6 +16,7 @@ from types import TracebackType
 from typing import Any, Self
 
 import numpy as np
+import yaml
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -36,6 +37,8 @@ BAG_VERSION = 9
 ROS_DISTRO = "jazzy"
 """Written as ``ros_distro`` in metadata.yaml (rosbags itself writes 'rosbags')."""
 MAX_KEPT_ERRORS = 1000
+CUSTOM_DATA_SIDE_FILE = "chem_apc_custom_data.yaml"
+"""The custom_data entries of a bag still open (removed once metadata.yaml has them)."""
 """Error texts kept by a writer; ``skipped`` still counts every skipped message."""
 
 
@@ -77,6 +80,7 @@ class BagWriter:
         self._connections: dict[str, Any] = {}
         self._digest = 0
         self._spilled: SpilledRecords | None = None
+        self._custom: dict[str, str] = {}
 
     # -- life cycle -------------------------------------------------------------------------
 
@@ -110,6 +114,7 @@ class BagWriter:
                 self._spilled = None
         meta = self.path / "metadata.yaml"
         meta.write_text(_with_ros_distro(meta.read_text()))
+        (self.path / CUSTOM_DATA_SIDE_FILE).unlink(missing_ok=True)
 
     def checkpoint(self) -> None:
         """Put what was written so far on disk, so that a process killed later leaves it
@@ -180,6 +185,10 @@ class BagWriter:
         if key == DIGEST_KEY:
             raise BagError(f"{key!r} is the writer's own digest entry")
         self._open_writer().set_custom_data(key, str(value))
+        self._custom[key] = str(value)
+        # metadata.yaml is written at close: until then a side file keeps the entries, so a
+        # killed recording's bag still has them for ``chem_apc_bag recover``
+        (self.path / CUSTOM_DATA_SIDE_FILE).write_text(yaml.safe_dump(self._custom))
 
     def msgtype(self, topic: str) -> str:
         """The ROS type ``topic`` was added with."""

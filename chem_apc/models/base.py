@@ -31,6 +31,8 @@ class Variable:
         nominal: value at the model's nominal operating point.
         description: one line for humans.
         rate_limit: largest change per model time unit (manipulated variables only).
+        deviation: the value is a deviation from an operating point (0 = that point), not
+            an absolute value; reports and the operator view say so.
     """
 
     name: str
@@ -40,6 +42,7 @@ class Variable:
     nominal: float = 0.0
     description: str = ""
     rate_limit: float = math.inf
+    deviation: bool = False
 
     @property
     def scale(self) -> float:
@@ -94,6 +97,7 @@ class ProcessModel:
         parameters: constants that ``__init__`` keyword arguments may override.
         time_unit, seconds_per_time_unit: the model's time axis (``"min"``, 60.0).
         sample_time: default control interval [time_unit].
+        economics_unit: unit of the profit rate of :meth:`economics` (e.g. ``"$/h"``).
         continuous: ``True`` when :meth:`dynamics` returns dx/dt, ``False`` when it
             returns x[k+1] of a discrete-time model with period ``sample_time``.
     """
@@ -110,6 +114,7 @@ class ProcessModel:
     seconds_per_time_unit: ClassVar[float] = 60.0
     sample_time: ClassVar[float] = 1.0
     continuous: ClassVar[bool] = True
+    economics_unit: ClassVar[str] = ""
 
     def __init__(self, **parameter_overrides: float) -> None:
         known = {p.name: p.value for p in self.parameters}

@@ -97,6 +97,7 @@ class CSTRRTO(ProcessModel):
         Parameter("min_conversion", 0.85, "-", "quality requirement X >= min_conversion"),
     )
     time_unit = "h"
+    economics_unit = "$/h"
     seconds_per_time_unit = 3600.0
     sample_time = 0.25
 

@@ -17,12 +17,30 @@ class DistillationColumn(LinearStateSpaceModel):
     name = "distillation_column"
     description = "2x2 linear column model: top/bottom temperatures by reflux ratio and flow"
     states = (
-        Variable("T_top", "K", -20.0, 20.0, 0.0, "top temperature deviation"),
-        Variable("T_bottom", "K", -20.0, 20.0, 0.0, "bottom temperature deviation"),
+        Variable("T_top", "K", -20.0, 20.0, 0.0, "top temperature deviation", deviation=True),
+        Variable("T_bottom", "K", -20.0, 20.0, 0.0, "bottom temperature deviation", deviation=True),
     )
     inputs = (
-        Variable("reflux_ratio", "-", -2.0, 2.0, 0.0, "reflux-ratio change", rate_limit=0.5),
-        Variable("reflux_flow", "kg/min", -5.0, 5.0, 0.0, "reflux-flow change", rate_limit=1.0),
+        Variable(
+            "reflux_ratio",
+            "-",
+            -2.0,
+            2.0,
+            0.0,
+            "reflux-ratio change",
+            rate_limit=0.5,
+            deviation=True,
+        ),
+        Variable(
+            "reflux_flow",
+            "kg/min",
+            -5.0,
+            5.0,
+            0.0,
+            "reflux-flow change",
+            rate_limit=1.0,
+            deviation=True,
+        ),
     )
     disturbances = (
         Variable("load_top", "K", -5.0, 5.0, 0.0, "unmeasured load on the top section"),

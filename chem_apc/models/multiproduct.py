@@ -77,6 +77,7 @@ class MultiProductPlant(ProcessModel):
         Parameter("reaction_heat", 500.0, "kW/(t/h)", "heat released per t/h of feed"),
     )
     time_unit = "h"
+    economics_unit = "$/h"
     seconds_per_time_unit = 3600.0
     sample_time = 1.0
 

@@ -90,6 +90,7 @@ class ReactorColumn(ProcessModel):
         Parameter("min_purity", 0.95, "-", "quality requirement purity >= min_purity"),
     )
     time_unit = "min"
+    economics_unit = "$/h"
     seconds_per_time_unit = 60.0
     sample_time = 1.0
 

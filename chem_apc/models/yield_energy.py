@@ -80,6 +80,7 @@ class YieldEnergyReactor(ProcessModel):
         Objective("operating_cost", "$/h", "min", "energy bought + amortised catalyst"),
     )
     time_unit = "h"
+    economics_unit = "$/h"
     seconds_per_time_unit = 3600.0
     sample_time = 1.0
 

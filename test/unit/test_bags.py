@@ -491,11 +491,16 @@ def test_report_kpis_match_hand_computation(tmp_path):
     assert (height, width) == (round(100 * (1.9 * 3 + 0.6)), 800)  # T, C and F subplots
     text = report.markdown.read_text()
     # e^2 = 4, 4, 1, 1, 1: ISE = 4 + 2.5 + 1 + 1 = 8.5; after the step to 3 at k = 3
-    # (size 3 - 2 = 1) e stays at -1: no overshoot, never inside the 5 % band
-    assert cv["ise"] == pytest.approx(8.5) and cv["overshoot_pct"] == 0.0
+    # (size 3 - 2 = 1) e stays at -1: the setpoint is never reached, so there is no
+    # overshoot to speak of (not 0 %), and it never enters the 5 % band
+    assert cv["ise"] == pytest.approx(8.5) and cv["overshoot_pct"] is None
+    assert cv["reached"] is False and cv["settling_band"] == pytest.approx(0.05)
     assert cv["settling_time"] is None and cv["step_size"] == 1.0
     assert mv["travel"] == pytest.approx(0.5 + 0.8 + 0.0 + 0.2)
-    assert "# hand" in text and "| T | 5.5 | 8.5 | 0 | - | -1 | 0 |" in text
+    assert (
+        "# hand" in text
+        and "| T | 5.5 | 8.5 | - (setpoint not reached) | not settled (± 0.05) | -1 | 0 |" in text
+    )
     assert "report.png" in text and "time in s, no units" in text
 
 

@@ -130,3 +130,27 @@ def test_a_unit_without_an_rto_reports_solve_times_but_no_economics(tmp_path):
     assert report.kpis["economics"] is None
     assert [n for n in report.kpis["solve_times"] if n.startswith(topic_in("/cstr", ""))]
     assert all(math.isfinite(t["max"]) for t in report.kpis["solve_times"].values())
+
+
+def test_the_rtos_mv_targets_and_the_loop_setpoint_are_drawn_and_q_once(hierarchy_bag):
+    """The MPC's report draws the RTO's MV targets (T, F, as the controller tracked them);
+    the plant's report draws the temperature loop's setpoint (the PID node's) and Q on one
+    panel (the plant reports Q twice: its measured duty and its heating power)."""
+    from chem_apc.bags.report_plot import report_figure
+
+    data = read_bag(hierarchy_bag)
+    ctx = context_for(data, "/cstr")
+    axes = {ax.get_ylabel(): ax for ax in report_figure(data, "/cstr", "", ctx, {}).axes}
+    rto = data[topic_in("/cstr", "targets/rto")]
+    for name, label in (("T", "T [K]"), ("F", "F [m3/h]")):
+        (target,) = [ln for ln in axes[label].get_lines() if ln.get_label() == "MV target"]
+        assert target.get_ydata()[-1] == pytest.approx(rto.column(name)[-1])
+    plant = context_for(data, "/cstr/plant")
+    fig = report_figure(data, "/cstr/plant", "", plant, {})
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert sum("Q" in label for label in labels) == 1, labels
+    (t_axis,) = [ax for ax in fig.axes if ax.get_ylabel() == "T [K]"]
+    (sp,) = [ln for ln in t_axis.get_lines() if ln.get_label() == "setpoint"]
+    pid = [r for r in data.diagnostics if "T.setpoint" in r.values]
+    assert sp.get_ydata()[-1] == pytest.approx(float(pid[-1].values["T.setpoint"]))
+    assert sp.get_ydata()[-1] == pytest.approx(rto.column("T")[-1], abs=1.0)
