@@ -205,8 +205,9 @@ def _end_lines(end: dict, ctx: UnitContext) -> list[str]:
     targets = {**end.get("y_target", {}), **end.get("u_target", {})}
     for key in ("measurements", "mv"):
         for name, v in end.get(key, {}).items():
+            kind = " (MV)" if key == "mv" else ""
             lines.append(
-                f"| {ctx.label(name)} | {_fmt(v['last'])} | {_fmt(v['final_mean'])} "
+                f"| {ctx.label(name)}{kind} | {_fmt(v['last'])} | {_fmt(v['final_mean'])} "
                 f"| {_fmt(v['min'])} | {_fmt(v['max'])} | {_fmt(targets.get(name))} |"
             )
     return [*lines, ""]

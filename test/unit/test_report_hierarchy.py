@@ -154,3 +154,13 @@ def test_the_rtos_mv_targets_and_the_loop_setpoint_are_drawn_and_q_once(hierarch
     pid = [r for r in data.diagnostics if "T.setpoint" in r.values]
     assert sp.get_ydata()[-1] == pytest.approx(float(pid[-1].values["T.setpoint"]))
     assert sp.get_ydata()[-1] == pytest.approx(rto.column("T")[-1], abs=1.0)
+
+
+def test_the_temperature_peak_docs_rto_quotes_is_the_runs(hierarchy_bag):
+    """docs/rto.md: the loop overshoots 380 K on the way up (in the first 8 h, which this
+    shortened run shares with the 20 h one: same seed, lockstep)."""
+    plant = read_bag(hierarchy_bag)[topic_in("/cstr/plant", "measurements")]
+    t_peak = float(plant.column("T").max())
+    text = " ".join((REPO / "docs" / "rto.md").read_text().split())
+    assert f"T peaks at {t_peak:.2f} K" in text and t_peak > 380.0
+    assert "without overshooting" not in text

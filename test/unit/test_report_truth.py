@@ -204,3 +204,21 @@ def test_recover_of_a_bag_with_no_message_exits_2_and_writes_nothing(tmp_path, c
     assert not (tmp_path / "bag-recovered").exists()
     with pytest.raises(BagError):
         read_bag(bag)
+
+
+def test_the_docs_end_values_of_the_nmpc_run_are_the_golden_bags(tmp_path):
+    """README and docs/control.md quote the end state of `chem_apc_bag report` on the golden
+    cstr_nmpc bag (the scenario config/cstr_nmpc.yaml records)."""
+    assert bag_cli(["report", str(NMPC), "--out", str(tmp_path), "--namespace", "/cstr"]) == 0
+    end = json.loads((tmp_path / "kpis.json").read_text())["end_state"]
+    q = end["mv"]["Q"]
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    control = (Path(__file__).resolve().parents[2] / "docs" / "control.md").read_text()
+    assert end["u_target"]["Q"] == -5000.0 and "puts Q on its -5000 kJ/min limit" in readme
+    assert f"the last {q['last']:.0f}, the mean of the last 10 steps {q['final_mean']:.0f}" in (
+        " ".join(readme.split())
+    )
+    y = end["y_target"]
+    assert f"its last target C = {y['C']:.3f}, T = {y['T']:.3f} K, Q = -5000 kJ/min" in control
+    assert f"the moves end at {q['last']:.0f} kJ/min" in control
+    assert f"T peaks at {end['measurements']['T']['max']:.2f} K" in control
