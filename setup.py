@@ -11,6 +11,7 @@ NODES = [
     "rto_node",
     "rl_policy_node",
     "pid_node",
+    "apc_view_node",
 ]
 
 setup(
@@ -23,7 +24,10 @@ setup(
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
         (f"share/{PACKAGE}/config/studies", sorted(glob("config/studies/*.yaml"))),
     ],
-    package_data={"chem_apc.learning": ["policies/*.pt", "policies/*.json"]},
+    package_data={
+        "chem_apc.learning": ["policies/*.pt", "policies/*.json"],
+        "chem_apc.view": ["static/*"],
+    },
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="chem_apc developers",
