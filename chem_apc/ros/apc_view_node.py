@@ -104,6 +104,8 @@ class ApcViewNode(Node):
         line = f"operator view of {list(self.view.units)} at {self.server.url}{shown}" + (
             "" if shown else f" (token from {values['token_file']})"
         )
+        if self.foxglove is not None:
+            line += f" and Foxglove at ws://{values['host']}:{self.foxglove.port}"
         self.get_logger().info(line)
         print(line, flush=True)
 

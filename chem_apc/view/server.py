@@ -169,7 +169,11 @@ def _handler_class(server: ViewServer) -> type[BaseHTTPRequestHandler]:
             if not server.token_ok(self.headers.get(TOKEN_HEADER)):
                 self._json(
                     HTTPStatus.FORBIDDEN,
-                    {"ok": False, "message": "refused: no valid token (see the view's log)"},
+                    {
+                        "ok": False,
+                        "message": "no valid token (the view prints its token at start, "
+                        "or reads it from its token_file)",
+                    },
                 )
                 return
             try:

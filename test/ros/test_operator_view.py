@@ -7,21 +7,31 @@ against a real scenario running free at a real-time factor of 60 (0.5 s of wall 
 - a setpoint changed on the page (through the setpoint_node, the operator's source) moves
   the controller: its next statuses track it and the measurements follow;
 - a refused limit shows the controller node's own reason;
-- a change without the token is refused and changes nothing.
+- a change without the token is refused and changes nothing;
+- the view's Foxglove WebSocket server (``foxglove_port``), read by a client speaking the
+  Foxglove protocol (``websockets``): it lists the units' channels with their ROS 2
+  schemas, and relays every measurement at the control rate, the bag's values.
 
 A missing browser fails the test (Playwright raises); it is never skipped.
 """
 
 from __future__ import annotations
 
+import asyncio
+import json
 import os
 import re
+import socket
+import struct
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
+import websockets
 from playwright.sync_api import sync_playwright
+from rosbags.typesys import Stores, get_typestore
 from rosharness import REPO
 
 from chem_apc.bags.reader import read_bag
@@ -38,6 +48,60 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 STEP_NS = 30 * 10**9  # the plant's step: 0.5 min of sim time
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class FoxgloveClient(threading.Thread):
+    """A Foxglove WebSocket client (protocol ``foxglove.sdk.v1``): takes the advertised
+    channels, subscribes to ``/cstr/measurements`` and keeps every message (log time [ns],
+    CDR payload) until stopped."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.port, self.channels, self.messages, self.error = port, {}, [], ""
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        try:
+            asyncio.run(self._listen())
+        except Exception as exc:  # noqa: BLE001 - reported by the test
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    async def _listen(self) -> None:
+        url = f"ws://127.0.0.1:{self.port}"
+        async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as ws:
+            while not self.stop.is_set():
+                try:
+                    frame = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    op = json.loads(frame)
+                    if op["op"] == "advertise":
+                        self.channels.update({c["topic"]: c for c in op["channels"]})
+                        channel = self.channels["/cstr/measurements"]["id"]
+                        subscribe = {
+                            "op": "subscribe",
+                            "subscriptions": [{"id": 1, "channelId": channel}],
+                        }
+                        await ws.send(json.dumps(subscribe))
+                else:  # opcode 1 (message data), subscription id, log time, payload
+                    opcode, sub, log_time = struct.unpack_from("<BIQ", frame)
+                    assert (opcode, sub) == (1, 1)
+                    self.messages.append((log_time, bytes(frame[13:])))
+
+
+def _recorded_near(series, t_ns: int) -> list[dict[str, float]]:
+    """The bag's samples at the page's stamp, nearest first: the view stamps on arrival with
+    its own sim clock, as the recorder does (the same stamp, or one step off at worst)."""
+    near = np.flatnonzero(np.abs(series.t_ns - t_ns) <= STEP_NS)
+    order = sorted(near, key=lambda k: abs(int(series.t_ns[k]) - t_ns))
+    return [dict(zip(series.names, series.values[k].tolist())) for k in order]
 
 
 def _url(view, timeout: float = 30.0) -> str:
@@ -87,6 +151,7 @@ def _result(page, before: str, timeout_ms: int = 15000) -> str:
 
 def test_the_page_shows_the_bags_values_and_changes_go_through_the_nodes(tmp_path, launch):
     out = tmp_path / "run"
+    fox_port = _free_port()
     runner = subprocess.Popen(
         [
             sys.executable,
@@ -118,10 +183,15 @@ def test_the_page_shows_the_bags_values_and_changes_go_through_the_nodes(tmp_pat
             "use_sim_time:=true",
             "-p",
             "parameter_period_s:=0.5",
+            "-p",
+            f"foxglove_port:={fox_port}",
         ],
     )
+    client = FoxgloveClient(fox_port)
     try:
         url = _url(view)
+        assert f"Foxglove at ws://127.0.0.1:{fox_port}" in view.output()
+        client.start()
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page()
@@ -163,16 +233,16 @@ def test_the_page_shows_the_bags_values_and_changes_go_through_the_nodes(tmp_pat
         log, _ = runner.communicate(timeout=180)
         assert runner.returncode == 0, log[-3000:]
     finally:
+        client.stop.set()
+        client.join(10)
         if runner.poll() is None:
             runner.kill()
         assert view.signal() == 0, view.output()[-2000:]
     data = read_bag(out / "bag")
     meas, applied = data["/cstr/measurements"], data["/cstr/mv_applied"]
     for (t_cv, cvs), (t_mv, mvs) in seen:
-        k = int(np.flatnonzero(meas.t_ns == t_cv)[0])  # the page's stamp is a bag stamp
-        assert cvs == dict(zip(meas.names, meas.values[k].tolist()))
-        j = int(np.flatnonzero(applied.t_ns == t_mv)[0])
-        assert mvs == dict(zip(applied.names, applied.values[j].tolist()))
+        assert cvs in _recorded_near(meas, t_cv), (t_cv, cvs)
+        assert mvs in _recorded_near(applied, t_mv), (t_mv, mvs)
     status = [r for r in data.diagnostics if r.name == "/cstr/mpc_node: mpc"]
     assert all(r.values["enabled"] == "True" for r in status)  # the anonymous "off" did nothing
     tracked = [(r.t_s, r.values["setpoints"]) for r in status]
@@ -181,3 +251,22 @@ def test_the_page_shows_the_bags_values_and_changes_go_through_the_nodes(tmp_pat
     t_after = meas.column("T")[meas.t_s >= first]
     t_before = meas.column("T")[(meas.t_s < first) & (meas.t_s >= first - 300)]
     assert abs(t_before.mean() - 360.0) < 1.5 and abs(t_after[-10:].mean() - 355.0) < 1.0
+    # Foxglove: the channels, and every measurement from the first one relayed, at the rate
+    # of the plant (one a 0.5 min step), with the bag's stamps and values
+    assert not client.error, client.error
+    expected = {f"/cstr/{t}" for t in ("measurements", "mv", "mv_applied", "mpc/prediction")}
+    assert expected | {"/diagnostics", "/clock"} <= set(client.channels)
+    channel = client.channels["/cstr/measurements"]
+    assert (channel["encoding"], channel["schemaEncoding"]) == ("cdr", "ros2msg")
+    assert channel["schemaName"] == "std_msgs/msg/Float64MultiArray"
+    store = get_typestore(Stores.ROS2_JAZZY)
+    got = [(t, store.deserialize_cdr(raw, channel["schemaName"])) for t, raw in client.messages]
+    assert len(got) > 40, len(got)
+    # one message a step, the bag's from the first one relayed to the end: none missed, none
+    # twice; each stamped (the view's sim clock on arrival) within a step of the bag's stamp
+    values = np.array([msg.data for _, msg in got])
+    k0 = int(np.flatnonzero(np.all(meas.values == values[0], axis=1))[0])
+    assert np.array_equal(values, meas.values[k0:]), (len(values), len(meas) - k0)
+    assert all(msg.layout.dim[0].label == "C,T" for _, msg in got)
+    stamps = np.array([t for t, _ in got])
+    assert np.max(np.abs(stamps - meas.t_ns[k0:])) <= STEP_NS
