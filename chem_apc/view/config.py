@@ -66,6 +66,7 @@ VIEW_SPECS = (
         "s",
         lower=0.1,
         upper=3600.0,
+        read_only=True,
     ),
     ParamSpec(
         "service_timeout_s",

@@ -7,7 +7,9 @@ RTO's ``rto/economics`` and status. :meth:`UnitView.snapshot` turns them into th
 page draws: the CV table (value, setpoint, reachable target, limits, prediction end,
 status), the MV table (value, limits, target, in/out of service), trends over the last
 ``history_s`` seconds of sim time, the controller's status and last message, and the RTO's
-economics. Every value carries the sim-time stamp [ns] of the message it came from.
+economics. Every value carries the sim-time stamp [ns] of its message's arrival (the
+bridge's clock: sim time under ``use_sim_time``); when sim time goes back (a new run, a
+restarted plant) the trends start anew.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ class ModelInfo:
     output_names: tuple[str, ...] = ()
     time_unit: str = "s"
     seconds_per_time_unit: float = 1.0
+    sample_time: float = 0.0
+    """The model's control interval [time unit]."""
 
     @classmethod
     def of(cls, model: Any) -> ModelInfo:
@@ -50,6 +54,7 @@ class ModelInfo:
             output_names=tuple(model.output_names),
             time_unit=model.time_unit,
             seconds_per_time_unit=float(model.seconds_per_time_unit),
+            sample_time=float(model.sample_time),
         )
 
 
@@ -111,7 +116,12 @@ class UnitView:
     def add_samples(self, topic: str, t_ns: int, names: Sequence[str], values: Sequence[float]):
         """A named array of ``measurements``, ``mv`` or ``mv_applied`` at sim time ``t_ns``."""
         with self.lock:
-            self.series.setdefault(topic, _Series()).add(t_ns, names, values, self.keep_ns)
+            series = self.series.setdefault(topic, _Series())
+            if series.samples and t_ns < series.samples[-1][0]:
+                # sim time went back: a new run (or a restarted plant); its trends start anew
+                self.series, self.prediction = {}, None
+                series = self.series.setdefault(topic, _Series())
+            series.add(t_ns, names, values, self.keep_ns)
 
     def add_prediction(self, t_ns: int, names: Sequence[str], rows: list[list[float]]) -> None:
         """The controller's CV prediction: rows k = 0..Np (k = 0: now), one column per CV."""
@@ -283,8 +293,11 @@ class UnitView:
         return out
 
     def _sample_time_s(self) -> float:
+        """The controller's interval [s]: its ``sample_time`` parameter, else the model's."""
         sample = _num(self.parameters.get("sample_time")) or 0.0
-        return sample * self.model.seconds_per_time_unit if sample > 0 else 0.0
+        if sample <= 0:
+            sample = self.model.sample_time
+        return sample * self.model.seconds_per_time_unit
 
     def _rto(self) -> dict[str, Any] | None:
         if not self.rto and self.economics is None:

@@ -10,7 +10,7 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
 REPO = Path(__file__).resolve().parents[2]
-NODES = ("plant_sim_node", "mpc_node", "setpoint_node", "scenario_runner")
+NODES = ("plant_sim_node", "mpc_node", "setpoint_node", "scenario_runner", "apc_view_node")
 
 
 def test_ament_index_finds_package_and_executables():
@@ -19,6 +19,12 @@ def test_ament_index_finds_package_and_executables():
     for name in NODES:
         exe = prefix / "lib" / "chem_apc" / name
         assert exe.is_file() and os.access(exe, os.X_OK), exe
+
+
+def test_the_operator_pages_assets_are_installed():
+    prefix = Path(get_package_prefix("chem_apc"))
+    (static,) = prefix.glob("lib/python3*/site-packages/chem_apc/view/static")
+    assert {"index.html", "app.js", "style.css"} <= {p.name for p in static.iterdir()}
 
 
 def test_config_and_manifest_are_installed():
@@ -33,12 +39,29 @@ def test_config_and_manifest_are_installed():
 def test_installed_plant_executable_runs(tmp_path):
     share = Path(get_package_share_directory("chem_apc"))
     exe = Path(get_package_prefix("chem_apc")) / "lib" / "chem_apc" / "plant_sim_node"
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(100 + os.getpid() % 100),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    )
     out = subprocess.run(
-        [str(exe), "--ros-args", "-r", "__ns:=/cstr", "--params-file",
-         str(share / "config" / "cstr_open_loop.yaml"), "-p", "duration:=2.0",
-         "-p", "real_time_factor:=6000.0"],
-        capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+        [
+            str(exe),
+            "--ros-args",
+            "-r",
+            "__ns:=/cstr",
+            "--params-file",
+            str(share / "config" / "cstr_open_loop.yaml"),
+            "-p",
+            "duration:=2.0",
+            "-p",
+            "real_time_factor:=6000.0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        cwd=tmp_path,
+    )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "duration reached after 4 steps" in out.stdout + out.stderr
