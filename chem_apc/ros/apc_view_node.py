@@ -83,7 +83,8 @@ class ApcViewNode(Node):
         self.wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.param_clients: dict[str, AsyncParameterClient] = {}
         self.operator_pubs: dict[str, Any] = {}
-        self.pending: set[str] = set()
+        self.pending: set[str] = set()  # nodes whose GetParameters is on its way
+        self.pending_lock = threading.Lock()  # the executor and the page's threads poll
         for ns, unit in self.view.units.items():
             self._subscribe(ns, unit)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos.DIAGNOSTICS)
@@ -178,25 +179,30 @@ class ApcViewNode(Node):
 
     # -- parameters -----------------------------------------------------------------------------
     def _client(self, node_name: str) -> AsyncParameterClient:
-        if node_name not in self.param_clients:
-            self.param_clients[node_name] = AsyncParameterClient(self, node_name)
-        return self.param_clients[node_name]
+        with self.pending_lock:
+            if node_name not in self.param_clients:
+                self.param_clients[node_name] = AsyncParameterClient(self, node_name)
+            return self.param_clients[node_name]
 
     def _poll_parameters(self) -> None:
         for unit in self.view.units.values():
             node_name = unit.controller_node
-            if not node_name or node_name in self.pending:
+            if not node_name:
                 continue
             client = self._client(node_name)
             if not client.services_are_ready():
                 unit.set_parameters({}, f"{node_name}: parameter services not available yet")
                 continue
-            self.pending.add(node_name)
+            with self.pending_lock:
+                if node_name in self.pending:
+                    continue
+                self.pending.add(node_name)
             future = client.get_parameters(list(READ_PARAMETERS))
             future.add_done_callback(lambda f, u=unit, n=node_name: self._got_parameters(u, n, f))
 
     def _got_parameters(self, unit: UnitView, node_name: str, future) -> None:
-        self.pending.discard(node_name)
+        with self.pending_lock:
+            self.pending.discard(node_name)
         try:
             answer = future.result()
         except Exception as exc:  # noqa: BLE001 - shown on the page, never fatal
