@@ -82,6 +82,18 @@ def controller_factory(name: str, module: str = "") -> ControllerFactory:
     return _REGISTRY[name]
 
 
+CONTROLLER_MEMBERS = (
+    "model",
+    "settings",
+    "cv_names",
+    "initialize",
+    "step",
+    "update_settings",
+    "set_modes",
+)
+"""What :class:`Controller` requires, attributes first (named in the refusal)."""
+
+
 def create_controller(
     name: str, model: ProcessModel, settings: Any, module: str = ""
 ) -> Controller:
@@ -93,13 +105,12 @@ def create_controller(
     """
     controller = controller_factory(name, module)(model, settings)
     if not isinstance(controller, Controller):
-        missing = [
-            m
-            for m in ("initialize", "step", "update_settings", "set_modes", "cv_names")
-            if not hasattr(controller, m)
-        ]
+        missing = [m for m in CONTROLLER_MEMBERS if not hasattr(controller, m)]
         raise ConfigError(
-            f"controller '{name}' does not implement the Controller interface "
-            f"(missing {missing}); see chem_apc.control.interface"
+            f"controller '{name}' ({type(controller).__name__}) does not implement the "
+            f"Controller interface: missing {', '.join(missing) or '(none by name)'}; "
+            "set them on the object the factory returns (attributes model, settings; "
+            "cv_names; methods initialize, step, update_settings, set_modes), see "
+            "chem_apc.control.interface"
         )
     return controller

@@ -47,6 +47,8 @@ class SafetyReport:
         held: MVs held because they are out of service.
         bad_input: the whole move was refused (not finite or wrong size) and held.
         returning: MVs outside the MV limits, moving back towards them at the rate limit.
+        changed: positions of the MVs whose published value differs from the proposal
+            (every MV when ``bad_input``); an MV both rate-limited and clipped is one.
         messages: one line per intervention, naming the MV.
     """
 
@@ -55,12 +57,14 @@ class SafetyReport:
     held: int = 0
     bad_input: bool = False
     returning: int = 0
+    changed: tuple[int, ...] = ()
     messages: list[str] = field(default_factory=list)
 
     @property
     def interventions(self) -> int:
-        """MVs changed by the filter this step (every MV counts once if ``bad_input``)."""
-        return self.bounds + self.rate + self.held + int(self.bad_input)
+        """MVs changed by the filter this step, each counted once (an MV held, rate-limited
+        and clipped is one; every MV when the whole move was refused as ``bad_input``)."""
+        return len(self.changed)
 
 
 class SafetyFilter:
@@ -167,7 +171,9 @@ class SafetyFilter:
         report = SafetyReport()
         last = self.safe_hold(u_prev)
         proposed = np.asarray(u, float).ravel()
+        changed: set[int] = set()
         if proposed.size != self.nu or not np.all(np.isfinite(proposed)):
+            changed.update(range(self.nu))
             report.bad_input = True
             report.messages.append(
                 f"move {proposed.tolist()} is not {self.nu} finite values; holding the last move"
@@ -178,11 +184,13 @@ class SafetyFilter:
         for i, value in (held or {}).items():
             if abs(out[i] - value) > self._tol[i]:
                 report.held += 1
+                changed.add(int(i))
                 report.messages.append(f"{self._name(i)} is out of service: held at {value:g}")
             out[i] = value
         limited = np.clip(out, last - self.rate, last + self.rate)
         for i in np.flatnonzero(np.abs(limited - out) > self._tol):
             report.rate += 1
+            changed.add(int(i))
             report.messages.append(
                 f"{self._name(i)}: move {out[i] - last[i]:+.6g} limited to rate {self.rate[i]:g}"
             )
@@ -192,11 +200,13 @@ class SafetyFilter:
         bounded = np.clip(np.clip(limited, lo, hi), self.physical_lower, self.physical_upper)
         for i in np.flatnonzero(np.abs(bounded - limited) > self._tol):
             report.bounds += 1
+            changed.add(int(i))
             report.messages.append(
                 f"{self._name(i)}: {limited[i]:.6g} clipped to [{lo[i]:.6g}, {hi[i]:.6g}]"
             )
         outside = (bounded < self.lower - self._tol) | (bounded > self.upper + self._tol)
         report.returning = int(np.count_nonzero(outside))
+        report.changed = tuple(sorted(changed))
         for i in np.flatnonzero(outside):
             report.messages.append(
                 f"{self._name(i)} at {bounded[i]:.6g} is outside its limits "

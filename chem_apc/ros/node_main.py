@@ -14,6 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from chem_apc.blas import limit_blas_threads
+from chem_apc.config.yaml_names import check_params_files
 from chem_apc.errors import ConfigError
 
 EXIT_CONFIG_ERROR = 2
@@ -73,17 +74,20 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
 
     A node may set ``self.finished = True`` to end with exit code 0 (the plant at the end
     of its run); ``self.exit_code`` overrides the code. Every start-up error (a params file
-    that rcl cannot parse, a configuration error, a user module that fails or exits on
+    that rcl cannot parse or that names a variable ``y``/``on``/... unquoted, a
+    configuration error, a user module that fails or exits on
     import) prints one ``[FATAL]`` line and gives exit code 2. SIGINT and SIGTERM end with
     exit code 0. BLAS is limited to one thread per library first (:mod:`chem_apc.blas`;
     ``CHEM_APC_BLAS_THREADS`` overrides).
     """
+    argv = args if args is not None else sys.argv
     try:
         limit_blas_threads()
+        check_params_files(argv)  # before rcl reads an unquoted 'y' as true
     except ConfigError as exc:
         return _fatal(f"configuration error: {exc}")
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        rclpy.init(args=argv)
     except RCLError as exc:
         return _fatal(f"configuration error: {_rcl_reason(exc)}")
     node = None

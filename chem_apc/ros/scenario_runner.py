@@ -45,6 +45,7 @@ from pathlib import Path
 
 import yaml
 
+from chem_apc.config.yaml_names import check_yaml_names
 from chem_apc.errors import ConfigError
 from chem_apc.ros.isolation import DomainLease, default_env
 from chem_apc.ros.recorder import Recording
@@ -124,7 +125,7 @@ class Scenario:
 def parse_scenario(path: Path) -> Scenario:
     """The nodes of a scenario YAML and the runner's own settings."""
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(check_yaml_names(path.read_text(), str(path)))
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f"scenario '{path}' cannot be read: {exc}") from exc
     if not isinstance(doc, dict):

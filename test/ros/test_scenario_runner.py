@@ -112,3 +112,15 @@ def test_a_wildcard_namespace_is_refused_with_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
     fatal = [line for line in proc.stderr.splitlines() if line.startswith("[FATAL]")]
     assert len(fatal) == 1 and "'/**/mpc_node'" in fatal[0], proc.stderr
+
+
+def test_a_boolean_word_as_a_name_is_refused_before_any_node_starts(tmp_path):
+    """``[on]`` would reach the node as ``[True]``: the runner reads its YAML text first."""
+    text = WILDCARD.replace("/column/mpc_node:", "/column/mpc_node:\n  extra: [on]")
+    proc = run_scenario(write_yaml(tmp_path / "bool.yaml", text), tmp_path / "out")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    fatal = [line for line in proc.stderr.splitlines() if line.startswith("[FATAL]")]
+    assert len(fatal) == 1 and "'on'" in fatal[0] and "quote" in fatal[0], proc.stderr
+    assert not (tmp_path / "out" / "logs").exists() or not any(
+        (tmp_path / "out" / "logs").iterdir()
+    )

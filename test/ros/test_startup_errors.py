@@ -60,6 +60,11 @@ def _assert_one_fatal_line(code, out, *needles):
             "'measurement_noise_std'",
         ),
         (
+            "yaml11_boolean_name",
+            PLANT.format(extra="    measured_disturbances: [on]\n"),
+            "quote each name",
+        ),
+        (
             "nan_duration",
             PLANT.format(extra="").replace("duration: 1.0", "duration: .nan"),
             "'duration'",

@@ -234,6 +234,26 @@ def test_a_factory_that_returns_no_controller_is_refused(model, tmp_path):
         controller_from_config(model, values)
 
 
+def test_a_controller_without_model_is_told_what_is_missing(model, tmp_path):
+    """Every method there, no ``model`` attribute: the refusal names ``model``."""
+    bad = tmp_path / "no_model_controller.py"
+    bad.write_text(
+        "from chem_apc.control import register_controller\n"
+        "class NoModel:\n"
+        "    settings = None\n"
+        "    cv_names = ('C',)\n"
+        "    def initialize(self, y, u): pass\n"
+        "    def step(self, *a, **k): pass\n"
+        "    def update_settings(self, s): pass\n"
+        "    def set_modes(self, m, u): pass\n"
+        "register_controller('no_model', lambda model, settings: NoModel())\n"
+    )
+    values = config("no_model", controller_module=str(bad))
+    with pytest.raises(ConfigError, match=r"\(NoModel\).*missing model;") as err:
+        controller_from_config(model, values)
+    assert "missing []" not in str(err.value)
+
+
 @pytest.fixture(scope="module", params=KINDS)
 def one_cv(request, model):
     """T is the only CV: one steady-state degree of freedom is left to the MVs."""

@@ -93,12 +93,14 @@ def test_interventions_are_counted_and_named():
     f = SafetyFilter([0.0, -1.0], [1.0, 1.0], [0.1, 0.5], names=("F", "Q"))
     safe, report = f.apply([5.0, 0.2], [0.95, 0.0])
     np.testing.assert_allclose(safe, [1.0, 0.2])
-    assert (report.rate, report.bounds, report.interventions) == (1, 1, 2)
+    # F was rate-limited and then clipped: two interventions on one MV, counted once
+    assert (report.rate, report.bounds, report.interventions, report.changed) == (1, 1, 1, (0,))
     assert any(m.startswith("F:") for m in report.messages)
     safe, report = f.apply([np.nan, 0.0], [0.5, 0.0])
     assert report.bad_input and np.allclose(safe, [0.5, 0.0])
+    assert report.interventions == 2  # the whole move refused: both MVs
     safe, report = f.apply([0.6, 0.3], [0.5, 0.0], held={1: 0.0})
-    assert report.held == 1 and safe[1] == 0.0
+    assert report.held == 1 and safe[1] == 0.0 and report.interventions == 1
     assert f.totals["rate"] == 1 and f.totals["bad_input"] == 1 and f.totals["held"] == 1
 
 
