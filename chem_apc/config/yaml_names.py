@@ -70,7 +70,7 @@ def check_yaml_names(text: str, source: str = "YAML") -> str:
         return text
     words = sorted({line.rsplit(" is ", 1)[1] for line in found})
     raise ConfigError(
-        f"{source}: {'; '.join(found)}: YAML 1.1 (rcl's reader) turns unquoted "
+        f"{source}: {'; '.join(found)}: YAML 1.1 readers (rcl's, PyYAML's) turn unquoted "
         f"{', '.join(words)} into a boolean; quote each name ('y', \"on\") or write "
         "true/false where a boolean is meant"
     )

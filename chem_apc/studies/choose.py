@@ -77,6 +77,10 @@ def parse_rule(rule: str | Mapping, names: tuple[str, str]) -> tuple[str, np.nda
                 f"pareto.choose.weights: give one weight for each objective {list(names)}, "
                 f"got {weights!r}"
             )
+        if not all(
+            isinstance(weights[n], (int, float)) and not isinstance(weights[n], bool) for n in names
+        ):
+            raise ConfigError(f"pareto.choose.weights: weights must be numbers, got {weights!r}")
         w = np.array([weights[n] for n in names], dtype=float)
         if np.any(~np.isfinite(w)) or np.any(w < 0) or not np.any(w > 0):
             raise ConfigError(

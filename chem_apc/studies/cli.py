@@ -13,7 +13,8 @@ Usage::
 A sweep writes ``<name>.csv``, ``<name>.png`` and ``<name>.md``; a Pareto study writes
 ``<name>_front.csv``, ``<name>_front.png``, ``<name>.md`` and ``<name>_targets.yaml`` (the
 chosen point's inputs and outputs, for the RTO). Exit status: 0 done, 2 bad study
-(the message names the key), 1 a solver gave no usable result.
+(one line naming the key), 1 a solver gave no usable result (a sweep whose every point
+is infeasible or failed: its table is still written, with each point's status).
 """
 
 from __future__ import annotations
@@ -36,9 +37,22 @@ def run_study(
     with make_executor(executor or config.executor, workers or config.workers) as ex:
         if config.kind == "sweep":
             result = run_sweep(config.sweep, ex)
-            return write_sweep(result, Path(outdir), config.name, config.title)
+            paths = write_sweep(result, Path(outdir), config.name, config.title)
+            _require_a_usable_point(result.rows, paths["csv"])
+            return paths
         result = run_pareto(config.problem, config.pareto, ex)
         return write_pareto(result, Path(outdir), config.name, config.title)
+
+
+def _require_a_usable_point(rows: list[dict], table: Path) -> None:
+    """SolverError (exit 1) when no point of a sweep is optimal: nothing to plot or use."""
+    if any(r["status"] == "optimal" for r in rows):
+        return
+    statuses = sorted({f"{r['status']} ({r['solver_status']})" for r in rows})
+    raise SolverError(
+        f"no point of the sweep is usable: all {len(rows)} are {', '.join(statuses)}; "
+        f"relax the limits or change the range (the statuses are in {table})"
+    )
 
 
 def _assignments(items: list[str], what: str) -> dict[str, float]:

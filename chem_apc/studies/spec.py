@@ -27,7 +27,9 @@ A Pareto study::
       reference_margin: 0.1
       choose: knee                 # or {weights: {productivity: 1, operating_cost: 1}}
 
-Every problem (unknown key, model, parameter or objective; empty range; wrong type) is a
+Every problem (unknown key, model, parameter or objective; empty range; wrong type: a
+string, a null or a quoted boolean where a number or true/false belongs; a swept
+disturbance outside its declared range; an unquoted ``y``/``on``/... as a name) is a
 :class:`~chem_apc.errors.ConfigError` whose message starts with the key.
 """
 
@@ -41,6 +43,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from chem_apc.config.yaml_names import check_yaml_names
 from chem_apc.errors import ConfigError
 from chem_apc.studies.choose import parse_rule
 from chem_apc.studies.nsga import NSGA2Settings
@@ -94,22 +97,61 @@ def _mapping(key: str, value) -> dict:
     return dict(value)
 
 
-def _number(key: str, value, integer: bool = False, minimum: float | None = None) -> float:
+def _number(
+    key: str,
+    value,
+    integer: bool = False,
+    minimum: float | None = None,
+    infinite_ok: bool = False,
+) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key}: must be a number, got {value!r}")
+        hint = " (write .inf or -.inf for no limit)" if infinite_ok and value is None else ""
+        raise ConfigError(f"{key}: must be a number, got {value!r}{hint}")
     if integer and int(value) != value:
         raise ConfigError(f"{key}: must be a whole number, got {value!r}")
-    if not math.isfinite(float(value)):
+    if math.isnan(float(value)) or not (infinite_ok or math.isfinite(float(value))):
         raise ConfigError(f"{key}: must be finite, got {value!r}")
     if minimum is not None and value < minimum:
         raise ConfigError(f"{key}: must be at least {minimum:g}, got {value!r}")
     return int(value) if integer else float(value)
 
 
+def _flag(key: str, value) -> bool:
+    """A YAML boolean (true/false), never a string such as ``"false"``."""
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key}: must be true or false (unquoted), got {value!r}")
+    return value
+
+
+def _text(key: str, value, default: str = "") -> str:
+    """An optional string value (``None``: the default)."""
+    if value is None:
+        return default
+    if not isinstance(value, str):
+        raise ConfigError(f"{key}: must be a string, got {value!r}")
+    return value
+
+
+def _limits(raw) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """``sweep.limits``: ``{name: [lower, upper]}`` of numbers (``.inf``: no limit)."""
+    pairs = []
+    for k, v in _mapping("sweep.limits", raw).items():
+        if not isinstance(k, str):
+            raise ConfigError(f"sweep.limits: a name must be a string, got {k!r} (quote it)")
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            raise ConfigError(f"sweep.limits.{k}: must be [lower, upper], got {v!r}")
+        lo = _number(f"sweep.limits.{k}[0]", v[0], infinite_ok=True)
+        hi = _number(f"sweep.limits.{k}[1]", v[1], infinite_ok=True)
+        if lo > hi:
+            raise ConfigError(f"sweep.limits.{k}: need lower <= upper, got {list(v)}")
+        pairs.append((k, (lo, hi)))
+    return tuple(pairs)
+
+
 def _model(doc: Mapping) -> ModelSpec:
     name = doc.get("model")
     if not isinstance(name, str) or not name:
-        raise ConfigError("model: give the model's registry name (e.g. cstr_rto)")
+        raise ConfigError(f"model: give the model's registry name (e.g. cstr_rto), got {name!r}")
     module = doc.get("model_module") or ""
     if not isinstance(module, str):
         raise ConfigError(f"model_module: must be a path or module name, got {module!r}")
@@ -157,17 +199,11 @@ def _sweep(doc: Mapping, model: ModelSpec) -> SweepSpec:
     parameter = sw.get("parameter")
     if not isinstance(parameter, str) or not parameter:
         raise ConfigError("sweep.parameter: give the name of a model parameter or disturbance")
-    limits = _mapping("sweep.limits", sw.get("limits"))
-    pairs = []
-    for k, v in limits.items():
-        if not isinstance(v, (list, tuple)) or len(v) != 2:
-            raise ConfigError(f"sweep.limits.{k}: must be [lower, upper], got {v!r}")
-        pairs.append((k, (float(v[0]), float(v[1]))))
     spec = SweepSpec(
         model,
         parameter,
         _sweep_values(sw),
-        tuple(pairs),
+        _limits(sw.get("limits")),
         _number("sweep.multistart", sw.get("multistart", 0), True, 0),
     )
     spec.validate()
@@ -180,7 +216,11 @@ def _pareto(doc: Mapping, model: ModelSpec) -> tuple[ProblemSpec, ParetoSettings
         raise ConfigError("pareto: missing; a Pareto study needs a 'pareto' section")
     _unknown("pareto", pa, PARETO_KEYS)
     objectives = pa.get("objectives")
-    if not isinstance(objectives, (list, tuple)) or len(objectives) != 2:
+    if (
+        not isinstance(objectives, (list, tuple))
+        or len(objectives) != 2
+        or not all(isinstance(o, str) for o in objectives)
+    ):
         raise ConfigError(f"pareto.objectives: give two objective names, got {objectives!r}")
     m = model.create()
     declared = [o.name for o in m.objectives]
@@ -206,7 +246,7 @@ def _pareto(doc: Mapping, model: ModelSpec) -> tuple[ProblemSpec, ParetoSettings
             ),
             _number("pareto.nsga2.seed", nsga.get("seed", defaults.seed), True, 0),
         ),
-        refine=bool(pa.get("refine", True)),
+        refine=_flag("pareto.refine", pa.get("refine", True)),
         reference_margin=_number(
             "pareto.reference_margin", pa.get("reference_margin", 0.1), minimum=0.0
         ),
@@ -222,7 +262,7 @@ def study_from_dict(doc: Mapping, name: str = "study") -> StudyConfig:
         raise ConfigError(f"study file: must be a mapping of keys, got {type(doc).__name__}")
     _unknown("", doc, TOP_KEYS)
     kind = doc.get("study")
-    if kind not in ("sweep", "pareto"):
+    if not isinstance(kind, str) or kind not in ("sweep", "pareto"):
         raise ConfigError(f"study: must be 'sweep' or 'pareto', got {kind!r}")
     executor = doc.get("executor", "inprocess") or "inprocess"
     if not isinstance(executor, str) or not (
@@ -235,7 +275,11 @@ def study_from_dict(doc: Mapping, name: str = "study") -> StudyConfig:
     workers = None if workers is None else _number("workers", workers, True, 1)
     model = _model(doc)
     config = StudyConfig(
-        kind, str(doc.get("name") or name), str(doc.get("title") or ""), executor, workers
+        kind,
+        _text("name", doc.get("name"), name) or name,
+        _text("title", doc.get("title")),
+        executor,
+        workers,
     )
     if kind == "sweep":
         config.sweep = _sweep(doc, model)
@@ -250,7 +294,7 @@ def load_study(path: str | Path) -> StudyConfig:
     if not path.is_file():
         raise ConfigError(f"study file '{path}' does not exist")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(check_yaml_names(path.read_text(), str(path)))
     except yaml.YAMLError as exc:
         raise ConfigError(f"study file '{path}' is not valid YAML: {exc}") from exc
     return study_from_dict(doc or {}, path.stem)

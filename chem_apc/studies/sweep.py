@@ -66,6 +66,20 @@ class SweepSpec:
             raise ConfigError("sweep: the range is empty; give 'values' or start < stop, points")
         if not all(math.isfinite(v) for v in self.values):
             raise ConfigError(f"sweep.values must be finite numbers, got {list(self.values)}")
+        if self.parameter in model.disturbance_names:
+            self._within_declared_range(
+                model.disturbances[model.index("disturbances", self.parameter)]
+            )
+
+    def _within_declared_range(self, var) -> None:
+        """ConfigError when a swept disturbance leaves the range its model declares."""
+        outside = [v for v in self.values if not var.lower <= v <= var.upper]
+        if outside:
+            raise ConfigError(
+                f"sweep.values: {outside[0]:g} {var.unit} lies outside the range model "
+                f"'{self.model.name}' declares for '{var.name}' [{var.lower:g}, {var.upper:g}] "
+                f"{var.unit}; sweep within it (the model is not valid beyond)"
+            )
 
 
 @dataclass

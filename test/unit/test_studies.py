@@ -228,6 +228,46 @@ BAD = [
     (_with(GOOD_SWEEP, None, sweeep={}), "sweeep:", "unknown key"),
     (_with(GOOD_SWEEP, "sweep", values=["forty"]), "sweep.values[0]:", "number"),
     (_with(GOOD_SWEEP, "sweep", limits={"no_such": [0, 1]}), "sweep.limits:", "no_such"),
+    # malformed values: strings, nulls, quoted booleans, each one line naming the key
+    (_with(GOOD_SWEEP, "sweep", limits={"T": ["low", 370]}), "sweep.limits.T[0]:", "'low'"),
+    (_with(GOOD_SWEEP, "sweep", limits={"T": [None, 370]}), "sweep.limits.T[0]:", ".inf"),
+    (_with(GOOD_SWEEP, "sweep", limits={"T": [330, "high"]}), "sweep.limits.T[1]:", "number"),
+    (_with(GOOD_SWEEP, "sweep", limits={"T": [370, 330]}), "sweep.limits.T:", "lower <="),
+    (_with(GOOD_SWEEP, "sweep", limits={"T": 370}), "sweep.limits.T:", "[lower, upper]"),
+    (_with(GOOD_SWEEP, "sweep", values=[40, None]), "sweep.values[1]:", "number"),
+    (_with(GOOD_SWEEP, "sweep", values="40, 50"), "sweep.values:", "list"),
+    (_with(GOOD_SWEEP, "sweep", multistart="2"), "sweep.multistart:", "number"),
+    (_with(GOOD_SWEEP, "sweep", parameter=None), "sweep.parameter:", "name"),
+    (_with(GOOD_SWEEP, None, parameters={"feed_price": "60"}), "parameters.feed_price:", "60"),
+    (_with(GOOD_SWEEP, None, workers="2"), "workers:", "number"),
+    (_with(GOOD_SWEEP, None, title=5), "title:", "string"),
+    (_with(GOOD_SWEEP, None, model=None), "model:", "registry name"),
+    (_with(GOOD_SWEEP, None, study=None), "study:", "sweep"),
+    (_with(GOOD_PARETO, "pareto", refine="false"), "pareto.refine:", "true or false"),
+    (_with(GOOD_PARETO, "pareto", refine=None), "pareto.refine:", "true or false"),
+    (_with(GOOD_PARETO, "pareto", exact_points="201"), "pareto.exact_points:", "number"),
+    (_with(GOOD_PARETO, "pareto", objectives=["productivity", 5]), "pareto.objectives:", "two"),
+    (
+        _with(GOOD_PARETO, "pareto", choose={"weights": {"productivity": "1", "energy": 1}}),
+        "pareto.choose.weights:",
+        "numbers",
+    ),
+    (_with(GOOD_PARETO, "pareto", nsga2={"seed": None}), "pareto.nsga2.seed:", "number"),
+    # a swept disturbance outside the range its model declares (T_feed: 273-340 K)
+    (
+        _with(GOOD_SWEEP, None, sweep={"parameter": "T_feed", "values": [300, 400]}),
+        "sweep.values:",
+        "[273, 340]",
+    ),
+    (
+        _with(
+            GOOD_SWEEP,
+            None,
+            sweep={"parameter": "T_feed", "start": 250, "stop": 330, "points": 3},
+        ),
+        "sweep.values:",
+        "250 K",
+    ),
 ]
 
 
@@ -243,6 +283,34 @@ def test_bad_study_file_stops_with_the_key_and_exit_2(doc, key, detail, tmp_path
     assert not list(tmp_path.glob("bad*.csv"))
     with pytest.raises(ConfigError, match=re.escape(key)):
         study_from_dict(doc)
+
+
+def test_a_quoted_name_is_the_fix_for_a_yaml_boolean_word(tmp_path, capsys):
+    """An unquoted ``on`` is refused from the text (PyYAML would make it True)."""
+    text = "study: sweep\nmodel: cstr_rto\nsweep: {parameter: feed_price, values: [40]}\n"
+    bad = tmp_path / "bool.yaml"
+    bad.write_text(text.replace("values: [40]", "values: [40], limits: {on: [0, 1]}"))
+    assert main(["run", str(bad), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'on'" in err[0] and "quote" in err[0]
+    good = tmp_path / "quoted.yaml"
+    good.write_text(text.replace("values: [40]", "values: [40], limits: {'on': [0, 1]}"))
+    with pytest.raises(ConfigError, match="sweep.limits: .*'on'"):  # now the model's check
+        load_study(good)
+
+
+def test_a_sweep_with_no_usable_point_exits_1_and_keeps_its_table(tmp_path, capsys):
+    doc = _with(GOOD_SWEEP, "sweep", limits={"conversion": [0.999, 1.0], "T": [320.0, 321.0]})
+    path = tmp_path / "nothing.yaml"
+    import yaml
+
+    path.write_text(yaml.safe_dump(doc))
+    assert main(["run", str(path), "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "no point of the sweep is usable" in err and "infeasible" in err
+    with open(tmp_path / "nothing.csv") as fh:
+        statuses = [row["status"] for row in csv.DictReader(fh)]
+    assert statuses == ["infeasible", "infeasible"]
 
 
 def test_good_study_files_load():
