@@ -196,7 +196,9 @@ class ParameterEstimator:
 
 
 PlantResponse = Callable[[np.ndarray], tuple[float, np.ndarray]]
-"""``plant(u) -> (profit, constraint values)`` at the plant's steady state under ``u``."""
+"""``plant(u) -> (profit, constraint values)`` at the plant's steady state under ``u``:
+the measured values of ``optimizer.constraint_names`` (the model's steady-state
+constraints, then every model output), in that order."""
 
 
 class ModifierAdaptation:
@@ -205,24 +207,34 @@ class ModifierAdaptation:
     Args:
         optimizer: the :class:`EconomicOptimizer` whose model is adapted.
         constraints: names (of ``optimizer.constraint_names``) to modify; others keep 0.
+            Default (``None``): every constrained name, at each update: the model's
+            steady-state constraints and every output the optimiser's limits name
+            (``extra_limits={"X_G": (0, 0.08)}`` included, a state of that name or not).
         gain: first-order filter gain ``K`` in (0, 1] of every modifier.
         step: relative finite-difference step on each input (fraction of its scale).
+
+    Raises:
+        ConfigError: for an unknown name, a gain outside (0, 1], or a limit on a state
+            that is no output (the plant's value of it is not measured, so no modifier
+            can correct it: declare the variable as an output of the model, or as one of
+            its ``steady_state_constraints()``).
     """
 
     def __init__(
         self,
         optimizer: EconomicOptimizer,
-        constraints: Sequence[str],
+        constraints: Sequence[str] | None = None,
         gain: float = 1.0,
         step: float = 1e-3,
     ) -> None:
         if not 0.0 < gain <= 1.0:
             raise ConfigError(f"modifier filter gain must be in (0, 1], got {gain}")
         self.opt = optimizer
-        for n in constraints:
+        self._check_limits()
+        self.names = None if constraints is None else tuple(constraints)
+        for n in self.names or ():
             if n not in optimizer.constraint_names:
                 raise ConfigError(f"cannot modify '{n}': choose from {optimizer.constraint_names}")
-        self.index = [optimizer.constraint_names.index(n) for n in constraints]
         self.gain, self.step = float(gain), float(step)
         m = optimizer.model
         self.modifiers = Modifiers(
@@ -231,6 +243,26 @@ class ModifierAdaptation:
             np.zeros(optimizer.ng),
             np.zeros((optimizer.ng, m.nu)),
         )
+
+    def _check_limits(self) -> None:
+        fixed = self.opt.fixed_state_limits
+        if fixed:
+            raise ConfigError(
+                f"modifier adaptation: the limits on {list(fixed)} are bounds of states that "
+                f"model '{self.opt.model.name}' does not output, so the plant's value is not "
+                "measured and no modifier can correct them; declare each as an output "
+                "(outputs + measurement()) or in steady_state_constraints(), or drop the limit"
+            )
+
+    @property
+    def modified(self) -> tuple[str, ...]:
+        """The constraint names whose modifiers are updated (see ``constraints``)."""
+        return self.opt.limited_constraints if self.names is None else self.names
+
+    @property
+    def index(self) -> list[int]:
+        """Positions of :attr:`modified` in ``optimizer.constraint_names``."""
+        return [self.opt.constraint_names.index(n) for n in self.modified]
 
     def model_response(self, u, d=None, parameters: Mapping[str, float] | None = None):
         """(profit, constraint values) of the model's steady state under ``u``."""
@@ -265,7 +297,13 @@ class ModifierAdaptation:
     def update(self, u, plant: PlantResponse, d=None, parameters=None) -> Modifiers:
         """New filtered modifiers at input ``u`` from the plant's response."""
         u = np.asarray(u, float).ravel()
+        self._check_limits()  # limits may have changed since (set_limits)
         _, gp, dfp, dgp = self.gradients(u=u, response=plant)
+        if gp.size != self.opt.ng:
+            raise ConfigError(
+                f"the plant response gave {gp.size} constraint values; give one per "
+                f"optimizer.constraint_names {list(self.opt.constraint_names)}, in that order"
+            )
         _, gm, dfm, dgm = self.gradients(
             u=u, response=lambda v: self.model_response(v, d, parameters)
         )
@@ -279,5 +317,6 @@ class ModifierAdaptation:
             (1 - k) * old.gradient + k * (dfp - dfm),
             (1 - k) * old.constraint_bias + k * eps,
             (1 - k) * old.constraint_gradient + k * gam,
+            np.asarray(gp, float).copy(),
         )
         return self.modifiers

@@ -57,12 +57,15 @@ class Modifiers:
         gradient: ``lambda``, added to the profit gradient [profit unit / input unit].
         constraint_bias: ``eps`` per constraint of :attr:`EconomicOptimizer.constraint_names`.
         constraint_gradient: ``gamma`` (constraints x inputs), same order.
+        plant_constraints: the plant's measured value of every constraint (same order) at
+            ``u_ref``, where known (``None``: not measured); gives ``plant_margins``.
     """
 
     u_ref: np.ndarray
     gradient: np.ndarray
     constraint_bias: np.ndarray
     constraint_gradient: np.ndarray
+    plant_constraints: np.ndarray | None = None
 
 
 @dataclass
@@ -74,10 +77,17 @@ class EconomicResult:
         x, u, y: steady state, inputs and every output at the returned point.
         profit: the model's profit rate at (x, u) [economics unit, e.g. $/h], modifiers
             not included.
-        constraints: value of every constraint and limited output, by name.
+        constraints: value of every constraint and limited output in the problem that was
+            solved, by name: the model's value plus its modifiers ``eps + gamma (u -
+            u_ref)`` (the model's own value without modifiers).
         margins: distance of each constraint, limited output and input to its nearest
-            limit (negative: violated), by name; inputs as ``"<name>"``.
-        active: names whose margin is within ``active_tol`` of their scale.
+            limit in the problem solved (modified; negative: violated), by name.
+        active: names whose margin (modified) is within ``active_tol`` of their scale.
+        model_constraints, model_margins: the same for the unmodified model at (x, u)
+            (equal to ``constraints``, ``margins`` without modifiers).
+        plant_margins: the plant's measured margins of the constraints at the point where
+            the modifiers were computed (``Modifiers.plant_constraints``), where known;
+            empty otherwise.
         iterations, solve_time_s: IPOPT iterations (best start) and wall time of all starts.
         starts: solves run (1 + multistart); distinct_optima: distinct feasible optima.
         message: one line for humans.
@@ -92,6 +102,9 @@ class EconomicResult:
     constraints: dict[str, float] = field(default_factory=dict)
     margins: dict[str, float] = field(default_factory=dict)
     active: tuple[str, ...] = ()
+    model_constraints: dict[str, float] = field(default_factory=dict)
+    model_margins: dict[str, float] = field(default_factory=dict)
+    plant_margins: dict[str, float] = field(default_factory=dict)
     iterations: int = 0
     solve_time_s: float = 0.0
     starts: int = 1
@@ -114,6 +127,10 @@ class EconomicOptimizer:
         model: a model with :meth:`economics` (``model.profit_p`` not ``None``).
         extra_limits: ``{name: (lower, upper)}`` on inputs, states, outputs or the model's
             constraints, on top of the model's own bounds (``None`` or ``+-inf``: none).
+            A limit on an output or a model constraint is a constraint of the NLP, which
+            modifiers move, even when a state has the same name (``X_G``, a state measured
+            as an output); a limit on a state that is no output is a fixed state bound
+            (:attr:`fixed_state_limits`: no modifier can move it).
         multistart: extra starts from seeded Latin-hypercube points of the input box.
         executor: an :class:`~chem_apc.optimization.executor.Executor` for the extra
             starts (default: in this process).
@@ -159,6 +176,7 @@ class EconomicOptimizer:
         self.set_limits(extra_limits or {})
         self._build()
         self._guess: np.ndarray | None = None
+        self._plant_values: np.ndarray | None = None
         self.last_optimal: EconomicResult | None = None
         self.solves = 0
 
@@ -203,6 +221,23 @@ class EconomicOptimizer:
     def limits(self) -> dict[str, tuple[float, float]]:
         """The scenario's extra limits now in force."""
         return dict(self._limits)
+
+    @property
+    def fixed_state_limits(self) -> tuple[str, ...]:
+        """Limited names that are states only (no output, no constraint of that name):
+        fixed bounds of the NLP, which no modifier moves."""
+        return tuple(
+            n
+            for n in self._limits
+            if n in self.model.state_names and n not in self.constraint_names
+        )
+
+    @property
+    def limited_constraints(self) -> tuple[str, ...]:
+        """Names of :attr:`constraint_names` with a finite limit: the model's constraints
+        (their own bounds) and the outputs limited by the scenario."""
+        m = self.model
+        return m.constraint_names + tuple(n for n in m.output_names if n in self._limits)
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
@@ -272,6 +307,7 @@ class EconomicOptimizer:
             raise ConfigError(f"d must have {m.nd} values {list(m.disturbance_names)}")
         pv = m.parameter_vector(parameters)
         pvec = np.concatenate([d, pv, self._modifier_vector(modifiers)])
+        self._plant_values = self._plant_vector(modifiers)
         start = time.perf_counter()
         results = [self._solve_from(self._start_point(initial_guess), pvec)]
         if self.multistart:
@@ -301,7 +337,7 @@ class EconomicOptimizer:
         ulo, uhi = m.bounds("inputs")
         xlo, xhi = m.bounds("states")
         ulo, uhi = self._tighten(m.input_names, ulo, uhi)
-        xlo, xhi = self._tighten(m.state_names, xlo, xhi)
+        xlo, xhi = self._tighten(m.state_names, xlo, xhi, skip=self.constraint_names)
         glo_m, ghi_m = (np.asarray(v, float).ravel() for v in self._bounds(pv))
         glo = np.concatenate([glo_m, np.full(m.ny, -np.inf)])
         ghi = np.concatenate([ghi_m, np.full(m.ny, np.inf)])
@@ -312,13 +348,23 @@ class EconomicOptimizer:
         ubg = np.concatenate([np.zeros(m.nx), ghi / self.sg])
         return lbx, ubx, lbg, ubg
 
-    def _tighten(self, names, lo: np.ndarray, hi: np.ndarray):
+    def _tighten(self, names, lo: np.ndarray, hi: np.ndarray, skip: tuple[str, ...] = ()):
         lo, hi = lo.copy(), hi.copy()
         for i, n in enumerate(names):
-            if n in self._limits:
+            if n in self._limits and n not in skip:
                 a, b = self._limits[n]
                 lo[i], hi[i] = max(lo[i], a), min(hi[i], b)
         return lo, hi
+
+    def _plant_vector(self, mod: Modifiers | None) -> np.ndarray | None:
+        if mod is None or mod.plant_constraints is None:
+            return None
+        values = np.asarray(mod.plant_constraints, float).ravel()
+        if values.size != self.ng:
+            raise ConfigError(
+                f"plant_constraints needs {self.ng} values {list(self.constraint_names)}"
+            )
+        return values
 
     def _modifier_vector(self, mod: Modifiers | None) -> np.ndarray:
         m = self.model
@@ -423,7 +469,8 @@ class EconomicOptimizer:
             profit, g, y, _ = (np.asarray(v, float).ravel() for v in self._evaluate(zx, zu, d, pv))
         except Exception:  # a NaN parameter: nothing to evaluate
             profit, g, y = np.array([math.nan]), np.full(self.ng, math.nan), np.full(m.ny, math.nan)
-        margins = self._margins(u, x, g, pvec)
+        g_mod = g + self._modified_shift(pvec[m.nd + m.n_parameters :], zu)
+        margins = self._margins(u, g_mod, pvec)
         active = tuple(
             n for n, v in margins.items() if abs(v) <= self.active_tol * self._scale_of(n)
         )
@@ -435,9 +482,12 @@ class EconomicOptimizer:
             u=u,
             y=y,
             profit=float(profit[0]),
-            constraints=self._constraint_values(g),
+            constraints=self._constraint_values(g_mod),
             margins=margins,
             active=active,
+            model_constraints=self._constraint_values(g),
+            model_margins=self._margins(u, g, pvec),
+            plant_margins=self._plant_margins(self._plant_values, pvec),
             iterations=iters,
             solve_time_s=elapsed,
             starts=len(results),
@@ -455,7 +505,14 @@ class EconomicOptimizer:
         names = list(m.constraint_names) + [n for n in m.output_names if n in self._limits]
         return {n: float(g[self.constraint_names.index(n)]) for n in names}
 
-    def _margins(self, u, x, g, pvec) -> dict[str, float]:
+    def _plant_margins(self, plant: np.ndarray | None, pvec) -> dict[str, float]:
+        """Margins of the plant's measured constraint values (no inputs), where known."""
+        if plant is None:
+            return {}
+        margins = self._margins(np.full(self.model.nu, np.nan), plant, pvec)
+        return {n: v for n, v in margins.items() if n in self.constraint_names}
+
+    def _margins(self, u, g, pvec) -> dict[str, float]:
         m = self.model
         lbx, ubx, lbg, ubg = self._bound_vectors(pvec)
         out: dict[str, float] = {}
