@@ -129,7 +129,7 @@ RTO_SPECS = MODEL_SELECTION_SPECS + (
     ParamSpec(
         "ss_lambda2",
         "double",
-        0.1,
+        0.2,
         "filter factor of the deviation variance",
         lower=0.001,
         upper=1.0,
@@ -138,7 +138,7 @@ RTO_SPECS = MODEL_SELECTION_SPECS + (
     ParamSpec(
         "ss_lambda3",
         "double",
-        0.1,
+        0.2,
         "filter factor of the difference variance",
         lower=0.001,
         upper=1.0,

@@ -145,6 +145,26 @@ class RealTimeOptimizer:
             )
         return SteadyStateDetector(floor, drift, s.ss)
 
+    def ss_diagnostics(self) -> dict[str, str]:
+        """The detector's power per variable, for /diagnostics: the minimum detectable
+        drift over ``window`` samples beside ``max_drift``, the noise sigma, the window in
+        use and the variables undetermined (noise too large to resolve ``max_drift``)."""
+        status = getattr(self, "ss_status", None)
+        if status is None or status.min_detectable_drift is None:
+            return {}
+        names = [self.model.output_names[i] for i in self.ss_index]
+
+        def join(values) -> str:
+            return ",".join(f"{n}={float(v):.6g}" for n, v in zip(names, values))
+
+        return {
+            "ss_min_detectable_drift": join(status.min_detectable_drift),
+            "ss_max_drift": join(self.detector.max_drift),
+            "ss_noise_sigma": join(status.noise_sigma),
+            "ss_window": join(status.windows),
+            "ss_undetermined": ",".join(n for n, u in zip(names, status.undetermined) if u),
+        }
+
     # ------------------------------------------------------------------ parameters
     def set_parameters(self, values: Mapping[str, float]) -> None:
         """Prices, costs or constants set by the operator (on top of the model's values)."""
@@ -162,7 +182,8 @@ class RealTimeOptimizer:
         y = np.asarray(y, float).ravel()
         self._recent.append(y.copy())
         status = self.detector.update(y[self.ss_index])
-        self.steady = status.steady
+        self.ss_status = status
+        self.steady = status.steady  # False while undetermined
         self.ss_reason = status.reason
         step = self.steps
         self.steps += 1

@@ -283,6 +283,7 @@ class RTONode(Node):
             "executions": self.rto.executions,
             "steady": self.rto.steady,
             "steady_reason": getattr(self.rto, "ss_reason", ""),
+            **self.rto.ss_diagnostics(),  # undetermined counts as not steady
         }
         if self.feed.names:
             values["measured_disturbances"] = self.feed.describe()

@@ -23,18 +23,22 @@ def rng():
 
 def test_noisy_constant_is_steady_and_r_is_about_one(rng):
     flags, det = _flags(5.0 + SIGMA * rng.standard_normal(N))
-    assert not flags[:29].any()  # not before a full window
-    assert flags[60:].mean() > 0.97
+    # max_drift 0.1 = 1 sigma: the 30-sample window cannot resolve it (MDD 3.2 sigma), the
+    # detector lengthens its window to about 66 samples and is not steady before it
+    window = det.update([5.0]).windows[0]
+    assert 60 <= window <= 75 and not flags[: window - 1].any()
+    assert flags[window + 20 :].mean() > 0.97
     r = []
-    det = SteadyStateDetector([1e-12], [1.0])
+    det = SteadyStateDetector([1e-12], [1.0], SteadyStateSettings(max_window=100))
     for v in 5.0 + SIGMA * rng.standard_normal(5000):
         r.append(det.update([v]).ratio[0])
     assert np.mean(r[200:]) == pytest.approx(1.0, abs=0.1)  # the statistic's expectation
 
 
 def test_noise_free_constant_is_steady():
-    flags, _ = _flags(np.full(N, 5.0))
-    assert flags[35:].all()
+    flags, det = _flags(np.full(N, 5.0))
+    window = det.update([5.0]).windows[0]  # the floor's sigma 0.1 sets it
+    assert flags[window + 5 :].all()
 
 
 def test_ramp_is_never_steady(rng):
@@ -74,3 +78,50 @@ def test_bad_input_and_settings():
         SteadyStateSettings(lambda1=0.0)
     with pytest.raises(ConfigError, match="> 0"):
         SteadyStateDetector([0.0], [0.1])
+
+
+# ------------------------------------------------------------------ stated power
+def test_min_detectable_drift_is_the_slope_tests_power():
+    """MDD = (t_c + z_power) sigma sqrt(12 / (n (n^2 - 1))) (window - 1); 2.45 sigma at
+    |t| > 4 over 30 samples at 50 % power (the issue's figure), more at 90 %."""
+    det = SteadyStateDetector([1e-4], [1.0], SteadyStateSettings(power=0.5))
+    assert det.min_detectable_drift(1.0, 30)[()] == pytest.approx(2.4469, rel=1e-4)
+    det = SteadyStateDetector([1e-4], [1.0])
+    z = 1.2815516
+    assert det.min_detectable_drift(1.0, 30)[()] == pytest.approx(
+        (4 + z) * 29 * np.sqrt(12 / (30 * 899)), rel=1e-6
+    )
+
+
+def test_max_drift_means_what_it_says_the_window_lengthens_under_noise(rng):
+    """A drift of 2 max_drift per window under noise that the 30-sample window cannot
+    resolve (MDD 3.2 sigma > max_drift = 0.5 sigma): the old test called it steady, the
+    lengthened window does not."""
+    drift = 0.5 * SIGMA  # per 30-sample window
+    signal = 5.0 + 2.0 * drift / 29 * np.arange(1500) + SIGMA * rng.standard_normal(1500)
+    flags, det = _flags(signal, drift=drift)
+    status = det.update([signal[-1]])
+    assert status.windows[0] > 30 and status.min_detectable_drift[0] <= drift
+    assert status.noise_sigma[0] == pytest.approx(SIGMA, rel=0.15)
+    assert flags[300:].mean() < 0.05
+    flat, _ = _flags(5.0 + SIGMA * rng.standard_normal(1500), drift=drift)
+    assert flat[400:].mean() > 0.9
+
+
+def test_noise_too_large_for_max_drift_is_undetermined_never_steady(rng):
+    settings = SteadyStateSettings(max_window=100)
+    flags, det = _flags(5.0 + SIGMA * rng.standard_normal(300), drift=0.01, **vars(settings))
+    status = det.update([5.0])
+    assert not flags.any() and status.undetermined[0] and not status.steady
+    assert "undetermined" in status.reason and "max_window" in status.reason
+
+
+@pytest.mark.parametrize("tau", [5, 100])
+def test_first_order_responses_false_steady_below_5_percent(tau):
+    """Known truth: 1 - exp(-k / tau) plus noise of 0 and 20 % of the step, 10 seeds each
+    (the full grid, tau 5..100 and noise 0..20 %: benchmarks/bench_ss_detection.py)."""
+    from benchmarks.bench_ss_detection import run_case
+
+    false, delay = run_case(tau, (0.0, 0.2), seeds=10)
+    assert false.max() < 0.05
+    assert delay.max() <= 2.0
