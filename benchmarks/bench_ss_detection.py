@@ -27,7 +27,7 @@ from chem_apc.optimization.ss_detection import (  # noqa: E402
     SteadyStateSettings,
 )
 
-TAUS = (5, 10, 20, 50, 100)
+TAUS = (5, 10, 20, 35, 50, 75, 100)
 NOISES = (0.0, 0.02, 0.05, 0.1, 0.2)
 FLOOR = 1e-4
 

@@ -130,7 +130,8 @@ def test_modifier_adaptation_reaches_the_plant_optimum_with_an_output_limit(plan
 
 def test_without_the_output_modifier_the_plant_is_infeasible_or_suboptimal(plant_optimum):
     """The check can fail: constraint modifiers only on X_A leave the X_G limit where the
-    model puts it, and the plant ends away from its optimum."""
+    model puts it (what a fixed state bound did before), and the plant ends below its
+    optimum."""
     _, best = plant_optimum
     model = WilliamsOttoModel()
     opt = EconomicOptimizer(model, extra_limits=LIMITS)
@@ -141,7 +142,8 @@ def test_without_the_output_modifier_the_plant_is_infeasible_or_suboptimal(plant
         u = opt.optimize(modifiers=ma.update(u, plant)).u
     profit, y = plant(u)
     x_g = y[model.output_names.index("X_G")]
-    assert x_g > 0.08 + 1e-4 or (best - profit) / abs(best) > 0.005
+    # the model's X_G limit binds where the plant's X_G is 0.073: 4.4 % below the optimum
+    assert x_g < 0.08 - 1e-3 and (best - profit) / abs(best) > 0.01
 
 
 def test_a_limit_on_a_state_that_is_no_output_is_refused_with_how_to_declare_it():
