@@ -173,6 +173,12 @@ def test_targets_price_change_infeasible_hold_and_late_joiner(tmp_path, launch, 
         ),
         10.0,
     )
+    # the detector's power is in the diagnostics, per variable, beside max_drift
+    values = diag_values([s for m in diags for s in m.status if "rto" in s.name][-1])
+    assert (
+        "conversion=" in values["ss_min_detectable_drift"] and "conversion=" in values["ss_window"]
+    )
+    assert "ss_undetermined" in values and "ss_max_drift" in values
     refused = _set(probe, [("limit_lower", [6.0], ParameterType.PARAMETER_DOUBLE_ARRAY)])
     assert not refused[0].successful and "lower" in refused[0].reason
 
