@@ -9,7 +9,10 @@
    measurements over the steady window, if configured and the plant is at steady
    state), optimises, and turns the
    optimum into targets, each moved at most ``max_move`` from the previous target.
-   An infeasible or failed optimisation keeps the previous targets and says why.
+   An infeasible or failed optimisation keeps the previous targets and says why. Targets
+   that moved reset the steady-state detector: the plant is about to move, and a
+   detector that was steady before a step calls its first samples steady (one to a few,
+   more under noise) until the step shows.
 3. :meth:`reoptimize` (a price or limit change) optimises at once on the model as last
    adapted, without waiting for the next scheduled execution.
 """
@@ -29,6 +32,9 @@ from chem_apc.optimization.economic import EconomicOptimizer, EconomicResult
 from chem_apc.optimization.ss_detection import SteadyStateDetector, SteadyStateSettings
 
 TRIGGERS = ("period", "steady_state")
+MOVE_TOL = 1e-9
+"""A target change smaller than this (relative, at least absolute 1e-9) is no move: a
+re-solve to the same optimum does not reset the steady-state detector."""
 
 
 @dataclass
@@ -228,8 +234,15 @@ class RealTimeOptimizer:
             )
         raw = self._values_of(res)
         new, limited = self._rate_limit(raw)
+        moved = any(
+            n not in self.targets or abs(v - self.targets[n]) > MOVE_TOL * max(1.0, abs(v))
+            for n, v in new.items()
+        )
         self.targets = new
         reason = res.message + (f"; moves limited: {list(limited)}" if limited else "")
+        if moved:  # the plant is about to move: its steady history no longer holds
+            self.detector.reset()  # (``steady`` keeps the state this execution ran at)
+            self._recent.clear()
         return RTOExecution(
             res, dict(new), raw, False, limited, estimation, self.parameters, reason
         )

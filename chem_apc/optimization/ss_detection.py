@@ -27,7 +27,8 @@ Two tests, both must pass for a variable to count as steady (each can be switche
    whatever the noise; where that needs more than ``max_window`` samples the variable is
    **undetermined** (never steady) and the reason says by how much the noise is too
    large. A variable fails when its slope is significant (``|t| > t_critical``) and its
-   rate exceeds ``r``.
+   rate exceeds ``r``, over its window or over any shorter one of ``window * 2^j``
+   samples (a long window reacts late to a recent change; the short ones do not).
 
 The plant is at steady state when every variable passes for ``hold_samples`` samples in a
 row, after at least its window of samples.
@@ -36,13 +37,38 @@ row, after at least its window of samples.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from statistics import NormalDist
 
 import numpy as np
 
 from chem_apc.errors import ConfigError
+
+
+class _History:
+    """The last ``capacity`` samples, each row stored twice in a buffer of twice that
+    length, so the most recent ``k`` are always one contiguous slice (no copy per sample)."""
+
+    def __init__(self, capacity: int, width: int) -> None:
+        self.capacity = capacity
+        self._data = np.zeros((2 * capacity, width))
+        self._next = 0
+        self._size = 0
+
+    def __len__(self) -> int:
+        return self._size
+
+    def append(self, row: np.ndarray) -> None:
+        self._data[self._next] = row
+        self._data[self._next + self.capacity] = row
+        self._next = (self._next + 1) % self.capacity
+        self._size = min(self._size + 1, self.capacity)
+
+    def last(self, k: int) -> np.ndarray:
+        """The most recent ``min(k, len)`` samples, oldest first (a view)."""
+        k = min(int(k), self._size)
+        end = self._next + self.capacity
+        return self._data[end - k : end]
 
 
 @dataclass(frozen=True)
@@ -154,7 +180,7 @@ class SteadyStateDetector:
         self._v2 = np.zeros(self.n)
         self._d2 = np.zeros(self.n)
         self._steady_var = np.zeros(self.n, bool)
-        self._buffer: deque[np.ndarray] = deque(maxlen=self.settings.max_window)
+        self._buffer = _History(self.settings.max_window, self.n)
         self._run = 0
         self._runs = np.zeros(self.n, int)
         self.samples = 0
@@ -218,7 +244,7 @@ class SteadyStateDetector:
         the median absolute deviation ignores a step), never below the floor's."""
         if len(self._buffer) < 4:
             return np.sqrt(self.floor)
-        diff = np.diff(np.array(self._buffer), n=2, axis=0)
+        diff = np.diff(self._buffer.last(len(self._buffer)), n=2, axis=0)
         mad = np.median(np.abs(diff - np.median(diff, axis=0)), axis=0)
         return np.maximum(1.4826 * mad / math.sqrt(6.0), np.sqrt(self.floor))
 
@@ -241,33 +267,51 @@ class SteadyStateDetector:
         self.windows = np.minimum(n, s.max_window).astype(int) if s.use_slope else self.windows
 
     # ------------------------------------------------------------------ slope
+    def _fit(self, y_all: np.ndarray, n: int, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(t statistic, change over ``window`` samples) of the least-squares slope of the
+        last ``n`` samples of columns ``cols``."""
+        y = y_all[-int(n) :, cols]
+        t = np.arange(len(y), dtype=float)
+        t -= t.mean()
+        sxx = float(t @ t)
+        slope = t @ (y - y.mean(axis=0)) / sxx
+        resid = y - y.mean(axis=0) - np.outer(t, slope)
+        dof = max(len(y) - 2, 1)
+        sigma2 = np.maximum((resid**2).sum(axis=0) / dof, self.sigma[cols] ** 2)
+        return slope / np.sqrt(sigma2 / sxx), slope * (self.settings.window - 1)
+
     def slope_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         """(t statistic of the slope, change over ``window`` samples [unit]) per variable,
         each over its own window (:attr:`windows`)."""
         t_stat, drift = np.zeros(self.n), np.zeros(self.n)
         if len(self._buffer) < 3:
             return t_stat, drift
-        y_all = np.array(self._buffer)
+        y_all = self._buffer.last(int(np.max(self.windows)))
         for n in np.unique(self.windows):
             cols = np.flatnonzero(self.windows == n)
-            y = y_all[-int(n) :, cols]
-            t = np.arange(len(y), dtype=float)
-            t -= t.mean()
-            sxx = float(t @ t)
-            slope = t @ (y - y.mean(axis=0)) / sxx
-            resid = y - y.mean(axis=0) - np.outer(t, slope)
-            dof = max(len(y) - 2, 1)
-            sigma2 = np.maximum((resid**2).sum(axis=0) / dof, self.sigma[cols] ** 2)
-            t_stat[cols] = slope / np.sqrt(sigma2 / sxx)
-            drift[cols] = slope * (self.settings.window - 1)
+            t_stat[cols], drift[cols] = self._fit(y_all, int(n), cols)
         return t_stat, drift
 
+    def _drifting(self, t_stat: np.ndarray, drift: np.ndarray, cols=slice(None)) -> np.ndarray:
+        big = np.abs(drift) > self.max_drift[cols]
+        return (np.abs(t_stat) > self.settings.t_critical) & big
+
     def _slope_ok(self) -> np.ndarray:
+        """Fails a variable whose slope is significant and above the rate over its own
+        window, or over any shorter one of ``window * 2^j`` samples: a long window that
+        resolves a small drift reacts late to a recent change, the short ones do not."""
         if not self.settings.use_slope:
             return np.ones(self.n, bool)
         t_stat, drift = self.slope_statistics()
         self._slope_cache = (t_stat, drift)
-        return ~((np.abs(t_stat) > self.settings.t_critical) & (np.abs(drift) > self.max_drift))
+        failing = self._drifting(t_stat, drift)
+        y_all = self._buffer.last(int(np.max(self.windows))) if len(self._buffer) >= 3 else None
+        length = self.settings.window
+        while y_all is not None and length < min(int(np.max(self.windows)), len(y_all)):
+            cols = np.flatnonzero(self.windows > length)
+            failing[cols] |= self._drifting(*self._fit(y_all, length, cols), cols)
+            length *= 2
+        return ~failing
 
     def _reason(self, enough: np.ndarray, ratio_ok: np.ndarray, slope_ok: np.ndarray) -> str:
         parts = []

@@ -125,3 +125,27 @@ def test_first_order_responses_false_steady_below_5_percent(tau):
     false, delay = run_case(tau, (0.0, 0.2), seeds=10)
     assert false.max() < 0.05
     assert delay.max() <= 2.0
+
+
+def test_the_rto_forgets_the_steady_history_when_its_targets_move():
+    """A detector steady before a step calls the step's first samples steady; the RTO
+    resets it when it moves the targets, and not when they stay."""
+    from chem_apc.models.cstr_rto import CSTRRTO
+    from chem_apc.optimization import RealTimeOptimizer, RTOSettings
+
+    model = CSTRRTO()
+    rto = RealTimeOptimizer(model, RTOSettings(target_names=("T", "F"), period_steps=50))
+    u, d = np.array([370.0, 3.0]), model.nominal_disturbance()
+    y = model.evaluate_outputs(model.solve_steady_state(u, d), u, d)
+    for _ in range(40):
+        rto.observe(y)
+    assert rto.detector.samples == 40
+    first = rto.execute(y, u, d)
+    assert not first.held and first.targets != {"T": 370.0, "F": 3.0}
+    assert rto.detector.samples == 0  # moved: history forgotten
+    assert not rto.observe(y) and not rto.steady
+    for _ in range(9):
+        rto.observe(y)
+    again = rto.execute(y, u, d)  # same optimum, same targets: nothing to forget
+    assert again.targets == pytest.approx(first.targets, rel=1e-9)
+    assert rto.detector.samples == 10
