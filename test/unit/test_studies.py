@@ -313,6 +313,17 @@ def test_a_sweep_with_no_usable_point_exits_1_and_keeps_its_table(tmp_path, caps
     assert statuses == ["infeasible", "infeasible"]
 
 
+def test_an_infinite_limit_is_how_to_say_no_limit():
+    """The fix the null's message gives: ``-.inf`` (YAML) loads as no lower limit."""
+    import yaml
+
+    doc = yaml.safe_load(
+        "study: sweep\nmodel: cstr_rto\n"
+        "sweep: {parameter: feed_price, values: [40], limits: {T: [-.inf, 370]}}\n"
+    )
+    assert study_from_dict(doc).sweep.limits == (("T", (-np.inf, 370.0)),)
+
+
 def test_good_study_files_load():
     for path in STUDIES.glob("*.yaml"):
         config = load_study(path)
