@@ -35,7 +35,7 @@
     ss_noise_floor: [2.5e-7, 2.5e-7]     # the analysers' noise variance (0.0005^2)
     ss_max_drift: [0.002, 0.002]
     ss_window: 20
-    ss_lambda2: 0.2                       # faster forgetting than 0.1: small noise, big moves
+    ss_lambda2: 0.2                       # (the default) fast forgetting: small noise, big moves
     ss_lambda3: 0.2
     measurement_topic: rto/measurements  # from the plant, before the MPC's
     ack_topic: rto/ack
