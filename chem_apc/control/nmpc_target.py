@@ -7,6 +7,11 @@ between control steps the target moves little, and a few Newton-type steps from 
 one cost a fraction of an interior-point solve. Where SQP does not converge to
 ``tol`` within ``sqp_iterations`` (a cold start far away, an indefinite QP), IPOPT solves
 the same NLP as before, so the result is never worse than IPOPT's.
+
+A target that does not meet its setpoint may be a local optimum of a nonconvex steady
+state (a washout branch, the unstable branch of a multiplicity): it is solved once more
+from the model's nominal point and the better of the two is kept (a second start only
+where the first did not reach the setpoint, so the usual step pays nothing).
 """
 
 from __future__ import annotations
@@ -84,3 +89,19 @@ class SQPSteadyStateTarget(SteadyStateTarget):
             "steady_state_target_sqp", "sqpmethod", {"x": x, "p": p, "f": f, "g": g}, opts
         )
         self.solver = _SQPThenIPOPT(sqp, self.solver)
+
+    def solve(self, *args, x_guess=None, u_guess=None, **kwargs):
+        """:meth:`SteadyStateTarget.solve`; where the setpoint is not reached, solved
+        again from the nominal point and the result with the lower cost kept."""
+        first = super().solve(*args, x_guess=x_guess, u_guess=u_guess, **kwargs)
+        if first.reachable:
+            return first
+        kept = None if self._guess is None else self._guess.copy()
+        second = super().solve(*args, x_guess=self.x_nom, u_guess=self.u_nom, **kwargs)
+        better = second.success and (
+            not first.success or second.objective < first.objective - 1e-9 * abs(first.objective)
+        )
+        if better:
+            return second
+        self._guess = kept  # the first start's solution stays the next guess
+        return first

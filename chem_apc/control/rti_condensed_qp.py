@@ -116,9 +116,12 @@ class CondensedQP:
         c_w = np.where(row_sense[work] == ACTIVE_UPPER, self.hi[work], self.lo[work])
         free = (~at_box).nonzero()[0]
         nf, nw = len(free), len(work)
-        # (more active rows than free variables: dependent, not a vertex guess)
-        if nw > nf or not np.isfinite(y.sum() + c_w.sum()):
+        # (more active rows than free variables: dependent, not a vertex guess; an
+        # element-wise test: a sum of +inf and -inf bounds is NaN and warns)
+        if nw > nf or not (np.isfinite(y).all() and np.isfinite(c_w).all()):
             return None
+        if nf == 0:  # every variable at a bound (nw is 0 then): y is the candidate
+            return self._certified(y, np.zeros(0), at_box, free, work, box_sense, row_sense)
         h_f = self.hess[free]  # rows of the free variables
         rhs = -(h_f @ y + self.q[free])  # (y is zero at the free variables)
         a_w = self.rows[work]
@@ -199,6 +202,11 @@ class CondensedQP:
         b_sense[b_sense == EQUALITY] = 0
         r_sense = row_sense.astype(np.int32)
         nb, m = len(free), len(self.lo)
+        if nb == 0:  # nothing left to optimise: y is the only point; feasible or not
+            if self._violated(y, np.zeros(0, int)).size:
+                zeros = np.zeros(len(self.q))
+                return QPResult("infeasible with every variable held", y, zeros, zeros, stage)
+            return self._reduced_result(y, np.zeros(0), free, hold, np.zeros(0, int), stage)
         bounded = self.bounded
         in_work = (row_sense != 0) & bounded
         for round_ in range(self.MAX_ROUNDS):
