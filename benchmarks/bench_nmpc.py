@@ -20,7 +20,11 @@ a binding soft limit (T <= 358 K while the setpoint asks 360 K), 50 steps with t
 settings (and the sparse RTI with HPIPM): fallbacks counted, and the exact-penalty property checked
 at every step against the same NLP with the limit hard.
 
-Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write]
+With ``--only-globalised``: the default's fast path against a revision (``--against``,
+default ``e2c51b7``, the branch point of the globalisation) in the same run, and the user
+plants of ``test/unit/user_plants`` over 3 seeds (:mod:`benchmarks.bench_nmpc_globalised`).
+
+Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write] [--only-globalised]
 """
 
 from __future__ import annotations
@@ -35,6 +39,8 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from benchmarks.bench_nmpc_globalised import fast_path_against, user_plant_sweep
+from benchmarks.bench_nmpc_globalised import markdown as globalised_markdown
 from benchmarks.nmpc_before import NonlinearMPCBefore
 from benchmarks.report import machine_line, write_section
 from chem_apc.blas import limit_blas_threads
@@ -731,7 +737,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument(
+        "--against",
+        default="e2c51b7",
+        help="revision whose default fast path is timed in turn with the working tree's",
+    )
+    parser.add_argument(
+        "--only-globalised",
+        action="store_true",
+        help="only the fast path against --against and the user-plant sweep (section "
+        "nmpc_globalised of docs/benchmarks.md)",
+    )
     args = parser.parse_args()
+    if args.only_globalised:
+        limit_blas_threads(1)
+        fast = fast_path_against(args.against, args.repeats)
+        md = "## Nonlinear MPC: globalised real-time iteration\n\n" + machine_line()
+        md += "\n\n" + globalised_markdown(fast, user_plant_sweep())
+        print(md)
+        if not args.no_write:
+            write_section("nmpc_globalised", md)
+        return
     warnings.filterwarnings("ignore")  # do-mpc warns about optional features
     limit_blas_threads(1)  # as every chem_apc node does; the same for every variant
     load = " ".join(f"{v:.1f}" for v in os.getloadavg())

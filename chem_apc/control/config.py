@@ -220,12 +220,42 @@ MPC_SPECS = (
         read_only=True,
     ),
     ParamSpec(
+        "rti_globalisation",
+        "string",
+        "ipopt",
+        "nonlinear MPC 'rti_condensed', 'rti', 'sqp_rti': 'ipopt' solves a cold start, a "
+        "restart after a failure, a step whose targets moved (see target_tolerance) or "
+        "whose real-time step exceeds rti_residual_tolerance to convergence by IPOPT "
+        "before the real-time iterations go on; 'none': the real-time iteration alone",
+        choices=("ipopt", "none"),
+        read_only=True,
+    ),
+    ParamSpec(
+        "rti_residual_tolerance",
+        "double",
+        1.0e-3,
+        "nonlinear MPC: largest KKT residual after a real-time iteration accepted without "
+        "a globalised solve: its shooting gaps, max |x_k+1 - F(x_k, u_k)| of the scaled states",
+        "fraction of scale",
+        lower=0.0,
+    ),
+    ParamSpec(
+        "qp_max_iterations",
+        "integer",
+        1000,
+        "nonlinear MPC: iteration limit of each QP solve of the real-time iteration (DAQP, "
+        "HPIPM, qpOASES, OSQP)",
+        lower=1,
+        read_only=True,
+    ),
+    ParamSpec(
         "target_tolerance",
         "double",
         3.0e-3,
         "nonlinear MPC: solve the steady-state target again only when the estimated "
         "disturbances, bias, setpoints or MV references move by more than this fraction of "
-        "their scale; 0: every step",
+        "their scale; 0: every step. A real-time iteration is globalised when setpoints, "
+        "MV targets or measured disturbances move by more than it between steps",
         lower=0.0,
     ),
     ParamSpec(
@@ -363,6 +393,9 @@ class MPCSettings:
     integrator_substeps: int = 2
     compile: bool = False
     target_tolerance: float = 3.0e-3
+    rti_globalisation: str = "ipopt"
+    rti_residual_tolerance: float = 1.0e-3
+    qp_max_iterations: int = 1000
     measured_disturbances: tuple[str, ...] = ()
 
 
@@ -455,6 +488,9 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         integrator_substeps=v["integrator_substeps"],
         compile=v["compile"],
         target_tolerance=v["target_tolerance"],
+        rti_globalisation=v["rti_globalisation"],
+        rti_residual_tolerance=v["rti_residual_tolerance"],
+        qp_max_iterations=v["qp_max_iterations"],
     )
     _check_physical(model, s)
     return s

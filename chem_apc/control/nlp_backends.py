@@ -114,6 +114,8 @@ class NLPBackendSettings:
         compile: build the QP-data function of ``rti`` with gcc (cached on disk).
         options: plugin options that override the defaults set here (``ipopt``: IPOPT's;
             ``sqp``/``sqp_rti``: sqpmethod's; ``rti``: the QP solver's).
+        qp_max_iterations: iteration limit of each QP solve (``rti``, ``rti_condensed``,
+            ``sqp``, ``sqp_rti``), so that a failing step's time is bounded.
     """
 
     name: str = "rti"
@@ -122,6 +124,7 @@ class NLPBackendSettings:
     hessian: str = "gauss-newton"
     compile: bool = False
     options: dict = field(default_factory=dict)
+    qp_max_iterations: int = 1000
 
 
 class NLPBackend:
@@ -239,25 +242,34 @@ def _ipopt(label: str, nlp: dict, s: NLPBackendSettings) -> NLPBackend:
     return NLPBackend(solver, lambda st: str(st.get("return_status")) in IPOPT_ACCEPTED, "ipopt")
 
 
-def _qp_options(qp: str) -> dict:
+def _qp_options(qp: str, max_iterations: int = 1000) -> dict:
+    """The conic options of ``qp`` with at most ``max_iterations`` iterations a solve
+    (HPIPM's own default, 100, where that is lower)."""
     if qp not in QP_SOLVERS:
         raise ConfigError(f"qp_solver '{qp}' is not supported; choose one of {list(QP_SOLVERS)}")
+    n = int(max_iterations)
     return {
-        "qpoases": {"printLevel": "none", "sparse": True, "error_on_fail": False},
-        "hpipm": {"error_on_fail": False, "hpipm": {"iter_max": 100, "warm_start": 1}},
+        "qpoases": {"printLevel": "none", "sparse": True, "error_on_fail": False, "nWSR": n},
+        "hpipm": {"error_on_fail": False, "hpipm": {"iter_max": min(n, 100), "warm_start": 1}},
         "osqp": {
             "error_on_fail": False,
             "warm_start_primal": True,
-            "osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True},
+            "osqp": {
+                "verbose": False,
+                "eps_abs": 1e-8,
+                "eps_rel": 1e-8,
+                "polish": True,
+                "max_iter": max(n, 4000),
+            },
         },
-        "daqp": {"error_on_fail": False},
+        "daqp": {"error_on_fail": False, "daqp": {"iter_limit": n}},
     }[qp]
 
 
 def _sqp_options(s: NLPBackendSettings, rti: bool) -> dict:
     opts = {
         "qpsol": s.qp_solver,
-        "qpsol_options": _qp_options(s.qp_solver),
+        "qpsol_options": _qp_options(s.qp_solver, s.qp_max_iterations),
         "hessian_approximation": "exact",
         "convexify_strategy": "regularize",
         "max_iter": 1 if rti else int(s.max_iterations),
@@ -333,7 +345,7 @@ class RTIBackend:
             data, self._objective = compiled(data), compiled(self._objective)
         self._data = data
         qp_opts = _merged(
-            _qp_options(s.qp_solver),
+            _qp_options(s.qp_solver, s.qp_max_iterations),
             {k: v for k, v in s.options.items() if k != "hessian_regularization"},
         )
         self._qp = ca.conic(

@@ -19,8 +19,11 @@ Each :meth:`NonlinearMPC.step` runs
    solved by the backend ``nlp_solver`` names (:mod:`chem_apc.control.nlp_backends`):
    by default one Gauss-Newton SQP step per sample with the states condensed out and the
    dense QP solved by DAQP (``rti_condensed``, :mod:`chem_apc.control.rti_condensed`;
-   real-time iteration, from a cold start iterated to convergence), or the sparse QP by
-   HPIPM (``rti``), or the full NLP to convergence (``ipopt``, ``fatrop``, ``sqp``).
+   real-time iteration), or the sparse QP by HPIPM (``rti``), or the full NLP to
+   convergence (``ipopt``, ``fatrop``, ``sqp``). A real-time iteration is globalised
+   (:mod:`chem_apc.control.nmpc_globalise`): a cold start, a restart after a failure, a
+   step whose targets, measured disturbances or settings moved, or whose real-time step
+   was larger than ``rti_residual_tolerance`` is solved to convergence by IPOPT first.
 
 The prediction holds this sample's measured disturbances constant over the horizon (the
 NLP's ``d`` parameter), so a measured step moves the target and the plan at once.
@@ -47,7 +50,13 @@ import numpy as np
 from chem_apc.casadi_buffer import BufferedFunction, dense
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
-from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
+from chem_apc.control.nmpc_globalise import Globaliser
+from chem_apc.control.nlp_backends import (
+    NLPBackendSettings,
+    NLPSolution,
+    build_nlp_backend,
+    nlp_size,
+)
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
 from chem_apc.control.nmpc_target import SQPSteadyStateTarget
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
@@ -145,6 +154,7 @@ def backend_settings(settings: MPCSettings, ipopt_options: dict | None = None):
         min(limit, 50) if name in ("rti", "rti_condensed") else limit,
         compile=bool(settings.compile),
         options=options,
+        qp_max_iterations=int(settings.qp_max_iterations),
     )
 
 
@@ -217,6 +227,19 @@ class NonlinearMPC(PredictiveController):
             *(f"{n}:{k}" for n in settings.cv_names for k in ("lower", "upper")),
         ]
         self.problem = self._build()
+        self.globaliser = Globaliser(
+            self.nlp.nlp,
+            self.nlp.equality,
+            self.solver_settings.name,
+            settings.rti_globalisation,
+            settings.rti_residual_tolerance,
+            settings.target_tolerance,
+            np.concatenate(
+                [self.sy, self.su, [model.disturbances[i].scale for i in self._dm_index]]
+            ),
+            settings.max_iterations,
+        )
+        self._failed_before = False
         self.policy = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
@@ -272,6 +295,7 @@ class NonlinearMPC(PredictiveController):
         self.policy.max_consecutive_failures = int(settings.max_consecutive_failures)
         self.target_cache.tolerance = float(settings.target_tolerance)
         self.target_cache.clear()
+        self.globaliser.retune(settings.rti_residual_tolerance, settings.target_tolerance)
         self._bounds_cache = self._limits_cache = self._repeated = None
 
     # ------------------------------------------------------------------ bounds
@@ -347,6 +371,7 @@ class NonlinearMPC(PredictiveController):
         targets = self._targets(sp, trajectory, u_prev)
         t1 = time.perf_counter()
         self._timing.target += t1 - t0
+        self._sp_now = sp
         try:
             return self._solve(targets, u_prev)
         finally:
@@ -465,22 +490,46 @@ class NonlinearMPC(PredictiveController):
         return self.problem.w.shift(w0), self.problem.w.shift(lam_x), self.problem.g.shift(lam_g)
 
     def _solve(self, targets: dict, u_prev: np.ndarray) -> MPCResult:
-        lbx, ubx, lbg, ubg = self._bounds(u_prev)
+        bounds = self._bounds(u_prev)
         cold = self._warm is None
         warm = self._cold_start(u_prev) if cold else self._shift_warm(*self._warm)
         self._warm = warm
-        w0 = np.clip(warm[0], lbx, ubx)
+        w0 = np.clip(warm[0], bounds[0], bounds[1])
         p = self._parameters(targets, u_prev)
-        self.last_problem = (p, lbx, ubx, lbg, ubg)
-        backend = self.problem.solver
-        sol = backend.solve(w0, warm[1], warm[2], p, lbx, ubx, lbg, ubg, cold=cold)
+        self.last_problem = (p, *bounds)
+        key = np.concatenate([self._sp_now, self._u_ref, self._dm])
+        why = self.globaliser.reason(cold, self._failed_before, key)
+        sol = self._solve_nlp(why, cold, w0, warm, p, bounds)
+        self._failed_before = not sol.success
         if not sol.success:
-            reason = f"{backend.name}: {sol.status}"
+            reason = f"{self.problem.solver.name}: {sol.status}"
             return self._fallback(
                 reason, sol.status, u_prev, targets, sol.solve_time_s, sol.iterations
             )
         self._warm = (sol.x, sol.lam_x, sol.lam_g)
         return self._success(sol, p, targets, u_prev)
+
+    def _solve_nlp(self, why: str, cold: bool, w0, warm, p, bounds) -> NLPSolution:
+        """The backend's solve, globalised where :class:`Globaliser` says (``why``: the
+        reason found before the solve); the time and iterations of every solve counted."""
+        g, backend = self.globaliser, self.problem.solver
+        if why:
+            sol = g.solve(why, w0, warm[1], warm[2], p, bounds)
+            if sol.success:
+                return sol
+            first = sol  # IPOPT failed: the backend's own (cold) iterations
+            sol = backend.solve(w0, warm[1], warm[2], p, *bounds, cold=True)
+            return _added(sol, first)
+        sol = backend.solve(w0, warm[1], warm[2], p, *bounds, cold=cold)
+        if not g.enabled:
+            return sol
+        if sol.success and not g.residual_too_large(sol.x, p):
+            return sol
+        start = sol.x if sol.success else w0  # (after a failed RTI, from the warm start)
+        redo = g.solve("residual" if sol.success else "restart", start, warm[1], warm[2], p, bounds)
+        if redo.success or not sol.success:
+            return _added(redo, sol)
+        return _added(sol, redo)  # IPOPT failed but the RTI step is a valid QP step
 
     def _plan(self, wopt: np.ndarray) -> np.ndarray:
         """The ``Nc`` moves of a solution [input units], one row per interval."""
@@ -586,3 +635,10 @@ class NonlinearMPC(PredictiveController):
             return []
         names = self._limit_names
         return [names[i] for i in np.flatnonzero(np.concatenate([mv.ravel(), cv.ravel()]))]
+
+
+def _added(sol: NLPSolution, other: NLPSolution) -> NLPSolution:
+    """``sol`` with the time and iterations of ``other`` (solved before it) added."""
+    sol.solve_time_s += other.solve_time_s
+    sol.iterations += other.iterations
+    return sol

@@ -199,6 +199,7 @@ class CondensedRTIBackend(RTIBackend):
         self._objective_buffer = BufferedFunction(self._objective)
         self.daqp_settings = {
             **DAQP_SETTINGS,
+            "iter_limit": int(s.qp_max_iterations),
             **{k: v for k, v in s.options.items() if k != "hessian_regularization"},
         }
         self.max_iterations = min(int(s.max_iterations), COLD_START_STEPS)

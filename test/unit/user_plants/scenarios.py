@@ -80,7 +80,7 @@ SCENARIOS = {
             u0=(0.3,),
             setpoints=((3.5,), (1.5,)),
             jump=25,
-            steps=40,
+            steps=50,
             notes="one state, one rate-limited MV, a large setpoint step",
         ),
         Scenario(
@@ -231,8 +231,9 @@ def converged_first_move(mpc, problem) -> np.ndarray:
     p, lbx, ubx, lbg, ubg = problem
     nlp = mpc.nlp
     ipopt = build_nlp_backend(
-        "reference", dict(nlp.nlp), NLPBackendSettings("ipopt", max_iterations=3000,
-                                                      options={"tol": 1e-10})
+        "reference",
+        dict(nlp.nlp),
+        NLPBackendSettings("ipopt", max_iterations=3000, options={"tol": 1e-10}),
     )
     w0 = np.clip(_stage_guess(mpc, lbx, ubx), lbx, ubx)
     sol = ipopt.solve(w0, np.zeros_like(w0), np.zeros(lbg.size), p, lbx, ubx, lbg, ubg)

@@ -1,0 +1,144 @@
+"""Globalisation of the nonlinear MPC's real-time iteration.
+
+A real-time iteration (``rti``, ``rti_condensed``, ``sqp_rti``) takes one undamped
+Newton-type step per sample from the shifted previous solution. That is right where the
+previous solution is near this sample's optimum and wrong where it is not: from a cold
+start, after a failed solve, right after the operator moved a target, or where the plant
+is so curved that full Gauss-Newton steps cycle instead of shrinking. In those steps the
+NLP is solved here by a globalised method instead: IPOPT (a filter line-search interior
+point method) on the same NLP, warm-started from the best guess at hand, to convergence
+(at most :data:`MAX_ITERATIONS` iterations). The real-time iterations go on from its
+solution.
+
+The triggers, each a :class:`Globaliser` ``reason``:
+
+``cold start``
+    no previous solution (the first step, or after :meth:`reset`);
+``restart``
+    the previous step failed, or this step's real-time iteration failed;
+``targets moved``
+    a setpoint, MV target or measured disturbance moved by more than
+    ``target_tolerance`` times its scale since the previous step, or the settings (MV
+    limits, rates, CV limits, weights) changed;
+``residual``
+    the KKT residual after the real-time iteration exceeds ``rti_residual_tolerance``.
+    The QP's step meets the KKT conditions of the NLP's linearisation exactly; what is
+    left at the new iterate is the linearisation's error. It is measured where it shows
+    first and costs one function call: the shooting gaps (the dynamics' equality rows,
+    scaled states) at the new iterate, ``max |x_k+1 - F(x_k, u_k)|``. Zero for a linear
+    plant whatever the size of the step (the feedback of a large disturbance is exact
+    there), large where the model's curvature made the step wrong, as in Gauss-Newton
+    steps that cycle.
+
+With ``rti_globalisation: none`` nothing of this runs (the real-time iteration alone, a
+cold start iterated as before).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from chem_apc.casadi_buffer import BufferedFunction
+from chem_apc.control.nlp_backends import NLPBackendSettings, NLPSolution, build_nlp_backend
+
+RTI_BACKENDS = ("rti", "rti_condensed", "sqp_rti")
+"""The backends that take one step per sample and are globalised."""
+MAX_ITERATIONS = 200
+"""IPOPT iterations of one globalised solve (a failing step's time is bounded by them;
+the user plants of the tests converge in 8 to 40)."""
+INACTIVE_MULTIPLIER = 1e-7
+"""IPOPT's multipliers below this fraction of the largest are set to zero: an interior
+point's never are exactly, and the active-set QP of the next real-time iteration reads
+a non-zero multiplier as an active constraint."""
+
+
+class Globaliser:
+    """Decides when a step is globalised and solves it (see the module docstring).
+
+    Args:
+        nlp: the NLP (an ``nlpsol`` dict) of the real-time iteration.
+        equality: which rows of ``nlp["g"]`` are the dynamics' equalities (``= 0``).
+        backend: the settings' backend name; only :data:`RTI_BACKENDS` are globalised.
+        mode: ``ipopt`` or ``none``.
+        residual_tolerance: largest RTI step (scaled inf-norm) accepted as it is.
+        tolerance: ``target_tolerance`` (fraction of the scale).
+        key_scale: the scales of the monitored inputs (setpoints, MV targets, measured
+            disturbances), in the order of :meth:`reason`'s ``key``.
+        max_iterations: the settings' solver iteration limit (IPOPT gets the lower of
+            it and :data:`MAX_ITERATIONS`).
+    """
+
+    def __init__(
+        self,
+        nlp: dict,
+        equality: np.ndarray,
+        backend: str,
+        mode: str,
+        residual_tolerance: float,
+        tolerance: float,
+        key_scale: np.ndarray,
+        max_iterations: int = MAX_ITERATIONS,
+    ) -> None:
+        self.enabled = backend in RTI_BACKENDS and mode == "ipopt"
+        self._nlp = {k: nlp[k] for k in ("x", "p", "f", "g")}
+        self._solver = None  # built on the first need
+        self._max_iterations = min(int(max_iterations), MAX_ITERATIONS)
+        rows = np.flatnonzero(np.asarray(equality, bool)).tolist()
+        gaps = ca.Function("shooting_gaps", [nlp["x"], nlp["p"]], [nlp["g"][rows]], {"cse": True})
+        self._gaps = BufferedFunction(gaps) if self.enabled else None
+        self.last_residual = float("nan")
+        """The KKT residual of the last real-time iteration (its shooting gaps)."""
+        self.residual_tolerance = float(residual_tolerance)
+        self.tolerance = float(tolerance)
+        self._key_scale = np.asarray(key_scale, float)
+        self._last_key: np.ndarray | None = None
+        self.settings_changed = False
+        self.counts: dict[str, int] = {}
+        """Globalised solves per reason, since the controller was built."""
+
+    def retune(self, residual_tolerance: float, tolerance: float) -> None:
+        """New tolerances; the next step counts as moved targets (new settings)."""
+        self.residual_tolerance, self.tolerance = float(residual_tolerance), float(tolerance)
+        self.settings_changed = True
+
+    def reason(self, cold: bool, failed_before: bool, key: np.ndarray) -> str:
+        """Why this step is globalised before any real-time iteration ('' if not);
+        ``key`` is this step's setpoints, MV targets and measured disturbances."""
+        last, self._last_key = self._last_key, np.array(key, float)
+        changed, self.settings_changed = self.settings_changed, False
+        if not self.enabled:
+            return ""
+        if cold:
+            return "restart" if failed_before else "cold start"
+        if changed:
+            return "targets moved"
+        if last is not None and last.shape == key.shape:
+            moved = np.abs(key - last) / self._key_scale
+            if np.any(moved > self.tolerance):  # (NaN, a stale value, is not a move)
+                return "targets moved"
+        return ""
+
+    def residual_too_large(self, x_new: np.ndarray, p: np.ndarray) -> bool:
+        """Whether the shooting gaps at the real-time iteration's result ``x_new`` exceed
+        ``residual_tolerance`` (a non-finite gap does)."""
+        if not self.enabled:
+            return False
+        gaps = self._gaps(x_new, p)[0]
+        self.last_residual = float(np.max(np.abs(gaps), initial=0.0))
+        return not self.last_residual <= self.residual_tolerance
+
+    def solve(self, reason: str, w0, lam_x, lam_g, p, bounds) -> NLPSolution:
+        """The NLP by IPOPT from ``w0`` (and the multipliers given); counted under
+        ``reason``. The result's multipliers of inactive constraints are zero."""
+        if self._solver is None:
+            settings = NLPBackendSettings("ipopt", max_iterations=self._max_iterations)
+            self._solver = build_nlp_backend("nmpc_globalised", self._nlp, settings)
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        lbx, ubx, lbg, ubg = bounds
+        sol = self._solver.solve(np.clip(w0, lbx, ubx), lam_x, lam_g, p, lbx, ubx, lbg, ubg)
+        if sol.success:
+            for lam in (sol.lam_x, sol.lam_g):
+                lam[np.abs(lam) < INACTIVE_MULTIPLIER * np.abs(lam).max(initial=1.0)] = 0.0
+        sol.status = f"globalised ({reason}): ipopt {sol.status}"
+        return sol
