@@ -66,15 +66,10 @@ def user_plant_sweep(seeds=(0, 1, 2)) -> list[dict]:
             wall = time.perf_counter() - t0
             mpc = run["mpc"]
             span = np.asarray(mpc.settings.mv_upper) - np.asarray(mpc.settings.mv_lower)
-            moves = {
-                k: float(
-                    np.max(
-                        np.abs(run["u"][k] - plants.converged_first_move(mpc, run["problems"][k]))
-                        / span
-                    )
-                )
-                for k in (0, sc.jump)
-            }
+            moves = {}
+            for k in (0, sc.jump):
+                best = plants.converged_first_move(mpc, run["problems"][k])
+                moves[k] = float(np.max(np.abs(run["u"][k] - best) / span))
             steps = [r.timing.step for r in run["results"]]
             glob = [
                 r.timing.step for r in run["results"] if r.solver_status.startswith("globalised")

@@ -50,13 +50,13 @@ import numpy as np
 from chem_apc.casadi_buffer import BufferedFunction, dense
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
-from chem_apc.control.nmpc_globalise import Globaliser
 from chem_apc.control.nlp_backends import (
     NLPBackendSettings,
     NLPSolution,
     build_nlp_backend,
     nlp_size,
 )
+from chem_apc.control.nmpc_globalise import Globaliser
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
 from chem_apc.control.nmpc_target import SQPSteadyStateTarget
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
