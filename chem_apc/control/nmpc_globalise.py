@@ -82,11 +82,14 @@ class Globaliser:
     ) -> None:
         self.enabled = backend in RTI_BACKENDS and mode == "ipopt"
         self._nlp = {k: nlp[k] for k in ("x", "p", "f", "g")}
-        self._solver = None  # built on the first need
+        self._solver = None
         self._max_iterations = min(int(max_iterations), MAX_ITERATIONS)
         rows = np.flatnonzero(np.asarray(equality, bool)).tolist()
         gaps = ca.Function("shooting_gaps", [nlp["x"], nlp["p"]], [nlp["g"][rows]], {"cse": True})
         self._gaps = BufferedFunction(gaps) if self.enabled else None
+        if self.enabled:  # built here, not in the first (cold-start) step
+            settings = NLPBackendSettings("ipopt", max_iterations=self._max_iterations)
+            self._solver = build_nlp_backend("nmpc_globalised", self._nlp, settings)
         self.last_residual = float("nan")
         """The KKT residual of the last real-time iteration (its shooting gaps)."""
         self.residual_tolerance = float(residual_tolerance)
@@ -131,9 +134,6 @@ class Globaliser:
     def solve(self, reason: str, w0, lam_x, lam_g, p, bounds) -> NLPSolution:
         """The NLP by IPOPT from ``w0`` (and the multipliers given); counted under
         ``reason``. The result's multipliers of inactive constraints are zero."""
-        if self._solver is None:
-            settings = NLPBackendSettings("ipopt", max_iterations=self._max_iterations)
-            self._solver = build_nlp_backend("nmpc_globalised", self._nlp, settings)
         self.counts[reason] = self.counts.get(reason, 0) + 1
         lbx, ubx, lbg, ubg = bounds
         sol = self._solver.solve(np.clip(w0, lbx, ubx), lam_x, lam_g, p, lbx, ubx, lbg, ubg)

@@ -11,7 +11,8 @@ the same NLP as before, so the result is never worse than IPOPT's.
 A target that does not meet its setpoint may be a local optimum of a nonconvex steady
 state (a washout branch, the unstable branch of a multiplicity): it is solved once more
 from the model's nominal point and the better of the two is kept (a second start only
-where the first did not reach the setpoint, so the usual step pays nothing).
+from a cold start whose first did not reach the setpoint: later solves start from the
+kept target, on its branch, so the usual step pays nothing).
 """
 
 from __future__ import annotations
@@ -91,10 +92,11 @@ class SQPSteadyStateTarget(SteadyStateTarget):
         self.solver = _SQPThenIPOPT(sqp, self.solver)
 
     def solve(self, *args, x_guess=None, u_guess=None, **kwargs):
-        """:meth:`SteadyStateTarget.solve`; where the setpoint is not reached, solved
-        again from the nominal point and the result with the lower cost kept."""
+        """:meth:`SteadyStateTarget.solve`; from a cold start whose result does not reach
+        the setpoint, solved again from the nominal point and the lower cost kept."""
+        cold = not self.has_guess
         first = super().solve(*args, x_guess=x_guess, u_guess=u_guess, **kwargs)
-        if first.reachable:
+        if first.reachable or not cold:
             return first
         kept = None if self._guess is None else self._guess.copy()
         second = super().solve(*args, x_guess=self.x_nom, u_guess=self.u_nom, **kwargs)
