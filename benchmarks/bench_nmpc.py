@@ -39,7 +39,11 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from benchmarks.bench_nmpc_globalised import fast_path_against, user_plant_sweep
+from benchmarks.bench_nmpc_globalised import (
+    failing_steps,
+    fast_path_against,
+    user_plant_sweep,
+)
 from benchmarks.bench_nmpc_globalised import markdown as globalised_markdown
 from benchmarks.nmpc_before import NonlinearMPCBefore
 from benchmarks.report import machine_line, write_section
@@ -753,7 +757,7 @@ def main() -> None:
         limit_blas_threads(1)
         fast = fast_path_against(args.against, args.repeats)
         md = "## Nonlinear MPC: globalised real-time iteration\n\n" + machine_line()
-        md += "\n\n" + globalised_markdown(fast, user_plant_sweep())
+        md += "\n\n" + globalised_markdown(fast, user_plant_sweep(), failing_steps())
         print(md)
         if not args.no_write:
             write_section("nmpc_globalised", md)

@@ -94,7 +94,30 @@ def user_plant_sweep(seeds=(0, 1, 2)) -> list[dict]:
     return rows
 
 
-def markdown(fast: dict | None, rows: list[dict] | None) -> str:
+def failing_steps(steps: int = 20) -> dict:
+    """Step times [ms] where the solve fails, on the user van de Vusse reactor from its
+    start-up: ``max_iterations: 1`` (every solve fails: the globalising IPOPT and the
+    backend's own iterations both stop after one iteration), and ``qp_max_iterations: 1``
+    (DAQP stops after one iteration: the real-time iteration fails where its warm active
+    set is not the optimum, and the step is restarted by IPOPT)."""
+    sys.path.insert(0, str(REPO / "test" / "unit" / "user_plants"))
+    import scenarios as plants
+
+    sc = plants.SCENARIOS["van_de_vusse"]
+    out = {}
+    for label, extra in (("max_iterations 1", {"max_iterations": 1}),
+                         ("qp_max_iterations 1", {"qp_max_iterations": 1})):  # fmt: skip
+        run = plants.run(sc, 0, steps=steps, **extra)
+        res = run["results"]
+        fail = [r.timing.step * 1e3 for r in res if not r.success]
+        restart = [
+            r.timing.step * 1e3 for r in res if r.solver_status.startswith("globalised (restart)")
+        ]
+        out[label] = {"failed": fail, "restarted": restart, "steps": len(res)}
+    return out
+
+
+def markdown(fast: dict | None, rows: list[dict] | None, failing: dict | None = None) -> str:
     lines = []
     if fast:
         now = [m for m, _ in fast["now"]]
@@ -135,5 +158,26 @@ def markdown(fast: dict | None, rows: list[dict] | None) -> str:
                 f"| {r['cost_ratio']:.4f} | {r['move_cold']:.1e} | {r['move_jump']:.1e} "
                 f"| {counts} | {r['step_med_ms']:.2f} | {r['glob_max_ms']:.1f} "
                 f"| {r['failed_max_ms']:.1f} |"
+            )
+    if failing:
+        lines += [
+            "",
+            "### Failing steps",
+            "",
+            "The user van de Vusse reactor from start-up, 20 steps, made to fail "
+            "(`benchmarks/bench_nmpc_globalised.py`, `failing_steps`):",
+            "",
+            "| settings | failed steps | their median / max time [ms] "
+            "| steps restarted by IPOPT | their median / max time [ms] |",
+            "|---|---|---|---|---|",
+        ]
+        for label, f in failing.items():
+
+            def stat(v):
+                return f"{np.median(v):.1f} / {np.max(v):.1f}" if v else "-"
+
+            lines.append(
+                f"| `{label}` | {len(f['failed'])} of {f['steps']} | {stat(f['failed'])} "
+                f"| {len(f['restarted'])} | {stat(f['restarted'])} |"
             )
     return "\n".join(lines)

@@ -58,7 +58,7 @@ from chem_apc.control.nlp_backends import (
 )
 from chem_apc.control.nmpc_globalise import Globaliser
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
-from chem_apc.control.nmpc_target import SQPSteadyStateTarget
+from chem_apc.control.nmpc_target import SQPSteadyStateTarget, TargetCache
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import Estimator
@@ -90,43 +90,6 @@ class _Problem:
     g: StageLayout
     p: _Blocks
     outputs: object
-
-
-class TargetCache:
-    """Steady-state targets kept while their inputs stay within ``tolerance`` (a fraction
-    of each input's scale); the inputs that must match exactly (the settings) in a tuple."""
-
-    def __init__(self, tolerance: float, size: int = 32) -> None:
-        self.tolerance, self.size = float(tolerance), int(size)
-        self._entries: list[tuple[np.ndarray, tuple, SteadyStateResult]] = []
-        self._keys: np.ndarray | None = None  # the entries' keys stacked, newest first
-        self.solves = self.hits = 0
-
-    def lookup(self, scaled: np.ndarray, exact: tuple) -> SteadyStateResult | None:
-        """The newest kept target whose exact inputs equal ``exact`` and whose scaled
-        inputs are all within the tolerance of ``scaled`` (one array operation over
-        every entry), else None."""
-        if not self._entries:
-            return None
-        near = np.abs(self._keys - scaled).max(axis=1, initial=0.0) <= self.tolerance
-        for i in np.flatnonzero(near):
-            _, other, result = self._entries[i]
-            if other == exact:
-                self.hits += 1
-                return result
-        return None
-
-    def store(self, scaled: np.ndarray, exact: tuple, result: SteadyStateResult) -> None:
-        """Count a solve; keep its result if it succeeded (a failed one is tried again)."""
-        self.solves += 1
-        if result.success:
-            self._entries.insert(0, (scaled.copy(), exact, result))
-            del self._entries[self.size :]
-            self._keys = np.array([key for key, _, _ in self._entries])
-
-    def clear(self) -> None:
-        self._entries.clear()
-        self._keys = None
 
 
 def nonlinear_parts(
@@ -289,13 +252,17 @@ class NonlinearMPC(PredictiveController):
     def _apply_settings(self, settings: MPCSettings) -> None:
         """New tunables (weights, MV limits, rates, soft limits, target tolerance) into the
         bound vectors and parameters of the next solve; the NLP is never rebuilt."""
-        self.settings = settings
+        before, self.settings = self.settings, settings
         self.policy.u_lower = np.asarray(settings.mv_lower, float)
         self.policy.u_upper = np.asarray(settings.mv_upper, float)
         self.policy.max_consecutive_failures = int(settings.max_consecutive_failures)
         self.target_cache.tolerance = float(settings.target_tolerance)
         self.target_cache.clear()
-        self.globaliser.retune(settings.rti_residual_tolerance, settings.target_tolerance)
+        self.globaliser.retune(
+            settings.rti_residual_tolerance,
+            settings.target_tolerance,
+            changed=_problem_changed(before, settings),
+        )
         self._bounds_cache = self._limits_cache = self._repeated = None
 
     # ------------------------------------------------------------------ bounds
@@ -642,3 +609,25 @@ def _added(sol: NLPSolution, other: NLPSolution) -> NLPSolution:
     sol.solve_time_s += other.solve_time_s
     sol.iterations += other.iterations
     return sol
+
+
+_PROBLEM_SETTINGS = (
+    "mv_lower",
+    "mv_upper",
+    "mv_rate_limits",
+    "cv_lower",
+    "cv_upper",
+    "cv_weights",
+    "move_weights",
+    "mv_weights",
+    "soft_limit_weight",
+)
+"""The tunables that change the NLP's bounds or weights."""
+
+
+def _problem_changed(before: MPCSettings, after: MPCSettings) -> bool:
+    """Whether a limit or a weight differs between ``before`` and ``after``."""
+    return any(
+        not np.array_equal(np.asarray(getattr(before, k)), np.asarray(getattr(after, k)))
+        for k in _PROBLEM_SETTINGS
+    )

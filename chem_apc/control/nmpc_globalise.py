@@ -100,10 +100,11 @@ class Globaliser:
         self.counts: dict[str, int] = {}
         """Globalised solves per reason, since the controller was built."""
 
-    def retune(self, residual_tolerance: float, tolerance: float) -> None:
-        """New tolerances; the next step counts as moved targets (new settings)."""
+    def retune(self, residual_tolerance: float, tolerance: float, changed: bool) -> None:
+        """New tolerances; with ``changed`` (a limit or weight moved) the next step
+        counts as moved targets."""
         self.residual_tolerance, self.tolerance = float(residual_tolerance), float(tolerance)
-        self.settings_changed = True
+        self.settings_changed = self.settings_changed or bool(changed)
 
     def reason(self, cold: bool, failed_before: bool, key: np.ndarray) -> str:
         """Why this step is globalised before any real-time iteration ('' if not);

@@ -20,7 +20,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from chem_apc.optimization.steady_state import SteadyStateTarget
+from chem_apc.optimization.steady_state import SteadyStateResult, SteadyStateTarget
 
 
 class _SQPThenIPOPT:
@@ -107,3 +107,40 @@ class SQPSteadyStateTarget(SteadyStateTarget):
             return second
         self._guess = kept  # the first start's solution stays the next guess
         return first
+
+
+class TargetCache:
+    """Steady-state targets kept while their inputs stay within ``tolerance`` (a fraction
+    of each input's scale); the inputs that must match exactly (the settings) in a tuple."""
+
+    def __init__(self, tolerance: float, size: int = 32) -> None:
+        self.tolerance, self.size = float(tolerance), int(size)
+        self._entries: list[tuple[np.ndarray, tuple, SteadyStateResult]] = []
+        self._keys: np.ndarray | None = None  # the entries' keys stacked, newest first
+        self.solves = self.hits = 0
+
+    def lookup(self, scaled: np.ndarray, exact: tuple) -> SteadyStateResult | None:
+        """The newest kept target whose exact inputs equal ``exact`` and whose scaled
+        inputs are all within the tolerance of ``scaled`` (one array operation over
+        every entry), else None."""
+        if not self._entries:
+            return None
+        near = np.abs(self._keys - scaled).max(axis=1, initial=0.0) <= self.tolerance
+        for i in np.flatnonzero(near):
+            _, other, result = self._entries[i]
+            if other == exact:
+                self.hits += 1
+                return result
+        return None
+
+    def store(self, scaled: np.ndarray, exact: tuple, result: SteadyStateResult) -> None:
+        """Count a solve; keep its result if it succeeded (a failed one is tried again)."""
+        self.solves += 1
+        if result.success:
+            self._entries.insert(0, (scaled.copy(), exact, result))
+            del self._entries[self.size :]
+            self._keys = np.array([key for key, _, _ in self._entries])
+
+    def clear(self) -> None:
+        self._entries.clear()
+        self._keys = None

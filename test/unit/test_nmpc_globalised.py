@@ -121,3 +121,37 @@ def test_residual_tolerance_triggers_a_globalised_solve():
     run = plants.run(sc, SEED, steps=8, rti_residual_tolerance=0.0)
     counts = run["mpc"].globaliser.counts
     assert counts.get("residual", 0) == 7, counts
+
+
+def test_moved_limits_and_setpoints_are_globalised_and_the_fast_path_is_not():
+    """A changed MV limit (as ``ros2 param set`` applies it) and a setpoint moved by more
+    than ``target_tolerance`` of its scale are solved by IPOPT; a setpoint moved by less,
+    or settings applied again unchanged (``set_modes`` with the same modes), are not."""
+    import dataclasses
+
+    from chem_apc.control.interface import VariableModes
+
+    sc = plants.SCENARIOS["level_tank"]
+    model, mpc = plants.build(sc)
+    y, u = np.array([1.0]), np.array([0.3])
+    mpc.initialize(y, u)
+    sp = np.array([1.2])
+    scale = model.outputs[0].scale
+    moves = {
+        "cold start": sp,
+        "small move": sp + 0.5 * mpc.settings.target_tolerance * scale,
+        "large move": sp + 2.0 * mpc.settings.target_tolerance * scale,
+    }
+    seen = {}
+    for label, target in moves.items():
+        seen[label] = mpc.step(y, target, u).solver_status
+        y = y + 0.001  # a new sample each step
+    mpc.set_modes(VariableModes(), u)  # the same modes: nothing changed
+    seen["same modes"] = mpc.step(y, moves["large move"], u).solver_status
+    mpc.update_settings(dataclasses.replace(mpc.given_settings, mv_upper=np.array([0.8])))
+    seen["new MV limit"] = mpc.step(y + 0.001, moves["large move"], u).solver_status
+    assert seen["cold start"].startswith("globalised (cold start)"), seen
+    assert seen["large move"].startswith("globalised (targets moved)"), seen
+    assert seen["new MV limit"].startswith("globalised (targets moved)"), seen
+    assert not seen["small move"].startswith("globalised"), seen
+    assert not seen["same modes"].startswith("globalised"), seen
