@@ -240,6 +240,16 @@ MPC_SPECS = (
         lower=0.0,
     ),
     ParamSpec(
+        "rti_residual",
+        "string",
+        "gaps",
+        "nonlinear MPC: the KKT residual compared with rti_residual_tolerance: 'gaps' (the "
+        "shooting gaps after the real-time step, one function call) or 'newton' (also the "
+        "next Newton-type step from it, one more QP a step: catches dual residuals too)",
+        choices=("gaps", "newton"),
+        read_only=True,
+    ),
+    ParamSpec(
         "qp_max_iterations",
         "integer",
         1000,
@@ -395,6 +405,7 @@ class MPCSettings:
     target_tolerance: float = 3.0e-3
     rti_globalisation: str = "ipopt"
     rti_residual_tolerance: float = 1.0e-3
+    rti_residual: str = "gaps"
     qp_max_iterations: int = 1000
     measured_disturbances: tuple[str, ...] = ()
 
@@ -490,6 +501,7 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         target_tolerance=v["target_tolerance"],
         rti_globalisation=v["rti_globalisation"],
         rti_residual_tolerance=v["rti_residual_tolerance"],
+        rti_residual=v["rti_residual"],
         qp_max_iterations=v["qp_max_iterations"],
     )
     _check_physical(model, s)

@@ -201,6 +201,7 @@ class NonlinearMPC(PredictiveController):
                 [self.sy, self.su, [model.disturbances[i].scale for i in self._dm_index]]
             ),
             settings.max_iterations,
+            settings.rti_residual,
         )
         self._failed_before = False
         self.policy = FallbackPolicy(
@@ -490,7 +491,7 @@ class NonlinearMPC(PredictiveController):
         sol = backend.solve(w0, warm[1], warm[2], p, *bounds, cold=cold)
         if not g.enabled:
             return sol
-        if sol.success and not g.residual_too_large(sol.x, p):
+        if sol.success and not g.residual_too_large(sol, p, bounds, backend):
             return sol
         start = sol.x if sol.success else w0  # (after a failed RTI, from the warm start)
         redo = g.solve("residual" if sol.success else "restart", start, warm[1], warm[2], p, bounds)

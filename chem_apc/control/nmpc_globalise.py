@@ -28,7 +28,11 @@ The triggers, each a :class:`Globaliser` ``reason``:
     scaled states) at the new iterate, ``max |x_k+1 - F(x_k, u_k)|``. Zero for a linear
     plant whatever the size of the step (the feedback of a large disturbance is exact
     there), large where the model's curvature made the step wrong, as in Gauss-Newton
-    steps that cycle.
+    steps that cycle. The gaps are the primal part of the residual; the dual part shows
+    where the active set or the curvature changes under a still linear-looking model
+    (a bound kept two steps too long near washout). ``rti_residual: newton`` measures
+    that too, as the size of the next Newton-type step from the new iterate (the
+    Newton distance to the KKT point): one more QP a step, about twice the step's time.
 
 With ``rti_globalisation: none`` nothing of this runs (the real-time iteration alone, a
 cold start iterated as before).
@@ -67,6 +71,8 @@ class Globaliser:
             disturbances), in the order of :meth:`reason`'s ``key``.
         max_iterations: the settings' solver iteration limit (IPOPT gets the lower of
             it and :data:`MAX_ITERATIONS`).
+        measure: ``gaps`` (the shooting gaps) or ``newton`` (also the next QP step's
+            size: ``rti_residual``).
     """
 
     def __init__(
@@ -79,8 +85,11 @@ class Globaliser:
         tolerance: float,
         key_scale: np.ndarray,
         max_iterations: int = MAX_ITERATIONS,
+        measure: str = "gaps",
     ) -> None:
         self.enabled = backend in RTI_BACKENDS and mode == "ipopt"
+        # (sqp_rti has no separate QP step to take: its residual is the gaps alone)
+        self.measure = measure if backend in ("rti", "rti_condensed") else "gaps"
         self._nlp = {k: nlp[k] for k in ("x", "p", "f", "g")}
         self._solver = None
         self._max_iterations = min(int(max_iterations), MAX_ITERATIONS)
@@ -123,13 +132,18 @@ class Globaliser:
                 return "targets moved"
         return ""
 
-    def residual_too_large(self, x_new: np.ndarray, p: np.ndarray) -> bool:
-        """Whether the shooting gaps at the real-time iteration's result ``x_new`` exceed
-        ``residual_tolerance`` (a non-finite gap does)."""
+    def residual_too_large(self, sol: NLPSolution, p, bounds, backend) -> bool:
+        """Whether the KKT residual at the real-time iteration's result ``sol`` exceeds
+        ``residual_tolerance`` (a non-finite one does): its shooting gaps, and with
+        ``measure`` ``newton`` the next Newton-type step from it as well."""
         if not self.enabled:
             return False
-        gaps = self._gaps(x_new, p)[0]
+        gaps = self._gaps(sol.x, p)[0]
         self.last_residual = float(np.max(np.abs(gaps), initial=0.0))
+        if self.measure == "newton" and self.last_residual <= self.residual_tolerance:
+            step = backend._step(sol.x, sol.lam_x, sol.lam_g, p, bounds)
+            newton = float(np.max(np.abs(step[2]), initial=0.0)) if step[1] else np.inf
+            self.last_residual = max(self.last_residual, newton)
         return not self.last_residual <= self.residual_tolerance
 
     def solve(self, reason: str, w0, lam_x, lam_g, p, bounds) -> NLPSolution:

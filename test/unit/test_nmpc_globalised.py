@@ -31,9 +31,10 @@ import scenarios as plants  # noqa: E402
 
 SEED = 1
 COST_MARGIN = {"washout_chemostat": 0.03}
-"""The one plant above the 1 % of the issue: near washout, at the MV's lower bound, the
-real-time iteration keeps the bound two steps longer than IPOPT while its shooting gaps are
-small (0.9 to 2.8 % over 3 seeds; docs/control.md, "Globalisation")."""
+"""The one plant above the 1 % of the issue under the default residual (the shooting gaps):
+near washout, at the MV's lower bound, the real-time iteration keeps the bound two steps
+longer than IPOPT while its gaps are small (0.9 to 2.8 % over 3 seeds; docs/control.md,
+"Globalisation"); with ``rti_residual: newton`` it is within 1 % (the test below)."""
 
 
 @pytest.fixture(scope="module")
@@ -155,3 +156,14 @@ def test_moved_limits_and_setpoints_are_globalised_and_the_fast_path_is_not():
     assert seen["new MV limit"].startswith("globalised (targets moved)"), seen
     assert not seen["small move"].startswith("globalised"), seen
     assert not seen["same modes"].startswith("globalised"), seen
+
+
+def test_newton_residual_meets_the_converged_nlp_near_washout(reference_runs):
+    """``rti_residual: newton`` also measures the dual part of the KKT residual (the next
+    Newton-type step from the real-time iterate): near washout, where the default's
+    shooting gaps miss a bound kept too long, the cost is then within 1 % of IPOPT's."""
+    sc = plants.SCENARIOS["washout_chemostat"]
+    run = plants.run(sc, SEED, rti_residual="newton")
+    assert plants.failed_steps(run) == 0
+    ref_cost = plants.closed_loop_cost(reference_runs["washout_chemostat"])
+    assert plants.closed_loop_cost(run) <= 1.01 * ref_cost
