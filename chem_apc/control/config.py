@@ -253,8 +253,8 @@ MPC_SPECS = (
         "qp_max_iterations",
         "integer",
         1000,
-        "nonlinear MPC: iteration limit of each QP solve of the real-time iteration (DAQP, "
-        "HPIPM, qpOASES, OSQP)",
+        "nonlinear MPC: iteration limit of each QP solve of the real-time iteration and "
+        "sqpmethod (DAQP, qpOASES; HPIPM at most 100, OSQP its own 4000)",
         lower=1,
         read_only=True,
     ),

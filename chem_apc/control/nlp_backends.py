@@ -115,7 +115,8 @@ class NLPBackendSettings:
         options: plugin options that override the defaults set here (``ipopt``: IPOPT's;
             ``sqp``/``sqp_rti``: sqpmethod's; ``rti``: the QP solver's).
         qp_max_iterations: iteration limit of each QP solve (``rti``, ``rti_condensed``,
-            ``sqp``, ``sqp_rti``), so that a failing step's time is bounded.
+            ``sqp``, ``sqp_rti``; see :func:`_qp_options`), so that a failing step's time
+            is bounded.
     """
 
     name: str = "rti"
@@ -243,8 +244,9 @@ def _ipopt(label: str, nlp: dict, s: NLPBackendSettings) -> NLPBackend:
 
 
 def _qp_options(qp: str, max_iterations: int = 1000) -> dict:
-    """The conic options of ``qp`` with at most ``max_iterations`` iterations a solve
-    (HPIPM's own default, 100, where that is lower)."""
+    """The conic options of ``qp``: DAQP and qpOASES stop after ``max_iterations``
+    iterations a solve, HPIPM after the lower of it and 100 (its own default); OSQP keeps
+    its own limit (4000: a first-order method needs many more)."""
     if qp not in QP_SOLVERS:
         raise ConfigError(f"qp_solver '{qp}' is not supported; choose one of {list(QP_SOLVERS)}")
     n = int(max_iterations)
@@ -254,13 +256,7 @@ def _qp_options(qp: str, max_iterations: int = 1000) -> dict:
         "osqp": {
             "error_on_fail": False,
             "warm_start_primal": True,
-            "osqp": {
-                "verbose": False,
-                "eps_abs": 1e-8,
-                "eps_rel": 1e-8,
-                "polish": True,
-                "max_iter": max(n, 4000),
-            },
+            "osqp": {"verbose": False, "eps_abs": 1e-8, "eps_rel": 1e-8, "polish": True},
         },
         "daqp": {"error_on_fail": False, "daqp": {"iter_limit": n}},
     }[qp]

@@ -22,8 +22,9 @@ Each :meth:`NonlinearMPC.step` runs
    real-time iteration), or the sparse QP by HPIPM (``rti``), or the full NLP to
    convergence (``ipopt``, ``fatrop``, ``sqp``). A real-time iteration is globalised
    (:mod:`chem_apc.control.nmpc_globalise`): a cold start, a restart after a failure, a
-   step whose targets, measured disturbances or settings moved, or whose real-time step
-   was larger than ``rti_residual_tolerance`` is solved to convergence by IPOPT first.
+   step whose setpoints, MV targets, measured disturbances or limits moved, or whose KKT
+   residual after the real-time iteration exceeds ``rti_residual_tolerance`` is solved
+   to convergence by IPOPT, and the real-time iterations go on from its solution.
 
 The prediction holds this sample's measured disturbances constant over the horizon (the
 NLP's ``d`` parameter), so a measured step moves the target and the plan at once.
