@@ -167,3 +167,30 @@ def test_newton_residual_meets_the_converged_nlp_near_washout(reference_runs):
     assert plants.failed_steps(run) == 0
     ref_cost = plants.closed_loop_cost(reference_runs["washout_chemostat"])
     assert plants.closed_loop_cost(run) <= 1.01 * ref_cost
+
+
+def test_condensed_qp_with_every_variable_held_and_infinite_rows():
+    """The dense QP of a one-MV plant whose move sits at its rate limit: every variable
+    held (the box a point). It used to reach LAPACK's dposv with a 0 x 0 matrix and raise
+    a shape error; now it is the held point, optimal where the rows hold and refused
+    where they do not. Rows with an infinite side and a warm active set on them: no
+    NaN warning (the finiteness test is element-wise)."""
+    import warnings
+
+    from chem_apc.control.rti_condensed_qp import ACTIVE_UPPER, EQUALITY, CondensedQP
+
+    hess, q = np.eye(2) * 2.0, np.array([1.0, -1.0])
+    box = (np.array([0.5, -0.5]), np.array([0.5, -0.5]))
+    rows = np.array([[1.0, 1.0], [1.0, -1.0]])
+    lo, hi = np.array([-np.inf, -1.0]), np.array([np.inf, 2.0])
+    held = np.full(2, EQUALITY, np.int32)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for rows_sense in (np.zeros(2, np.int32), np.array([ACTIVE_UPPER, 0], np.int32)):
+            res = CondensedQP(hess, q, box, rows, lo, hi, np.zeros(2, bool)).solve(held, rows_sense)
+            assert res.status == "optimal" and np.array_equal(res.y, box[0]), res
+        tight = np.array([-np.inf, 1.5]), np.array([np.inf, 2.0])  # 0.5 + 0.5 = 1 < 1.5
+        res = CondensedQP(hess, q, box, rows, *tight, np.zeros(2, bool)).solve(
+            held, np.zeros(2, np.int32)
+        )
+        assert res.status != "optimal"
