@@ -58,11 +58,14 @@ def user_plant_sweep(seeds=(0, 1, 2)) -> list[dict]:
     import scenarios as plants
 
     rows = []
-    for name, sc in plants.SCENARIOS.items():
+    cases = [(name, sc, {}) for name, sc in plants.SCENARIOS.items()]
+    washout = plants.SCENARIOS["washout_chemostat"]
+    cases.append(("washout_chemostat, rti_residual newton", washout, {"rti_residual": "newton"}))
+    for name, sc, extra in cases:
         for seed in seeds:
             ref = plants.run(sc, seed, nlp_solver="ipopt", nlp_solver_options="{tol: 1.0e-10}")
             t0 = time.perf_counter()
-            run = plants.run(sc, seed)
+            run = plants.run(sc, seed, **extra)
             wall = time.perf_counter() - t0
             mpc = run["mpc"]
             span = np.asarray(mpc.settings.mv_upper) - np.asarray(mpc.settings.mv_lower)
