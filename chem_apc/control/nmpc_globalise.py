@@ -32,7 +32,8 @@ The triggers, each a :class:`Globaliser` ``reason``:
     where the active set or the curvature changes under a still linear-looking model
     (a bound kept two steps too long near washout). ``rti_residual: newton`` measures
     that too, as the size of the next Newton-type step from the new iterate (the
-    Newton distance to the KKT point): one more QP a step, about twice the step's time.
+    Newton distance to the KKT point): one more QP a step, and on a noisy plant most steps
+    then globalised (the chapter CSTR: a median step of 5-6 ms against under 1.5 ms).
 
 With ``rti_globalisation: none`` nothing of this runs (the real-time iteration alone, a
 cold start iterated as before).
