@@ -43,6 +43,7 @@ class ParamSpec:
         allow_infinite: accept ``inf``/``-inf`` (for limits where infinite means "none");
             otherwise a non-finite double is refused.
         unique: the elements of an array must not repeat (variable names).
+        lower_open: ``lower`` itself is excluded (a volume ``> 0``).
     """
 
     name: str
@@ -56,6 +57,7 @@ class ParamSpec:
     read_only: bool = False
     allow_infinite: bool = False
     unique: bool = False
+    lower_open: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -88,11 +90,29 @@ class ParamSpec:
             return f"'{self.name}' must not repeat names, got {repeated} more than once"
         if self.choices is not None and any(v not in self.choices for v in items):
             return f"'{self.name}' must be one of {list(self.choices)}, got {value!r}"
+        if self.lower_open and self.lower is not None and any(v <= self.lower for v in items):
+            return f"'{self.name}' must be > {self.lower:g}{_u(self)}, got {value!r}"
         if self.lower is not None and any(v < self.lower for v in items):
             return f"'{self.name}' must be >= {self.lower:g}{_u(self)}, got {value!r}"
         if self.upper is not None and any(v > self.upper for v in items):
             return f"'{self.name}' must be <= {self.upper:g}{_u(self)}, got {value!r}"
         return None
+
+
+def model_parameter_spec(parameter: Any, description: str, read_only: bool) -> ParamSpec:
+    """The ``model_parameters.<name>`` parameter of a model constant, with its declared
+    range (:class:`chem_apc.models.parameters.Parameter`) and its current value."""
+    return ParamSpec(
+        f"model_parameters.{parameter.name}",
+        "double",
+        float(parameter.value),
+        description,
+        parameter.unit,
+        lower=parameter.lower if math.isfinite(parameter.lower) else None,
+        upper=parameter.upper if math.isfinite(parameter.upper) else None,
+        read_only=read_only,
+        lower_open=parameter.lower_open,
+    )
 
 
 def _u(spec: ParamSpec) -> str:

@@ -14,11 +14,12 @@ proportional term::
 * **Anti-windup** by back-calculation (Astrom and Hagglund): while the output saturates
   the integral is pulled back at rate ``1/Tt`` towards the value that makes ``v = u``, so
   the loop leaves saturation as soon as the error changes sign. ``Tt`` defaults to
-  ``sqrt(Ti Td)`` (``Ti`` without derivative action).
+  ``sqrt(Ti Td)`` (``Ti`` without derivative action), and is never taken below ``dt``.
 * **Bumpless transfer**: in ``manual`` the loop follows the operator's (or the upper
   layer's) output and keeps its integral at the value that reproduces that output, so
   switching to ``auto`` starts from the current output without a jump; a tuning change
-  recomputes the integral so that the output does not jump either.
+  resets the integral to the value that reproduces the current output with the new gains
+  (no jump, and no wound-up integrator carried over from the old gains).
 """
 
 from __future__ import annotations
@@ -121,11 +122,27 @@ class PID:
         self.mode = "auto"
 
     def retune(self, tuning: PIDTuning) -> None:
-        """New gains without an output jump: the integral absorbs the change of P."""
-        old_p = self.tuning.kp * (self.tuning.b * self._sp_last - (self._y_last or 0.0))
-        new_p = tuning.kp * (tuning.b * self._sp_last - (self._y_last or 0.0))
-        self.integral += old_p - new_p + self.tuning.bias - tuning.bias
+        """New gains without an output jump, and with a clean integrator.
+
+        The output the old gains would give now (``P + I + D + bias`` at the last
+        setpoint and measurement), clipped to the new limits, is what the new gains give
+        too: the integral is reset to that value. Whatever the old gains did to the
+        integrator (a huge gain winding it far beyond the limits), a restored gain
+        restores the loop at once.
+        """
+        old = self.tuning
+        y_last = self._y_last or 0.0
+        old_p = old.kp * (old.b * self._sp_last - y_last)
+        old_d = self._d if old.td > 0.0 else 0.0
+        v_old = old_p + self.integral + old_d + old.bias
+        if tuning.td == 0.0 or not math.isfinite(self._d):
+            self._d = 0.0  # the derivative filter decays within a few td / 10 otherwise
         self.tuning = tuning
+        self.u = self._clip(self.u)
+        new_p = tuning.kp * (tuning.b * self._sp_last - y_last)
+        new_d = self._d if tuning.td > 0.0 else 0.0
+        target = self._clip(v_old) if math.isfinite(v_old) else self.u
+        self.integral = target - new_p - new_d - tuning.bias
 
     def with_limits(self, u_min: float, u_max: float) -> None:
         """Change the output limits (the integral keeps the current output within them)."""
@@ -156,7 +173,8 @@ class PID:
         u = self._limit(v)
         if math.isfinite(t.ti):
             self.integral += t.kp * self.dt / t.ti * error
-        self.integral += self.dt / t.tracking_time * (u - v)
+        # back-calculation; a tracking time below dt would overshoot: at most dt
+        self.integral += self.dt / max(t.tracking_time, self.dt) * (u - v)
         self.u = u
         return PIDOutput(u, p_part, self.integral, d_part, u != v, "auto")
 

@@ -11,7 +11,19 @@ loops' setpoints) and the plant (on a model with the fast dynamics the loops act
   ``measurements`` (its model's outputs, in order), every ``upper_every`` plant steps.
 
 Gains (``kp``, ``ti``, ``td``), output limits and loop modes are tunable; a retune is
-bumpless (the integral absorbs the change), and so is a switch from manual to auto.
+bumpless (the integral is reset to reproduce the output in force), and so is a switch
+from manual to auto. Every tunable has a range, checked at start and at ``ros2 param
+set`` (:func:`loop_reason`), partly from the plant model (loop ``i`` measures plant output
+``y`` and drives plant input ``u``; ``dt`` is the plant's sample time):
+
+* ``kp``: finite, not 0 (a loop that should not act is put in ``manual``), and
+  ``|kp| <= KP_SPAN_RATIO x span(u) / span(y)`` [u unit / y unit];
+* ``ti``: ``dt <= ti <= TIME_SPAN x dt`` [plant time unit], or ``.inf`` for no integral
+  action (0 is refused: it does not mean "none");
+* ``td``: ``0 <= td <= TIME_SPAN x dt``;
+* ``u_min < u_max``, both within the plant input's physical limits [u unit];
+* ``rate_limit``: ``> 0`` [u unit per plant time unit], ``.inf`` for none (0 is refused:
+  it would freeze the output).
 """
 
 from __future__ import annotations
@@ -26,6 +38,12 @@ from chem_apc.errors import ConfigError
 from chem_apc.models.base import ProcessModel
 
 LOOP_ARRAYS = ("kp", "ti", "td", "u_min", "u_max", "rate_limit")
+
+KP_SPAN_RATIO = 1.0e3
+"""Largest |kp| in units of span(loop output) / span(loop measurement): beyond it a
+measurement error of 0.1 % of its span moves the output over its whole span."""
+TIME_SPAN = 1.0e6
+"""Largest finite ti and td, in plant sample times."""
 
 PID_NODE_SPECS = MODEL_SELECTION_SPECS + (
     ParamSpec(
@@ -111,14 +129,20 @@ PID_NODE_SPECS = MODEL_SELECTION_SPECS + (
         read_only=True,
     ),
     ParamSpec(
-        "kp", "double_array", REQUIRED, "proportional gain per loop [output/measurement unit]"
+        "kp",
+        "double_array",
+        REQUIRED,
+        "proportional gain per loop, not 0, |kp| <= 1000 x span(output) / span(measurement) "
+        "[output/measurement unit]",
     ),
     ParamSpec(
         "ti",
         "double_array",
         REQUIRED,
-        "integral time per loop (inf: none) [plant time unit]",
+        "integral time per loop, >= the plant's sample time; .inf: no integral action "
+        "(0 is refused) [plant time unit]",
         lower=0.0,
+        lower_open=True,
         allow_infinite=True,
     ),
     ParamSpec(
@@ -128,22 +152,26 @@ PID_NODE_SPECS = MODEL_SELECTION_SPECS + (
         "u_min",
         "double_array",
         (),
-        "output lower limit per loop (empty: the plant input's bound)",
+        "output lower limit per loop, within the plant input's limits (empty: its lower "
+        "limit) [plant input unit]",
         allow_infinite=True,
     ),
     ParamSpec(
         "u_max",
         "double_array",
         (),
-        "output upper limit per loop (empty: the plant input's bound)",
+        "output upper limit per loop, within the plant input's limits (empty: its upper "
+        "limit) [plant input unit]",
         allow_infinite=True,
     ),
     ParamSpec(
         "rate_limit",
         "double_array",
         (),
-        "output rate limit per loop (empty: none) [output unit per plant time unit]",
+        "output rate limit per loop, > 0; .inf or empty: none (0 is refused) "
+        "[output unit per plant time unit]",
         lower=0.0,
+        lower_open=True,
         allow_infinite=True,
     ),
     ParamSpec(
@@ -184,8 +212,74 @@ def check_against_model(model: ProcessModel, values: Mapping[str, Any]) -> None:
         )
 
 
+def _span(variable) -> float:
+    return variable.scale
+
+
+def _one_loop_reason(model: ProcessModel, values: Mapping[str, Any], i: int) -> str | None:
+    """Why loop ``i``'s tuning is refused (name, value, range, unit), or ``None``."""
+    loop = values["loop_setpoints"][i]
+    y = model.outputs[model.index("outputs", values["loop_measurements"][i])]
+    u = model.inputs[model.index("inputs", values["loop_outputs"][i])]
+    dt, tu = model.sample_time, model.time_unit
+    kp = float(values["kp"][i])
+    kp_max = KP_SPAN_RATIO * _span(u) / _span(y)
+    kp_unit = f"{u.unit}/{y.unit}"
+    if kp == 0.0 or not abs(kp) <= kp_max:
+        return (
+            f"kp of loop '{loop}' = {kp:g} {kp_unit} is outside its range: not 0 (put the "
+            f"loop in 'manual' to hold its output) and |kp| <= {kp_max:.6g} {kp_unit} "
+            f"({KP_SPAN_RATIO:g} x span of {u.name} / span of {y.name})"
+        )
+    ti = float(values["ti"][i])
+    if ti == 0.0:
+        return (
+            f"ti of loop '{loop}' = 0: no integral action is written .inf (ti: [.inf]); "
+            f"an integral time is >= the sample time {dt:g} {tu}"
+        )
+    if not (math.isinf(ti) and ti > 0) and not dt <= ti <= TIME_SPAN * dt:
+        return (
+            f"ti of loop '{loop}' = {ti:g} {tu} is outside [{dt:g}, {TIME_SPAN * dt:g}] {tu} "
+            f"(sample time .. {TIME_SPAN:g} sample times), or .inf for no integral action"
+        )
+    td = float(values["td"][i]) if values["td"] else 0.0
+    if not 0.0 <= td <= TIME_SPAN * dt:
+        return f"td of loop '{loop}' = {td:g} {tu} is outside [0, {TIME_SPAN * dt:g}] {tu}"
+    lo = float(values["u_min"][i]) if values["u_min"] else u.lower
+    hi = float(values["u_max"][i]) if values["u_max"] else u.upper
+    if not (u.lower <= lo < hi <= u.upper):
+        return (
+            f"output limits of loop '{loop}' [u_min {lo:g}, u_max {hi:g}] {u.unit} must "
+            f"satisfy u_min < u_max within the physical range of plant input {u.name} "
+            f"[{u.lower:g}, {u.upper:g}] {u.unit}"
+        )
+    rate = float(values["rate_limit"][i]) if values["rate_limit"] else math.inf
+    if not rate > 0.0:
+        return (
+            f"rate_limit of loop '{loop}' = {rate:g} would freeze the output: give a rate "
+            f"> 0 {u.unit}/{tu}, or .inf for none"
+        )
+    return None
+
+
+def loop_reason(model: ProcessModel, values: Mapping[str, Any]) -> str | None:
+    """Why the loops' tunings are refused for ``model`` (the first reason), or ``None``."""
+    for i in range(len(values["loop_setpoints"])):
+        reason = _one_loop_reason(model, values, i)
+        if reason:
+            return reason
+    return None
+
+
 def tunings(model: ProcessModel, values: Mapping[str, Any]) -> list[PIDTuning]:
-    """One :class:`PIDTuning` per loop from a validated configuration."""
+    """One :class:`PIDTuning` per loop from a validated configuration.
+
+    Raises:
+        ConfigError: naming the loop, the value and its range (:func:`loop_reason`).
+    """
+    reason = loop_reason(model, values)
+    if reason:
+        raise ConfigError(f"pid_node: {reason}")
     out = []
     for i, name in enumerate(values["loop_outputs"]):
         var = model.inputs[model.index("inputs", name)]
@@ -196,11 +290,11 @@ def tunings(model: ProcessModel, values: Mapping[str, Any]) -> list[PIDTuning]:
         out.append(
             PIDTuning(
                 kp=float(values["kp"][i]),
-                ti=float(values["ti"][i]) if values["ti"][i] > 0 else math.inf,
+                ti=float(values["ti"][i]),
                 td=pick("td", 0.0),
                 u_min=pick("u_min", var.lower),
                 u_max=pick("u_max", var.upper),
-                rate_limit=pick("rate_limit", math.inf) or math.inf,
+                rate_limit=pick("rate_limit", math.inf),
             )
         )
     return out

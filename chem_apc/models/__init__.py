@@ -10,6 +10,7 @@ from chem_apc.models.base import (
     ProcessModel,
     Variable,
 )
+from chem_apc.models.parameters import FRACTION, NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import (
     available_models,
     create_model,
@@ -19,6 +20,9 @@ from chem_apc.models.registry import (
 )
 
 __all__ = [
+    "FRACTION",
+    "NONNEGATIVE",
+    "POSITIVE",
     "LinearStateSpaceModel",
     "Objective",
     "Parameter",

@@ -18,6 +18,9 @@ import casadi as ca
 import numpy as np
 
 from chem_apc.errors import ConfigError, SolverError
+from chem_apc.models.parameters import Parameter, check_parameter
+
+__all__ = ["LinearStateSpaceModel", "Objective", "Parameter", "ProcessModel", "Variable"]
 
 
 @dataclass(frozen=True)
@@ -47,16 +50,6 @@ class Variable:
         if math.isfinite(self.lower) and math.isfinite(self.upper) and self.upper > self.lower:
             return self.upper - self.lower
         return max(abs(self.nominal), 1.0)
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """A fixed model constant that a scenario YAML may override."""
-
-    name: str
-    value: float
-    unit: str
-    description: str = ""
 
 
 @dataclass(frozen=True)
@@ -119,14 +112,9 @@ class ProcessModel:
                 f"model '{self.name}' has no parameter(s) {unknown}; "
                 f"known parameters: {sorted(known)}"
             )
+        declared = {p.name: p for p in self.parameters}
         for key, value in parameter_overrides.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(
-                    f"model parameter '{key}' must be a number, "
-                    f"got {value!r} ({type(value).__name__})"
-                )
-            if not math.isfinite(float(value)):
-                raise ConfigError(f"model parameter '{key}' must be finite, got {value!r}")
+            check_parameter(declared[key], value, self.name)
         known.update({k: float(v) for k, v in parameter_overrides.items()})
         self.p: dict[str, float] = known
 
@@ -225,6 +213,16 @@ class ProcessModel:
         )
 
     # ----------------------------------------------------------------- parameters
+    def parameter(self, name: str) -> Parameter:
+        """The declared constant ``name`` (its unit, description and range)."""
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise ConfigError(
+            f"model '{self.name}' has no parameter '{name}'; "
+            f"known parameters: {sorted(self.parameter_names)}"
+        )
+
     @property
     def parameter_names(self) -> tuple[str, ...]:
         """Names of the parameter vector ``p``, in the order of ``parameters``."""
@@ -243,10 +241,7 @@ class ProcessModel:
                     f"model '{self.name}' has no parameter '{key}'; "
                     f"known parameters: {sorted(values)}"
                 )
-            value = float(value)
-            if not math.isfinite(value):
-                raise ConfigError(f"model parameter '{key}' must be finite, got {value!r}")
-            values[key] = value
+            values[key] = check_parameter(self.parameter(key), value, self.name)
         return np.array([values[n] for n in self.parameter_names], dtype=float)
 
     def _symbolic_parameters(self, p_sym: ca.SX):

@@ -35,6 +35,7 @@ from typing import ClassVar
 import casadi as ca
 
 from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 
@@ -66,12 +67,12 @@ class BatchReactor(ProcessModel):
         Variable("T_measured", "K", 320.0, 380.0, 340.0, "reactor temperature"),
     )
     parameters = (
-        Parameter("A1", 1.0e8, "1/min", "pre-exponential factor, A -> B"),
-        Parameter("E1", 70000.0, "J/mol", "activation energy, A -> B"),
-        Parameter("A2", 5.0e7, "1/min", "pre-exponential factor, B -> C"),
-        Parameter("E2", 65000.0, "J/mol", "activation energy, B -> C"),
-        Parameter("R", 8.314, "J/(mol K)", "gas constant"),
-        Parameter("batch_time", 120.0, "min", "longest batch"),
+        Parameter("A1", 1.0e8, "1/min", "pre-exponential factor, A -> B", **POSITIVE),
+        Parameter("E1", 70000.0, "J/mol", "activation energy, A -> B", **NONNEGATIVE),
+        Parameter("A2", 5.0e7, "1/min", "pre-exponential factor, B -> C", **POSITIVE),
+        Parameter("E2", 65000.0, "J/mol", "activation energy, B -> C", **NONNEGATIVE),
+        Parameter("R", 8.314, "J/(mol K)", "gas constant", **POSITIVE),
+        Parameter("batch_time", 120.0, "min", "longest batch", **POSITIVE),
     )
     time_unit = "min"
     seconds_per_time_unit = 60.0

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import FRACTION, NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 _R = 8.314
@@ -82,19 +83,21 @@ class CSTRRTO(ProcessModel):
         ),
     )
     parameters = (
-        Parameter("V", _V, "m3", "reactor volume"),
-        Parameter("rho", _RHO, "kg/m3", "density"),
-        Parameter("cp", 4.18, "kJ/(kg K)", "heat capacity"),
-        Parameter("A1", _A1, "1/h", "pre-exponential factor, main reaction"),
-        Parameter("E1", _E1, "J/mol", "activation energy, main reaction"),
-        Parameter("A2", _A2, "1/h", "pre-exponential factor, side reaction"),
-        Parameter("E2", _E2, "J/mol", "activation energy, side reaction"),
-        Parameter("R", _R, "J/(mol K)", "gas constant"),
-        Parameter("product_price", 150.0, "$/kg", "value of B"),
-        Parameter("byproduct_price", 40.0, "$/kg", "value of C"),
-        Parameter("feed_price", 50.0, "$/kg", "cost of A fed"),
-        Parameter("energy_price", 0.08, "$/kWh", "cost of heating energy"),
-        Parameter("min_conversion", 0.85, "-", "quality requirement X >= min_conversion"),
+        Parameter("V", _V, "m3", "reactor volume", **POSITIVE),
+        Parameter("rho", _RHO, "kg/m3", "density", **POSITIVE),
+        Parameter("cp", 4.18, "kJ/(kg K)", "heat capacity", **POSITIVE),
+        Parameter("A1", _A1, "1/h", "pre-exponential factor, main reaction", **POSITIVE),
+        Parameter("E1", _E1, "J/mol", "activation energy, main reaction", **NONNEGATIVE),
+        Parameter("A2", _A2, "1/h", "pre-exponential factor, side reaction", **POSITIVE),
+        Parameter("E2", _E2, "J/mol", "activation energy, side reaction", **NONNEGATIVE),
+        Parameter("R", _R, "J/(mol K)", "gas constant", **POSITIVE),
+        Parameter("product_price", 150.0, "$/kg", "value of B", **POSITIVE),
+        Parameter("byproduct_price", 40.0, "$/kg", "value of C (negative: a disposal cost)"),
+        Parameter("feed_price", 50.0, "$/kg", "cost of A fed", **NONNEGATIVE),
+        Parameter("energy_price", 0.08, "$/kWh", "cost of heating energy", **NONNEGATIVE),
+        Parameter(
+            "min_conversion", 0.85, "-", "quality requirement X >= min_conversion", **FRACTION
+        ),
     )
     time_unit = "h"
     seconds_per_time_unit = 3600.0

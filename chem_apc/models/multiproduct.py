@@ -30,6 +30,7 @@ import math
 import casadi as ca
 
 from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 _PRODUCTS = ("A", "B", "C")
@@ -63,17 +64,19 @@ class MultiProductPlant(ProcessModel):
         Variable("cooling_water", "t/h", 0.0, math.inf, 750.0, "for the reaction heat"),
     )
     parameters = (
-        Parameter("price_A", 800.0, "$/t", "product A (high value)"),
-        Parameter("price_B", 500.0, "$/t", "product B (intermediate)"),
-        Parameter("price_C", 300.0, "$/t", "product C (commodity)"),
-        Parameter("feed_price", 200.0, "$/t", "feed"),
-        Parameter("steam_price", 25.0, "$/t", "steam"),
-        Parameter("power_price", 0.10, "$/kWh", "electric power"),
-        Parameter("cooling_price", 0.5, "$/t", "cooling water"),
-        Parameter("T_ref", 400.0, "K", "temperature of the best A yield"),
-        Parameter("P_ref", 20.0, "bar", "reference pressure"),
-        Parameter("T_feed", 298.0, "K", "feed temperature"),
-        Parameter("yield_smoothing", 0.02, "-", "eps of the smooth max(1, total yield)"),
+        Parameter("price_A", 800.0, "$/t", "product A (high value)", **POSITIVE),
+        Parameter("price_B", 500.0, "$/t", "product B (intermediate)", **POSITIVE),
+        Parameter("price_C", 300.0, "$/t", "product C (commodity)", **POSITIVE),
+        Parameter("feed_price", 200.0, "$/t", "feed", **NONNEGATIVE),
+        Parameter("steam_price", 25.0, "$/t", "steam", **NONNEGATIVE),
+        Parameter("power_price", 0.10, "$/kWh", "electric power", **NONNEGATIVE),
+        Parameter("cooling_price", 0.5, "$/t", "cooling water", **NONNEGATIVE),
+        Parameter("T_ref", 400.0, "K", "temperature of the best A yield", **POSITIVE),
+        Parameter("P_ref", 20.0, "bar", "reference pressure", **POSITIVE),
+        Parameter("T_feed", 298.0, "K", "feed temperature", **POSITIVE),
+        Parameter(
+            "yield_smoothing", 0.02, "-", "eps of the smooth max(1, total yield)", **POSITIVE
+        ),
         Parameter("reaction_heat", 500.0, "kW/(t/h)", "heat released per t/h of feed"),
     )
     time_unit = "h"

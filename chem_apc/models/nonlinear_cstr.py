@@ -16,6 +16,7 @@ from __future__ import annotations
 import casadi as ca
 
 from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 
@@ -45,13 +46,13 @@ class NonlinearCSTR(ProcessModel):
     )
     outputs = states
     parameters = (
-        Parameter("V", 1.0, "m3", "liquid volume"),
-        Parameter("rho", 1000.0, "kg/m3", "density"),
-        Parameter("cp", 4.18, "kJ/(kg K)", "heat capacity"),
+        Parameter("V", 1.0, "m3", "liquid volume", **POSITIVE),
+        Parameter("rho", 1000.0, "kg/m3", "density", **POSITIVE),
+        Parameter("cp", 4.18, "kJ/(kg K)", "heat capacity", **POSITIVE),
         Parameter("dH", -50000.0, "kJ/kmol", "heat of reaction (negative: exothermic)"),
-        Parameter("k0", 1.0e10, "1/min", "pre-exponential factor"),
-        Parameter("Ea", 75000.0, "J/mol", "activation energy"),
-        Parameter("R", 8.314, "J/(mol K)", "gas constant"),
+        Parameter("k0", 1.0e10, "1/min", "pre-exponential factor", **POSITIVE),
+        Parameter("Ea", 75000.0, "J/mol", "activation energy", **NONNEGATIVE),
+        Parameter("R", 8.314, "J/(mol K)", "gas constant", **POSITIVE),
     )
     time_unit = "min"
     seconds_per_time_unit = 60.0

@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import FRACTION, NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 _T_OP, _R_OP = 370.0, 3.5
@@ -73,21 +74,27 @@ class ReactorColumn(ProcessModel):
         Variable("power", "kW", 0.0, math.inf, 47.5, "column power"),
     )
     parameters = (
-        Parameter("T_op", _T_OP, "K", "operating point of the linear model"),
-        Parameter("R_op", _R_OP, "-", "operating point of the linear model"),
-        Parameter("yield_base", 0.75, "-", "yield at T_yield_ref"),
+        Parameter("T_op", _T_OP, "K", "operating point of the linear model", **POSITIVE),
+        Parameter("R_op", _R_OP, "-", "operating point of the linear model", **POSITIVE),
+        Parameter("yield_base", 0.75, "-", "yield at T_yield_ref", **FRACTION),
         Parameter("yield_slope", 0.002, "1/K", "yield gain per kelvin"),
-        Parameter("T_yield_ref", 370.0, "K", "reference temperature of the yield"),
-        Parameter("purity_base", 0.90, "-", "purity at reflux_min"),
-        Parameter("purity_max", 0.99, "-", "purity approached at high reflux"),
-        Parameter("purity_rate", 0.075 / 0.09, "1", "rate of approach per unit reflux"),
-        Parameter("reflux_min", 2.0, "-", "reflux ratio of purity_base"),
-        Parameter("product_price", 120.0, "$/t", "product"),
-        Parameter("feed_price", 50.0, "$/t", "feed"),
-        Parameter("steam_price", 25.0, "$/t", "steam"),
-        Parameter("power_price", 0.10, "$/kWh", "electric power"),
-        Parameter("reactor_heat_price", 0.10, "$/kWh", "reactor heating (not in the chapter)"),
-        Parameter("min_purity", 0.95, "-", "quality requirement purity >= min_purity"),
+        Parameter("T_yield_ref", 370.0, "K", "reference temperature of the yield", **POSITIVE),
+        Parameter("purity_base", 0.90, "-", "purity at reflux_min", **FRACTION),
+        Parameter("purity_max", 0.99, "-", "purity approached at high reflux", **FRACTION),
+        Parameter("purity_rate", 0.075 / 0.09, "1", "rate of approach per unit reflux", **POSITIVE),
+        Parameter("reflux_min", 2.0, "-", "reflux ratio of purity_base", **POSITIVE),
+        Parameter("product_price", 120.0, "$/t", "product", **POSITIVE),
+        Parameter("feed_price", 50.0, "$/t", "feed", **NONNEGATIVE),
+        Parameter("steam_price", 25.0, "$/t", "steam", **NONNEGATIVE),
+        Parameter("power_price", 0.10, "$/kWh", "electric power", **NONNEGATIVE),
+        Parameter(
+            "reactor_heat_price",
+            0.10,
+            "$/kWh",
+            "reactor heating (not in the chapter)",
+            **NONNEGATIVE,
+        ),
+        Parameter("min_purity", 0.95, "-", "quality requirement purity >= min_purity", **FRACTION),
     )
     time_unit = "min"
     seconds_per_time_unit = 60.0

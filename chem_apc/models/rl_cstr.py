@@ -30,6 +30,7 @@ import numpy as np
 
 from chem_apc.errors import ConfigError
 from chem_apc.models.base import Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 _F_NOM, _T_NOM, _C_IN = 0.1, 350.0, 8.0
@@ -62,10 +63,10 @@ class RLCSTR(ProcessModel):
         Variable("T_measured", "K", 320.0, 380.0, _T_NOM, "reactor temperature"),
     )
     parameters = (
-        Parameter("V", 1.0, "m3", "liquid volume"),
-        Parameter("k0", 1.0e9, "1/min", "pre-exponential factor"),
-        Parameter("Ea", 72000.0, "J/mol", "activation energy"),
-        Parameter("R", 8.314, "J/(mol K)", "gas constant"),
+        Parameter("V", 1.0, "m3", "liquid volume", **POSITIVE),
+        Parameter("k0", 1.0e9, "1/min", "pre-exponential factor", **POSITIVE),
+        Parameter("Ea", 72000.0, "J/mol", "activation energy", **NONNEGATIVE),
+        Parameter("R", 8.314, "J/(mol K)", "gas constant", **POSITIVE),
     )
     time_unit = "min"
     seconds_per_time_unit = 60.0

@@ -32,6 +32,7 @@ import math
 import casadi as ca
 
 from chem_apc.models.base import Objective, Parameter, ProcessModel, Variable
+from chem_apc.models.parameters import NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import register_model
 
 
@@ -59,19 +60,19 @@ class YieldEnergyReactor(ProcessModel):
         Variable("operating_cost", "$/h", 0.0, math.inf, 45.16, "energy + catalyst"),
     )
     parameters = (
-        Parameter("T_mid", 380.0, "K", "midpoint of the temperature sigmoid"),
-        Parameter("T_width", 10.0, "K", "width of the temperature sigmoid"),
-        Parameter("P_low", 10.0, "bar", "pressure of zero pressure effect"),
-        Parameter("P_span", 5.0, "-", "pressure ratio of full pressure effect"),
-        Parameter("catalyst_ref", 50.0, "kg", "catalyst charge of f_W = 1"),
-        Parameter("saturation_sharpness", 6.0, "-", "n of y = g / (1 + g^n)^(1/n)"),
-        Parameter("rho", 1000.0, "kg/m3", "feed density"),
-        Parameter("cp", 4.18, "kJ/(kg K)", "feed heat capacity"),
-        Parameter("T_base", 300.0, "K", "feed temperature"),
-        Parameter("energy_price", 0.08, "$/kWh", "energy (as in section 3.2)"),
-        Parameter("product_value", 100.0, "$/m3", "value of the product"),
-        Parameter("catalyst_price", 200.0, "$/kg", "catalyst purchase price"),
-        Parameter("catalyst_life", 2000.0, "h", "operating hours a charge lasts"),
+        Parameter("T_mid", 380.0, "K", "midpoint of the temperature sigmoid", **POSITIVE),
+        Parameter("T_width", 10.0, "K", "width of the temperature sigmoid", **POSITIVE),
+        Parameter("P_low", 10.0, "bar", "pressure of zero pressure effect", **POSITIVE),
+        Parameter("P_span", 5.0, "-", "pressure ratio of full pressure effect", **POSITIVE),
+        Parameter("catalyst_ref", 50.0, "kg", "catalyst charge of f_W = 1", **POSITIVE),
+        Parameter("saturation_sharpness", 6.0, "-", "n of y = g / (1 + g^n)^(1/n)", **POSITIVE),
+        Parameter("rho", 1000.0, "kg/m3", "feed density", **POSITIVE),
+        Parameter("cp", 4.18, "kJ/(kg K)", "feed heat capacity", **POSITIVE),
+        Parameter("T_base", 300.0, "K", "feed temperature", **POSITIVE),
+        Parameter("energy_price", 0.08, "$/kWh", "energy (as in section 3.2)", **NONNEGATIVE),
+        Parameter("product_value", 100.0, "$/m3", "value of the product", **POSITIVE),
+        Parameter("catalyst_price", 200.0, "$/kg", "catalyst purchase price", **NONNEGATIVE),
+        Parameter("catalyst_life", 2000.0, "h", "operating hours a charge lasts", **POSITIVE),
     )
     objectives = (
         Objective("productivity", "m3/h", "max", "product flow F * yield_fraction"),

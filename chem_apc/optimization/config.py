@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
-from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
+from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema, model_parameter_spec
 from chem_apc.models.base import ProcessModel
 from chem_apc.models.registry import create_model
 from chem_apc.optimization.executor import make_executor
@@ -271,12 +272,8 @@ def _moves_consistent(values: Mapping[str, Any]) -> str | None:
 def model_parameter_specs(model: ProcessModel) -> tuple[ParamSpec, ...]:
     """One tunable double per model parameter (prices, costs, constants)."""
     return tuple(
-        ParamSpec(
-            f"{MODEL_PREFIX}{p.name}",
-            "double",
-            float(model.p[p.name]),
-            p.description or p.name,
-            unit=p.unit,
+        model_parameter_spec(
+            replace(p, value=float(model.p[p.name])), p.description or p.name, read_only=False
         )
         for p in model.parameters
     )

@@ -22,6 +22,16 @@ controller solves each step with the targets the RTO computed on it. So a plant
 in lockstep mode drives the whole stack step by step. Before the first upper move each
 loop holds its measurement as setpoint and its output where the plant's readback says
 (bumpless start).
+
+Safety, as in the controller nodes' base: an upper move is refused whole (setpoints and
+pass-through values kept, a WARN naming the value and its range) when a loop setpoint
+lies outside its measured variable's physical limits or a pass-through value outside its
+plant input's (:func:`chem_apc.models.plausibility.implausible`); every tuning is ranged
+(:func:`chem_apc.control.pid_config.loop_reason`) at start and at ``ros2 param set``; a
+retune resets each integrator to the output in force; and every move to the plant passes
+the package's safety filter (:class:`chem_apc.control.safety.SafetyFilter`: the loops'
+output limits, the plant inputs' physical limits and rate limits), its interventions in
+``/diagnostics``.
 """
 
 from __future__ import annotations
@@ -33,9 +43,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from chem_apc.control.pid import PID
-from chem_apc.control.pid_config import PID_NODE_SCHEMA, check_against_model, tunings
+from chem_apc.control.pid import PID, PIDTuning
+from chem_apc.control.pid_config import (
+    PID_NODE_SCHEMA,
+    check_against_model,
+    loop_reason,
+    tunings,
+)
 from chem_apc.control.result import DiagnosticLevel
+from chem_apc.control.safety import SafetyFilter
 from chem_apc.errors import MessageError
 from chem_apc.models import create_model
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
@@ -51,6 +67,9 @@ from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
 
 POLL_S = 0.005
+SETPOINT_MARGIN = 0.0
+"""A loop setpoint is plausible within its measured variable's physical limits exactly:
+the loop cannot hold the plant anywhere else."""
 
 
 class PIDNode(Node):
@@ -71,6 +90,11 @@ class PIDNode(Node):
         self.every = int(values["upper_every"])
         dt = self.model.sample_time
         self.loops = [PID(t, dt) for t in tunings(self.model, values)]
+        self.sp_variables = [self.model.outputs[i] for i in self.loop_pv]
+        self.pass_variables = [
+            self.model.inputs[self.model.index("inputs", n)] for n in self.passing
+        ]
+        self.safety = self._safety_filter([loop.tuning for loop in self.loops])
         self.setpoints: np.ndarray | None = None
         self.pass_values = np.array(
             [self.model.nominal_input()[self.model.index("inputs", n)] for n in self.passing]
@@ -114,12 +138,31 @@ class PIDNode(Node):
 
         return Clock(clock_type=ClockType.STEADY_TIME)
 
+    def _safety_filter(self, loop_tunings: list[PIDTuning]) -> SafetyFilter:
+        """The filter on every move to the plant: each loop output within its loop's
+        limits and rate, every input within its physical limits and the model's rate
+        limit per plant step."""
+        lower, upper = (np.array(b, float) for b in self.model.bounds("inputs"))
+        dt = self.model.sample_time
+        rate = np.array([v.rate_limit * dt for v in self.model.inputs], float)
+        for tuning, j in zip(loop_tunings, self.loop_u):
+            lower[j], upper[j] = tuning.u_min, tuning.u_max
+            rate[j] = min(rate[j], tuning.rate_limit * dt)
+        return SafetyFilter(
+            lower, upper, rate, self.model.input_names, *self.model.bounds("inputs")
+        )
+
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict) -> str | None:
         merged = {**self.guard.values, **changes}
         if any(k in changes for k in ("kp", "ti", "td", "u_min", "u_max", "rate_limit")):
-            for pid, tuning in zip(self.loops, tunings(self.model, merged)):
-                pid.retune(tuning)  # bumpless: the integral absorbs the change
+            reason = loop_reason(self.model, merged)
+            if reason:
+                return reason
+            new = tunings(self.model, merged)
+            self.safety = self._safety_filter(new)
+            for pid, tuning in zip(self.loops, new):
+                pid.retune(tuning)  # bumpless, and the integrator reset to the output
         if "manual" in changes:
             self._set_modes(changes["manual"])
         return None
@@ -157,10 +200,14 @@ class PIDNode(Node):
         except MessageError as exc:
             self.notes.append(f"upper move refused: {exc}")
             return
-        if not np.all(np.isfinite(values)):
-            self.notes.append(f"upper move {values.tolist()} not finite; setpoints kept")
+        n = len(self.loop_sp)
+        problems = implausible(values[:n], self.sp_variables, SETPOINT_MARGIN)
+        problems += implausible(values[n:], self.pass_variables, READBACK_MARGIN)
+        if problems:
+            self.notes.append(
+                "upper move refused, setpoints and pass-through values kept: " + "; ".join(problems)
+            )
         else:
-            n = len(self.loop_sp)
             self.setpoints, self.pass_values = values[:n].copy(), values[n:].copy()
             self.upper_received = True
             self.upper_order = tuple(msg.layout.dim[0].label.split(","))
@@ -244,6 +291,10 @@ class PIDNode(Node):
             outs.append(out)
         for name, value in zip(self.passing, self.pass_values):
             u[self.model.index("inputs", name)] = value
+        u, report = self.safety.apply(u, self.u_plant)
+        for pid, j in zip(self.loops, self.loop_u):
+            pid.u = float(u[j])  # the loop tracks what is sent (anti-windup)
+        self.notes += report.messages
         self.diag = outs
         self._diagnostics(DiagnosticLevel.OK, "ok")
         self.pub_plant.publish(named_array(self.model.input_names, u))
@@ -260,6 +311,7 @@ class PIDNode(Node):
             values[f"{name}.mode"] = pid.mode
         outs = getattr(self, "diag", [])
         values["saturated"] = ",".join(n for n, o in zip(self.loop_sp, outs) if o.saturated)
+        values.update({f"safety_{k}": v for k, v in self.safety.totals.items()})
         if self.rto is not None:
             values.update(self.rto.diagnostics())
         worst = max(int(level), int(DiagnosticLevel.WARN) if self.notes else 0)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
+from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema, model_parameter_spec
 from chem_apc.errors import ConfigError
 from chem_apc.models import ProcessModel, create_model
 from chem_apc.sim.schedule import DisturbanceSchedule
@@ -260,14 +260,7 @@ PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)
 def model_specs(model: ProcessModel) -> list[ParamSpec]:
     """The model-dependent parameters of plant_sim_node (and of mpc_node's model)."""
     specs = [
-        ParamSpec(
-            f"model_parameters.{p.name}",
-            "double",
-            p.value,
-            f"model constant: {p.description}",
-            p.unit,
-            read_only=True,
-        )
+        model_parameter_spec(p, f"model constant: {p.description}", read_only=True)
         for p in model.parameters
     ]
     specs += [

@@ -10,7 +10,7 @@ temperature T_in [K].
 
 import casadi as ca
 
-from chem_apc.models import Parameter, ProcessModel, Variable, register_model
+from chem_apc.models import POSITIVE, Parameter, ProcessModel, Variable, register_model
 
 
 @register_model
@@ -28,10 +28,10 @@ class HeatedTank(ProcessModel):
     disturbances = (Variable("T_in", "K", 273.0, 350.0, 300.0, "inlet temperature"),)
     outputs = states
     parameters = (
-        Parameter("A", 2.0, "m2", "cross-section"),
-        Parameter("c_v", 0.2, "m2.5/min", "outlet valve coefficient"),
-        Parameter("rho", 1000.0, "kg/m3", "density"),
-        Parameter("cp", 4.18, "kJ/(kg K)", "heat capacity"),
+        Parameter("A", 2.0, "m2", "cross-section", **POSITIVE),
+        Parameter("c_v", 0.2, "m2.5/min", "outlet valve coefficient", **POSITIVE),
+        Parameter("rho", 1000.0, "kg/m3", "density", **POSITIVE),
+        Parameter("cp", 4.18, "kJ/(kg K)", "heat capacity", **POSITIVE),
     )
     time_unit = "min"
     seconds_per_time_unit = 60.0

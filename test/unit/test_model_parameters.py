@@ -23,7 +23,12 @@ def test_parametric_functions_equal_a_model_built_with_those_values(name):
     if not model.parametric:
         assert "math" in model.parametric_error
         return
-    changed = {p.name: model.p[p.name] * 1.1 for p in model.parameters if model.p[p.name]}
+    # 10 % away from each value, inwards where 10 % more would leave the declared range
+    changed = {
+        p.name: model.p[p.name] * (1.1 if p.contains(model.p[p.name] * 1.1) else 0.9)
+        for p in model.parameters
+        if model.p[p.name]
+    }
     other = create_model(name, changed)
     pv = model.parameter_vector(changed)
     pairs = [(model.f_p, other.f), (model.h_p, other.h)]
