@@ -48,12 +48,25 @@ def _rcl_reason(exc: BaseException) -> str:
     return re.sub(r",? at /\S+:\d+", "", str(exc)).strip()
 
 
-def _build(factory: Callable[[], Node]) -> Node | int:
-    """The node, or the exit code of a start-up error (one message, no traceback)."""
+def _params_files(args: list[str] | None) -> list[str]:
+    """The ``--params-file`` paths among the node's arguments (rcl's order)."""
+    args = list(args if args is not None else sys.argv)
+    return [b for a, b in zip(args, args[1:]) if a == "--params-file"]
+
+
+def _with_files(text: str, files: list[str]) -> str:
+    """``text`` naming the params file(s) it came from, unless it names them already."""
+    missing = [f for f in files if f not in text]
+    return f"{text} (params file: {', '.join(missing)})" if missing else text
+
+
+def _build(factory: Callable[[], Node], files: list[str] = ()) -> Node | int:
+    """The node, or the exit code of a start-up error (one message naming the params
+    file, no traceback)."""
     try:
         return factory()
     except ConfigError as exc:
-        return _fatal(f"configuration error: {exc}")
+        return _fatal(_with_files(f"configuration error: {exc}", list(files)))
     except SystemExit as exc:
         return _fatal(f"start-up error: code run at start-up exited with {exc.code!r}")
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -63,9 +76,8 @@ def _build(factory: Callable[[], Node]) -> Node | int:
             import traceback
 
             traceback.print_exc()
-        return _fatal(
-            f"start-up error: {type(exc).__name__}: {exc} (set {TRACEBACK_ENV}=1 for the traceback)"
-        )
+        text = f"start-up error: {type(exc).__name__}: {exc}"
+        return _fatal(f"{_with_files(text, list(files))} (set {TRACEBACK_ENV}=1 for the traceback)")
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -89,7 +101,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        built = _build(factory)
+        built = _build(factory, _params_files(args))
         if isinstance(built, int):
             return built
         node = built

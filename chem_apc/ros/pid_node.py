@@ -114,7 +114,11 @@ class PIDNode(Node):
         self.create_subscription(Float64MultiArray, "mv", self._on_upper, qos.MOVES)
         self.rto = (
             RTOHandshake(
-                self, values["rto_measurement_topic"], values["rto_ack_topic"], self._rto_released
+                self,
+                values["rto_measurement_topic"],
+                values["rto_ack_topic"],
+                self._rto_released,
+                self._rto_presence,
             )
             if values["rto_measurement_topic"] and values["rto_ack_topic"]
             else None
@@ -245,6 +249,16 @@ class PIDNode(Node):
             self.waiting = (y, time.monotonic())
         else:
             self._answer(y)
+
+    def _rto_presence(self, present: bool) -> None:
+        text = (
+            "the RTO is back: upper steps wait for its acknowledgement again"
+            if present
+            else "no RTO (its reader or writer is gone): upper steps go on at full speed "
+            "without its acknowledgement until it is back"
+        )
+        self.notes.append(text)
+        self.get_logger().warn(text)
 
     def _rto_released(self, y: np.ndarray, _answered: bool) -> None:
         self.pub_meas.publish(self._upper_measurement(y))  # the RTO's targets went first

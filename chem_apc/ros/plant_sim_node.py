@@ -12,7 +12,8 @@ timeout holds the last input and says so) and then advances, so a closed loop gi
 same result on a slow or a fast machine. With ``rto_measurement_topic`` and
 ``rto_ack_topic`` (RTO -> MPC -> plant, :mod:`chem_apc.ros.handshake`) each step's
 measurement goes to the RTO first; the plant waits (at most ``rto_ack_timeout_s``, wall
-clock; a timeout is a WARN and counted as ``rto_ack_timeouts`` in /diagnostics) for
+clock; a timeout is a WARN and counted as ``rto_ack_timeouts`` in /diagnostics; not at all
+while the RTO's reader or writer is gone, a WARN when it goes and when it is back) for
 rto_node's acknowledgement, published after its targets, and only then publishes
 ``measurements``: the controller always solves step k with the targets computed on step
 k, so the same hierarchy run gives the same bag twice. Free running, the RTO gets its copy
@@ -119,7 +120,11 @@ class PlantSimNode(Node):
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
         self.rto = (
             RTOHandshake(
-                self, values["rto_measurement_topic"], values["rto_ack_topic"], self._rto_released
+                self,
+                values["rto_measurement_topic"],
+                values["rto_ack_topic"],
+                self._rto_released,
+                self._rto_presence,
             )
             if values["rto_measurement_topic"]
             else None
@@ -237,12 +242,6 @@ class PlantSimNode(Node):
             self._note(
                 "no controller connected at start; running with held inputs", DiagnosticLevel.WARN
             )
-        if self.rto is not None and not self.rto.connected():
-            self._note(
-                "no RTO connected at start (rto_measurement_topic / rto_ack_topic): each step "
-                "waits rto_ack_timeout_s for it",
-                DiagnosticLevel.WARN,
-            )
         if self.pub_meas.get_subscription_count() < self.guard.values["min_subscribers"]:
             self._note("fewer subscribers than 'min_subscribers' at start", DiagnosticLevel.WARN)
         self.started = True
@@ -320,6 +319,17 @@ class PlantSimNode(Node):
         )
         self._note(text, DiagnosticLevel.WARN)
         self.get_logger().warn(text, throttle_duration_sec=5.0)
+
+    def _rto_presence(self, present: bool) -> None:
+        topics = f"{self.rto.pub.topic_name} / {self.rto.sub.topic_name}"
+        text = (
+            f"the RTO is back ({topics}): steps wait for its acknowledgement again"
+            if present
+            else f"no RTO on {topics} (its reader or writer is gone): steps go on at full "
+            "speed without its acknowledgement until it is back"
+        )
+        self._note(text, DiagnosticLevel.WARN)
+        self.get_logger().warn(text)
 
     def _rto_released(self, payload: tuple[np.ndarray, SimStep | None], _answered: bool) -> None:
         self._publish_to_controller(*payload)
