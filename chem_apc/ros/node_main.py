@@ -60,6 +60,40 @@ def _with_files(text: str, files: list[str]) -> str:
     return f"{text} (params file: {', '.join(missing)})" if missing else text
 
 
+def _mixed_lists(tree: object, prefix: str = "") -> list[str]:
+    """``key: [values]`` of every list in a params-file tree whose elements differ in type
+    (rcl refuses them, naming only a line)."""
+    found: list[str] = []
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            name = f"{prefix}.{key}" if prefix else str(key)
+            found += _mixed_lists(value, name)
+    elif isinstance(tree, list) and len(kinds := {type(v).__name__ for v in tree}) > 1:
+        hint = (
+            "write 2.0, not 2, in a list of doubles"
+            if kinds == {"int", "float"}
+            else "a list holds one type"
+        )
+        found.append(f"'{prefix.split('ros__parameters.', 1)[-1]}' {tree!r} mixes types ({hint})")
+    return found
+
+
+def _explain_params_error(files: list[str]) -> str:
+    """What rcl's parse error means in the params files: the keys of mixed lists."""
+    import yaml
+
+    notes = []
+    for path in files:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                tree = yaml.safe_load(fh)
+        except (OSError, yaml.YAMLError):
+            continue
+        for item in _mixed_lists(tree):
+            notes.append(f"{path}: {item}")
+    return "; ".join(notes)
+
+
 def _build(factory: Callable[[], Node], files: list[str] = ()) -> Node | int:
     """The node, or the exit code of a start-up error (one message naming the params
     file, no traceback)."""
@@ -97,7 +131,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         rclpy.init(args=args if args is not None else sys.argv)
     except RCLError as exc:
-        return _fatal(f"configuration error: {_rcl_reason(exc)}")
+        hint = _explain_params_error(_params_files(args))
+        reason = f"{_rcl_reason(exc)}: {hint}" if hint else _rcl_reason(exc)
+        return _fatal(f"configuration error: {reason}")
     node = None
     code = 0
     try:

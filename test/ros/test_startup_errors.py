@@ -45,6 +45,11 @@ def _assert_one_fatal_line(code, out, *needles):
             "bad.yaml",
         ),
         (
+            "ros_refuses_a_list_mixing_ints_and_doubles",
+            PLANT.format(extra="    initial_state: [2, 350.0]\n"),
+            "'initial_state' [2, 350.0] mixes types",
+        ),
+        (
             "no_ros__parameters",
             "/cstr/plant_sim_node:\n  model: nonlinear_cstr\n",
             "ros__parameters",
@@ -200,6 +205,53 @@ def test_bad_values_exit_2_naming_the_key(tmp_path, launch, case, node, text, ne
     ns = "/column" if node == "mpc_node" else "/cstr"
     proc = launch(node, path, namespace=ns)
     _assert_one_fatal_line(proc.wait(60.0), proc.output(), needle)
+
+
+RTO = """/cstr/rto_node:
+  ros__parameters:
+    model: cstr_rto
+{extra}"""
+
+NMPC = """/cstr/mpc_node:
+  ros__parameters:
+    model: nonlinear_cstr
+    controller: nonlinear
+    cv_names: [T]
+    setpoints: [350.0]
+{extra}"""
+
+
+@pytest.mark.parametrize(
+    "node, text, needles",
+    [
+        (
+            "plant_sim_node",
+            PLANT.format(extra="    model_parameters: {V: -1.0}\n"),
+            ("model_parameters.V", "(0, inf) m3", "liquid volume"),
+        ),
+        (
+            "rto_node",
+            RTO.format(extra="    model_parameters: {A1: 0.0}\n"),
+            ("model_parameters.A1", "(0, inf) 1/h"),
+        ),
+        (
+            "rto_node",
+            RTO.format(extra="    model_parameters: {product_price: -1.0}\n"),
+            ("model_parameters.product_price", "(0, inf) $/kg"),
+        ),
+        (
+            "mpc_node",
+            NMPC.format(extra="    model_parameters: {k0: 0.0}\n"),
+            ("model_parameters.k0", "(0, inf) 1/min"),
+        ),
+    ],
+)
+def test_a_model_constant_outside_its_declared_range_exits_2_naming_key_range_and_file(
+    tmp_path, launch, node, text, needles
+):
+    path = write_yaml(tmp_path / "bad.yaml", text)
+    proc = launch(node, path)
+    _assert_one_fatal_line(proc.wait(60.0), proc.output(), *needles, "bad.yaml")
 
 
 def test_model_with_the_wrong_number_of_equations_exits_2_naming_it(tmp_path, launch):

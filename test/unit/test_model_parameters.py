@@ -4,6 +4,8 @@ agrees with the models' closed forms."""
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -129,3 +131,56 @@ def test_jacket_model_has_the_steady_states_and_optimum_of_cstr_rto():
     a, b = EconomicOptimizer(jacket).optimize(), EconomicOptimizer(base).optimize()
     assert a.ok and a.profit == pytest.approx(b.profit, rel=1e-6)  # T <= 380 to 1e-8 of 380
     assert a.x[3] == pytest.approx(b.u[0], abs=1e-4) and a.u[1] == pytest.approx(b.u[1], rel=1e-6)
+
+
+SIGN_FREE = {
+    ("cstr_rto", "byproduct_price"),  # a by-product may cost its disposal
+    ("cstr_rto_jacket", "byproduct_price"),
+    ("nonlinear_cstr", "dH"),  # exothermic < 0, endothermic > 0
+    ("multiproduct", "reaction_heat"),
+    ("reactor_column", "yield_slope"),
+}
+"""The constants whose sign the model leaves open (every other one is bounded below)."""
+
+
+@pytest.mark.parametrize("name", sorted(available_models()))
+def test_every_model_constant_declares_a_range(name):
+    model = create_model(name)
+    for p in model.parameters:
+        if (name, p.name) in SIGN_FREE:
+            assert not math.isfinite(p.lower), p
+        else:
+            assert math.isfinite(p.lower), f"{name}.{p.name} declares no lower bound"
+        assert p.contains(p.value)
+
+
+@pytest.mark.parametrize(
+    "model, overrides, needle",
+    [
+        ("cstr_rto", {"V": -1.0}, "'V' = -1.0 is outside its declared range (0, inf) m3"),
+        ("cstr_rto", {"A1": 0.0}, "'A1' = 0.0 is outside its declared range (0, inf) 1/h"),
+        ("cstr_rto", {"product_price": -1.0}, "(0, inf) $/kg"),
+        ("cstr_rto", {"min_conversion": 1.2}, "[0, 1]"),
+        ("nonlinear_cstr", {"k0": 0.0}, "(0, inf) 1/min"),
+        ("cstr_rto", {"R": float("nan")}, "'R' must be finite"),
+    ],
+)
+def test_a_constant_outside_its_range_is_refused_with_name_and_range(model, overrides, needle):
+    with pytest.raises(ConfigError) as info:
+        create_model(model, overrides)
+    assert needle in str(info.value) and "model_parameters." in str(info.value)
+    good = create_model(model)
+    with pytest.raises(ConfigError, match="declared range|finite"):
+        good.set_parameters(**overrides)  # at run time too (the RTO's prices)
+
+
+def test_a_disposal_cost_is_a_negative_value_the_model_declares():
+    model = create_model("cstr_rto", {"byproduct_price": -20.0})
+    assert model.p["byproduct_price"] == -20.0
+    model.set_parameters(byproduct_price=-30.0)
+    assert model.p["byproduct_price"] == -30.0
+
+
+def test_a_model_whose_own_value_leaves_its_range_is_refused_at_declaration():
+    with pytest.raises(ConfigError, match="the model's own value"):
+        Parameter("V", -1.0, "m3", "volume", lower=0.0, lower_open=True)

@@ -113,3 +113,54 @@ def test_pid_node_schema_checks_loops_against_the_plant_model():
         check_against_model(model, PID_NODE_SCHEMA.validate({**given, "pass_through": []}))
     with pytest.raises(ConfigError, match="no output 'flow'"):
         check_against_model(model, PID_NODE_SCHEMA.validate({**given, "upper_outputs": ["flow"]}))
+
+
+def test_a_retune_resets_a_wound_up_integrator_to_the_output_in_force():
+    """A huge gain holds the output at its lower limit (the measurement 0.01 above the
+    setpoint); once the gain is restored, the loop acts on the next error at once. An
+    integral that only absorbed the change of P (the old retune) would carry
+    -1e6 x 0.01 into it and hold the output at 0 for hundreds of steps."""
+    pid = PID(PIDTuning(kp=1.0, ti=5.0, u_min=0.0, u_max=1.0), DT, u0=0.5)
+    pid.retune(PIDTuning(kp=1.0e6, ti=5.0, u_min=0.0, u_max=1.0))
+    for _ in range(20):
+        assert pid.step(1.0, 1.01).u == 0.0
+    pid.retune(PIDTuning(kp=1.0, ti=5.0, u_min=0.0, u_max=1.0))
+    assert pid.integral == pytest.approx(0.01, abs=1e-6)  # reproduces u = 0 at e = -0.01
+    assert 0.0 < pid.step(1.0, 0.95).u < 1.0  # below the setpoint: heating at once
+
+
+@pytest.mark.parametrize(
+    "change, needle",
+    [
+        ({"kp": [1e300]}, "kp of loop 'T' = 1e+300 kW/K is outside its range"),
+        ({"kp": [0.0]}, "not 0"),
+        ({"ti": [0.0]}, "ti of loop 'T' = 0: no integral action is written .inf"),
+        ({"ti": [1e-4]}, "outside [0.025, 25000] h"),
+        ({"td": [1e9]}, "td of loop 'T'"),
+        ({"u_min": [-1e9]}, "physical range of plant input Q [0, 1000] kW"),
+        ({"u_max": [1e4]}, "physical range of plant input Q [0, 1000] kW"),
+        ({"rate_limit": [0.0]}, "would freeze the output"),
+    ],
+)
+def test_pid_tunings_are_ranged_against_the_plant(change, needle):
+    from chem_apc.control.pid_config import loop_reason, tunings
+    from chem_apc.models import create_model
+
+    model = create_model("cstr_rto_jacket")
+    values = {
+        "loop_setpoints": ("T",),
+        "loop_measurements": ("T",),
+        "loop_outputs": ("Q",),
+        "kp": (230.0,),
+        "ti": (2.6,),
+        "td": (),
+        "u_min": (),
+        "u_max": (),
+        "rate_limit": (),
+    }
+    assert loop_reason(model, values) is None
+    assert loop_reason(model, {**values, "ti": (math.inf,), "rate_limit": (math.inf,)}) is None
+    bad = {**values, **{k: tuple(v) for k, v in change.items()}}
+    assert needle in loop_reason(model, bad)
+    with pytest.raises(ConfigError, match="pid_node"):
+        tunings(model, bad)
