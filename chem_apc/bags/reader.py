@@ -13,7 +13,7 @@ decoded (truncated, garbled, files that do not belong together) raises :class:`B
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from functools import cache
@@ -352,6 +352,20 @@ class _Collector:
         return data
 
 
+def _custom_data(path: Path, reader: Reader) -> dict[str, str]:
+    """The bag's ``custom_data`` as text; a BagError when it is not a mapping."""
+    try:
+        custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
+    except Exception as exc:  # rosbags' storage metadata may fail on a bad file
+        raise BagError(f"{path}: the bag's custom_data cannot be read ({exc})") from exc
+    if not isinstance(custom, Mapping):
+        raise BagError(
+            f"{path}: custom_data in the bag's metadata must map keys to values, got "
+            f"{type(custom).__name__} {custom!r:.80}; the metadata was edited or is corrupt"
+        )
+    return {str(k): str(v) for k, v in custom.items()}
+
+
 def _check_integrity(
     path: Path, reader: Reader, summaries: dict[str, TopicSummary], collector: _Collector
 ) -> None:
@@ -363,8 +377,7 @@ def _check_integrity(
                 f"but the storage holds {got}; the bag is truncated or its files "
                 "do not belong together"
             )
-    custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
-    expected = custom.get(DIGEST_KEY) if isinstance(custom, dict) else None
+    expected = _custom_data(path, reader).get(DIGEST_KEY)
     if expected is not None and expected != f"{collector.digest:064x}":
         raise BagError(
             f"{path}: message contents do not match the digest recorded in "
@@ -397,8 +410,7 @@ def read_bag(path: str | Path) -> BagData:
             ) from exc
         _check_integrity(path, reader, summaries, collector)
         data = collector.finish(summaries)
-        custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
-        data.custom = {str(k): str(v) for k, v in dict(custom).items()}
+        data.custom = _custom_data(path, reader)
         for connection in reader.connections:
             profiles = getattr(connection.ext, "offered_qos_profiles", None) or []
             data.offered_qos.setdefault(connection.topic, []).extend(profiles)
