@@ -70,13 +70,22 @@ def _default(spec: ParamSpec) -> str:
 
 
 def _range(spec: ParamSpec) -> str:
+    """The range that the schema enforces: ``L .. U`` with both ends, ``L .. inf`` only
+    where ``inf`` is accepted, else ``>= L`` / ``<= U`` (finite); ``> L`` for an open end."""
     if spec.choices:
         return ", ".join(spec.choices)
-    low = "" if spec.lower is None else _number(spec.lower)
-    high = "" if spec.upper is None else _number(spec.upper)
-    if not low and not high:
-        return ""
-    return f"{low or '-inf'} .. {high or 'inf'}"
+    infinite = spec.allow_infinite and spec.kind.startswith("double")
+    low = None if spec.lower is None else _number(spec.lower)
+    high = None if spec.upper is None else _number(spec.upper)
+    if low is None and high is None:
+        return "-inf .. inf" if infinite else ""
+    if low is not None and high is not None:
+        return f"> {low}, <= {high}" if spec.lower_open else f"{low} .. {high}"
+    if low is not None:
+        if infinite:
+            return f"> {low} .. inf" if spec.lower_open else f"{low} .. inf"
+        return f"> {low}" if spec.lower_open else f">= {low}"
+    return f"-inf .. {high}" if infinite else f"<= {high}"
 
 
 def markdown_table(schema: Schema) -> str:
