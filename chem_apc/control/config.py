@@ -489,6 +489,24 @@ def _check_physical(model: ProcessModel, s: MPCSettings) -> None:
             raise ConfigError(f"'mv_lower' of '{iv.name}' exceeds 'mv_upper'")
         if not s.mv_rate_limits[i] > 0:
             raise ConfigError(f"'mv_rate_limits' of '{iv.name}' must be > 0")
+    _check_soft_limits(model, s)
+
+
+def _check_soft_limits(model: ProcessModel, s: MPCSettings) -> None:
+    """A finite soft CV limit lies in its CV's plausible range (a 1e300 would wreck the
+    QP's scaling and cost fallback steps); no limit is written inf."""
+    from chem_apc.models.plausibility import MEASUREMENT_MARGIN, plausible_range
+
+    for key, limits in (("cv_lower", s.cv_lower), ("cv_upper", s.cv_upper)):
+        for j, value in zip(s.cv_index, limits):
+            cv = model.outputs[j]
+            lo, hi = plausible_range(cv, MEASUREMENT_MARGIN)
+            if math.isfinite(value) and not lo <= value <= hi:
+                raise ConfigError(
+                    f"'{key}' of '{cv.name}' = {value:g} {cv.unit} is outside its plausible "
+                    f"range [{lo:g}, {hi:g}]; write {'-' if key == 'cv_lower' else ''}.inf "
+                    "for no limit"
+                )
 
 
 def update_settings(

@@ -94,6 +94,35 @@ def _explain_params_error(files: list[str]) -> str:
     return "; ".join(notes)
 
 
+def _duplicate_keys(files: list[str]) -> str:
+    """Keys given twice in one mapping of a params file (rcl keeps the last silently)."""
+    import yaml
+
+    found: list[str] = []
+
+    class _Loader(yaml.SafeLoader):
+        pass
+
+    def _mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+        seen: dict[object, int] = {}
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                found.append(f"{path}: '{key}' is given twice (lines {seen[key]} and {line})")
+            seen.setdefault(key, line)
+        return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+    _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+    for path in files:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                yaml.load(fh, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        except (OSError, yaml.YAMLError):
+            continue
+    return "; ".join(found)
+
+
 def _build(factory: Callable[[], Node], files: list[str] = ()) -> Node | int:
     """The node, or the exit code of a start-up error (one message naming the params
     file, no traceback)."""
@@ -134,6 +163,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         hint = _explain_params_error(_params_files(args))
         reason = f"{_rcl_reason(exc)}: {hint}" if hint else _rcl_reason(exc)
         return _fatal(f"configuration error: {reason}")
+    twice = _duplicate_keys(_params_files(args))
+    if twice:
+        rclpy.try_shutdown()
+        return _fatal(f"configuration error: {twice}; the last would win silently: keep one")
     node = None
     code = 0
     try:

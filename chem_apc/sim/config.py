@@ -171,7 +171,15 @@ PLANT_SPECS = (
         lower=0.0,
         upper=NOISE_STD_MAX,
     ),
-    ParamSpec("seed", "integer", 0, "seed of the noise generator", read_only=True),
+    ParamSpec(
+        "seed",
+        "integer",
+        0,
+        "seed of the noise generator",
+        lower=0,
+        upper=2**63 - 1,
+        read_only=True,
+    ),
     ParamSpec(
         "disturbance_schedule.variables",
         "string_array",

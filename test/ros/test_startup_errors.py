@@ -50,6 +50,16 @@ def _assert_one_fatal_line(code, out, *needles):
             "'initial_state' [2, 350.0] mixes types",
         ),
         (
+            "a_key_given_twice",
+            PLANT.format(extra="    duration: 0.2\n"),
+            "'duration' is given twice (lines 6 and 7)",
+        ),
+        (
+            "negative_seed",
+            PLANT.format(extra="    seed: -1\n"),
+            "'seed' must be >= 0",
+        ),
+        (
             "no_ros__parameters",
             "/cstr/plant_sim_node:\n  model: nonlinear_cstr\n",
             "ros__parameters",
@@ -153,6 +163,12 @@ class TwoStatesOneEquation(ProcessModel):
             "mpc_node",
             MPC.format(extra="    cv_weights: [1.0e300, 8.0]\n"),
             "'cv_weights'",
+        ),
+        (
+            "absurd_soft_limit",
+            "mpc_node",
+            MPC.format(extra="    cv_upper: [-1.0e300, 1.0e300]\n"),
+            "'cv_upper' of 'T_top' = -1e+300 K is outside its plausible range",
         ),
         (
             "initial_move_length",
