@@ -4,7 +4,8 @@ controller (it answers every relayed measurement with its current move).
 
 An implausible setpoint or pass-through value is refused whole and never reaches the
 plant; every bad tuning is refused with a reason and changes nothing; a gain that made the
-loop bang between its limits, once restored, restores control within a few steps.
+loop bang between its limits, once restored, restores control within a few steps. The
+node is configured for the RTO handshake but no rto_node runs: no upper step waits for it.
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ PID = """
     pass_through: [F]
     upper_outputs: [conversion, selectivity, product_rate, byproduct_rate, heating_power]
     upper_every: 1
+    rto_measurement_topic: rto/measurements  # no rto_node runs: pid_node must not wait
+    rto_ack_topic: rto/ack
     kp: [230.0]
     ti: [2.6]
     u_min: [0.0]
@@ -230,3 +233,12 @@ def test_restoring_kp_restores_control_within_a_few_steps(rig):
     q, t = _q_and_t(rig, 10)  # 5 steps after the restore, then 10 more
     assert np.all((q > 0.0) & (q < 1000.0)), q  # off the limits: no wound-up integrator
     assert np.all(np.abs(t - T_SP) < 3.0), t
+
+
+def test_an_absent_rto_is_warned_about_once_and_never_waited_for(rig):
+    rig.run(5)
+    warned = rig.pid_statuses(0, "no RTO (its reader or writer is gone)")
+    assert len(warned) == 1 and warned[0].level == WARN, rig.output()
+    last = {kv.key: kv.value for kv in rig.pid_statuses()[-1].values}
+    assert last["rto_present"] == "0" and last["rto_ack_timeouts"] == "0", last
+    assert int(last["rto_absent_steps"]) >= 5, last
