@@ -100,6 +100,7 @@ class CSTRRTO(ProcessModel):
         ),
     )
     time_unit = "h"
+    economics_unit = "$/h"
     seconds_per_time_unit = 3600.0
     sample_time = 0.25
 
