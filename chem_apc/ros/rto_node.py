@@ -125,6 +125,12 @@ class RTONode(Node):
             raise ConfigError(
                 f"'disturbances' needs {self.model.nd} values {list(self.model.disturbance_names)}"
             )
+        problems = implausible(given, self.model.disturbances, 0.0)
+        if problems:
+            raise ConfigError(
+                "'disturbances' must lie within each disturbance's physical limits: "
+                + "; ".join(problems)
+            )
         return np.array(given, float)
 
     # ------------------------------------------------------------------ parameters

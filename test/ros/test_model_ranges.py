@@ -2,7 +2,8 @@
 (issue 22, point 5): rto_node's ``model_parameters.*`` are tunable, so the range each
 model declares is checked on every change (a zero rate constant and a negative product
 price are refused with their ranges; a by-product's value may be negative, a disposal
-cost, and is accepted). The start-up side is in test_startup_errors.py."""
+cost, and is accepted); so are disturbance values outside their variables' limits. The
+start-up side is in test_startup_errors.py."""
 
 from __future__ import annotations
 
@@ -46,6 +47,12 @@ def test_rto_refuses_constants_and_prices_outside_their_declared_ranges(tmp_path
         result = set_param(probe, "/cstr/rto_node", name, bad)
         assert not result.successful and reason in result.reason, (name, result.reason)
         assert _get(probe, name) == before
+    for bad in ([1.0e300, 298.0], [-5.0, 298.0]):  # C_A_in [kg/m3], T_feed [K]
+        result = set_param(probe, "/cstr/rto_node", "disturbances", bad)
+        assert not result.successful, result.reason
+        assert "'disturbances' must lie within each disturbance's physical limits" in (
+            result.reason
+        )
     disposal = set_param(probe, "/cstr/rto_node", "model_parameters.byproduct_price", -10.0)
     assert disposal.successful, disposal.reason  # declared of either sign
     assert _get(probe, "model_parameters.byproduct_price") == -10.0
