@@ -329,7 +329,8 @@ def instance(rng, model, estimator: str, soft: bool):
     y = rng.uniform(-0.3, 0.3, ny) * y_lim
     setpoints = rng.uniform(-0.4, 0.4, ny) * y_lim
     if soft:  # a limit between the CV and its setpoint, or just behind the CV
-        upper, lower = 1e3 * y_lim, -1e3 * y_lim  # (the schema takes finite limits only)
+        # far from every CV and setpoint (|y|, |r| <= 0.4 y_lim) and inside the plausible range
+        upper, lower = 1.5 * y_lim, -1.5 * y_lim
         for i in range(ny):
             level = y[i] + rng.uniform(-0.2, 0.8) * (setpoints[i] - y[i])
             if setpoints[i] > y[i]:
