@@ -116,3 +116,21 @@ def test_the_thresholds_are_scenario_keys(tmp_path):
     bad = text.replace("max_bad_step_share: 1.0", "max_bad_step_share: 2.0")
     proc = run_scenario(write_yaml(tmp_path / "bad.yaml", bad), tmp_path / "out2")
     assert proc.returncode == 2 and "max_bad_step_share = 2.0 is invalid" in proc.stderr
+
+
+def test_the_replay_judges_its_controllers(tmp_path):
+    """The golden column's plant side replayed into the holding controller: its steps are
+    judged as the runner judges a run (python -m chem_apc.ros.replay exits 5 on them)."""
+    from chem_apc.bags.golden import golden_dir
+    from chem_apc.ros.replay import replay
+
+    golden = golden_dir("distillation_mpc")
+    text = (golden / "scenario.yaml").read_text()
+    module = HERE / "faulty_controllers.py"
+    text = text.replace(
+        "    controller: linear\n", f"    controller: holding\n    controller_module: {module}\n"
+    )
+    outcome = replay(golden, write_yaml(tmp_path / "holding.yaml", text), tmp_path, 5.0)
+    assert len(outcome.control) == 1, outcome.control
+    assert outcome.control[0].startswith("/column/mpc_node: ")
+    assert outcome.control[0].endswith("first: no feasible move found; holding")
