@@ -255,11 +255,10 @@ def control_judge(scenario: Scenario, settings: dict | None = None, bounds: bool
         return None
     controllers = [n for n in scenario.nodes if NODE_ROLES[n.executable] == "controller"]
     fqns = [f"{n.namespace.rstrip('/')}/{n.executable}" for n in controllers]
-    watched = []
-    for node, fqn in zip(controllers, fqns) if bounds else ():
-        found = _cv_bounds(scenario, node, fqn, float(settings.get("cv_bound_noise_factor", 3.0)))
-        if found is not None:
-            watched.append(found)
+    factor = float(settings.get("cv_bound_noise_factor", 3.0))
+    pairs = zip(controllers, fqns) if bounds else ()
+    found = [_cv_bounds(scenario, node, fqn, factor) for node, fqn in pairs]
+    watched = [b for b in found if b is not None]
     return ControlJudge(fqns, watched, float(settings.get("max_bad_step_share", 0.1)))
 
 
