@@ -273,7 +273,9 @@ def main(argv: list[str] | None = None) -> int:
         epilog="exit codes: " + "; ".join(f"{c} {t}" for c, t in EXIT_CODES.items()),
     )
     parser.add_argument("scenario", type=Path, help="scenario YAML (config/<scenario>.yaml)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (runs/<name>)")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output folder, new or empty (runs/<name>)"
+    )
     parser.add_argument("--storage", choices=("mcap", "sqlite3", "none"), default=None)
     parser.add_argument("--timeout", type=float, default=None, help="wall-clock limit [s]")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID to use")
