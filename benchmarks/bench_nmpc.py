@@ -740,7 +740,9 @@ def markdown(rows, others, soft, chapter, repeats, load, probe) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     parser.add_argument(
         "--against",
         default="e2c51b7",
@@ -759,7 +761,7 @@ def main() -> None:
         md = "## Nonlinear MPC: globalised real-time iteration\n\n" + machine_line()
         md += "\n\n" + globalised_markdown(fast, user_plant_sweep(), failing_steps())
         print(md)
-        if not args.no_write:
+        if args.write_docs:
             write_section("nmpc_globalised", md)
         return
     warnings.filterwarnings("ignore")  # do-mpc warns about optional features
@@ -794,7 +796,7 @@ def main() -> None:
     load = f"{load} at the start, {end} at the end (1, 5, 15 min)"
     md = markdown(rows, others, soft, chapter, args.repeats, load, probe)
     print(md)
-    if not args.no_write:
+    if args.write_docs:
         write_section("nmpc", md)
 
 
