@@ -9,7 +9,6 @@ from pathlib import Path
 import yaml
 
 from chem_apc.config.yaml_names import check_yaml_names
-
 from chem_apc.errors import ConfigError
 
 NODE_ROLES = {
