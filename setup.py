@@ -11,6 +11,7 @@ NODES = [
     "rto_node",
     "rl_policy_node",
     "pid_node",
+    "opcua_gateway_node",
 ]
 
 setup(
@@ -34,6 +35,8 @@ setup(
         "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES]
         + [f"chem_apc_study = {PACKAGE}.studies.cli:main"]
         + [f"chem_apc_train = {PACKAGE}.learning.train:main"]
-        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"],
+        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"]
+        + [f"chem_apc_virtual_dcs = {PACKAGE}.plant_io.virtual_dcs:main"]
+        + [f"chem_apc_certs = {PACKAGE}.plant_io.certs:main"],
     },
 )

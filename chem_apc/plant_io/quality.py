@@ -11,6 +11,7 @@ server.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 STATUS_GOOD = 0x00000000
@@ -91,3 +92,14 @@ class QualityTracker:
         """After a reconnect: judge every variable afresh."""
         self._last_time.clear()
         self._still.clear()
+
+
+@dataclass
+class WriteOutcome:
+    """One MV write's fate: ``confirmed``, ``refused`` or ``unconfirmed``."""
+
+    name: str
+    value: float
+    result: str
+    detail: str = ""
+    latency_s: float = math.nan

@@ -343,6 +343,7 @@ def _with_overrides(cfg: DcsConfig, args: argparse.Namespace) -> DcsConfig:
         endpoint=args.endpoint or cfg.endpoint,
         real_time_factor=args.real_time_factor or cfg.real_time_factor,
         watchdog_scans=args.watchdog_scans or cfg.watchdog_scans,
+        scan_s=args.scan_s or cfg.scan_s,
         security=sec,
     )
 
@@ -353,6 +354,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--endpoint", help="override 'endpoint' (opc.tcp://host:port/path)")
     p.add_argument("--real-time-factor", type=float, help="simulated s per wall s")
     p.add_argument("--watchdog-scans", type=int, help="override 'watchdog_scans'")
+    p.add_argument("--scan-s", type=float, help="override 'scan_s' [simulated s]")
     p.add_argument("--certificate", help="server certificate (DER)")
     p.add_argument("--private-key", help="server private key (PEM)")
     p.add_argument("--trusted-dir", help="folder of trusted client certificates")
