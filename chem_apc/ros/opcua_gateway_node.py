@@ -122,6 +122,7 @@ class OpcUaGatewayNode(Node):
         self._wall_t0 = time.monotonic()
         self._last_diag_wall = 0.0
         self.cycles = 0
+        self._written: list[str] = []
         self.sample_age_ms = math.nan
         self.write_latency_ms = math.nan
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -277,6 +278,10 @@ class OpcUaGatewayNode(Node):
             self.notes.add(str(exc))
             return
         writes, messages = self.logic.setpoints(u)
+        view = self.logic.last_view
+        for name, value in writes.items():
+            start = view.u[self.model.input_names.index(name)]
+            self._written.append(f"{name}:{start:.9g}->{value:.9g}")
         for text in messages:
             self.notes.add(f"gateway safety filter: {text}")
         if writes and not self.client.submit(None, writes):
@@ -317,7 +322,9 @@ class OpcUaGatewayNode(Node):
             "write_latency_ms": self.write_latency_ms,
             "sim_time_s": self._sim_now if self._sim_now is not None else math.nan,
             "u": np.asarray(view.u),
+            "written": " ".join(self._written),
         }
+        self._written = []
         status = diagnostic_status(
             f"{self.get_fully_qualified_name()}: gateway",
             int(level),

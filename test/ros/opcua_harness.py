@@ -127,7 +127,8 @@ class Console:
 
     def inject(self, tag: str, kind: str) -> str:
         faults = self.client.get_node("ns=2;s=Faults")
-        return self.run(faults.call_method("ns=2;s=Faults.Inject", tag, kind))
+        method = self.client.get_node("ns=2;s=Faults.Inject").nodeid
+        return self.run(faults.call_method(method, tag, kind))
 
     def close(self) -> None:
         if self.client is not None:
