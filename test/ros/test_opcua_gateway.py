@@ -174,13 +174,16 @@ def test_closed_loop_engages_and_tracks_a_setpoint_change(loop):
     meas = loop.probe.subscribe(Float64MultiArray, "/cstr/measurements", qos.MEASUREMENTS)
     start = len(meas)
 
-    def settled() -> bool:
-        last = [np.array(m.data) for m in meas[start:]][-4:]
-        return len(last) == 4 and all(
-            abs(y[0] - SETPOINT[0]) < 0.01 and abs(y[1] - SETPOINT[1]) < 0.1 for y in last
+    def settled() -> bool:  # 6 intervals on the setpoint, T moving by < 0.005 K in them
+        last = np.array([m.data for m in meas[start:]][-6:])
+        return (
+            len(last) == 6
+            and np.all(np.abs(last - SETPOINT) < [0.003, 0.03])
+            and np.ptp(last[:, 1]) < 0.005
+            and np.ptp(last[:, 0]) < 0.001
         )
 
-    assert loop.probe.spin_until(settled, 60.0), [list(m.data) for m in meas[-3:]]
+    assert loop.probe.spin_until(settled, 90.0), [list(m.data) for m in meas[-3:]]
     _, values = loop.wait(": gateway", lambda m, v: True)
     loop.marks["settled"] = float(values["sim_time_s"])
 
@@ -267,7 +270,7 @@ def test_repeatedly_failed_writes_shed_and_auto_reengage(loop, tag, kind, counte
     _, before = loop.wait(": gateway", lambda m, v: v["apc_status"] == "on")
     sheds = int(loop.console.read("APC.SHED_COUNT"))
     loop.console.inject(tag, kind)
-    loop.set_param("mpc_node", "setpoints", [4.8, 362.0] if kind == "ignore_write" else [4.5, 365])
+    loop.set_param("mpc_node", "setpoints", [4.8, 362.0] if kind == "ignore_write" else [4.5, 365.0])
     msg, v = loop.wait(": gateway", lambda m, v: v["shed_requests"] != before["shed_requests"])
     assert int(v[counter]) > int(before[counter]) and "heartbeat stopped" in msg
     loop.wait_dcs("APC.SHED_COUNT", sheds + 1, timeout=20.0)
@@ -313,9 +316,15 @@ def test_the_bag_holds_the_run_and_its_steady_state_is_the_models(loop):
     u_end = u.hold_at(np.array([t]))[0]
     model = create_model("nonlinear_cstr")
     d = model.nominal_disturbance()
-    x_ss = fsolve(lambda x: np.asarray(model.f(x, u_end, d), float).ravel(), y_end, xtol=1e-12)
-    assert np.allclose(y_end, x_ss, atol=[0.005, 0.05]), (y_end, x_ss, u_end)
-    assert np.allclose(y_end, SETPOINT, atol=[0.01, 0.1])
+    # The recorded state and inputs satisfy the model's steady-state equations
+    # f(y, u, d) = 0 (the DCS integrates the model behind its loops; the bag carries what
+    # the gateway read): |dC/dt| < 1e-3 kmol/m3/min, |dT/dt| < 1e-2 K/min. The inputs that
+    # hold the setpoint exactly, solved independently, give the recorded feed flow.
+    rates = np.asarray(model.f(y_end, u_end, d), float).ravel()
+    assert np.all(np.abs(rates) < [1e-3, 1e-2]), (y_end, u_end, rates)
+    assert np.allclose(y_end, SETPOINT, atol=[0.003, 0.03])
+    u_ss = fsolve(lambda uu: np.asarray(model.f(SETPOINT, uu, d), float).ravel(), u_end)
+    assert abs(u_end[0] - u_ss[0]) < 1e-3, (u_end, u_ss)  # F; Q is as sensitive as dT/dt
     quality = bag["/cstr/measurements_quality"]
     assert (quality.column("T.valid") == 0).any() and (quality.column("T.valid") == 1).any()
     assert (quality.column("T.status") >= 0x80000000).any()  # the Bad samples, as served
