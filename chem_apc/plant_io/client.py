@@ -123,7 +123,10 @@ class PlantClient:
     def latest(self) -> dict[str, Sample]:
         """The last sample of each tag (key as in :meth:`TagMap.read_nodes`), copies."""
         with self._lock:
-            return {k: Sample(s.value, s.status, s.source_time, s.received) for k, s in self._samples.items()}
+            return {
+                k: Sample(s.value, s.status, s.source_time, s.received)
+                for k, s in self._samples.items()
+            }
 
     def text(self, key: str) -> str:
         """The last string value of a text tag (``apc:reason``)."""
@@ -228,7 +231,7 @@ class PlantClient:
             while not self._stopping and not lost.is_set():
                 try:
                     await asyncio.wait_for(lost.wait(), 0.1)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
             if lost.is_set():
                 raise ConnectionError("keep-alive probe failed (server gone or link down)")
@@ -259,7 +262,9 @@ class PlantClient:
                 self._notes.append(f"monitored items refused by the server: {bad}")
 
     def _item(self, client: Client, node_id: str, handle: int) -> ua.MonitoredItemCreateRequest:
-        rv = ua.ReadValueId(NodeId=client.get_node(node_id).nodeid, AttributeId=ua.AttributeIds.Value)
+        rv = ua.ReadValueId(
+            NodeId=client.get_node(node_id).nodeid, AttributeId=ua.AttributeIds.Value
+        )
         params = ua.MonitoringParameters(
             ClientHandle=handle,
             SamplingInterval=self.tags.sampling_interval_ms,
@@ -357,7 +362,9 @@ class PlantClient:
         self._pending[name] = (float(raw), t0, t0 + self.confirm_timeout_s)
         current = self._samples.get(key)
         if current is not None:  # already there (a repeated setpoint): confirmed at once
-            self._check_confirmation(name, self._mv[name].scaling.to_tag(current.value), current.status, time.monotonic())
+            self._check_confirmation(
+                name, self._mv[name].scaling.to_tag(current.value), current.status, time.monotonic()
+            )
 
 
 def _number(val) -> float:

@@ -14,8 +14,7 @@ GATEWAY_SPECS = MODEL_SELECTION_SPECS + (
         "tag_map",
         "string",
         REQUIRED,
-        "tag map YAML (chem_apc.plant_io.tagmap): a path, or a file name in the package's "
-        "config/",
+        "tag map YAML (chem_apc.plant_io.tagmap): a path, or a file name in the package's config/",
         read_only=True,
     ),
     ParamSpec(
@@ -160,4 +159,6 @@ def read_password(path: str) -> str:
     try:
         return Path(path).read_text().splitlines()[0].strip()
     except (OSError, IndexError) as exc:
-        raise ConfigError(f"'security.password_file' {path}: cannot read a password ({exc})") from exc
+        raise ConfigError(
+            f"'security.password_file' {path}: cannot read a password ({exc})"
+        ) from exc

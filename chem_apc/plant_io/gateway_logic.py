@@ -141,10 +141,19 @@ class GatewayLogic:
         names_q += ["apc.status", "connected"]
         values_q += [float(status), float(connected)]
         view = CycleView(
-            y, u, d, cv_valid, in_service, names_q, values_q, status,
+            y,
+            u,
+            d,
+            cv_valid,
+            in_service,
+            names_q,
+            values_q,
+            status,
             enabled=any(in_service),
             cv_out=tuple(n for n, ok in zip(m.output_names, cv_valid) if not ok and any(cv_valid)),
-            mv_out=tuple(n for n, ok in zip(m.input_names, in_service) if not ok and any(in_service)),
+            mv_out=tuple(
+                n for n, ok in zip(m.input_names, in_service) if not ok and any(in_service)
+            ),
             heartbeat=self._next_heartbeat(connected, status),
             request_on=self._reengage(connected, status, cv_valid, samples),
             notes=notes,

@@ -246,6 +246,8 @@ def load_tag_map(path: str | Path) -> TagMap:
     """Read and validate a tag map YAML file."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"tag map file '{path}' not found; give an absolute path or one in config/")
+        raise ConfigError(
+            f"tag map file '{path}' not found; give an absolute path or one in config/"
+        )
     with path.open() as fh:
         return tag_map_from_dict(yaml.safe_load(fh))

@@ -179,13 +179,17 @@ class VirtualDcs:
             obj = await objects.add_object(ua.NodeId(tag, self.ns), tag)
             for suffix, vtype in _LOOP_VARS:
                 writable = suffix in ("SP", "RSP")
-                await self._var(obj, f"{tag}.{suffix}", getattr(loop, suffix.lower()), vtype, writable)
+                await self._var(
+                    obj, f"{tag}.{suffix}", getattr(loop, suffix.lower()), vtype, writable
+                )
             await self._var(obj, f"{tag}.MODE", loop.mode, "Int32", writable=True)
         y = self.sim.measure()
         d = self.sim.disturbances()
         for spec in self.cfg.cvs:
             obj = await objects.add_object(ua.NodeId(spec.tag, self.ns), spec.tag)
-            await self._var(obj, f"{spec.tag}.PV", float(y[self.model.index("outputs", spec.name)]), "Double")
+            await self._var(
+                obj, f"{spec.tag}.PV", float(y[self.model.index("outputs", spec.name)]), "Double"
+            )
         for spec in self.cfg.disturbances:
             obj = await objects.add_object(ua.NodeId(spec.tag, self.ns), spec.tag)
             value = float(d[self.model.index("disturbances", spec.name)])
@@ -275,7 +279,7 @@ class VirtualDcs:
         for loop in self.loops:
             loop.scan(self.cfg.scan_s)
         step = self.sim.step([loop.pv for loop in self.loops])
-        stamp = dt.datetime.now(dt.timezone.utc)
+        stamp = dt.datetime.now(dt.UTC)
         t_s = self.apc.scan_count * self.cfg.scan_s
         w = self._write
         await w("DCS.SIM_TIME", t_s, "Double", stamp)
@@ -314,7 +318,7 @@ class VirtualDcs:
                 next_at = time.monotonic()
             try:
                 await asyncio.wait_for(self._stop.wait(), max(delay, 0.0))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
         await self.server.stop()
 
@@ -350,7 +354,9 @@ def _with_overrides(cfg: DcsConfig, args: argparse.Namespace) -> DcsConfig:
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="chem_apc_virtual_dcs", description=__doc__.split("\n")[0])
-    p.add_argument("--config", required=True, help="virtual DCS YAML (config/virtual_dcs_cstr.yaml)")
+    p.add_argument(
+        "--config", required=True, help="virtual DCS YAML (config/virtual_dcs_cstr.yaml)"
+    )
     p.add_argument("--endpoint", help="override 'endpoint' (opc.tcp://host:port/path)")
     p.add_argument("--real-time-factor", type=float, help="simulated s per wall s")
     p.add_argument("--watchdog-scans", type=int, help="override 'watchdog_scans'")

@@ -221,7 +221,9 @@ class OpcUaGatewayNode(Node):
         self.pub_readback.publish(named_array(names, view.u))
         self.pub_dist.publish(named_array(self.model.disturbance_names, view.d))
         self.pub_quality.publish(named_array(view.quality_names, view.quality_values))
-        received = [samples[f"cv:{n}"].received for n in self.model.output_names if f"cv:{n}" in samples]
+        received = [
+            samples[f"cv:{n}"].received for n in self.model.output_names if f"cv:{n}" in samples
+        ]
         self.pub_meas.publish(named_array(self.model.output_names, view.y))
         if received:
             self.sample_age_ms = (time.monotonic() - max(received)) * 1e3

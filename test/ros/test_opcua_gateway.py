@@ -72,9 +72,11 @@ class Loop:
         # the DCS starts once the controller listens, so the APC engages before it drifts.
         node = self.probe.node
         ready = self.probe.spin_until(
-            lambda: "mpc_node"
-            in [i.node_name for i in node.get_subscriptions_info_by_topic("/cstr/measurements")]
-            and node.count_publishers("/cstr/measurements") >= 1,
+            lambda: (
+                "mpc_node"
+                in [i.node_name for i in node.get_subscriptions_info_by_topic("/cstr/measurements")]
+                and node.count_publishers("/cstr/measurements") >= 1
+            ),
             90.0,
         )
         assert ready, (self.mpc.output()[-2000:], self.gateway.output()[-2000:])
@@ -132,8 +134,9 @@ class Loop:
 
 @pytest.fixture(scope="module")
 def loop(tmp_path_factory):
-    from chem_apc.ros.recorder import BagRecorder
     from rclpy.executors import SingleThreadedExecutor
+
+    from chem_apc.ros.recorder import BagRecorder
 
     tmp = tmp_path_factory.mktemp("opcua")
     pki = make_pki(tmp / "pki")
@@ -270,7 +273,9 @@ def test_repeatedly_failed_writes_shed_and_auto_reengage(loop, tag, kind, counte
     _, before = loop.wait(": gateway", lambda m, v: v["apc_status"] == "on")
     sheds = int(loop.console.read("APC.SHED_COUNT"))
     loop.console.inject(tag, kind)
-    loop.set_param("mpc_node", "setpoints", [4.8, 362.0] if kind == "ignore_write" else [4.5, 365.0])
+    loop.set_param(
+        "mpc_node", "setpoints", [4.8, 362.0] if kind == "ignore_write" else [4.5, 365.0]
+    )
     msg, v = loop.wait(": gateway", lambda m, v: v["shed_requests"] != before["shed_requests"])
     assert int(v[counter]) > int(before[counter]) and "heartbeat stopped" in msg
     loop.wait_dcs("APC.SHED_COUNT", sheds + 1, timeout=20.0)

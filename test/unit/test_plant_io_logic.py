@@ -179,7 +179,9 @@ def test_gateway_writes_only_in_service_mvs_within_one_rate_limit(model, tags):
 
 
 def test_failed_writes_latch_a_shed_and_auto_reengage_counts_good_cycles(model, tags):
-    logic = _logic(model, tags, failed_writes_to_shed=2, reengage="auto", reengage_after_good_cycles=3)
+    logic = _logic(
+        model, tags, failed_writes_to_shed=2, reengage="auto", reengage_after_good_cycles=3
+    )
     logic.cycle(_samples(model, 1.0), True)
     logic.record([WriteOutcome("F", 0.14, "refused", "BadNotWritable")])
     assert not logic.shed_latched
