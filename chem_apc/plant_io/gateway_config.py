@@ -56,6 +56,17 @@ GATEWAY_SPECS = MODEL_SELECTION_SPECS + (
         read_only=True,
     ),
     ParamSpec(
+        "duration",
+        "double",
+        0.0,
+        "the gateway exits (code 0) when its clock (the DCS's, else the wall clock since it "
+        "started) reaches this time: the end of a scenario run; 0: runs until stopped",
+        "s",
+        lower=0.0,
+        upper=1.0e9,
+        read_only=True,
+    ),
+    ParamSpec(
         "controller_node",
         "string",
         "mpc_node",

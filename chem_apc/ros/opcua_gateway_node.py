@@ -122,6 +122,8 @@ class OpcUaGatewayNode(Node):
         self._wall_t0 = time.monotonic()
         self._last_diag_wall = 0.0
         self.cycles = 0
+        self.finished = False
+        self.duration_s = float(values["duration"])
         self._written: list[str] = []
         self.sample_age_ms = math.nan
         self.write_latency_ms = math.nan
@@ -190,6 +192,10 @@ class OpcUaGatewayNode(Node):
             if self.pub_clock is not None:
                 self.pub_clock.publish(ClockMsg(clock=_sim_time_msg(now)))
         self._drain_outcomes()
+        if self.duration_s > 0 and now is not None and now >= self.duration_s:
+            self.get_logger().info(f"duration reached at {now:g} s; the DCS sheds on its watchdog")
+            self.finished = True
+            return
         if connected and samples and now is not None:
             if self._next_cycle is None:
                 self._next_cycle = now

@@ -16,7 +16,7 @@ from pathlib import Path
 from chem_apc.errors import ConfigError
 from chem_apc.ros.isolation import default_env
 from chem_apc.ros.recorder import Recording
-from chem_apc.ros.runner_scenario import NODE_ROLES, NodeSpec, Scenario
+from chem_apc.ros.runner_scenario import NODE_ROLES, NodeSpec, Scenario, is_plant
 
 STOP_GRACE_S = 15.0
 LAST_ANSWER_TIMEOUT_S = 3.0
@@ -86,9 +86,9 @@ class NodeProcess:
             "--params-file",
             str(scenario),
         ]
-        if spec.executable != "plant_sim_node":
+        if not is_plant(spec):
             cmd += ["-p", "use_sim_time:=true"]
-        elif min_subscribers:
+        elif spec.executable == "plant_sim_node" and min_subscribers:
             cmd += ["-p", f"min_subscribers:={min_subscribers}"]
         self.proc = subprocess.Popen(
             cmd,
@@ -191,11 +191,11 @@ class StopRequest:
 def wait_for_plant(procs: list[NodeProcess], timeout_s: float, stop: StopRequest) -> list[str]:
     """Wait for the plant(s) to exit; return the reasons of failure seen meanwhile."""
     deadline = time.monotonic() + timeout_s
-    plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+    plants = [p for p in procs if is_plant(p.spec)]
     while time.monotonic() < deadline and not stop.event.is_set():
         if all(not p.running for p in plants):
             return []
-        early = [p for p in procs if p.spec.executable != "plant_sim_node" and not p.running]
+        early = [p for p in procs if not is_plant(p.spec) and not p.running]
         if early:
             return [
                 f"{p.spec.label} exited early with code {p.proc.returncode}"
@@ -229,7 +229,7 @@ def stop_nodes(
     """Plant first; then (when cut short) the controllers' last answers; then the rest.
     Returns one line per failed node not in ``reported`` already."""
     failures = []
-    plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+    plants = [p for p in procs if is_plant(p.spec)]
     for p in plants:
         p.interrupt()
     for p in plants:
@@ -243,6 +243,6 @@ def stop_nodes(
         code = p.stop()
         if any(text.startswith(f"{p.spec.label} ") for text in reported):
             continue
-        if code != 0 and not (cut_short and p.spec.executable == "plant_sim_node" and code < 0):
+        if code != 0 and not (cut_short and is_plant(p.spec) and code < 0):
             failures.append(f"{p.spec.label} exited with code {code} (see {p.log_path})")
     return failures

@@ -17,11 +17,18 @@ NODE_ROLES = {
     "rl_policy_node": "controller",
     "pid_node": "regulatory",
     "plant_sim_node": "plant",
+    "opcua_gateway_node": "plant",
 }
 """The chem_apc nodes a scenario may name, by role; started in the order of START_ORDER
 (targets, controllers, the regulatory layer between them and the plant, the plant)."""
 NODE_EXECUTABLES = tuple(NODE_ROLES)
 START_ORDER = {"targets": 0, "controller": 1, "regulatory": 2, "plant": 3}
+
+
+def is_plant(spec: "NodeSpec") -> bool:
+    """The node plays the plant role (plant_sim_node, or opcua_gateway_node before a DCS):
+    it ends the run (at its ``duration``) and is stopped first."""
+    return NODE_ROLES[spec.executable] == "plant"
 
 
 @dataclass
@@ -106,8 +113,11 @@ def parse_scenario(path: Path) -> Scenario:
                 dict(given or {}),
             )
         )
-    if not any(n.executable == "plant_sim_node" for n in nodes):
-        raise ConfigError(f"scenario '{path}' has no plant_sim_node: nothing would end the run")
+    if not any(is_plant(n) for n in nodes):
+        raise ConfigError(
+            f"scenario '{path}' has no plant (plant_sim_node or opcua_gateway_node): "
+            "nothing would end the run"
+        )
     nodes.sort(key=lambda n: START_ORDER[NODE_ROLES[n.executable]])
     return Scenario(path, nodes, runner_settings(settings, path), shared)
 

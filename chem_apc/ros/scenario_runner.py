@@ -66,6 +66,7 @@ from chem_apc.ros.runner_scenario import (
     START_ORDER,
     NodeSpec,
     Scenario,
+    is_plant,
     measurement_readers,
     parse_scenario,
 )
@@ -220,7 +221,7 @@ class _Run:
             started = time.monotonic()
             if not stop.event.is_set():
                 outcome.failures = wait_for_plant(procs, timeout_s, stop)
-            plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+            plants = [p for p in procs if is_plant(p.spec)]
             timed_out = (
                 not stop.event.is_set()
                 and any(p.running for p in plants)
@@ -245,7 +246,7 @@ class _Run:
         for spec in self.scenario.nodes:
             if stop.event.is_set():
                 break
-            if spec.executable == "plant_sim_node" and self.recording is not None:
+            if is_plant(spec) and self.recording is not None:
                 wait_until_recorded(self.recording, self.procs, stop)
             readers = measurement_readers(self.scenario, spec.namespace)
             readers += self.recording is not None

@@ -202,3 +202,21 @@ def test_insecure_connection_needs_the_plainly_named_key(tags):
 
     with pytest.raises(ConfigError, match="allow_insecure_connection: true"):
         DcsSecurity().check()
+
+
+def test_the_runner_takes_the_gateway_as_the_plant_role():
+    from chem_apc.ros.runner_scenario import is_plant, parse_scenario
+
+    scenario = parse_scenario(CONFIG / "cstr_opcua_demo.yaml")
+    plants = [n.executable for n in scenario.nodes if is_plant(n)]
+    assert plants == ["opcua_gateway_node"] and scenario.nodes[-1].executable == plants[0]
+
+
+def test_asyncua_is_imported_only_in_plant_io():
+    root = CONFIG.parent / "chem_apc"
+    users = sorted(
+        str(p.relative_to(root))
+        for p in root.rglob("*.py")
+        if "import asyncua" in p.read_text() or "from asyncua" in p.read_text()
+    )
+    assert users and all(u.startswith("plant_io/") for u in users), users
