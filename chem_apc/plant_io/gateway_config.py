@@ -75,6 +75,17 @@ GATEWAY_SPECS = MODEL_SELECTION_SPECS + (
         read_only=True,
     ),
     ParamSpec(
+        "controller_timeout_cycles",
+        "integer",
+        2,
+        "the heartbeat is written only while the controller is alive: a /diagnostics "
+        "status of 'controller_node' within this many control cycles (so a dead controller "
+        "or a cut link to its host sheds the APC on the DCS's watchdog)",
+        "cycles",
+        lower=1,
+        upper=1000,
+    ),
+    ParamSpec(
         "stale_after_cycles",
         "integer",
         3,

@@ -12,12 +12,14 @@ From the latest samples (:class:`~chem_apc.plant_io.quality.Sample` per tag) one
   the rest are ``mv_out_of_service``; with none in service the controller is switched
   off (``enabled`` false: the node then re-initialises from the readback each step, so
   switching on again is bumpless);
-* heartbeat: a counter written every cycle while connected, stopped while a *shed latch*
+* heartbeat: a counter written every cycle while connected and the controller is alive
+  (the node hears its /diagnostics), stopped while a *shed latch*
   is set (``failed_writes_to_shed`` consecutive refused or unconfirmed writes of one MV),
   so that the DCS sheds on its own watchdog; the latch is released once the DCS reports
   the APC off or shed;
 * re-engagement: with ``reengage: auto`` the APC-on request is written after
-  ``reengage_after_good_cycles`` consecutive good cycles while the APC is not on; with
+  ``reengage_after_good_cycles`` consecutive good cycles (heartbeat written, every CV and
+  MV readback valid) while the APC is not on; with
   ``operator`` only the operator's request on the DCS brings it back.
 
 :meth:`GatewayLogic.setpoints` passes a controller's move through the package's
@@ -87,8 +89,11 @@ class GatewayLogic:
         self.counts = {"confirmed": 0, "refused": 0, "unconfirmed": 0, "shed_requests": 0}
 
     # ------------------------------------------------------------------ cycle
-    def cycle(self, samples: dict[str, Sample], connected: bool) -> CycleView:
-        """Judge this cycle's samples; call once per control interval."""
+    def cycle(
+        self, samples: dict[str, Sample], connected: bool, controller_alive: bool = True
+    ) -> CycleView:
+        """Judge this cycle's samples; call once per control interval. The heartbeat is
+        written only while ``controller_alive`` (the controller was heard lately)."""
         m, notes = self.model, []
         names_q, values_q = [], []
 
@@ -140,6 +145,7 @@ class GatewayLogic:
                 d[m.index("disturbances", t.name)] = samples[f"d:{t.name}"].value
         names_q += ["apc.status", "connected"]
         values_q += [float(status), float(connected)]
+        heartbeat = self._next_heartbeat(connected and controller_alive, status)
         view = CycleView(
             y,
             u,
@@ -154,8 +160,8 @@ class GatewayLogic:
             mv_out=tuple(
                 n for n, ok in zip(m.input_names, in_service) if not ok and any(in_service)
             ),
-            heartbeat=self._next_heartbeat(connected, status),
-            request_on=self._reengage(connected, status, cv_valid, samples),
+            heartbeat=heartbeat,
+            request_on=self._reengage(heartbeat is not None, status, cv_valid, samples),
             notes=notes,
         )
         self.last_view = view
@@ -175,13 +181,15 @@ class GatewayLogic:
         return self.heartbeat
 
     def _reengage(
-        self, connected: bool, status: int, cv_valid: Sequence[bool], samples: dict[str, Sample]
+        self, beating: bool, status: int, cv_valid: Sequence[bool], samples: dict[str, Sample]
     ) -> bool:
+        """A good cycle: the heartbeat written (connected, controller alive, no shed latch),
+        every CV and MV readback valid."""
         readbacks_ok = all(
             samples.get(f"mv:{n}") is not None and samples[f"mv:{n}"].status >> 30 == 0
             for n in self.model.input_names
         )
-        good = connected and not self.shed_latched and all(cv_valid) and readbacks_ok
+        good = beating and all(cv_valid) and readbacks_ok
         if status == APC_ON or not good or self.reengage != "auto":
             self.good_cycles = 0
             return False

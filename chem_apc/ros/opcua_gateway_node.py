@@ -113,6 +113,13 @@ class OpcUaGatewayNode(Node):
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
         target = values["controller_node"]
         self.params = AsyncParameterClient(self, target) if target else None
+        self._controller_status = f"{self.get_namespace().rstrip('/')}/{target}:"
+        self._controller_heard = False
+        self._controller_missed = values["controller_timeout_cycles"]
+        if target:
+            self.create_subscription(
+                DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.DIAGNOSTICS
+            )
         self._modes_sent: tuple | None = None
         self._modes_call = None
         self._clock_offset = 0.0
@@ -213,8 +220,27 @@ class OpcUaGatewayNode(Node):
             self._publish_diagnostics(view, DiagnosticLevel.ERROR)
 
     # ------------------------------------------------------------------ cycle
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        if any(s.name.startswith(self._controller_status) for s in msg.status):
+            self._controller_heard = True
+
+    def _controller_alive(self) -> bool:
+        """The controller was heard within 'controller_timeout_cycles' cycles (always
+        alive without a 'controller_node')."""
+        if self.params is None:
+            return True
+        self._controller_missed = 0 if self._controller_heard else self._controller_missed + 1
+        self._controller_heard = False
+        alive = self._controller_missed < self.guard.values["controller_timeout_cycles"]
+        if not alive:
+            self.notes.add(
+                f"controller {self._controller_status[:-1]} not heard for "
+                f"{self._controller_missed} cycles: heartbeat stopped"
+            )
+        return alive
+
     def _cycle(self, samples: dict, connected: bool) -> None:
-        view = self.logic.cycle(samples, connected)
+        view = self.logic.cycle(samples, connected, self._controller_alive())
         self.cycles += 1
         if view.heartbeat is not None or view.request_on:
             self.client.submit(view.heartbeat, {}, view.request_on)

@@ -25,7 +25,7 @@ NODE_EXECUTABLES = tuple(NODE_ROLES)
 START_ORDER = {"targets": 0, "controller": 1, "regulatory": 2, "plant": 3}
 
 
-def is_plant(spec: "NodeSpec") -> bool:
+def is_plant(spec: NodeSpec) -> bool:
     """The node plays the plant role (plant_sim_node, or opcua_gateway_node before a DCS):
     it ends the run (at its ``duration``) and is stopped first."""
     return NODE_ROLES[spec.executable] == "plant"
