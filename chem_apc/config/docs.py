@@ -32,6 +32,7 @@ NODE_SCHEMAS: dict[str, str] = {
     "rto_node": "chem_apc.optimization.config:RTO_DOC_SCHEMA",
     "rl_policy_node": "chem_apc.learning.controller:rl_policy_schema",
     "pid_node": "chem_apc.control.pid_config:PID_NODE_SCHEMA",
+    "opcua_gateway_node": "chem_apc.plant_io.gateway_config:GATEWAY_SCHEMA",
 }
 """Node name -> ``module:attribute`` of its schema (a Schema, or a callable returning one)."""
 

@@ -359,7 +359,10 @@ class PlantClient:
             self._pending.pop(name, None)
             self._outcomes.append(WriteOutcome(name, value, "refused", _why(res)))
             return
-        self._pending[name] = (float(raw), t0, t0 + self.confirm_timeout_s)
+        earlier = self._pending.get(name)  # a write still waiting keeps its deadline: a
+        # setpoint rewritten every cycle is judged, not postponed
+        start = earlier[1] if earlier is not None else t0
+        self._pending[name] = (float(raw), start, start + self.confirm_timeout_s)
         current = self._samples.get(key)
         if current is not None:  # already there (a repeated setpoint): confirmed at once
             self._check_confirmation(

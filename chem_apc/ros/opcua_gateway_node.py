@@ -133,7 +133,7 @@ class OpcUaGatewayNode(Node):
         self.duration_s = float(values["duration"])
         self._written: list[str] = []
         self.sample_age_ms = math.nan
-        self.write_latency_ms = math.nan
+        self.write_latencies_ms: list[float] = []
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(POLL_PERIOD_S, self._on_poll, clock=steady)
         self.client.start()
@@ -325,7 +325,7 @@ class OpcUaGatewayNode(Node):
         outcomes = self.client.outcomes()
         for o in outcomes:
             if o.result == "confirmed":
-                self.write_latency_ms = o.latency_s * 1e3
+                self.write_latencies_ms.append(o.latency_s * 1e3)
         for note in self.logic.record(outcomes):
             self.notes.add(note)
             self.get_logger().warn(note, throttle_duration_sec=2.0)
@@ -353,12 +353,13 @@ class OpcUaGatewayNode(Node):
             "writes_unconfirmed": self.logic.counts["unconfirmed"],
             "shed_requests": self.logic.counts["shed_requests"],
             "sample_age_ms": self.sample_age_ms,
-            "write_latency_ms": self.write_latency_ms,
+            "write_latency_ms": ",".join(f"{v:.3f}" for v in self.write_latencies_ms),
             "sim_time_s": self._sim_now if self._sim_now is not None else math.nan,
             "u": np.asarray(view.u),
             "written": " ".join(self._written),
         }
         self._written = []
+        self.write_latencies_ms = []
         status = diagnostic_status(
             f"{self.get_fully_qualified_name()}: gateway",
             int(level),
