@@ -76,3 +76,16 @@ def test_refused(secure_dcs, case):
         "unencrypted": "No matching endpoints",  # the DCS offers no None endpoint
     }[case]
     assert expected in client.last_error, client.last_error
+
+
+def test_the_gateway_refuses_to_start_unencrypted_unless_told(tmp_path):
+    from rosharness import CONFIG, NodeProc, write_yaml
+
+    params = write_yaml(
+        tmp_path / "gateway.yaml",
+        "/cstr/opcua_gateway_node:\n  ros__parameters:\n    model: nonlinear_cstr\n"
+        f"    tag_map: {CONFIG / 'tagmap_cstr.yaml'}\n",
+    )
+    node = NodeProc("opcua_gateway_node", params, log_dir=tmp_path)
+    assert node.wait(60.0) == 2
+    assert "allow_insecure_connection: true" in node.output()
