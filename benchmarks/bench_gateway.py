@@ -47,7 +47,7 @@ def _pki(root: Path) -> dict[str, Path]:
     return make_pki(root)
 
 
-def run(cycles: int) -> dict[str, np.ndarray]:
+def run(cycles: int, publishing_ms: float) -> dict[str, np.ndarray]:
     from chem_apc.ros.isolation import DomainLease, default_env
 
     lease = DomainLease()
@@ -62,10 +62,15 @@ def run(cycles: int) -> dict[str, np.ndarray]:
     tmp = Path(tempfile.mkdtemp(prefix="bench_gateway_"))
     pki = _pki(tmp / "pki")
     endpoint = "opc.tcp://127.0.0.1:48430/chem_apc/dcs"
+    tagmap = tmp / "tagmap.yaml"
+    text = (REPO / "config" / "tagmap_cstr.yaml").read_text()
+    tagmap.write_text(
+        text.replace("publishing_interval_ms: 20", f"publishing_interval_ms: {publishing_ms:g}")
+    )
     gw = tmp / "gateway.yaml"
     gw.write_text(
         "/cstr/opcua_gateway_node:\n  ros__parameters:\n    model: nonlinear_cstr\n"
-        f"    tag_map: {REPO / 'config' / 'tagmap_cstr.yaml'}\n    endpoint: {endpoint}\n"
+        f"    tag_map: {tagmap}\n    endpoint: {endpoint}\n"
         f"    security.certificate: {pki['gateway_cert']}\n"
         f"    security.private_key: {pki['gateway_key']}\n"
         f"    security.server_certificate: {pki['dcs_cert']}\n"
@@ -132,11 +137,18 @@ def run(cycles: int) -> dict[str, np.ndarray]:
     return {"sample": np.array(sample_ms[5:]), "write": np.array(write_ms[5:])}
 
 
-def table(results: dict[str, np.ndarray]) -> str:
+def table(runs: dict[float, dict[str, np.ndarray]]) -> str:
     rows = [
-        "| path | samples | median [ms] | p99 [ms] | max [ms] |",
-        "|---|---|---|---|---|",
+        "| publishing interval [ms] | path | samples | median [ms] | p99 [ms] | max [ms] |",
+        "|---|---|---|---|---|---|",
     ]
+    for interval, results in runs.items():
+        rows += _rows(interval, results)
+    return "\n".join(rows)
+
+
+def _rows(interval: float, results: dict[str, np.ndarray]) -> list[str]:
+    rows = []
     for key, label in (
         ("sample", "OPC UA sample (source timestamp) -> `measurements` received"),
         ("write", "`mv` -> setpoint write confirmed by its readback"),
@@ -144,28 +156,36 @@ def table(results: dict[str, np.ndarray]) -> str:
         v = results[key]
         if v.size:
             rows.append(
-                f"| {label} | {v.size} | {np.median(v):.1f} | {np.percentile(v, 99):.1f} | "
-                f"{v.max():.1f} |"
+                f"| {interval:g} | {label} | {v.size} | {np.median(v):.1f} | "
+                f"{np.percentile(v, 99):.1f} | {v.max():.1f} |"
             )
         else:
-            rows.append(f"| {label} | 0 | - | - | - |")
-    return "\n".join(rows)
+            rows.append(f"| {interval:g} | {label} | 0 | - | - | - |")
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=60, help="measured cycles (1 s each)")
     parser.add_argument(
+        "--publishing-interval-ms",
+        type=float,
+        nargs="+",
+        default=[20.0, 5.0],
+        help="publishing intervals to run, one after the other (the shipped tag map: 20)",
+    )
+    parser.add_argument(
         "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
     )
     args = parser.parse_args(argv)
-    results = run(args.cycles)
+    runs = {ms: run(args.cycles, ms) for ms in args.publishing_interval_ms}
     text = (
         "## OPC UA gateway cycle times (`benchmarks/bench_gateway.py`)\n\n"
         f"{machine_line()}. Loopback, Basic256Sha256 Sign&Encrypt, 1 s sampling "
         "(one published sample per wall-clock second: the virtual DCS at a real-time "
-        "factor of 30, a 1 s scan), tag map publishing interval 20 ms, mpc_node in the "
-        "loop.\n\n" + table(results) + "\n"
+        "factor of 30, a 1 s scan), mpc_node in the loop, one run per publishing "
+        "interval of the subscription. The write path waits for the DCS's next scan (33 "
+        "ms apart) to take the remote setpoint.\n\n" + table(runs) + "\n"
     )
     print(text)
     if args.write_docs:
