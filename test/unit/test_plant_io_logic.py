@@ -220,3 +220,17 @@ def test_asyncua_is_imported_only_in_plant_io():
         if "import asyncua" in p.read_text() or "from asyncua" in p.read_text()
     )
     assert users and all(u.startswith("plant_io/") for u in users), users
+
+
+def test_static_peers_profile_lists_the_peers_and_no_multicast():
+    import xml.etree.ElementTree as ET
+
+    from chem_apc.ros.dds_profiles import static_peers_profile_text
+
+    text = static_peers_profile_text("10.77.3.2", ["10.77.3.1"])
+    root = ET.fromstring(text)
+    addresses = [e.text for e in root.iter("{http://www.eprosima.com}address")]
+    assert {"10.77.3.1", "10.77.3.2", "127.0.0.1"} <= set(addresses)
+    assert "Multicast" not in text and "SHM" not in text
+    with pytest.raises(ConfigError, match="not an IPv4 address"):
+        static_peers_profile_text("plant-host", ["10.0.0.1"])
