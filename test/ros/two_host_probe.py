@@ -84,7 +84,10 @@ def main() -> int:
         if value != beat and value not in beats:
             beats.append(value)
         time.sleep(0.02)
-    out["heartbeats_before_on"] = len(beats)
+    value = read("APC.HEARTBEAT")  # the one that came with the request, granted at once
+    if value != beat and value not in beats:
+        beats.append(value)
+    out["heartbeats_before_on"] = len(beats)  # the request goes with the N-th good one
     if not spin_until(lambda: engaged(start), 60.0):
         out["error"] = "no return after the link came back"
     after = statuses[start:]
