@@ -84,7 +84,7 @@ class GatewayLogic:
         self.good_cycles = 0
         self.last_y = np.full(model.ny, np.nan)
         self.last_u = model.nominal_input()
-        self.d_nominal = model.nominal_disturbance()
+        self.last_d = model.nominal_disturbance()  # unmapped ones stay nominal
         self.last_view: CycleView | None = None
         self.counts = {"confirmed": 0, "refused": 0, "unconfirmed": 0, "shed_requests": 0}
 
@@ -138,11 +138,14 @@ class GatewayLogic:
             if status == APC_ON and v.valid and mode_value != LOOP_CASCADE:
                 notes.append(f"MV {name}: loop not in cascade (mode {mode_value}): out of service")
         self.last_u = u.copy()
-        d = self.d_nominal.copy()
+        d = self.last_d.copy()
         for t in self.tags.disturbances:
             v = judge(f"d:{t.name}", t.name)
             if v.valid:
                 d[m.index("disturbances", t.name)] = samples[f"d:{t.name}"].value
+            else:
+                notes.append(f"disturbance {t.name} not valid ({v.reason}): last value kept")
+        self.last_d = d.copy()
         names_q += ["apc.status", "connected"]
         values_q += [float(status), float(connected)]
         heartbeat = self._next_heartbeat(connected and controller_alive, status)
