@@ -12,6 +12,7 @@ NODES = [
     "rl_policy_node",
     "pid_node",
     "apc_view_node",
+    "opcua_gateway_node",
 ]
 
 setup(
@@ -38,6 +39,8 @@ setup(
         "console_scripts": [f"{n} = {PACKAGE}.ros.{n}:main" for n in NODES]
         + [f"chem_apc_study = {PACKAGE}.studies.cli:main"]
         + [f"chem_apc_train = {PACKAGE}.learning.train:main"]
-        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"],
+        + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"]
+        + [f"chem_apc_virtual_dcs = {PACKAGE}.plant_io.virtual_dcs:main"]
+        + [f"chem_apc_certs = {PACKAGE}.plant_io.certs:main"],
     },
 )

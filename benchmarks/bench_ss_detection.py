@@ -81,18 +81,20 @@ def table(taus=TAUS, noises=NOISES) -> tuple[str, bool]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--write", action="store_true", help="write into docs/benchmarks.md")
+    parser.add_argument(
+        "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
+    )
     args = parser.parse_args(argv)
     text, ok = table()
     print(text)
     print("all cases pass" if ok else "SOME CASES FAIL")
-    if args.write:
+    if args.write_docs:
         from benchmarks.report import machine_line, write_section
 
         write_section(
             "ss_detection",
             "## Steady-state detection on first-order responses\n\n"
-            f"{machine_line()}\n\n`python benchmarks/bench_ss_detection.py --write`; "
+            f"{machine_line()}\n\n`python benchmarks/bench_ss_detection.py --write-docs`; "
             "10 seeds per case, default settings.\n\n" + text,
         )
     return 0 if ok else 1
