@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      d430b03ae4706715cc5b4b271ed00feefc8be51bb44bf984c33012eaba33324f
+      537fe8909cdf701ffd148e6a39b9c5cd4df9b9f0a42f72b6b6d0a75fc317a123
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's nonlinear MPC example (section 3.5), closed
       loop over ROS.\n# Start C = 2 kmol/m3, T = 350 K; setpoint C = 5, T = 360 K
