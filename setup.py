@@ -12,6 +12,8 @@ NODES = [
     "rl_policy_node",
     "pid_node",
     "step_test_node",
+    "apc_view_node",
+    "opcua_gateway_node",
 ]
 
 setup(
@@ -24,7 +26,10 @@ setup(
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
         (f"share/{PACKAGE}/config/studies", sorted(glob("config/studies/*.yaml"))),
     ],
-    package_data={"chem_apc.learning": ["policies/*.pt", "policies/*.json"]},
+    package_data={
+        "chem_apc.learning": ["policies/*.pt", "policies/*.json"],
+        "chem_apc.view": ["static/*"],
+    },
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="chem_apc developers",
@@ -36,6 +41,8 @@ setup(
         + [f"chem_apc_study = {PACKAGE}.studies.cli:main"]
         + [f"chem_apc_train = {PACKAGE}.learning.train:main"]
         + [f"chem_apc_bag = {PACKAGE}.bags.cli:main"]
-        + [f"chem_apc_ident = {PACKAGE}.identification.cli:main"],
+        + [f"chem_apc_ident = {PACKAGE}.identification.cli:main"]
+        + [f"chem_apc_virtual_dcs = {PACKAGE}.plant_io.virtual_dcs:main"]
+        + [f"chem_apc_certs = {PACKAGE}.plant_io.certs:main"],
     },
 )

@@ -19,8 +19,12 @@ Each :meth:`NonlinearMPC.step` runs
    solved by the backend ``nlp_solver`` names (:mod:`chem_apc.control.nlp_backends`):
    by default one Gauss-Newton SQP step per sample with the states condensed out and the
    dense QP solved by DAQP (``rti_condensed``, :mod:`chem_apc.control.rti_condensed`;
-   real-time iteration, from a cold start iterated to convergence), or the sparse QP by
-   HPIPM (``rti``), or the full NLP to convergence (``ipopt``, ``fatrop``, ``sqp``).
+   real-time iteration), or the sparse QP by HPIPM (``rti``), or the full NLP to
+   convergence (``ipopt``, ``fatrop``, ``sqp``). A real-time iteration is globalised
+   (:mod:`chem_apc.control.nmpc_globalise`): a cold start, a restart after a failure, a
+   step whose setpoints, MV targets, measured disturbances or limits moved, or whose KKT
+   residual after the real-time iteration exceeds ``rti_residual_tolerance`` is solved
+   to convergence by IPOPT, and the real-time iterations go on from its solution.
 
 The prediction holds this sample's measured disturbances constant over the horizon (the
 NLP's ``d`` parameter), so a measured step moves the target and the plan at once.
@@ -47,9 +51,15 @@ import numpy as np
 from chem_apc.casadi_buffer import BufferedFunction, dense
 from chem_apc.control.config import MPCSettings
 from chem_apc.control.mpc_base import PredictiveController
-from chem_apc.control.nlp_backends import NLPBackendSettings, build_nlp_backend, nlp_size
+from chem_apc.control.nlp_backends import (
+    NLPBackendSettings,
+    NLPSolution,
+    build_nlp_backend,
+    nlp_size,
+)
+from chem_apc.control.nmpc_globalise import Globaliser
 from chem_apc.control.nmpc_nlp import StageLayout, build_tracking_nlp
-from chem_apc.control.nmpc_target import SQPSteadyStateTarget
+from chem_apc.control.nmpc_target import SQPSteadyStateTarget, TargetCache
 from chem_apc.control.result import DiagnosticLevel, FallbackPolicy, MPCResult, SolveStatus
 from chem_apc.errors import ConfigError
 from chem_apc.estimation.ekf import Estimator
@@ -83,43 +93,6 @@ class _Problem:
     outputs: object
 
 
-class TargetCache:
-    """Steady-state targets kept while their inputs stay within ``tolerance`` (a fraction
-    of each input's scale); the inputs that must match exactly (the settings) in a tuple."""
-
-    def __init__(self, tolerance: float, size: int = 32) -> None:
-        self.tolerance, self.size = float(tolerance), int(size)
-        self._entries: list[tuple[np.ndarray, tuple, SteadyStateResult]] = []
-        self._keys: np.ndarray | None = None  # the entries' keys stacked, newest first
-        self.solves = self.hits = 0
-
-    def lookup(self, scaled: np.ndarray, exact: tuple) -> SteadyStateResult | None:
-        """The newest kept target whose exact inputs equal ``exact`` and whose scaled
-        inputs are all within the tolerance of ``scaled`` (one array operation over
-        every entry), else None."""
-        if not self._entries:
-            return None
-        near = np.abs(self._keys - scaled).max(axis=1, initial=0.0) <= self.tolerance
-        for i in np.flatnonzero(near):
-            _, other, result = self._entries[i]
-            if other == exact:
-                self.hits += 1
-                return result
-        return None
-
-    def store(self, scaled: np.ndarray, exact: tuple, result: SteadyStateResult) -> None:
-        """Count a solve; keep its result if it succeeded (a failed one is tried again)."""
-        self.solves += 1
-        if result.success:
-            self._entries.insert(0, (scaled.copy(), exact, result))
-            del self._entries[self.size :]
-            self._keys = np.array([key for key, _, _ in self._entries])
-
-    def clear(self) -> None:
-        self._entries.clear()
-        self._keys = None
-
-
 def nonlinear_parts(
     model: ProcessModel, settings: MPCSettings
 ) -> tuple[Estimator, SteadyStateTarget]:
@@ -145,6 +118,7 @@ def backend_settings(settings: MPCSettings, ipopt_options: dict | None = None):
         min(limit, 50) if name in ("rti", "rti_condensed") else limit,
         compile=bool(settings.compile),
         options=options,
+        qp_max_iterations=int(settings.qp_max_iterations),
     )
 
 
@@ -217,6 +191,20 @@ class NonlinearMPC(PredictiveController):
             *(f"{n}:{k}" for n in settings.cv_names for k in ("lower", "upper")),
         ]
         self.problem = self._build()
+        self.globaliser = Globaliser(
+            self.nlp.nlp,
+            self.nlp.equality,
+            self.solver_settings.name,
+            settings.rti_globalisation,
+            settings.rti_residual_tolerance,
+            settings.target_tolerance,
+            np.concatenate(
+                [self.sy, self.su, [model.disturbances[i].scale for i in self._dm_index]]
+            ),
+            settings.max_iterations,
+            settings.rti_residual,
+        )
+        self._failed_before = False
         self.policy = FallbackPolicy(
             settings.mv_lower, settings.mv_upper, settings.max_consecutive_failures
         )
@@ -266,12 +254,17 @@ class NonlinearMPC(PredictiveController):
     def _apply_settings(self, settings: MPCSettings) -> None:
         """New tunables (weights, MV limits, rates, soft limits, target tolerance) into the
         bound vectors and parameters of the next solve; the NLP is never rebuilt."""
-        self.settings = settings
+        before, self.settings = self.settings, settings
         self.policy.u_lower = np.asarray(settings.mv_lower, float)
         self.policy.u_upper = np.asarray(settings.mv_upper, float)
         self.policy.max_consecutive_failures = int(settings.max_consecutive_failures)
         self.target_cache.tolerance = float(settings.target_tolerance)
         self.target_cache.clear()
+        self.globaliser.retune(
+            settings.rti_residual_tolerance,
+            settings.target_tolerance,
+            changed=_problem_changed(before, settings),
+        )
         self._bounds_cache = self._limits_cache = self._repeated = None
 
     # ------------------------------------------------------------------ bounds
@@ -347,6 +340,7 @@ class NonlinearMPC(PredictiveController):
         targets = self._targets(sp, trajectory, u_prev)
         t1 = time.perf_counter()
         self._timing.target += t1 - t0
+        self._sp_now = sp
         try:
             return self._solve(targets, u_prev)
         finally:
@@ -465,22 +459,46 @@ class NonlinearMPC(PredictiveController):
         return self.problem.w.shift(w0), self.problem.w.shift(lam_x), self.problem.g.shift(lam_g)
 
     def _solve(self, targets: dict, u_prev: np.ndarray) -> MPCResult:
-        lbx, ubx, lbg, ubg = self._bounds(u_prev)
+        bounds = self._bounds(u_prev)
         cold = self._warm is None
         warm = self._cold_start(u_prev) if cold else self._shift_warm(*self._warm)
         self._warm = warm
-        w0 = np.clip(warm[0], lbx, ubx)
+        w0 = np.clip(warm[0], bounds[0], bounds[1])
         p = self._parameters(targets, u_prev)
-        self.last_problem = (p, lbx, ubx, lbg, ubg)
-        backend = self.problem.solver
-        sol = backend.solve(w0, warm[1], warm[2], p, lbx, ubx, lbg, ubg, cold=cold)
+        self.last_problem = (p, *bounds)
+        key = np.concatenate([self._sp_now, self._u_ref, self._dm])
+        why = self.globaliser.reason(cold, self._failed_before, key)
+        sol = self._solve_nlp(why, cold, w0, warm, p, bounds)
+        self._failed_before = not sol.success
         if not sol.success:
-            reason = f"{backend.name}: {sol.status}"
+            reason = f"{self.problem.solver.name}: {sol.status}"
             return self._fallback(
                 reason, sol.status, u_prev, targets, sol.solve_time_s, sol.iterations
             )
         self._warm = (sol.x, sol.lam_x, sol.lam_g)
         return self._success(sol, p, targets, u_prev)
+
+    def _solve_nlp(self, why: str, cold: bool, w0, warm, p, bounds) -> NLPSolution:
+        """The backend's solve, globalised where :class:`Globaliser` says (``why``: the
+        reason found before the solve); the time and iterations of every solve counted."""
+        g, backend = self.globaliser, self.problem.solver
+        if why:
+            sol = g.solve(why, w0, warm[1], warm[2], p, bounds)
+            if sol.success:
+                return sol
+            first = sol  # IPOPT failed: the backend's own (cold) iterations
+            sol = backend.solve(w0, warm[1], warm[2], p, *bounds, cold=True)
+            return _added(sol, first)
+        sol = backend.solve(w0, warm[1], warm[2], p, *bounds, cold=cold)
+        if not g.enabled:
+            return sol
+        if sol.success and not g.residual_too_large(sol, p, bounds, backend):
+            return sol
+        start = sol.x if sol.success else w0  # (after a failed RTI, from the warm start)
+        redo = g.solve("residual" if sol.success else "restart", start, warm[1], warm[2], p, bounds)
+        if redo.success or not sol.success:
+            return _added(redo, sol)
+        return _added(sol, redo)  # IPOPT failed but the RTI step is a valid QP step
 
     def _plan(self, wopt: np.ndarray) -> np.ndarray:
         """The ``Nc`` moves of a solution [input units], one row per interval."""
@@ -586,3 +604,32 @@ class NonlinearMPC(PredictiveController):
             return []
         names = self._limit_names
         return [names[i] for i in np.flatnonzero(np.concatenate([mv.ravel(), cv.ravel()]))]
+
+
+def _added(sol: NLPSolution, other: NLPSolution) -> NLPSolution:
+    """``sol`` with the time and iterations of ``other`` (solved before it) added."""
+    sol.solve_time_s += other.solve_time_s
+    sol.iterations += other.iterations
+    return sol
+
+
+_PROBLEM_SETTINGS = (
+    "mv_lower",
+    "mv_upper",
+    "mv_rate_limits",
+    "cv_lower",
+    "cv_upper",
+    "cv_weights",
+    "move_weights",
+    "mv_weights",
+    "soft_limit_weight",
+)
+"""The tunables that change the NLP's bounds or weights."""
+
+
+def _problem_changed(before: MPCSettings, after: MPCSettings) -> bool:
+    """Whether a limit or a weight differs between ``before`` and ``after``."""
+    return any(
+        not np.array_equal(np.asarray(getattr(before, k)), np.asarray(getattr(after, k)))
+        for k in _PROBLEM_SETTINGS
+    )

@@ -11,6 +11,7 @@ from chem_apc.models.base import (
     Variable,
 )
 from chem_apc.models.discrete_linear import DiscreteLinearModel
+from chem_apc.models.parameters import FRACTION, NONNEGATIVE, POSITIVE
 from chem_apc.models.registry import (
     available_models,
     create_model,
@@ -21,6 +22,9 @@ from chem_apc.models.registry import (
 
 __all__ = [
     "DiscreteLinearModel",
+    "FRACTION",
+    "NONNEGATIVE",
+    "POSITIVE",
     "LinearStateSpaceModel",
     "Objective",
     "Parameter",

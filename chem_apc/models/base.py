@@ -18,6 +18,9 @@ import casadi as ca
 import numpy as np
 
 from chem_apc.errors import ConfigError, SolverError
+from chem_apc.models.parameters import Parameter, check_parameter
+
+__all__ = ["LinearStateSpaceModel", "Objective", "Parameter", "ProcessModel", "Variable"]
 
 
 @dataclass(frozen=True)
@@ -31,6 +34,8 @@ class Variable:
         nominal: value at the model's nominal operating point.
         description: one line for humans.
         rate_limit: largest change per model time unit (manipulated variables only).
+        deviation: the value is a deviation from an operating point (0 = that point), not
+            an absolute value; reports and the operator view say so.
     """
 
     name: str
@@ -40,6 +45,7 @@ class Variable:
     nominal: float = 0.0
     description: str = ""
     rate_limit: float = math.inf
+    deviation: bool = False
 
     @property
     def scale(self) -> float:
@@ -47,16 +53,6 @@ class Variable:
         if math.isfinite(self.lower) and math.isfinite(self.upper) and self.upper > self.lower:
             return self.upper - self.lower
         return max(abs(self.nominal), 1.0)
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """A fixed model constant that a scenario YAML may override."""
-
-    name: str
-    value: float
-    unit: str
-    description: str = ""
 
 
 @dataclass(frozen=True)
@@ -94,6 +90,7 @@ class ProcessModel:
         parameters: constants that ``__init__`` keyword arguments may override.
         time_unit, seconds_per_time_unit: the model's time axis (``"min"``, 60.0).
         sample_time: default control interval [time_unit].
+        economics_unit: unit of the profit rate of :meth:`economics` (e.g. ``"$/h"``).
         continuous: ``True`` when :meth:`dynamics` returns dx/dt, ``False`` when it
             returns x[k+1] of a discrete-time model with period ``sample_time``.
     """
@@ -110,6 +107,7 @@ class ProcessModel:
     seconds_per_time_unit: ClassVar[float] = 60.0
     sample_time: ClassVar[float] = 1.0
     continuous: ClassVar[bool] = True
+    economics_unit: ClassVar[str] = ""
 
     def __init__(self, **parameter_overrides: float) -> None:
         known = {p.name: p.value for p in self.parameters}
@@ -119,14 +117,9 @@ class ProcessModel:
                 f"model '{self.name}' has no parameter(s) {unknown}; "
                 f"known parameters: {sorted(known)}"
             )
+        declared = {p.name: p for p in self.parameters}
         for key, value in parameter_overrides.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(
-                    f"model parameter '{key}' must be a number, "
-                    f"got {value!r} ({type(value).__name__})"
-                )
-            if not math.isfinite(float(value)):
-                raise ConfigError(f"model parameter '{key}' must be finite, got {value!r}")
+            check_parameter(declared[key], value, self.name)
         known.update({k: float(v) for k, v in parameter_overrides.items()})
         self.p: dict[str, float] = known
 
@@ -225,6 +218,16 @@ class ProcessModel:
         )
 
     # ----------------------------------------------------------------- parameters
+    def parameter(self, name: str) -> Parameter:
+        """The declared constant ``name`` (its unit, description and range)."""
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise ConfigError(
+            f"model '{self.name}' has no parameter '{name}'; "
+            f"known parameters: {sorted(self.parameter_names)}"
+        )
+
     @property
     def parameter_names(self) -> tuple[str, ...]:
         """Names of the parameter vector ``p``, in the order of ``parameters``."""
@@ -243,10 +246,7 @@ class ProcessModel:
                     f"model '{self.name}' has no parameter '{key}'; "
                     f"known parameters: {sorted(values)}"
                 )
-            value = float(value)
-            if not math.isfinite(value):
-                raise ConfigError(f"model parameter '{key}' must be finite, got {value!r}")
-            values[key] = value
+            values[key] = check_parameter(self.parameter(key), value, self.name)
         return np.array([values[n] for n in self.parameter_names], dtype=float)
 
     def _symbolic_parameters(self, p_sym: ca.SX):

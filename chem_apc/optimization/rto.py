@@ -9,7 +9,10 @@
    measurements over the steady window, if configured and the plant is at steady
    state), optimises, and turns the
    optimum into targets, each moved at most ``max_move`` from the previous target.
-   An infeasible or failed optimisation keeps the previous targets and says why.
+   An infeasible or failed optimisation keeps the previous targets and says why. Targets
+   that moved reset the steady-state detector: the plant is about to move, and a
+   detector that was steady before a step calls its first samples steady (one to a few,
+   more under noise) until the step shows.
 3. :meth:`reoptimize` (a price or limit change) optimises at once on the model as last
    adapted, without waiting for the next scheduled execution.
 """
@@ -29,6 +32,9 @@ from chem_apc.optimization.economic import EconomicOptimizer, EconomicResult
 from chem_apc.optimization.ss_detection import SteadyStateDetector, SteadyStateSettings
 
 TRIGGERS = ("period", "steady_state")
+MOVE_TOL = 1e-9
+"""A target change smaller than this (relative, at least absolute 1e-9) is no move: a
+re-solve to the same optimum does not reset the steady-state detector."""
 
 
 @dataclass
@@ -145,6 +151,26 @@ class RealTimeOptimizer:
             )
         return SteadyStateDetector(floor, drift, s.ss)
 
+    def ss_diagnostics(self) -> dict[str, str]:
+        """The detector's power per variable, for /diagnostics: the minimum detectable
+        drift over ``window`` samples beside ``max_drift``, the noise sigma, the window in
+        use and the variables undetermined (noise too large to resolve ``max_drift``)."""
+        status = getattr(self, "ss_status", None)
+        if status is None or status.min_detectable_drift is None:
+            return {}
+        names = [self.model.output_names[i] for i in self.ss_index]
+
+        def join(values) -> str:
+            return ",".join(f"{n}={float(v):.6g}" for n, v in zip(names, values))
+
+        return {
+            "ss_min_detectable_drift": join(status.min_detectable_drift),
+            "ss_max_drift": join(self.detector.max_drift),
+            "ss_noise_sigma": join(status.noise_sigma),
+            "ss_window": join(status.windows),
+            "ss_undetermined": ",".join(n for n, u in zip(names, status.undetermined) if u),
+        }
+
     # ------------------------------------------------------------------ parameters
     def set_parameters(self, values: Mapping[str, float]) -> None:
         """Prices, costs or constants set by the operator (on top of the model's values)."""
@@ -162,7 +188,8 @@ class RealTimeOptimizer:
         y = np.asarray(y, float).ravel()
         self._recent.append(y.copy())
         status = self.detector.update(y[self.ss_index])
-        self.steady = status.steady
+        self.ss_status = status
+        self.steady = status.steady  # False while undetermined
         self.ss_reason = status.reason
         step = self.steps
         self.steps += 1
@@ -207,8 +234,15 @@ class RealTimeOptimizer:
             )
         raw = self._values_of(res)
         new, limited = self._rate_limit(raw)
+        moved = any(
+            n not in self.targets or abs(v - self.targets[n]) > MOVE_TOL * max(1.0, abs(v))
+            for n, v in new.items()
+        )
         self.targets = new
         reason = res.message + (f"; moves limited: {list(limited)}" if limited else "")
+        if moved:  # the plant is about to move: its steady history no longer holds
+            self.detector.reset()  # (``steady`` keeps the state this execution ran at)
+            self._recent.clear()
         return RTOExecution(
             res, dict(new), raw, False, limited, estimation, self.parameters, reason
         )

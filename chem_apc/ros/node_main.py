@@ -14,6 +14,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from chem_apc.blas import limit_blas_threads
+from chem_apc.config.yaml_names import check_params_files
 from chem_apc.errors import ConfigError
 
 EXIT_CONFIG_ERROR = 2
@@ -48,12 +49,88 @@ def _rcl_reason(exc: BaseException) -> str:
     return re.sub(r",? at /\S+:\d+", "", str(exc)).strip()
 
 
-def _build(factory: Callable[[], Node]) -> Node | int:
-    """The node, or the exit code of a start-up error (one message, no traceback)."""
+def _params_files(args: list[str] | None) -> list[str]:
+    """The ``--params-file`` paths among the node's arguments (rcl's order)."""
+    args = list(args if args is not None else sys.argv)
+    return [b for a, b in zip(args, args[1:]) if a == "--params-file"]
+
+
+def _with_files(text: str, files: list[str]) -> str:
+    """``text`` naming the params file(s) it came from, unless it names them already."""
+    missing = [f for f in files if f not in text]
+    return f"{text} (params file: {', '.join(missing)})" if missing else text
+
+
+def _mixed_lists(tree: object, prefix: str = "") -> list[str]:
+    """``key: [values]`` of every list in a params-file tree whose elements differ in type
+    (rcl refuses them, naming only a line)."""
+    found: list[str] = []
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            name = f"{prefix}.{key}" if prefix else str(key)
+            found += _mixed_lists(value, name)
+    elif isinstance(tree, list) and len(kinds := {type(v).__name__ for v in tree}) > 1:
+        hint = (
+            "write 2.0, not 2, in a list of doubles"
+            if kinds == {"int", "float"}
+            else "a list holds one type"
+        )
+        found.append(f"'{prefix.split('ros__parameters.', 1)[-1]}' {tree!r} mixes types ({hint})")
+    return found
+
+
+def _explain_params_error(files: list[str]) -> str:
+    """What rcl's parse error means in the params files: the keys of mixed lists."""
+    import yaml
+
+    notes = []
+    for path in files:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                tree = yaml.safe_load(fh)
+        except (OSError, yaml.YAMLError):
+            continue
+        for item in _mixed_lists(tree):
+            notes.append(f"{path}: {item}")
+    return "; ".join(notes)
+
+
+def _duplicate_keys(files: list[str]) -> str:
+    """Keys given twice in one mapping of a params file (rcl keeps the last silently)."""
+    import yaml
+
+    found: list[str] = []
+
+    class _Loader(yaml.SafeLoader):
+        pass
+
+    def _mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+        seen: dict[object, int] = {}
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                found.append(f"{path}: '{key}' is given twice (lines {seen[key]} and {line})")
+            seen.setdefault(key, line)
+        return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+    _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+    for path in files:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                yaml.load(fh, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        except (OSError, yaml.YAMLError):
+            continue
+    return "; ".join(found)
+
+
+def _build(factory: Callable[[], Node], files: list[str] = ()) -> Node | int:
+    """The node, or the exit code of a start-up error (one message naming the params
+    file, no traceback)."""
     try:
         return factory()
     except ConfigError as exc:
-        return _fatal(f"configuration error: {exc}")
+        return _fatal(_with_files(f"configuration error: {exc}", list(files)))
     except SystemExit as exc:
         return _fatal(f"start-up error: code run at start-up exited with {exc.code!r}")
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -63,9 +140,8 @@ def _build(factory: Callable[[], Node]) -> Node | int:
             import traceback
 
             traceback.print_exc()
-        return _fatal(
-            f"start-up error: {type(exc).__name__}: {exc} (set {TRACEBACK_ENV}=1 for the traceback)"
-        )
+        text = f"start-up error: {type(exc).__name__}: {exc}"
+        return _fatal(f"{_with_files(text, list(files))} (set {TRACEBACK_ENV}=1 for the traceback)")
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -73,23 +149,32 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
 
     A node may set ``self.finished = True`` to end with exit code 0 (the plant at the end
     of its run); ``self.exit_code`` overrides the code. Every start-up error (a params file
-    that rcl cannot parse, a configuration error, a user module that fails or exits on
+    that rcl cannot parse or that names a variable ``y``/``on``/... unquoted, a
+    configuration error, a user module that fails or exits on
     import) prints one ``[FATAL]`` line and gives exit code 2. SIGINT and SIGTERM end with
     exit code 0. BLAS is limited to one thread per library first (:mod:`chem_apc.blas`;
     ``CHEM_APC_BLAS_THREADS`` overrides).
     """
+    argv = args if args is not None else sys.argv
     try:
         limit_blas_threads()
+        check_params_files(argv)  # before rcl reads an unquoted 'y' as true
     except ConfigError as exc:
         return _fatal(f"configuration error: {exc}")
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        rclpy.init(args=argv)
     except RCLError as exc:
-        return _fatal(f"configuration error: {_rcl_reason(exc)}")
+        hint = _explain_params_error(_params_files(args))
+        reason = f"{_rcl_reason(exc)}: {hint}" if hint else _rcl_reason(exc)
+        return _fatal(f"configuration error: {reason}")
+    twice = _duplicate_keys(_params_files(args))
+    if twice:
+        rclpy.try_shutdown()
+        return _fatal(f"configuration error: {twice}; the last would win silently: keep one")
     node = None
     code = 0
     try:
-        built = _build(factory)
+        built = _build(factory, _params_files(args))
         if isinstance(built, int):
             return built
         node = built

@@ -66,6 +66,7 @@ from chem_apc.ros.runner_scenario import (
     START_ORDER,
     NodeSpec,
     Scenario,
+    is_plant,
     measurement_readers,
     parse_scenario,
 )
@@ -220,7 +221,7 @@ class _Run:
             started = time.monotonic()
             if not stop.event.is_set():
                 outcome.failures = wait_for_plant(procs, timeout_s, stop)
-            plants = [p for p in procs if p.spec.executable == "plant_sim_node"]
+            plants = [p for p in procs if is_plant(p.spec)]
             timed_out = (
                 not stop.event.is_set()
                 and any(p.running for p in plants)
@@ -245,7 +246,7 @@ class _Run:
         for spec in self.scenario.nodes:
             if stop.event.is_set():
                 break
-            if spec.executable == "plant_sim_node" and self.recording is not None:
+            if is_plant(spec) and self.recording is not None:
                 wait_until_recorded(self.recording, self.procs, stop)
             readers = measurement_readers(self.scenario, spec.namespace)
             readers += self.recording is not None
@@ -273,7 +274,9 @@ def main(argv: list[str] | None = None) -> int:
         epilog="exit codes: " + "; ".join(f"{c} {t}" for c, t in EXIT_CODES.items()),
     )
     parser.add_argument("scenario", type=Path, help="scenario YAML (config/<scenario>.yaml)")
-    parser.add_argument("--out", type=Path, default=None, help="output folder (runs/<name>)")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output folder, new or empty (runs/<name>)"
+    )
     parser.add_argument("--storage", choices=("mcap", "sqlite3", "none"), default=None)
     parser.add_argument("--timeout", type=float, default=None, help="wall-clock limit [s]")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID to use")

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
+from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema, model_parameter_spec
 from chem_apc.errors import ConfigError
 from chem_apc.models import ProcessModel, create_model
 from chem_apc.sim.schedule import DisturbanceSchedule
@@ -171,7 +171,15 @@ PLANT_SPECS = (
         lower=0.0,
         upper=NOISE_STD_MAX,
     ),
-    ParamSpec("seed", "integer", 0, "seed of the noise generator", read_only=True),
+    ParamSpec(
+        "seed",
+        "integer",
+        0,
+        "seed of the noise generator",
+        lower=0,
+        upper=2**63 - 1,
+        read_only=True,
+    ),
     ParamSpec(
         "disturbance_schedule.variables",
         "string_array",
@@ -260,14 +268,7 @@ PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)
 def model_specs(model: ProcessModel) -> list[ParamSpec]:
     """The model-dependent parameters of plant_sim_node (and of mpc_node's model)."""
     specs = [
-        ParamSpec(
-            f"model_parameters.{p.name}",
-            "double",
-            p.value,
-            f"model constant: {p.description}",
-            p.unit,
-            read_only=True,
-        )
+        model_parameter_spec(p, f"model constant: {p.description}", read_only=True)
         for p in model.parameters
     ]
     specs += [

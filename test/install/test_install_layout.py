@@ -17,6 +17,7 @@ NODES = (
     "scenario_runner",
     "step_test_node",
     "chem_apc_ident",
+    "apc_view_node",
 )
 
 
@@ -26,6 +27,12 @@ def test_ament_index_finds_package_and_executables():
     for name in NODES:
         exe = prefix / "lib" / "chem_apc" / name
         assert exe.is_file() and os.access(exe, os.X_OK), exe
+
+
+def test_the_operator_pages_assets_are_installed():
+    prefix = Path(get_package_prefix("chem_apc"))
+    (static,) = prefix.glob("lib/python3*/site-packages/chem_apc/view/static")
+    assert {"index.html", "app.js", "style.css"} <= {p.name for p in static.iterdir()}
 
 
 def test_config_and_manifest_are_installed():

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      150863dc46288c14c88ce5cf461f05661f0bd661d014fa19fb2a49f4427cf29a
+      e9317eb783dfc0635877f59d60b2300f4664e6bbff87e8390a9ede792192522e
     chem_apc.run_status: complete
     chem_apc.scenario: "# A short deterministic hierarchy for the golden bag: the
       reactor + column of section 3.9,\n# rto_node -> mpc_node (linear MPC) -> plant_sim_node,
@@ -70,29 +70,6 @@ rosbag2_bagfile_information:
       type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
         RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-  - message_count: 41
-    topic_metadata:
-      name: /unit/rto/ack
-      offered_qos_profiles:
-      - avoid_ros_namespace_conventions: false
-        deadline:
-          nsec: 854775807
-          sec: 9223372036
-        depth: 0
-        durability: volatile
-        history: unknown
-        lifespan:
-          nsec: 854775807
-          sec: 9223372036
-        liveliness: automatic
-        liveliness_lease_duration:
-          nsec: 854775807
-          sec: 9223372036
-        reliability: reliable
-      serialization_format: cdr
-      type: std_msgs/msg/Float64MultiArray
-      type_description_hash: 
-        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 6
     topic_metadata:
       name: /unit/rto/economics
@@ -165,6 +142,29 @@ rosbag2_bagfile_information:
   - message_count: 41
     topic_metadata:
       name: /unit/mv
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 41
+    topic_metadata:
+      name: /unit/rto/ack
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
