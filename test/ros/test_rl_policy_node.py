@@ -109,7 +109,16 @@ def test_nan_stale_and_out_of_range_measurements_hold_with_a_diagnostic(tmp_path
     back = probe.node.create_publisher(Float64MultiArray, "/cstr/mv_applied", qos.MOVES)
     mv = probe.subscribe(Float64MultiArray, "/cstr/mv", qos.MOVES)
     diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-    assert probe.spin_until(lambda: meas.get_subscription_count() > 0, 30.0)
+    # every endpoint matched, both ways (in a long suite discovery of one lags the others)
+    assert probe.spin_until(
+        lambda: (
+            meas.get_subscription_count() > 0
+            and back.get_subscription_count() > 0
+            and clock.get_subscription_count() > 0
+            and probe.node.count_publishers("/diagnostics") > 0
+        ),
+        30.0,
+    )
     probe.spin_for(0.3)
 
     def statuses():

@@ -56,7 +56,15 @@ def test_a_setpoint_outside_the_trained_range_is_held_then_reported_at_error(
     meas = probe.node.create_publisher(Float64MultiArray, "/cstr/measurements", qos.MEASUREMENTS)
     back = probe.node.create_publisher(Float64MultiArray, "/cstr/mv_applied", qos.MOVES)
     diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-    assert probe.spin_until(lambda: meas.get_subscription_count() > 0, 60.0), node.output()
+    # every endpoint matched, both ways (in a long suite discovery of one lags the others)
+    assert probe.spin_until(
+        lambda: (
+            meas.get_subscription_count() > 0
+            and back.get_subscription_count() > 0
+            and probe.node.count_publishers("/diagnostics") > 0
+        ),
+        60.0,
+    ), node.output()
     probe.spin_for(0.3)
 
     def statuses():
