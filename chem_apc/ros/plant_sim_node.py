@@ -234,8 +234,20 @@ class PlantSimNode(Node):
         if self.rto is not None:
             publishers.append(self.rto.pub)
         enough = all(p.get_subscription_count() >= wanted for p in publishers)
+        enough = enough and self._required_readers_present()
         rto_ready = self.rto is None or self.rto.connected()
         return enough and (not lockstep or (self._controller_connected() and rto_ready))
+
+    def _required_readers_present(self) -> bool:
+        """Every node named in 'required_readers' subscribes to our measurements."""
+        required = self.guard.values["required_readers"]
+        if not required:
+            return True
+        readers = {
+            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in self.get_subscriptions_info_by_topic(self.pub_meas.topic_name)
+        }
+        return all(name in readers for name in required)
 
     def _start(self, lockstep: bool) -> None:
         if lockstep and not self._controller_connected():

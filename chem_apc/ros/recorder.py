@@ -59,6 +59,10 @@ CLOCK_HISTORY = 1000
 soon as a later /clock arrives, so only the last few are ever looked up)."""
 
 
+RECORDER_NODE = "/scenario_recorder"
+"""The recorder's full node name (the plant of a recorded run waits for it: required_readers)."""
+
+
 def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
@@ -113,7 +117,7 @@ class BagRecorder(Node):
     """
 
     def __init__(self, bag_path: Path, namespaces: Sequence[str], storage: str = "mcap") -> None:
-        super().__init__("scenario_recorder")
+        super().__init__(RECORDER_NODE.lstrip("/"))
         self.writer = BagWriterThread(bag_path, storage)
         self.prefixes = tuple(ns.rstrip("/") + "/" for ns in namespaces)
         self.clock_source_ns: list[int] = []  # wall time the plant published each /clock

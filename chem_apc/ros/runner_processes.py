@@ -15,7 +15,7 @@ from pathlib import Path
 
 from chem_apc.errors import ConfigError
 from chem_apc.ros.isolation import default_env
-from chem_apc.ros.recorder import Recording
+from chem_apc.ros.recorder import RECORDER_NODE, Recording
 from chem_apc.ros.runner_scenario import NODE_ROLES, NodeSpec, Scenario, is_plant
 
 STOP_GRACE_S = 15.0
@@ -73,7 +73,13 @@ class NodeProcess:
     """
 
     def __init__(
-        self, spec: NodeSpec, scenario: Path, log_dir: Path, env: dict, min_subscribers: int = 0
+        self,
+        spec: NodeSpec,
+        scenario: Path,
+        log_dir: Path,
+        env: dict,
+        min_subscribers: int = 0,
+        recorded: bool = False,
     ) -> None:
         self.spec = spec
         self.log_path = log_dir / f"{spec.label}.log"
@@ -90,6 +96,8 @@ class NodeProcess:
             cmd += ["-p", "use_sim_time:=true"]
         elif spec.executable == "plant_sim_node" and min_subscribers:
             cmd += ["-p", f"min_subscribers:={min_subscribers}"]
+            if recorded:  # the recorder itself, not any other reader, must be subscribed
+                cmd += ["-p", f"required_readers:=['{RECORDER_NODE}']"]
         self.proc = subprocess.Popen(
             cmd,
             stdout=self._log,

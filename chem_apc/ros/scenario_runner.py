@@ -251,7 +251,16 @@ class _Run:
             readers = measurement_readers(self.scenario, spec.namespace)
             readers += self.recording is not None
             logs = self.out_dir / "logs"
-            self.procs.append(NodeProcess(spec, self.path.resolve(), logs, self.env, readers))
+            self.procs.append(
+                NodeProcess(
+                    spec,
+                    self.path.resolve(),
+                    logs,
+                    self.env,
+                    readers,
+                    recorded=self.recording is not None,
+                )
+            )
 
     def _judge(self, recording: Recording) -> None:
         """What the recording lost, foreign publishers, and the control verdict."""

@@ -85,6 +85,17 @@ PLANT_SPECS = (
         read_only=True,
     ),
     ParamSpec(
+        "required_readers",
+        "string_array",
+        (),
+        "nodes (full names, e.g. '/scenario_recorder') that must subscribe to "
+        "'measurements' before the first step, whoever else does (the scenario runner names "
+        "its recorder: a monitor started beside a run does not make the plant start early), "
+        "or the startup timeout",
+        read_only=True,
+        unique=True,
+    ),
+    ParamSpec(
         "duration",
         "double",
         50.0,
