@@ -22,7 +22,7 @@ at every step against the same NLP with the limit hard.
 
 With ``--only-globalised``: the default's fast path against a revision (``--against``,
 default ``e2c51b7``, the branch point of the globalisation) in the same run, and the user
-plants of ``test/unit/user_plants`` over 3 seeds (:mod:`benchmarks.bench_nmpc_globalised`).
+plants of ``test/unit/user_plants`` over 3 seeds (:mod:`benchmarks.nmpc_globalised`).
 
 Run:  .venv/bin/python -m benchmarks.bench_nmpc [--repeats 5] [--no-write] [--only-globalised]
 """
@@ -39,13 +39,13 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from benchmarks.bench_nmpc_globalised import (
+from benchmarks.nmpc_before import NonlinearMPCBefore
+from benchmarks.nmpc_globalised import (
     failing_steps,
     fast_path_against,
     user_plant_sweep,
 )
-from benchmarks.bench_nmpc_globalised import markdown as globalised_markdown
-from benchmarks.nmpc_before import NonlinearMPCBefore
+from benchmarks.nmpc_globalised import markdown as globalised_markdown
 from benchmarks.report import machine_line, write_section
 from chem_apc.blas import limit_blas_threads
 from chem_apc.control.config import resolve_settings
@@ -789,7 +789,7 @@ def main() -> None:
     global STAGE_SIZE
     STAGE_SIZE = NonlinearMPC(model, settings(model, NP)).nlp_size.as_text()
     chapter = chapter_controller_times(model)
-    from benchmarks.bench_nmpc_probe import hpipm_probe
+    from benchmarks.nmpc_probe import hpipm_probe
 
     probe = hpipm_probe(model)
     end = " ".join(f"{v:.1f}" for v in os.getloadavg())

@@ -1,4 +1,6 @@
-"""Parts of :mod:`benchmarks.bench_nmpc` for the globalised real-time iteration.
+"""Parts of :mod:`benchmarks.bench_nmpc` for the globalised real-time iteration: a module
+that the benchmark imports, not one to run (``python -m benchmarks.bench_nmpc
+--only-globalised`` runs these parts).
 
 - :func:`fast_path_against`: the default's median whole step on the chapter CSTR
   (:mod:`benchmarks.nmpc_fastpath`) in child processes, the working tree's and a
@@ -168,7 +170,7 @@ def markdown(fast: dict | None, rows: list[dict] | None, failing: dict | None = 
             "### Failing steps",
             "",
             "The user van de Vusse reactor from start-up, 20 steps, made to fail "
-            "(`benchmarks/bench_nmpc_globalised.py`, `failing_steps`):",
+            "(`benchmarks/nmpc_globalised.py`, `failing_steps`):",
             "",
             "| settings | failed steps | their median / max time [ms] "
             "| steps restarted by IPOPT | their median / max time [ms] |",
