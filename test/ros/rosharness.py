@@ -161,6 +161,20 @@ def diag_values(status) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
+def get_parameter(probe: Probe, node: str, name: str):
+    """A double or double-array parameter of ``node``, read over its GetParameters service."""
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import GetParameters
+
+    client = probe.node.create_client(GetParameters, f"{node}/get_parameters")
+    assert client.wait_for_service(timeout_sec=20.0)
+    value = probe.call(client.call_async(GetParameters.Request(names=[name]))).values[0]
+    probe.node.destroy_client(client)
+    if value.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+        return list(value.double_array_value)
+    return value.double_value
+
+
 def run_scenario(scenario: Path, out: Path, *args: str, timeout: float = 300.0):
     """``python -m chem_apc.ros.scenario_runner`` on this test run's ROS domain; the
     completed process (stdout, stderr, returncode)."""

@@ -15,9 +15,8 @@ import pytest
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters
 from rosgraph_msgs.msg import Clock
-from rosharness import NodeProc, Probe, diag_values, write_yaml
+from rosharness import NodeProc, Probe, diag_values, get_parameter, write_yaml
 from std_msgs.msg import Float64MultiArray
 from test_mpc_node import INPUTS, OUTPUTS, FakePlant, set_param
 
@@ -110,13 +109,7 @@ class Loop:
         return move, self.statuses("/column/mpc_node", "", start)[-1]
 
     def get(self, node: str, name: str):
-        client = self.probe.node.create_client(GetParameters, f"{node}/get_parameters")
-        assert client.wait_for_service(timeout_sec=20.0)
-        value = self.probe.call(client.call_async(GetParameters.Request(names=[name]))).values[0]
-        self.probe.node.destroy_client(client)
-        if value.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
-            return list(value.double_array_value)
-        return value.double_value
+        return get_parameter(self.probe, node, name)
 
 
 @pytest.fixture(scope="module")

@@ -16,9 +16,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterType
-from rcl_interfaces.srv import GetParameters
-from rosharness import NodeProc, Probe, write_yaml
+from rosharness import NodeProc, Probe, get_parameter, write_yaml
 from std_msgs.msg import Float64MultiArray
 from test_mpc_node import set_param
 
@@ -121,13 +119,7 @@ class Rig:
         ]
 
     def get(self, name: str):
-        client = self.probe.node.create_client(GetParameters, f"{PID_NODE}/get_parameters")
-        assert client.wait_for_service(timeout_sec=20.0)
-        value = self.probe.call(client.call_async(GetParameters.Request(names=[name]))).values[0]
-        self.probe.node.destroy_client(client)
-        if value.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
-            return list(value.double_array_value)
-        return value.double_value
+        return get_parameter(self.probe, PID_NODE, name)
 
 
 @pytest.fixture(scope="module")
