@@ -30,13 +30,13 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.errors import ConfigError
 from chem_apc.ros import qos
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import named_array
 from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
@@ -72,11 +72,14 @@ def _names(msg: Float64MultiArray) -> list[str] | None:
     return names if len(names) == len(msg.data) else None
 
 
-class ApcViewNode(Node):
-    """The bridge between the nodes and the page (see the module docstring)."""
+class ApcViewNode(ManagedNode):
+    """The bridge between the nodes and the page (see the module docstring); configure
+    starts the page's server, cleanup closes it."""
 
     def __init__(self) -> None:
         super().__init__("apc_view_node")
+
+    def configure_node(self) -> None:
         values = VIEW_SCHEMA.validate(overrides_of(self))
         self.guard = ParameterGuard(self, VIEW_SCHEMA, values)
         self.view = ViewState(values["units"], values["history_s"])
@@ -308,11 +311,12 @@ class ApcViewNode(Node):
         ns, _, name = full_name.rpartition("/")
         return (name, ns or "/") in self.get_node_names_and_namespaces()
 
-    def destroy_node(self) -> None:
-        self.server.close()
-        if self.foxglove is not None:
+    def release(self) -> None:
+        server = getattr(self, "server", None)
+        if server is not None:
+            server.close()
+        if getattr(self, "foxglove", None) is not None:
             self.foxglove.close()
-        super().destroy_node()
 
 
 def _kind(value: Any) -> Parameter.Type:

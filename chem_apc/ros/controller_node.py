@@ -29,6 +29,10 @@ A controller node (mpc_node, rl_policy_node, a user's own) is a thin subclass of
 * notes of one diagnostics message are counted, not repeated
   (:class:`~chem_apc.ros.messages.NoteBook`): a flood of bad messages gives one line
   per distinct note with its count;
+* the lifecycle (:class:`~chem_apc.ros.managed.ManagedNode`): configure validates the
+  parameters and builds the controller (:meth:`ControllerNode.configure`), activate starts
+  publishing moves, deactivate stops them; inactive, the node keeps the controller on the
+  plant like ``enabled: false`` does, so activation is bumpless;
 * the ``enabled`` switch: off publishes no moves and re-initialises the controller on each
   measurement from the MV readback, so switching on is bumpless;
 * the safety filter (:class:`~chem_apc.control.safety.SafetyFilter`): every move, held or
@@ -52,9 +56,9 @@ Writing a controller node::
         diagnostic_name = "policy"
 
         def __init__(self) -> None:
-            super().__init__("rl_policy_node")
+            super().__init__("rl_policy_node")   # a managed node, unconfigured
 
-        def configure(self, given: dict) -> ControllerSetup:
+        def configure(self, given: dict) -> ControllerSetup:   # at lifecycle configure
             schema = Schema("rl_policy_node", MY_SPECS + CONTROLLER_NODE_SPECS)
             values = schema.validate(given)
             model = create_model(values["model"])
@@ -66,8 +70,9 @@ Writing a controller node::
             return ControllerSetup(model, policy, schema, values, model.sample_time,
                                    setpoints, lo, hi, rate)
 
-        # optional: apply_changes(changes, values), safety_limits(),
-        # publish_extra(result), extra_diagnostics(result)
+        # optional: configured() (after the base's set-up: extra publishers, a log line),
+        # apply_changes(changes, values), safety_limits(), publish_extra(result),
+        # extra_diagnostics(result)
 
     def main(args=None):
         return run_node(MyPolicyNode, args)
@@ -86,7 +91,6 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import Float64MultiArray
 
@@ -100,6 +104,7 @@ from chem_apc.models.base import ProcessModel
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.feedforward import DISTURBANCE_WAIT_S, feedforward_input
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     NoteBook,
     diagnostic_array,
@@ -141,7 +146,7 @@ class ControllerSetup:
     mv_rate: Sequence[float]
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
     """The ROS side of any :class:`~chem_apc.control.interface.Controller`.
 
     Subclasses implement :meth:`configure` and may override :meth:`apply_changes`,
@@ -160,6 +165,10 @@ class ControllerNode(Node):
 
     def __init__(self, node_name: str) -> None:
         super().__init__(node_name)
+
+    def configure_node(self) -> None:
+        """Lifecycle configure: :meth:`configure`, then the topics, then :meth:`configured`."""
+        node_name = self.get_name()
         setup = self.configure(overrides_of(self))
         missing = [s.name for s in CONTROLLER_NODE_SPECS if s.name not in setup.schema.specs]
         if missing:
@@ -213,8 +222,12 @@ class ControllerNode(Node):
             self.create_timer(self.sample_time * self.model.seconds_per_time_unit, self._on_timer)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady)
+        self.configured()
 
     # ------------------------------------------------------------------ for subclasses
+    def configured(self) -> None:
+        """After the base's set-up at configure: a subclass's extra publishers, its log."""
+
     def configure(self, given: dict[str, Any]) -> ControllerSetup:
         """Validate the given parameters (params file, ``-p``) and build the controller.
 
@@ -469,7 +482,7 @@ class ControllerNode(Node):
         )
         self._filter(result)
         self._publish_diagnostics(result)
-        if self.guard.values["enabled"]:
+        if self.guard.values["enabled"] and self.active:
             self.pub_mv.publish(named_array(self.model.input_names, result.u))
 
     def _filter(self, result: MPCResult) -> None:
@@ -482,12 +495,13 @@ class ControllerNode(Node):
     def _control(self, y: np.ndarray) -> None:
         if self._modes_pending:  # modes from the YAML: held values from the first readback
             self._set_modes(self.modes)
-        if not self.guard.values["enabled"]:
-            # Off: keep the estimate on the plant and the previous move on the current MVs,
-            # so the first step after switching on predicts from here: bumpless.
+        if not self.guard.values["enabled"] or not self.active:
+            # Off or inactive: keep the estimate on the plant and the previous move on the
+            # current MVs, so the first step after switching on predicts from here: bumpless.
             self.controller.initialize(y, self.u_current, **self._disturbances_now())
+            message = "off" if self.active else "inactive (lifecycle): no moves published"
             self._publish_diagnostics(
-                MPCResult(status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), message="off")
+                MPCResult(status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), message=message)
             )
             return
         try:

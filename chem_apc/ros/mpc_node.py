@@ -38,6 +38,8 @@ class MPCNode(ControllerNode):
 
     def __init__(self) -> None:
         super().__init__("mpc_node")
+
+    def configured(self) -> None:
         self.pub_pred = self.create_publisher(Float64MultiArray, "mpc/prediction", qos.PREDICTION)
         self.get_logger().info(
             f"{self.settings.controller} MPC of '{self.model.name}' ready: CVs "

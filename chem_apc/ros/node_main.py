@@ -16,12 +16,11 @@ from rclpy.node import Node
 from chem_apc.blas import limit_blas_threads
 from chem_apc.config.yaml_names import check_params_files
 from chem_apc.errors import ConfigError
+from chem_apc.ros.managed import TRACEBACK_ENV, ManagedNode
 
 EXIT_CONFIG_ERROR = 2
 SHUTDOWN_GRACE_S = 1.0
 """After an executor error, how long to wait for a signal's shutdown of the context [s]."""
-TRACEBACK_ENV = "CHEM_APC_TRACEBACK"
-"""Set to 1 to print the traceback of a start-up error as well as its one-line message."""
 
 
 def shutting_down(grace_s: float = SHUTDOWN_GRACE_S) -> bool:
@@ -125,23 +124,36 @@ def _duplicate_keys(files: list[str]) -> str:
 
 
 def _build(factory: Callable[[], Node], files: list[str] = ()) -> Node | int:
-    """The node, or the exit code of a start-up error (one message naming the params
-    file, no traceback)."""
+    """The node (configured and active if it is a managed node with ``autostart``), or
+    the exit code of a start-up error (one message naming the params file, no traceback)."""
     try:
-        return factory()
-    except ConfigError as exc:
-        return _fatal(_with_files(f"configuration error: {exc}", list(files)))
-    except SystemExit as exc:
-        return _fatal(f"start-up error: code run at start-up exited with {exc.code!r}")
+        node = factory()
     except (KeyboardInterrupt, ExternalShutdownException):
         raise
-    except Exception as exc:  # noqa: BLE001 - every start-up error is one line, exit 2
-        if os.environ.get(TRACEBACK_ENV) == "1":
-            import traceback
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - every start-up error: exit 2
+        return _startup_error(exc, files)
+    if isinstance(node, ManagedNode) and node.autostart:
+        node.trigger_configure()
+        if node.configure_failure is not None:
+            exc = node.configure_failure
+            node.destroy_node()
+            return _startup_error(exc, files)
+        node.trigger_activate()
+    return node
 
-            traceback.print_exc()
-        text = f"start-up error: {type(exc).__name__}: {exc}"
-        return _fatal(f"{_with_files(text, list(files))} (set {TRACEBACK_ENV}=1 for the traceback)")
+
+def _startup_error(exc: BaseException, files: list[str]) -> int:
+    """Print the one ``[FATAL]`` line of a start-up error; its exit code (2)."""
+    if isinstance(exc, ConfigError):
+        return _fatal(_with_files(f"configuration error: {exc}", list(files)))
+    if isinstance(exc, SystemExit):
+        return _fatal(f"start-up error: code run at start-up exited with {exc.code!r}")
+    if os.environ.get(TRACEBACK_ENV) == "1":
+        import traceback
+
+        traceback.print_exception(exc)
+    text = f"start-up error: {type(exc).__name__}: {exc}"
+    return _fatal(f"{_with_files(text, list(files))} (set {TRACEBACK_ENV}=1 for the traceback)")
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:

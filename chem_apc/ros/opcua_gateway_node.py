@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -44,6 +43,7 @@ from chem_apc.plant_io.gateway_config import GATEWAY_SCHEMA, read_password, reso
 from chem_apc.plant_io.gateway_logic import CycleView, GatewayLogic
 from chem_apc.plant_io.tagmap import load_tag_map
 from chem_apc.ros import qos
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     NoteBook,
     diagnostic_array,
@@ -68,11 +68,14 @@ def _share_config() -> Path | None:
         return None
 
 
-class OpcUaGatewayNode(Node):
-    """See the module docstring."""
+class OpcUaGatewayNode(ManagedNode):
+    """See the module docstring. Configure connects to the DCS; inactive, the gateway
+    publishes nothing and writes no move."""
 
     def __init__(self) -> None:
         super().__init__("opcua_gateway_node")
+
+    def configure_node(self) -> None:
         values = GATEWAY_SCHEMA.validate(overrides_of(self))
         self.guard = ParameterGuard(self, GATEWAY_SCHEMA, values, self._on_change)
         self.model = create_model(values["model"], None, values["model_module"])
@@ -170,8 +173,10 @@ class OpcUaGatewayNode(Node):
                 self.client.confirm_timeout_s = float(value)
         return None
 
-    def close(self) -> None:
-        self.client.stop()
+    def release(self) -> None:
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.stop()
 
     # ------------------------------------------------------------------ time
     def _now(self, samples: dict) -> float | None:
@@ -189,6 +194,8 @@ class OpcUaGatewayNode(Node):
         return raw + self._clock_offset
 
     def _on_poll(self) -> None:
+        if not self.active:
+            return
         samples = self.client.latest()
         connected = self.client.connected
         for note in self.client.notes():
@@ -310,6 +317,9 @@ class OpcUaGatewayNode(Node):
             u = parse_named_array(msg, self.model.input_names, "mv")
         except MessageError as exc:
             self.notes.add(str(exc))
+            return
+        if not self.active:
+            self.notes.add("move not written: the gateway is inactive (lifecycle)")
             return
         writes, messages = self.logic.setpoints(u)
         view = self.logic.last_view

@@ -41,11 +41,14 @@ ChangeHook = Callable[[Mapping[str, Any]], "str | None"]
 
 def overrides_of(node: Node) -> dict[str, Any]:
     """The values given to the node (params file, ``-p``), without ROS built-ins."""
+    from chem_apc.ros.managed import MANAGED_PARAMETERS
+
     raw = getattr(node, "_parameter_overrides", {})
     return {
         name: p.value
         for name, p in raw.items()
         if not any(name.startswith(b) for b in ROS_BUILTIN_PREFIXES)
+        and name not in MANAGED_PARAMETERS
     }
 
 

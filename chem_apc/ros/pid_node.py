@@ -40,7 +40,6 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.control.pid import PID, PIDTuning
@@ -57,6 +56,7 @@ from chem_apc.models import create_model
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.handshake import RTOHandshake
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     diagnostic_array,
     diagnostic_status,
@@ -72,11 +72,13 @@ SETPOINT_MARGIN = 0.0
 the loop cannot hold the plant anywhere else."""
 
 
-class PIDNode(Node):
-    """See the module docstring."""
+class PIDNode(ManagedNode):
+    """See the module docstring. Inactive, it relays and moves nothing."""
 
     def __init__(self) -> None:
         super().__init__("pid_node")
+
+    def configure_node(self) -> None:
         values = PID_NODE_SCHEMA.validate(overrides_of(self))
         self.model = create_model(
             values["model"], None, values["model_module"], values["model_file"]
@@ -223,6 +225,8 @@ class PIDNode(Node):
             self._answer(y)
 
     def _on_plant(self, msg: Float64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             y = parse_named_array(msg, self.model.output_names, "plant measurements")
         except MessageError as exc:

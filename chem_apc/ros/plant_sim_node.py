@@ -39,7 +39,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
@@ -48,6 +47,7 @@ from chem_apc.errors import MessageError, SolverError
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.handshake import RTOHandshake
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     NoteBook,
     diagnostic_array,
@@ -76,16 +76,18 @@ def _sim_time_msg(seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-class PlantSimNode(Node):
-    """The plant simulator as a ROS node (see module docstring)."""
+class PlantSimNode(ManagedNode):
+    """The plant simulator as a managed ROS node (see module docstring): configure builds
+    the simulator and its topics, activate starts stepping (once its readers are there),
+    deactivate pauses it (no step, no message) until it is activated again."""
 
     def __init__(self) -> None:
         super().__init__("plant_sim_node")
+
+    def configure_node(self) -> None:
         schema, values, self.model = plant_schema_for(overrides_of(self))
         self.sim = simulator_from_config(self.model, values)
         self.guard = ParameterGuard(self, schema, values, self._on_change)
-        self.finished = False
-        self.exit_code = 0
         self.steps_total = int(round(values["duration"] / self.sim.dt))
         self.u_latest = self.sim.u.copy()
         self.awaiting_since: float | None = None
@@ -136,6 +138,13 @@ class PlantSimNode(Node):
             f"{self.model.time_unit}, {self.steps_total} steps"
         )
 
+    def on_activated(self) -> None:
+        now = time.monotonic()
+        if not self.started:  # 'startup_timeout_s' counts from activation
+            self.created_wall, self.ready_since = now, None
+        elif self.awaiting_since is not None:  # paused while waiting: a fresh timeout
+            self.awaiting_since = now
+
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict) -> str | None:
         for name, value in changes.items():
@@ -179,7 +188,8 @@ class PlantSimNode(Node):
             )
             u = self.u_latest.copy()
         self.u_latest = u
-        if self.guard.values["mode"] == "lockstep" and self.awaiting_since is not None:
+        lockstep = self.guard.values["mode"] == "lockstep"
+        if lockstep and self.active and self.awaiting_since is not None:
             self._advance(u)
 
     def _mv_arrived(self) -> None:
@@ -261,7 +271,7 @@ class PlantSimNode(Node):
         self._publish_step()
 
     def _on_poll(self) -> None:
-        if self.finished:
+        if self.finished or not self.active:
             return
         now = time.monotonic()
         lockstep = self.guard.values["mode"] == "lockstep"

@@ -248,8 +248,8 @@ class BagRecorder(Node):
 
     def unrecorded_topics(self, node_name: str, namespace: str) -> list[str]:
         """Wanted topics the node publishes that the recorder is not matched with yet
-        (the plant's own ``measurements`` excepted: the plant waits for its readers
-        itself; a relay's, such as pid_node's, are waited for here)."""
+        (matched on the recorder's side: its reader has seen the writer, so the next
+        message reaches the bag)."""
         published = self._published_by(node_name, namespace)
         if published is None:
             return [f"{namespace.rstrip('/')}/{node_name} (not discovered yet)"]
@@ -258,7 +258,6 @@ class BagRecorder(Node):
             for topic in published
             if self.wanted(topic)
             and topic not in self._refused
-            and not (node_name == "plant_sim_node" and topic.endswith("/measurements"))
             and self.matched_publishers(topic) < 1
         ]
 

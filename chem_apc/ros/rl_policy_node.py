@@ -45,6 +45,8 @@ class RLPolicyNode(ControllerNode):
 
     def __init__(self) -> None:
         super().__init__("rl_policy_node")
+
+    def configured(self) -> None:
         policy = self._policy_controller().policy
         ranges = ", ".join(
             f"{cv} in [{lo:g}, {hi:g}]" for cv, (lo, hi) in policy.setpoint_range.items()

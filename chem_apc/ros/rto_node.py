@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.control.result import DiagnosticLevel
@@ -50,6 +49,7 @@ from chem_apc.optimization.economic import EconomicStatus
 from chem_apc.optimization.rto import RTOExecution
 from chem_apc.ros import qos
 from chem_apc.ros.disturbance_feed import MeasuredDisturbances
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     diagnostic_array,
     diagnostic_status,
@@ -68,11 +68,13 @@ STATUS_CODE = {
 REOPTIMIZE_ON = ("limit_names", "limit_lower", "limit_upper", "disturbances", "max_target_move")
 
 
-class RTONode(Node):
-    """See the module docstring."""
+class RTONode(ManagedNode):
+    """See the module docstring. Inactive, it neither optimises nor acknowledges."""
 
     def __init__(self) -> None:
         super().__init__("rto_node")
+
+    def configure_node(self) -> None:
         schema, values, self.model = rto_schema_for(overrides_of(self))
         self.feed = MeasuredDisturbances(
             self.model,
@@ -191,6 +193,8 @@ class RTONode(Node):
         return self.rto.reoptimize(d)
 
     def _on_measurement(self, msg: Float64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             y = parse_named_array(msg, self.model.output_names, "measurements")
         except MessageError as exc:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from chem_apc.errors import ConfigError
 from chem_apc.ros.isolation import default_env
-from chem_apc.ros.recorder import RECORDER_NODE, Recording
+from chem_apc.ros.recorder import Recording
 from chem_apc.ros.runner_scenario import NODE_ROLES, NodeSpec, Scenario, is_plant
 
 STOP_GRACE_S = 15.0
@@ -79,7 +79,6 @@ class NodeProcess:
         log_dir: Path,
         env: dict,
         min_subscribers: int = 0,
-        recorded: bool = False,
     ) -> None:
         self.spec = spec
         self.log_path = log_dir / f"{spec.label}.log"
@@ -91,13 +90,13 @@ class NodeProcess:
             f"__ns:={spec.namespace}",
             "--params-file",
             str(scenario),
+            "-p",
+            "autostart:=false",  # the runner drives the lifecycle (runner_lifecycle)
         ]
         if not is_plant(spec):
             cmd += ["-p", "use_sim_time:=true"]
         elif spec.executable == "plant_sim_node" and min_subscribers:
             cmd += ["-p", f"min_subscribers:={min_subscribers}"]
-            if recorded:  # the recorder itself, not any other reader, must be subscribed
-                cmd += ["-p", f"required_readers:=['{RECORDER_NODE}']"]
         self.proc = subprocess.Popen(
             cmd,
             stdout=self._log,
@@ -118,6 +117,20 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             return False
         return True
+
+    @property
+    def fqn(self) -> str:
+        """The node's full name (``/cstr/mpc_node``)."""
+        return f"{self.spec.namespace.rstrip('/')}/{self.spec.executable}"
+
+    def log_lines(self, needle: str) -> list[str]:
+        """The lines of the node's log that hold ``needle``."""
+        self._log.flush()
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return []
+        return [line.strip() for line in lines if needle in line]
 
     def fatal_line(self) -> str:
         """': <the last [FATAL] line of the node's log>', or ''."""

@@ -43,6 +43,7 @@ from pathlib import Path
 from chem_apc.errors import ConfigError
 from chem_apc.ros.isolation import DomainLease
 from chem_apc.ros.recorder import Recording
+from chem_apc.ros.runner_lifecycle import bring_up
 from chem_apc.ros.runner_processes import (
     ISOLATION_KEYS,
     LAST_ANSWER_TIMEOUT_S,
@@ -57,7 +58,6 @@ from chem_apc.ros.runner_processes import (
 from chem_apc.ros.runner_recording import (
     MATCH_TIMEOUT_S,
     missed_steps,
-    wait_until_recorded,
     write_reports,
 )
 from chem_apc.ros.runner_scenario import (
@@ -219,7 +219,7 @@ class _Run:
         try:
             self._start_nodes(stop)
             started = time.monotonic()
-            if not stop.event.is_set():
+            if not stop.event.is_set() and not outcome.failures:
                 outcome.failures = wait_for_plant(procs, timeout_s, stop)
             plants = [p for p in procs if is_plant(p.spec)]
             timed_out = (
@@ -243,24 +243,17 @@ class _Run:
         return outcome
 
     def _start_nodes(self, stop: StopRequest) -> None:
+        """Start every node's process (unconfigured, ``autostart: false``), then drive
+        their lifecycles: configure all in start order, activate all in that order, the
+        plant last once the recorder reads every topic (:func:`bring_up`)."""
         for spec in self.scenario.nodes:
             if stop.event.is_set():
-                break
-            if is_plant(spec) and self.recording is not None:
-                wait_until_recorded(self.recording, self.procs, stop)
+                return
             readers = measurement_readers(self.scenario, spec.namespace)
             readers += self.recording is not None
             logs = self.out_dir / "logs"
-            self.procs.append(
-                NodeProcess(
-                    spec,
-                    self.path.resolve(),
-                    logs,
-                    self.env,
-                    readers,
-                    recorded=self.recording is not None,
-                )
-            )
+            self.procs.append(NodeProcess(spec, self.path.resolve(), logs, self.env, readers))
+        self.outcome.failures += bring_up(self.procs, self.recording, stop)
 
     def _judge(self, recording: Recording) -> None:
         """What the recording lost, foreign publishers, and the control verdict."""

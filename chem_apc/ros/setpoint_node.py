@@ -12,24 +12,30 @@ plant_sim_node's ``setpoint_schedule``, in step with the plant's time.)
 from __future__ import annotations
 
 import numpy as np
-from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.config.setpoint import SETPOINT_SCHEMA
 from chem_apc.ros import qos
+from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import named_array
 from chem_apc.ros.node_main import run_node
 from chem_apc.ros.params import ParameterGuard, overrides_of
 
 
-class SetpointNode(Node):
+class SetpointNode(ManagedNode):
+    """Latched setpoints, published on activate and on every change while active."""
+
     def __init__(self) -> None:
         super().__init__("setpoint_node")
+
+    def configure_node(self) -> None:
         values = SETPOINT_SCHEMA.validate(overrides_of(self))
         self.guard = ParameterGuard(self, SETPOINT_SCHEMA, values, self._on_change)
         self.names = tuple(values["names"])
         self.current = np.array(values["setpoints"], float)
         self.pub = self.create_publisher(Float64MultiArray, values["topic"], qos.SETPOINTS)
+
+    def on_activated(self) -> None:
         self._publish()
 
     def _publish(self) -> None:
@@ -40,7 +46,8 @@ class SetpointNode(Node):
     def _on_change(self, changes: dict) -> str | None:
         if "setpoints" in changes:
             self.current = np.array(changes["setpoints"], float)
-            self._publish()
+            if self.active:
+                self._publish()
         return None
 
 

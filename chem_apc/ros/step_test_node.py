@@ -31,6 +31,8 @@ class StepTestNode(ControllerNode):
 
     def __init__(self) -> None:
         super().__init__("step_test_node")
+
+    def configured(self) -> None:
         s = self.controller.settings
         self.get_logger().info(
             f"step test of '{self.model.name}' ready: MVs {list(s.test_mvs)} +- "

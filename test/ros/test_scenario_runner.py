@@ -45,11 +45,14 @@ def test_a_failing_node_fails_the_run_and_is_named(tmp_path):
     )
     proc = run(write_yaml(tmp_path / "bad.yaml", text), tmp_path / "out")
     assert proc.returncode == 1
-    assert "column_mpc_node exited early with code 2" in proc.stderr
+    # the runner configures its nodes over the lifecycle service: a refused configure
+    # names the node and the reason its log gives
+    failed = "column_mpc_node configure failed: configuration error: "
+    assert failed in proc.stderr and "unknown parameter(s) ['bogus_key']" in proc.stderr
     log = (tmp_path / "out" / "logs" / "column_mpc_node.log").read_text()
     assert "unknown parameter(s) ['bogus_key']" in log
     status = read_bag(tmp_path / "out" / "bag").run_status  # what exit 1 says, never complete
-    assert status.startswith("failed: column_mpc_node exited early with code 2"), status
+    assert status.startswith(f"failed: {failed}"), status
 
 
 def test_an_out_folder_that_holds_files_is_refused_with_one_line(tmp_path):
