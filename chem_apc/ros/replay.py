@@ -277,7 +277,8 @@ def replay(
     logs = Path(log_dir or tempfile.mkdtemp(prefix="chem_apc_replay_"))
     logs.mkdir(parents=True, exist_ok=True)
     replayer = _Replayer(golden, answered, fqns)
-    procs = [NodeProcess(n, spec.path.resolve(), logs, dict(os.environ)) for n in nodes]
+    env = dict(os.environ)
+    procs = [NodeProcess(n, spec.path.resolve(), logs, env, autostart=True) for n in nodes]
     outcome = ReplayOutcome(RegressionResult(), logs=[p.log_path for p in procs])
     try:
         if not replayer.spin_until(replayer.matched, MATCH_TIMEOUT_S):

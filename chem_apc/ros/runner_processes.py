@@ -66,7 +66,8 @@ def _die_with_parent(parent_pid: int):
 
 
 class NodeProcess:
-    """One node of the scenario in its own process, with its log in ``log_dir``.
+    """One node of the scenario in its own process, with its log in ``log_dir``; with
+    ``autostart`` false (the runner's) it waits unconfigured for its lifecycle driver.
 
     The node is in a process group of its own (a Ctrl-C in the terminal reaches only the
     runner, which stops the nodes in order) and dies with the runner (PR_SET_PDEATHSIG).
@@ -79,6 +80,7 @@ class NodeProcess:
         log_dir: Path,
         env: dict,
         min_subscribers: int = 0,
+        autostart: bool = False,
     ) -> None:
         self.spec = spec
         self.log_path = log_dir / f"{spec.label}.log"
@@ -91,7 +93,8 @@ class NodeProcess:
             "--params-file",
             str(scenario),
             "-p",
-            "autostart:=false",  # the runner drives the lifecycle (runner_lifecycle)
+            # false: the runner drives the lifecycle (runner_lifecycle)
+            f"autostart:={str(autostart).lower()}",
         ]
         if not is_plant(spec):
             cmd += ["-p", "use_sim_time:=true"]

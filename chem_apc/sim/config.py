@@ -88,10 +88,10 @@ PLANT_SPECS = (
         "required_readers",
         "string_array",
         (),
-        "nodes (full names, e.g. '/scenario_recorder') that must subscribe to "
-        "'measurements' before the first step, whoever else does (the scenario runner names "
-        "its recorder: a monitor started beside a run does not make the plant start early), "
-        "or the startup timeout",
+        "nodes (full names, e.g. '/my_recorder') that must subscribe to 'measurements' "
+        "before the first step, whoever else does (a monitor started beside a run does not "
+        "make the plant start early), or the startup timeout; the scenario runner needs "
+        "none: it activates the plant once its recorder reads every topic",
         read_only=True,
         unique=True,
     ),
