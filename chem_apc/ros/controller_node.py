@@ -39,7 +39,11 @@ A controller node (mpc_node, rl_policy_node, a user's own) is a thin subclass of
   solved, passes MV bounds, rate limits and out-of-service holds before it is published;
   its interventions go into the result and ``/diagnostics``;
 * per-variable modes (``cv_out_of_objective``, ``mv_out_of_service``) and the target
-  source (``target_source``), live through the parameter service;
+  source (``target_source``), live through the parameter service; the operator's
+  services ``~/enable``, ``~/cv/<name>/in_objective``, ``~/mv/<name>/in_service``
+  (``std_srvs/SetBool``, :mod:`chem_apc.ros.operator_services`) set the same parameters;
+  a ``setpoints`` change is refused, naming the owner, while another source owns the
+  targets;
 * the parameter guard: every parameter declared from the node's core schema, every
   change validated, a refusal returned with its reason to ``ros2 param set``.
 
@@ -113,6 +117,7 @@ from chem_apc.ros.messages import (
     parse_named_array,
     parse_named_subset,
 )
+from chem_apc.ros.operator_services import OperatorServices
 from chem_apc.ros.params import ParameterGuard, overrides_of
 
 MODE_PARAMETERS = ("cv_out_of_objective", "mv_out_of_service")
@@ -222,6 +227,7 @@ class ControllerNode(ManagedNode):
             self.create_timer(self.sample_time * self.model.seconds_per_time_unit, self._on_timer)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog, clock=steady)
+        OperatorServices(self, self.cv_names, self.model.input_names)
         self.configured()
 
     # ------------------------------------------------------------------ for subclasses
@@ -311,6 +317,25 @@ class ControllerNode(ManagedNode):
                 "pick one with 'target_source'"
             )
 
+    def _targets_owner(self) -> str | None:
+        """Why the operator may not set 'setpoints' now (the targets have another owner:
+        'rto' or 'schedule', or a node publishing the active target topic), else None."""
+        source = self._target_source
+        if source == "operator":
+            return None
+        topic = self._target_sub.topic_name
+        owners = sorted(
+            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in self.get_publishers_info_by_topic(topic)
+        )
+        if not owners and source == "setpoints":
+            return None  # nobody publishes the targets: the parameter is the operator's
+        by = ", ".join(owners) if owners else f"the '{source}' source"
+        return (
+            f"'setpoints' refused: the targets are owned by {by} (target_source '{source}', "
+            f"topic '{topic}'); set target_source to 'operator' to set them by hand"
+        )
+
     def target_problems(self, setpoints: Sequence[float], mv_targets=None) -> list[str]:
         """Why CV setpoints (and MV targets, NaN = none) are implausible; [] if they are not.
 
@@ -335,6 +360,8 @@ class ControllerNode(ManagedNode):
     # ------------------------------------------------------------------ parameters
     def _on_change(self, changes: dict[str, Any]) -> str | None:
         values = {**self.guard.values, **changes}
+        if "setpoints" in changes and (owner := self._targets_owner()):
+            return owner
         if len(changes.get("setpoints", ())) == len(self.cv_names):
             problems = self.target_problems(changes["setpoints"])
             if problems:

@@ -104,9 +104,7 @@ def test_a_node_goes_through_its_lifecycle_over_the_services(launch, probe, tmp_
     assert goals[-2:] == ["shuttingdown", "finalized"], goals
 
 
-def test_a_refused_configure_leaves_the_node_unconfigured_with_the_reason(
-    launch, probe, tmp_path
-):
+def test_a_refused_configure_leaves_the_node_unconfigured_with_the_reason(launch, probe, tmp_path):
     bad = MPC.replace("    controller: linear\n", "    controller: linear\n    bogus_key: 1.0\n")
     proc = launch(
         "mpc_node",
