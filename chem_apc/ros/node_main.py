@@ -16,6 +16,7 @@ from rclpy.node import Node
 from chem_apc.blas import limit_blas_threads
 from chem_apc.config.yaml_names import check_params_files
 from chem_apc.errors import ConfigError
+from chem_apc.ros.executors import executor_name, make_executor
 from chem_apc.ros.managed import TRACEBACK_ENV, ManagedNode
 
 EXIT_CONFIG_ERROR = 2
@@ -170,6 +171,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     argv = args if args is not None else sys.argv
     try:
         limit_blas_threads()
+        executor_name()  # a mistyped CHEM_APC_EXECUTOR: one line, exit 2
         check_params_files(argv)  # before rcl reads an unquoted 'y' as true
     except ConfigError as exc:
         return _fatal(f"configuration error: {exc}")
@@ -190,8 +192,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if isinstance(built, int):
             return built
         node = built
+        executor = make_executor()
+        executor.add_node(node)
         while rclpy.ok() and not getattr(node, "finished", False):
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         code = int(getattr(node, "exit_code", 0))
     except ConfigError as exc:
         code = _fatal(f"configuration error: {exc}")
