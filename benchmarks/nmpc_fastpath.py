@@ -3,7 +3,8 @@
 the default settings. Written against the API that ``e2c51b7`` already had, so that
 ``bench_nmpc --against REV`` runs it in a child process under that revision's tree, in
 turn with the working tree's, and compares the median whole steps measured in the same
-run. Prints one JSON line: the step times [s] and the number of failed steps.
+run. Prints one JSON line: the step times [s], the number of failed steps and, where the
+tree has them, the globalised solves per reason.
 
 Run:  python -m benchmarks.nmpc_fastpath   (from the tree to measure)
 """
@@ -64,7 +65,9 @@ def main() -> None:
         failed += not r.success
         u = r.u
         y = sim.step(u).y
-    print(json.dumps({"step_s": steps, "failed": failed}))
+    globaliser = getattr(mpc, "globaliser", None)  # (none before the globalisation)
+    counts = dict(globaliser.counts) if globaliser is not None else {}
+    print(json.dumps({"step_s": steps, "failed": failed, "counts": counts}))
 
 
 if __name__ == "__main__":

@@ -46,12 +46,14 @@ def fast_path_against(revision: str, repeats: int) -> dict:
         with tarfile.open(archive) as tar:
             tar.extractall(Path(tmp) / "tree", filter="data")
         old_tree = Path(tmp) / "tree"
-        now, old = [], []
+        now, old, counts = [], [], {}
         for _ in range(repeats):
             for tree, log in ((REPO, now), (old_tree, old)):
                 run = _child(tree)
                 log.append((float(np.median(run["step_s"])) * 1e3, run["failed"]))
-    return {"revision": revision, "now": now, "old": old}
+                if tree is REPO:
+                    counts = run.get("counts", {})  # (the same every repeat: one seed)
+    return {"revision": revision, "now": now, "old": old, "counts": counts}
 
 
 def user_plant_sweep(seeds=(0, 1, 2)) -> list[dict]:
@@ -62,7 +64,9 @@ def user_plant_sweep(seeds=(0, 1, 2)) -> list[dict]:
     rows = []
     cases = [(name, sc, {}) for name, sc in plants.SCENARIOS.items()]
     washout = plants.SCENARIOS["washout_chemostat"]
-    cases.append(("washout_chemostat, rti_residual newton", washout, {"rti_residual": "newton"}))
+    for measure in ("gaps", "newton"):  # the other residuals, where they differ
+        extra = {"rti_residual": measure}
+        cases.append((f"washout_chemostat, rti_residual {measure}", washout, extra))
     for name, sc, extra in cases:
         for seed in seeds:
             ref = plants.run(sc, seed, nlp_solver="ipopt", nlp_solver_options="{tol: 1.0e-10}")
@@ -138,7 +142,9 @@ def markdown(fast: dict | None, rows: list[dict] | None, failing: dict | None = 
             f"{np.median(old):.3f} ms at `{fast['revision']}` (ratio {ratio:.3f}; per-repeat "
             f"now {', '.join(f'{m:.3f}' for m in now)}; then "
             f"{', '.join(f'{m:.3f}' for m in old)}); failed steps now "
-            f"{sum(f for _, f in fast['now'])}, then {sum(f for _, f in fast['old'])}.",
+            f"{sum(f for _, f in fast['now'])}, then {sum(f for _, f in fast['old'])}. "
+            f"Globalised solves now (each run of 100 steps): "
+            f"{', '.join(f'{k} {v}' for k, v in sorted(fast.get('counts', {}).items()))}.",
             "",
         ]
     if rows:

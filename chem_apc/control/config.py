@@ -225,7 +225,8 @@ MPC_SPECS = (
         "ipopt",
         "nonlinear MPC 'rti_condensed', 'rti', 'sqp_rti': 'ipopt' solves a cold start, a "
         "restart after a failure, a step whose targets moved (see target_tolerance) or "
-        "whose real-time step exceeds rti_residual_tolerance to convergence by IPOPT "
+        "whose real-time step's KKT residual exceeds its tolerance (rti_residual) to "
+        "convergence by IPOPT "
         "before the real-time iterations go on; 'none': the real-time iteration alone",
         choices=("ipopt", "none"),
         read_only=True,
@@ -242,12 +243,25 @@ MPC_SPECS = (
     ParamSpec(
         "rti_residual",
         "string",
-        "gaps",
+        "dual",
         "nonlinear MPC: the KKT residual compared with rti_residual_tolerance: 'gaps' (the "
-        "shooting gaps after the real-time step, one function call) or 'newton' (also the "
-        "next Newton-type step from it, one more QP a step: catches dual residuals too)",
-        choices=("gaps", "newton"),
+        "shooting gaps after the real-time step, one function call), 'dual' (the gaps and, "
+        "against rti_dual_tolerance, the reduced gradient of the Lagrangian at the new "
+        "iterate with the QP's multipliers, as the step it asks for: one function call, "
+        "'rti_condensed' only, the gaps alone elsewhere) or 'newton' (also the next "
+        "Newton-type step from it, one more QP a step)",
+        choices=("gaps", "dual", "newton"),
         read_only=True,
+    ),
+    ParamSpec(
+        "rti_dual_tolerance",
+        "double",
+        1.0e-2,
+        "nonlinear MPC, rti_residual 'dual': largest dual residual after a real-time "
+        "iteration accepted without a globalised solve (the Lagrangian's reduced gradient "
+        "at the new iterate over the Gauss-Newton Hessian's diagonal, per move)",
+        "fraction of scale",
+        lower=0.0,
     ),
     ParamSpec(
         "qp_max_iterations",
@@ -405,7 +419,8 @@ class MPCSettings:
     target_tolerance: float = 3.0e-3
     rti_globalisation: str = "ipopt"
     rti_residual_tolerance: float = 1.0e-3
-    rti_residual: str = "gaps"
+    rti_residual: str = "dual"
+    rti_dual_tolerance: float = 1.0e-2
     qp_max_iterations: int = 1000
     measured_disturbances: tuple[str, ...] = ()
 
@@ -502,6 +517,7 @@ def resolve_settings(model: ProcessModel, values: Mapping[str, Any]) -> MPCSetti
         rti_globalisation=v["rti_globalisation"],
         rti_residual_tolerance=v["rti_residual_tolerance"],
         rti_residual=v["rti_residual"],
+        rti_dual_tolerance=v["rti_dual_tolerance"],
         qp_max_iterations=v["qp_max_iterations"],
     )
     _check_physical(model, s)

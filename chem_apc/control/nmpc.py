@@ -23,8 +23,10 @@ Each :meth:`NonlinearMPC.step` runs
    convergence (``ipopt``, ``fatrop``, ``sqp``). A real-time iteration is globalised
    (:mod:`chem_apc.control.nmpc_globalise`): a cold start, a restart after a failure, a
    step whose setpoints, MV targets, measured disturbances or limits moved, or whose KKT
-   residual after the real-time iteration exceeds ``rti_residual_tolerance`` is solved
-   to convergence by IPOPT, and the real-time iterations go on from its solution.
+   residual after the real-time iteration (the shooting gaps against
+   ``rti_residual_tolerance``; by default also the dual residual against
+   ``rti_dual_tolerance``) is too large is solved to convergence by IPOPT, and the
+   real-time iterations go on from its solution.
 
 The prediction holds this sample's measured disturbances constant over the horizon (the
 NLP's ``d`` parameter), so a measured step moves the target and the plan at once.
@@ -203,6 +205,8 @@ class NonlinearMPC(PredictiveController):
             ),
             settings.max_iterations,
             settings.rti_residual,
+            settings.rti_dual_tolerance,
+            self.problem.solver,
         )
         self._failed_before = False
         self.policy = FallbackPolicy(
@@ -264,6 +268,7 @@ class NonlinearMPC(PredictiveController):
             settings.rti_residual_tolerance,
             settings.target_tolerance,
             changed=_problem_changed(before, settings),
+            dual_tolerance=settings.rti_dual_tolerance,
         )
         self._bounds_cache = self._limits_cache = self._repeated = None
 
@@ -492,10 +497,11 @@ class NonlinearMPC(PredictiveController):
         sol = backend.solve(w0, warm[1], warm[2], p, *bounds, cold=cold)
         if not g.enabled:
             return sol
-        if sol.success and not g.residual_too_large(sol, p, bounds, backend):
+        why = g.residual_reason(sol, p, bounds, backend) if sol.success else "restart"
+        if not why:
             return sol
         start = sol.x if sol.success else w0  # (after a failed RTI, from the warm start)
-        redo = g.solve("residual" if sol.success else "restart", start, warm[1], warm[2], p, bounds)
+        redo = g.solve(why, start, warm[1], warm[2], p, bounds)
         if redo.success or not sol.success:
             return _added(redo, sol)
         return _added(sol, redo)  # IPOPT failed but the RTI step is a valid QP step

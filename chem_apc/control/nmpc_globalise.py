@@ -23,17 +23,28 @@ The triggers, each a :class:`Globaliser` ``reason``:
 ``residual``
     the KKT residual after the real-time iteration exceeds ``rti_residual_tolerance``.
     The QP's step meets the KKT conditions of the NLP's linearisation exactly; what is
-    left at the new iterate is the linearisation's error. It is measured where it shows
-    first and costs one function call: the shooting gaps (the dynamics' equality rows,
-    scaled states) at the new iterate, ``max |x_k+1 - F(x_k, u_k)|``. Zero for a linear
-    plant whatever the size of the step (the feedback of a large disturbance is exact
-    there), large where the model's curvature made the step wrong, as in Gauss-Newton
-    steps that cycle. The gaps are the primal part of the residual; the dual part shows
-    where the active set or the curvature changes under a still linear-looking model
-    (a bound kept two steps too long near washout). ``rti_residual: newton`` measures
-    that too, as the size of the next Newton-type step from the new iterate (the
-    Newton distance to the KKT point): one more QP a step, and on a noisy plant most steps
-    then globalised (the chapter CSTR: a median step of 5-6 ms against under 1.5 ms).
+    left at the new iterate is the linearisation's error. Its primal part is measured
+    where it shows first: the shooting gaps (the dynamics' equality rows, scaled states)
+    at the new iterate, ``max |x_k+1 - F(x_k, u_k)|``. Zero for a linear plant whatever
+    the size of the step (the feedback of a large disturbance is exact there), large
+    where the model's curvature made the step wrong, as in Gauss-Newton steps that
+    cycle. ``rti_residual: newton`` measures the whole residual instead, as the size of
+    the next Newton-type step from the new iterate (the Newton distance to the KKT
+    point): one more QP a step, and on a noisy plant most steps then globalised (the
+    chapter CSTR: a median step of 5-6 ms against under 1.5 ms);
+``dual residual``
+    (``rti_residual: dual``, the default; ``rti_condensed`` only) the gaps are within
+    their tolerance, but the dual part of the KKT residual exceeds
+    ``rti_dual_tolerance``: the reduced gradient of the Lagrangian at the new iterate,
+    with the QP's multipliers of the bounds and inequality rows and the equalities' from
+    its stationarity along the dynamics linearised at the new iterate, per move divided
+    by the QP's Gauss-Newton curvature in it (the step it asks for, scaled units). The
+    gaps see the linearisation's error only along the step taken: a move held at its
+    bound takes no step, so where the plant's sensitivity to it changed (near washout,
+    the MV's lower bound kept two steps longer than IPOPT, gaps below 4e-4) only the
+    dual part shows it. One CasADi call that returns the gaps too
+    (:meth:`~chem_apc.control.rti_condensed.CondensedRTIBackend.kkt_residual`: reverse
+    sweeps over the stages, no extra QP).
 
 With ``rti_globalisation: none`` nothing of this runs (the real-time iteration alone, a
 cold start iterated as before).
@@ -72,8 +83,11 @@ class Globaliser:
             disturbances), in the order of :meth:`reason`'s ``key``.
         max_iterations: the settings' solver iteration limit (IPOPT gets the lower of
             it and :data:`MAX_ITERATIONS`).
-        measure: ``gaps`` (the shooting gaps) or ``newton`` (also the next QP step's
-            size: ``rti_residual``).
+        measure: ``gaps`` (the shooting gaps), ``dual`` (the gaps and the dual residual,
+            ``rti_condensed`` only: elsewhere the gaps) or ``newton`` (also the next QP
+            step's size): ``rti_residual``.
+        dual_tolerance: largest dual residual accepted as it is (``rti_dual_tolerance``).
+        solver: the backend (``dual`` builds its KKT-residual function here).
     """
 
     def __init__(
@@ -87,10 +101,18 @@ class Globaliser:
         key_scale: np.ndarray,
         max_iterations: int = MAX_ITERATIONS,
         measure: str = "gaps",
+        dual_tolerance: float = 1e-2,
+        solver=None,
     ) -> None:
         self.enabled = backend in RTI_BACKENDS and mode == "ipopt"
-        # (sqp_rti has no separate QP step to take: its residual is the gaps alone)
-        self.measure = measure if backend in ("rti", "rti_condensed") else "gaps"
+        # (sqp_rti has no separate QP step to take: its residual is the gaps alone; the
+        # dual residual needs the condensed backend's equality structure)
+        usable = {"newton": ("rti", "rti_condensed"), "dual": ("rti_condensed",)}
+        self.measure = measure if backend in usable.get(measure, RTI_BACKENDS) else "gaps"
+        if self.measure == "dual" and not hasattr(solver, "enable_dual_residual"):
+            self.measure = "gaps"  # (no backend given to compute it)
+        if self.enabled and self.measure == "dual":
+            solver.enable_dual_residual()
         self._nlp = {k: nlp[k] for k in ("x", "p", "f", "g")}
         self._solver = None
         self._max_iterations = min(int(max_iterations), MAX_ITERATIONS)
@@ -101,8 +123,13 @@ class Globaliser:
             settings = NLPBackendSettings("ipopt", max_iterations=self._max_iterations)
             self._solver = build_nlp_backend("nmpc_globalised", self._nlp, settings)
         self.last_residual = float("nan")
-        """The KKT residual of the last real-time iteration (its shooting gaps)."""
+        """The KKT residual of the last real-time iteration (its shooting gaps; with
+        ``newton``, the larger of them and the next step)."""
+        self.last_dual = float("nan")
+        """With ``dual``: the dual residual of the last real-time iteration (NaN where the
+        gaps already exceeded their tolerance)."""
         self.residual_tolerance = float(residual_tolerance)
+        self.dual_tolerance = float(dual_tolerance)
         self.tolerance = float(tolerance)
         self._key_scale = np.asarray(key_scale, float)
         self._last_key: np.ndarray | None = None
@@ -110,10 +137,18 @@ class Globaliser:
         self.counts: dict[str, int] = {}
         """Globalised solves per reason, since the controller was built."""
 
-    def retune(self, residual_tolerance: float, tolerance: float, changed: bool) -> None:
+    def retune(
+        self,
+        residual_tolerance: float,
+        tolerance: float,
+        changed: bool,
+        dual_tolerance: float | None = None,
+    ) -> None:
         """New tolerances; with ``changed`` (a limit or weight moved) the next step
         counts as moved targets."""
         self.residual_tolerance, self.tolerance = float(residual_tolerance), float(tolerance)
+        if dual_tolerance is not None:
+            self.dual_tolerance = float(dual_tolerance)
         self.settings_changed = self.settings_changed or bool(changed)
 
     def reason(self, cold: bool, failed_before: bool, key: np.ndarray) -> str:
@@ -133,19 +168,30 @@ class Globaliser:
                 return "targets moved"
         return ""
 
-    def residual_too_large(self, sol: NLPSolution, p, bounds, backend) -> bool:
-        """Whether the KKT residual at the real-time iteration's result ``sol`` exceeds
-        ``residual_tolerance`` (a non-finite one does): its shooting gaps, and with
-        ``measure`` ``newton`` the next Newton-type step from it as well."""
+    def residual_reason(self, sol: NLPSolution, p, bounds, backend) -> str:
+        """Why the real-time iteration's result ``sol`` is globalised after all ('' if
+        not): ``residual`` where its KKT residual exceeds ``residual_tolerance`` (a
+        non-finite one does): the shooting gaps, with ``measure`` ``newton`` the next
+        Newton-type step from it as well; with ``dual``, ``dual residual`` where the gaps
+        are within it but the dual residual exceeds ``dual_tolerance``."""
         if not self.enabled:
-            return False
+            return ""
+        if self.measure == "dual" and backend.move_held:
+            self.last_residual, self.last_dual = backend.kkt_residual(
+                sol.x, p, sol.lam_x, sol.lam_g, bounds
+            )
+            if not self.last_residual <= self.residual_tolerance:
+                self.last_dual = float("nan")
+                return "residual"
+            return "" if self.last_dual <= self.dual_tolerance else "dual residual"
         gaps = self._gaps(sol.x, p)[0]
         self.last_residual = float(np.max(np.abs(gaps), initial=0.0))
+        self.last_dual = float("nan")
         if self.measure == "newton" and self.last_residual <= self.residual_tolerance:
             step = backend._step(sol.x, sol.lam_x, sol.lam_g, p, bounds)
             newton = float(np.max(np.abs(step[2]), initial=0.0)) if step[1] else np.inf
             self.last_residual = max(self.last_residual, newton)
-        return not self.last_residual <= self.residual_tolerance
+        return "" if self.last_residual <= self.residual_tolerance else "residual"
 
     def solve(self, reason: str, w0, lam_x, lam_g, p, bounds) -> NLPSolution:
         """The NLP by IPOPT from ``w0`` (and the multipliers given); counted under

@@ -24,6 +24,12 @@ builds it) and solves the same Gauss-Newton QP in fewer variables:
    a tenth of the step. :meth:`CondensedRTIBackend.equality_multipliers` computes them
    on request.
 
+:meth:`CondensedRTIBackend.kkt_residual` (built by ``enable_dual_residual``, for the
+globalisation's ``rti_residual: dual``) returns, at the new iterate, the shooting gaps and
+the dual residual: the Lagrangian's reduced gradient in the moves (the equalities'
+multipliers by reverse sweeps over the stages, from its stationarity in the variables
+they define), over the last QP's curvature in each move; one CasADi call.
+
 The parameter vector ``p`` is passed through as it is: nothing here depends on its layout.
 The soft limits stay as the NLP states them (slacks with an exact L1 penalty), so the
 condensed QP has the optimum of the sparse one (regularised by ``eps`` in ``F`` instead of
@@ -83,6 +89,28 @@ def defined_variables(jac_g: ca.SX, equality: np.ndarray) -> tuple[np.ndarray, n
         )
     order = np.argsort(pivots)
     return eq_rows[order], pivots[order]
+
+
+def _levels(jac_g: ca.SX, rows: np.ndarray, defined: np.ndarray) -> list[np.ndarray]:
+    """The equality ``rows`` (each defining the variable ``defined`` of the same index,
+    ordered by it, as :func:`defined_variables` returns them) in levels: a row is in
+    level 0 if its variable enters no other equality row, else one level above the
+    highest row it enters. A level's variables enter only rows of earlier levels."""
+    r, c = (np.asarray(v, int) for v in jac_g.sparsity().get_triplet())
+    position = np.full(jac_g.shape[0], -1)
+    position[rows] = np.arange(len(rows))
+    column = np.full(jac_g.shape[1], -1)
+    column[defined] = np.arange(len(defined))
+    keep = (position[r] >= 0) & (column[c] >= 0)
+    enters = [[] for _ in rows]  # per row (by index): the rows its variable enters
+    for i, j in zip(column[c[keep]], position[r[keep]]):
+        if i != j:
+            enters[i].append(j)
+    level = np.zeros(len(rows), int)
+    for i in reversed(range(len(rows))):  # (a variable enters only later rows)
+        if enters[i]:
+            level[i] = 1 + max(level[j] for j in enters[i])
+    return [np.flatnonzero(level == k) for k in range(level.max(initial=-1) + 1)]
 
 
 def _forward(lower: ca.SX, rhs: ca.SX) -> ca.SX:
@@ -180,6 +208,9 @@ class CondensedRTIBackend(RTIBackend):
         # dense arrays whose other entries stay zero
         self._jrt = _Scatter(jrt, transposed=True)
         self._rows = _Scatter(a_rows)
+        r_rows, r_cols = (np.asarray(v, int) for v in a_rows.sparsity().get_triplet())
+        self._move_rows = np.zeros(a_rows.shape[0], bool)
+        self._move_rows[r_rows[r_cols < self._nl]] = True  # rows with a move in them
         self._cut = np.cumsum([jrt.nnz(), len(F), a_rows.nnz(), a_rows.shape[0]])
         condensed = ca.Function(
             f"{label}_condensed",
@@ -188,6 +219,8 @@ class CondensedRTIBackend(RTIBackend):
             CSE,
         )
         self._multiplier_fn = self._multiplier_function(label, (x, p, g, grad, jac_g, jac_r))
+        self._kkt_parts = (label, x, p, g, grad, jac_g, s.compile)
+        self._kkt = None  # the dual residual's function, built by enable_dual_residual
         self._objective = ca.Function(f"{label}_objective", [x, p], [f])
         if s.compile:
             from chem_apc.control.codegen import compiled
@@ -207,6 +240,7 @@ class CondensedRTIBackend(RTIBackend):
         self.qp_iterations = 0
         self.qp_size = (0, 0)
         self.qp_stage = ""
+        self._last_qp: tuple | None = None  # the last QP's result, fixed variables, Hessian
 
     @staticmethod
     def _check(nlp: dict, s: NLPBackendSettings) -> None:
@@ -233,6 +267,77 @@ class CondensedRTIBackend(RTIBackend):
         sl, el = self._S.tolist(), self._E.tolist()
         lam_e = _backward(jac_g[el, sl], -stat[sl])  # (eps regularises F only)
         return ca.Function(f"{label}_eq_multipliers", [x, p, dw, lam_x, lam_g], [lam_e], CSE)
+
+    def enable_dual_residual(self) -> None:
+        """Builds the function of :meth:`kkt_residual` (once; 0.1 s on the chapter CSTR)."""
+        if self._kkt is not None:
+            return
+        label, x, p, g, grad, jac_g, compile_ = self._kkt_parts
+        n, m = self.n, self.m
+        lam_x, lam_g = ca.SX.sym("lx", n), ca.SX.sym("lg", m)
+        el = self._E.tolist()
+        fl, il = self._F[: self._nl].tolist(), self._I.tolist()
+        # the Lagrangian's gradient without the equalities' multipliers; then theirs from
+        # its stationarity in S, by reverse sweeps over the equality rows in levels (a
+        # row's variable enters only rows of earlier levels, the stages of the shooting
+        # backwards): each level's multipliers from the gradient so far, and their
+        # product with the level's rows added to it
+        stat = grad + lam_x
+        if il:
+            stat = stat + ca.jtimes(g[il], x, lam_g[il], True)
+        for level in _levels(jac_g, self._E, self._S):
+            rows, defined = self._E[level].tolist(), self._S[level].tolist()
+            diag = ca.vertcat(*(jac_g[i, j] for i, j in zip(rows, defined)))
+            lam = -stat[defined] / diag
+            stat = stat + ca.jtimes(g[rows], x, lam, True)
+        weight = ca.SX.sym("w", len(fl))  # 1 / the Hessian's diagonal; 0: left out
+        primal = ca.mmax(ca.fabs(g[el])) if el else ca.SX(0.0)
+        dual = ca.mmax(ca.fabs(stat[fl]) * weight) if fl else ca.SX(0.0)
+        fn = ca.Function(f"{label}_kkt_residual", [x, p, lam_x, lam_g, weight], [primal, dual], CSE)
+        if compile_:
+            from chem_apc.control.codegen import compiled
+
+            fn = compiled(fn)
+        self._kkt = BufferedFunction(fn)
+
+    @property
+    def move_held(self) -> bool:
+        """Whether the last QP ended with a move held at a limit: a non-zero multiplier on
+        the box of a move that is not fixed, or on a row with a move in it (an MV's
+        magnitude or rate limit, a soft limit that binds)."""
+        if self._last_qp is None:
+            return False
+        res, fixed, _ = self._last_qp
+        nl = self._nl
+        return bool(res.lam_rows[self._move_rows].any() or res.lam_box[:nl][~fixed[:nl]].any())
+
+    @property
+    def inverse_curvature(self) -> np.ndarray:
+        """1 / the diagonal of the last QP's Hessian in the variables with a residual (the
+        first of the QP's variables: the moves)."""
+        if self._last_qp is None:
+            return np.ones(self._nl)
+        return 1.0 / self._last_qp[2].diagonal()[: self._nl]
+
+    def kkt_residual(self, x, p, lam_x, lam_g, bounds) -> tuple[float, float]:
+        """(primal, dual) part of the KKT residual at ``x`` with the multipliers of the
+        bounds and inequality rows ``lam_x``, ``lam_g`` (as :meth:`_step` returns them):
+
+        - primal: the shooting gaps, the inf-norm of the equality rows at ``x``;
+        - dual: the reduced gradient of the Lagrangian at ``x`` (the equalities'
+          multipliers from its stationarity in the variables they define, so that the
+          gradient is the one along the linearised dynamics at ``x``) in each QP variable
+          with a residual and a free box, divided by that variable's diagonal of the last
+          QP's Hessian: the size of the Newton-type step it asks for, in the same scaled
+          units as the gaps (``inf``-norm). The slacks (linear cost, no curvature) and
+          the variables whose box is a point (the initial stage, the moves after ``Nc``)
+          are left out.
+
+        Needs :meth:`enable_dual_residual` first."""
+        moves = self._F[: self._nl]
+        weight = (bounds[0][moves] < bounds[1][moves]) * self.inverse_curvature
+        out = self._kkt(x, p, lam_x, lam_g, weight)
+        return float(out[0][0]), float(out[1][0])
 
     def objective(self, x: np.ndarray, p: np.ndarray) -> float:
         return float(self._objective_buffer(x, p)[0][0])
@@ -262,12 +367,14 @@ class CondensedRTIBackend(RTIBackend):
         # every row, those with no finite side too (a copy of the bounded ones cost more)
         qp = CondensedQP(hess, q, box, rows, lo, hi, self._linear, self.daqp_settings)
         self.qp_size = (nf, int(np.count_nonzero(qp.bounded)))
-        box_sense, row_sense = self._warm_sense(lam_x, lam_g, box[0] == box[1])
+        fixed = box[0] == box[1]
+        box_sense, row_sense = self._warm_sense(lam_x, lam_g, fixed)
         res = qp.solve(box_sense, row_sense)
         self.qp_iterations += qp.iterations
         self.qp_stage = res.stage
         if res.status != "optimal":
             return (f"QP ({res.stage}): DAQP {res.status}", False)
+        self._last_qp = (res, fixed, hess)  # (for move_held and kkt_residual, on request)
         dy = res.y
         dw = np.empty(self.n)
         dw[F], dw[S] = dy, t_s + rows[: len(S)] @ dy

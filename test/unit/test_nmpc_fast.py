@@ -209,6 +209,10 @@ def test_fast_default_is_the_condensed_rti_with_daqp_and_a_cached_target(fast_ru
     mpc = fast_run["mpc"]
     assert mpc.solver.name == "rti_condensed/daqp"
     assert {r.iterations for r in fast_run["results"][1:]} == {1}  # one SQP step a sample
+    # the dual residual is measured (where a move is held at a limit) and never fires
+    # here: nothing but the cold start is globalised (docs/control.md, "Globalisation")
+    assert mpc.globaliser.measure == "dual"
+    assert mpc.globaliser.counts == {"cold start": 1}, mpc.globaliser.counts
     assert mpc.target_cache.solves < STEPS  # not solved every step
     assert mpc.target_cache.solves >= 2  # but again after the disturbance step
     assert mpc.estimator._fused is not None  # the EKF step as one call

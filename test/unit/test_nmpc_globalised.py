@@ -30,11 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "user_plants"))
 import scenarios as plants  # noqa: E402
 
 SEED = 1
-COST_MARGIN = {"washout_chemostat": 0.03}
-"""The one plant above the 1 % of the issue under the default residual (the shooting gaps):
-near washout, at the MV's lower bound, the real-time iteration keeps the bound two steps
-longer than IPOPT while its gaps are small (0.9 to 2.8 % over 3 seeds; docs/control.md,
-"Globalisation"); with ``rti_residual: newton`` it is within 1 % (the test below)."""
+COST_MARGIN = 0.01
+"""The 1 % of the issue, on every plant. The washout chemostat needs the default residual
+(``rti_residual: dual``): near washout, at the MV's lower bound, the real-time iteration
+keeps the bound two steps longer than IPOPT while its shooting gaps are small; with the
+gaps alone it was 0.9 to 2.8 % above over 3 seeds (docs/control.md, "Globalisation")."""
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +58,7 @@ def test_default_nmpc_matches_the_converged_nlp_on_user_plants(name, reference_r
     counts = mpc.globaliser.counts
     assert counts.get("cold start") == 1 and counts.get("targets moved", 0) >= 1, counts
     cost, ref_cost = plants.closed_loop_cost(run), plants.closed_loop_cost(ref)
-    assert cost <= (1.0 + COST_MARGIN.get(name, 0.01)) * ref_cost, (cost, ref_cost)
+    assert cost <= (1.0 + COST_MARGIN) * ref_cost, (cost, ref_cost)
     span = np.asarray(mpc.settings.mv_upper) - np.asarray(mpc.settings.mv_lower)
     for k in (0, sc.jump):
         best = plants.converged_first_move(mpc, run["problems"][k])
@@ -158,15 +158,59 @@ def test_moved_limits_and_setpoints_are_globalised_and_the_fast_path_is_not():
     assert not seen["same modes"].startswith("globalised"), seen
 
 
-def test_newton_residual_meets_the_converged_nlp_near_washout(reference_runs):
-    """``rti_residual: newton`` also measures the dual part of the KKT residual (the next
-    Newton-type step from the real-time iterate): near washout, where the default's
-    shooting gaps miss a bound kept too long, the cost is then within 1 % of IPOPT's."""
+def test_near_washout_the_dual_residual_fires_where_the_gaps_do_not(reference_runs):
+    """The default residual (``dual``) globalises the steps near washout where the
+    real-time iteration keeps the MV's lower bound too long; with the gaps alone those
+    steps pass and the cost is above 1 % of IPOPT's (the test of the test); ``newton``
+    (one more QP a step) is within 1 % too."""
     sc = plants.SCENARIOS["washout_chemostat"]
-    run = plants.run(sc, SEED, rti_residual="newton")
-    assert plants.failed_steps(run) == 0
     ref_cost = plants.closed_loop_cost(reference_runs["washout_chemostat"])
-    assert plants.closed_loop_cost(run) <= 1.01 * ref_cost
+    default = plants.run(sc, SEED)
+    assert default["mpc"].globaliser.measure == "dual"
+    assert default["mpc"].globaliser.counts.get("dual residual", 0) >= 1
+    gaps = plants.run(sc, SEED, rti_residual="gaps")
+    assert gaps["mpc"].globaliser.counts.get("dual residual", 0) == 0
+    assert plants.closed_loop_cost(gaps) > (1.0 + COST_MARGIN) * ref_cost
+    newton = plants.run(sc, SEED, rti_residual="newton")
+    assert plants.failed_steps(newton) == 0
+    assert plants.closed_loop_cost(newton) <= (1.0 + COST_MARGIN) * ref_cost
+
+
+def test_dual_residual_is_the_reduced_gradient_over_the_curvature():
+    """The condensed backend's dual residual against the same quantity computed the long
+    way: the Lagrangian's gradient (CasADi, every row) with the equalities' multipliers
+    from the QP's stationarity in the variables they define, at a point and multipliers
+    of a real step, divided by the QP's Hessian diagonal, over the free moves."""
+    import casadi as ca
+
+    sc = plants.SCENARIOS["van_de_vusse"]
+    run = plants.run(sc, SEED, steps=6)
+    mpc = run["mpc"]
+    backend, (p, *bounds) = mpc.solver, mpc.last_problem
+    x, lam_x, lam_g = mpc._warm
+    primal, dual = backend.kkt_residual(x, p, lam_x, lam_g, bounds)
+    nlp = mpc.nlp.nlp
+    lx, lg = ca.SX.sym("lx", nlp["x"].shape[0]), ca.SX.sym("lg", nlp["g"].shape[0])
+    grad = ca.gradient(nlp["f"], nlp["x"]) + ca.jtimes(nlp["g"], nlp["x"], lg, True) + lx
+    lagrangian = ca.Function("lagrangian", [nlp["x"], nlp["p"], lx, lg], [grad])
+    gval = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]])
+    # the equalities' multipliers making the gradient zero in S: C_S' lam_E = -grad_S
+    jac = np.asarray(
+        ca.Function("j", [nlp["x"], nlp["p"]], [ca.jacobian(nlp["g"], nlp["x"])])(x, p)
+    )
+    E, S, F = backend._E, backend._S, backend._F[: backend._nl]
+    base = np.asarray(
+        lagrangian(x, p, lam_x, np.where(np.isin(np.arange(len(lam_g)), E), 0.0, lam_g))
+    ).ravel()
+    full = np.array(lam_g, float)
+    full[E] = np.linalg.solve(jac[np.ix_(E, S)].T, -base[S])
+    r = np.asarray(lagrangian(x, p, lam_x, full)).ravel()
+    assert np.abs(r[S]).max() < 1e-9
+    free = bounds[0][F] < bounds[1][F]
+    expected = np.max(np.abs(r[F][free]) * backend.inverse_curvature[free])
+    gaps = np.asarray(gval(x, p)).ravel()[E]
+    assert np.isclose(primal, np.abs(gaps).max(), rtol=1e-9, atol=1e-14)
+    assert np.isclose(dual, expected, rtol=1e-7, atol=1e-14), (dual, expected)
 
 
 def test_condensed_qp_with_every_variable_held_and_infinite_rows():
