@@ -246,10 +246,11 @@ MPC_SPECS = (
         "dual",
         "nonlinear MPC: the KKT residual compared with rti_residual_tolerance: 'gaps' (the "
         "shooting gaps after the real-time step, one function call), 'dual' (the gaps and, "
-        "against rti_dual_tolerance, the reduced gradient of the Lagrangian at the new "
-        "iterate with the QP's multipliers, as the step it asks for: one function call, "
-        "'rti_condensed' only, the gaps alone elsewhere) or 'newton' (also the next "
-        "Newton-type step from it, one more QP a step)",
+        "where the first move is held at a limit, against rti_dual_tolerance the reduced "
+        "gradient of the Lagrangian at the new iterate with the QP's multipliers, as the "
+        "step it asks for: one function call for both; 'rti_condensed' only, the gaps "
+        "alone elsewhere) or 'newton' (also the next Newton-type step from it, one more QP "
+        "a step)",
         choices=("gaps", "dual", "newton"),
         read_only=True,
     ),

@@ -207,6 +207,10 @@ class NonlinearMPC(PredictiveController):
             settings.rti_residual,
             settings.rti_dual_tolerance,
             self.problem.solver,
+            # the first move: its MV limits (u_1's bounds) and rate limits (du_0's)
+            np.concatenate(
+                [self.problem.w.rows("u", slice(1, 2)), self.problem.w.rows("du", slice(0, 1))]
+            ),
         )
         self._failed_before = False
         self.policy = FallbackPolicy(

@@ -88,6 +88,10 @@ class Globaliser:
             step's size): ``rti_residual``.
         dual_tolerance: largest dual residual accepted as it is (``rti_dual_tolerance``).
         solver: the backend (``dual`` builds its KKT-residual function here).
+        first_move: the NLP variables whose bounds are the first move's limits (its MV
+            limits and rate limits): the dual residual is measured only where the real-time
+            iteration holds the first move at one of them (a non-zero multiplier); None:
+            at every step.
     """
 
     def __init__(
@@ -103,6 +107,7 @@ class Globaliser:
         measure: str = "gaps",
         dual_tolerance: float = 1e-2,
         solver=None,
+        first_move: np.ndarray | None = None,
     ) -> None:
         self.enabled = backend in RTI_BACKENDS and mode == "ipopt"
         # (sqp_rti has no separate QP step to take: its residual is the gaps alone; the
@@ -117,7 +122,9 @@ class Globaliser:
         self._solver = None
         self._max_iterations = min(int(max_iterations), MAX_ITERATIONS)
         rows = np.flatnonzero(np.asarray(equality, bool)).tolist()
-        gaps = ca.Function("shooting_gaps", [nlp["x"], nlp["p"]], [nlp["g"][rows]], {"cse": True})
+        # the largest gap, max |g_eq|, as the function's one output (no NumPy reduction)
+        largest = ca.mmax(ca.fabs(nlp["g"][rows])) if rows else ca.SX(0.0)
+        gaps = ca.Function("shooting_gaps", [nlp["x"], nlp["p"]], [largest], {"cse": True})
         self._gaps = BufferedFunction(gaps) if self.enabled else None
         if self.enabled:  # built here, not in the first (cold-start) step
             settings = NLPBackendSettings("ipopt", max_iterations=self._max_iterations)
@@ -130,6 +137,9 @@ class Globaliser:
         gaps already exceeded their tolerance)."""
         self.residual_tolerance = float(residual_tolerance)
         self.dual_tolerance = float(dual_tolerance)
+        self.first_move = None if first_move is None else np.asarray(first_move, int)
+        """The NLP variables whose bounds hold the first move at a limit (the dual residual
+        is measured only where one of their multipliers is non-zero); None: every step."""
         self.tolerance = float(tolerance)
         self._key_scale = np.asarray(key_scale, float)
         self._last_key: np.ndarray | None = None
@@ -173,19 +183,20 @@ class Globaliser:
         not): ``residual`` where its KKT residual exceeds ``residual_tolerance`` (a
         non-finite one does): the shooting gaps, with ``measure`` ``newton`` the next
         Newton-type step from it as well; with ``dual``, ``dual residual`` where the gaps
-        are within it but the dual residual exceeds ``dual_tolerance``."""
+        are within it but the dual residual exceeds ``dual_tolerance`` (measured where the
+        first move is held at a limit, see ``first_move``)."""
         if not self.enabled:
             return ""
-        if self.measure == "dual" and backend.move_held:
+        held = self.first_move is None or sol.lam_x[self.first_move].any()
+        if self.measure == "dual" and held:
             self.last_residual, self.last_dual = backend.kkt_residual(
-                sol.x, p, sol.lam_x, sol.lam_g, bounds
+                sol.x, p, sol.lam_x, sol.lam_g
             )
             if not self.last_residual <= self.residual_tolerance:
                 self.last_dual = float("nan")
                 return "residual"
             return "" if self.last_dual <= self.dual_tolerance else "dual residual"
-        gaps = self._gaps(sol.x, p)[0]
-        self.last_residual = float(np.max(np.abs(gaps), initial=0.0))
+        self.last_residual = float(self._gaps(sol.x, p)[0][0])
         self.last_dual = float("nan")
         if self.measure == "newton" and self.last_residual <= self.residual_tolerance:
             step = backend._step(sol.x, sol.lam_x, sol.lam_g, p, bounds)

@@ -208,9 +208,6 @@ class CondensedRTIBackend(RTIBackend):
         # dense arrays whose other entries stay zero
         self._jrt = _Scatter(jrt, transposed=True)
         self._rows = _Scatter(a_rows)
-        r_rows, r_cols = (np.asarray(v, int) for v in a_rows.sparsity().get_triplet())
-        self._move_rows = np.zeros(a_rows.shape[0], bool)
-        self._move_rows[r_rows[r_cols < self._nl]] = True  # rows with a move in them
         self._cut = np.cumsum([jrt.nnz(), len(F), a_rows.nnz(), a_rows.shape[0]])
         condensed = ca.Function(
             f"{label}_condensed",
@@ -240,7 +237,7 @@ class CondensedRTIBackend(RTIBackend):
         self.qp_iterations = 0
         self.qp_size = (0, 0)
         self.qp_stage = ""
-        self._last_qp: tuple | None = None  # the last QP's result, fixed variables, Hessian
+        self._last_qp: tuple | None = None  # the last QP's free moves and Hessian
 
     @staticmethod
     def _check(nlp: dict, s: NLPBackendSettings) -> None:
@@ -301,41 +298,32 @@ class CondensedRTIBackend(RTIBackend):
         self._kkt = BufferedFunction(fn)
 
     @property
-    def move_held(self) -> bool:
-        """Whether the last QP ended with a move held at a limit: a non-zero multiplier on
-        the box of a move that is not fixed, or on a row with a move in it (an MV's
-        magnitude or rate limit, a soft limit that binds)."""
-        if self._last_qp is None:
-            return False
-        res, fixed, _ = self._last_qp
-        nl = self._nl
-        return bool(res.lam_rows[self._move_rows].any() or res.lam_box[:nl][~fixed[:nl]].any())
-
-    @property
     def inverse_curvature(self) -> np.ndarray:
         """1 / the diagonal of the last QP's Hessian in the variables with a residual (the
         first of the QP's variables: the moves)."""
         if self._last_qp is None:
             return np.ones(self._nl)
-        return 1.0 / self._last_qp[2].diagonal()[: self._nl]
+        return 1.0 / self._last_qp[1].diagonal()[: self._nl]
 
-    def kkt_residual(self, x, p, lam_x, lam_g, bounds) -> tuple[float, float]:
+    def kkt_residual(self, x, p, lam_x, lam_g) -> tuple[float, float]:
         """(primal, dual) part of the KKT residual at ``x`` with the multipliers of the
-        bounds and inequality rows ``lam_x``, ``lam_g`` (as :meth:`_step` returns them):
+        bounds and inequality rows ``lam_x``, ``lam_g`` (as :meth:`_step` returns them),
+        the dual one over the last QP's moves and curvature:
 
         - primal: the shooting gaps, the inf-norm of the equality rows at ``x``;
         - dual: the reduced gradient of the Lagrangian at ``x`` (the equalities'
           multipliers from its stationarity in the variables they define, so that the
-          gradient is the one along the linearised dynamics at ``x``) in each QP variable
-          with a residual and a free box, divided by that variable's diagonal of the last
-          QP's Hessian: the size of the Newton-type step it asks for, in the same scaled
-          units as the gaps (``inf``-norm). The slacks (linear cost, no curvature) and
-          the variables whose box is a point (the initial stage, the moves after ``Nc``)
-          are left out.
+          gradient is the one along the linearised dynamics at ``x``) in each move whose
+          box is not a point, divided by that move's diagonal of the last QP's Hessian:
+          the size of the Newton-type step it asks for, in the same scaled units as the
+          gaps (``inf``-norm). The slacks (linear cost, no curvature) and the fixed
+          variables (the initial stage, the moves after ``Nc``) are left out.
 
         Needs :meth:`enable_dual_residual` first."""
-        moves = self._F[: self._nl]
-        weight = (bounds[0][moves] < bounds[1][moves]) * self.inverse_curvature
+        weight = np.zeros(self._nl)
+        if self._last_qp is not None:
+            free, hess = self._last_qp
+            weight[free] = 1.0 / hess.diagonal()[: self._nl][free]
         out = self._kkt(x, p, lam_x, lam_g, weight)
         return float(out[0][0]), float(out[1][0])
 
@@ -374,7 +362,7 @@ class CondensedRTIBackend(RTIBackend):
         self.qp_stage = res.stage
         if res.status != "optimal":
             return (f"QP ({res.stage}): DAQP {res.status}", False)
-        self._last_qp = (res, fixed, hess)  # (for move_held and kkt_residual, on request)
+        self._last_qp = (~fixed[: self._nl], hess)  # the free moves, for kkt_residual
         dy = res.y
         dw = np.empty(self.n)
         dw[F], dw[S] = dy, t_s + rows[: len(S)] @ dy

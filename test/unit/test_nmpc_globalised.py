@@ -188,7 +188,7 @@ def test_dual_residual_is_the_reduced_gradient_over_the_curvature():
     mpc = run["mpc"]
     backend, (p, *bounds) = mpc.solver, mpc.last_problem
     x, lam_x, lam_g = mpc._warm
-    primal, dual = backend.kkt_residual(x, p, lam_x, lam_g, bounds)
+    primal, dual = backend.kkt_residual(x, p, lam_x, lam_g)
     nlp = mpc.nlp.nlp
     lx, lg = ca.SX.sym("lx", nlp["x"].shape[0]), ca.SX.sym("lg", nlp["g"].shape[0])
     grad = ca.gradient(nlp["f"], nlp["x"]) + ca.jtimes(nlp["g"], nlp["x"], lg, True) + lx
