@@ -142,6 +142,7 @@ class Globaliser:
         is measured only where one of their multipliers is non-zero); None: every step."""
         self.tolerance = float(tolerance)
         self._key_scale = np.asarray(key_scale, float)
+        self._moved_by = self.tolerance * self._key_scale  # a move beyond: targets moved
         self._last_key: np.ndarray | None = None
         self.settings_changed = False
         self.counts: dict[str, int] = {}
@@ -157,6 +158,7 @@ class Globaliser:
         """New tolerances; with ``changed`` (a limit or weight moved) the next step
         counts as moved targets."""
         self.residual_tolerance, self.tolerance = float(residual_tolerance), float(tolerance)
+        self._moved_by = self.tolerance * self._key_scale
         if dual_tolerance is not None:
             self.dual_tolerance = float(dual_tolerance)
         self.settings_changed = self.settings_changed or bool(changed)
@@ -173,8 +175,8 @@ class Globaliser:
         if changed:
             return "targets moved"
         if last is not None and last.shape == key.shape:
-            moved = np.abs(key - last) / self._key_scale
-            if np.any(moved > self.tolerance):  # (NaN, a stale value, is not a move)
+            # (NaN, a stale value, is not a move; one comparison with the scaled tolerance)
+            if (np.abs(key - last) > self._moved_by).any():
                 return "targets moved"
         return ""
 
@@ -187,8 +189,7 @@ class Globaliser:
         first move is held at a limit, see ``first_move``)."""
         if not self.enabled:
             return ""
-        held = self.first_move is None or sol.lam_x[self.first_move].any()
-        if self.measure == "dual" and held:
+        if self.measure == "dual" and (self.first_move is None or sol.lam_x[self.first_move].any()):
             self.last_residual, self.last_dual = backend.kkt_residual(
                 sol.x, p, sol.lam_x, sol.lam_g
             )

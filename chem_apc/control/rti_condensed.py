@@ -237,7 +237,7 @@ class CondensedRTIBackend(RTIBackend):
         self.qp_iterations = 0
         self.qp_size = (0, 0)
         self.qp_stage = ""
-        self._last_qp: tuple | None = None  # the last QP's free moves and Hessian
+        self._last_qp: tuple | None = None  # the last QP's fixed variables and Hessian
 
     @staticmethod
     def _check(nlp: dict, s: NLPBackendSettings) -> None:
@@ -322,7 +322,8 @@ class CondensedRTIBackend(RTIBackend):
         Needs :meth:`enable_dual_residual` first."""
         weight = np.zeros(self._nl)
         if self._last_qp is not None:
-            free, hess = self._last_qp
+            fixed, hess = self._last_qp
+            free = ~fixed[: self._nl]
             weight[free] = 1.0 / hess.diagonal()[: self._nl][free]
         out = self._kkt(x, p, lam_x, lam_g, weight)
         return float(out[0][0]), float(out[1][0])
@@ -362,7 +363,7 @@ class CondensedRTIBackend(RTIBackend):
         self.qp_stage = res.stage
         if res.status != "optimal":
             return (f"QP ({res.stage}): DAQP {res.status}", False)
-        self._last_qp = (~fixed[: self._nl], hess)  # the free moves, for kkt_residual
+        self._last_qp = (fixed, hess)  # (for kkt_residual)
         dy = res.y
         dw = np.empty(self.n)
         dw[F], dw[S] = dy, t_s + rows[: len(S)] @ dy
