@@ -189,7 +189,8 @@ class Globaliser:
         first move is held at a limit, see ``first_move``)."""
         if not self.enabled:
             return ""
-        if self.measure == "dual" and (self.first_move is None or sol.lam_x[self.first_move].any()):
+        first = self.first_move
+        if self.measure == "dual" and (first is None or np.count_nonzero(sol.lam_x[first])):
             self.last_residual, self.last_dual = backend.kkt_residual(
                 sol.x, p, sol.lam_x, sol.lam_g
             )

@@ -320,11 +320,11 @@ class CondensedRTIBackend(RTIBackend):
           variables (the initial stage, the moves after ``Nc``) are left out.
 
         Needs :meth:`enable_dual_residual` first."""
-        weight = np.zeros(self._nl)
-        if self._last_qp is not None:
+        if self._last_qp is None:
+            weight = np.zeros(self._nl)
+        else:  # 1 / the curvature of each free move, 0 for a fixed one
             fixed, hess = self._last_qp
-            free = ~fixed[: self._nl]
-            weight[free] = 1.0 / hess.diagonal()[: self._nl][free]
+            weight = (~fixed[: self._nl]) / hess.diagonal()[: self._nl]
         out = self._kkt(x, p, lam_x, lam_g, weight)
         return float(out[0][0]), float(out[1][0])
 
