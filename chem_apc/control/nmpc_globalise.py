@@ -42,7 +42,9 @@ The triggers, each a :class:`Globaliser` ``reason``:
     gaps see the linearisation's error only along the step taken: a move held at its
     bound takes no step, so where the plant's sensitivity to it changed (near washout,
     the MV's lower bound kept two steps longer than IPOPT, gaps below 4e-4) only the
-    dual part shows it. One CasADi call that returns the gaps too
+    dual part shows it. Measured where the QP holds the first move (the one applied) at
+    an MV or rate limit, elsewhere the gaps alone (a limit held later in the plan is
+    checked when it becomes the first move); one CasADi call that returns the gaps too
     (:meth:`~chem_apc.control.rti_condensed.CondensedRTIBackend.kkt_residual`: reverse
     sweeps over the stages, no extra QP).
 

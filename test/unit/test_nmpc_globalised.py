@@ -14,8 +14,8 @@ reactor, series-parallel kinetics, from start-up), with the default solver
   same NLP solved to convergence from a cold start by an independent IPOPT (tolerance
   1e-10), and likewise at the cold start.
 
-The full sweep over 3 noise seeds is ``benchmarks/bench_nmpc.py --user-plants``; here one
-seed per plant, and the one-state plants under every NLP backend.
+The full sweep over 3 noise seeds is ``python -m benchmarks.bench_nmpc --only-globalised``;
+here one seed per plant, and the one-state plants under every NLP backend.
 """
 
 from __future__ import annotations
