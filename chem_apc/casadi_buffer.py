@@ -43,3 +43,12 @@ def dense(fn: ca.Function) -> bool:
     return all(fn.sparsity_in(i).is_dense() for i in range(fn.n_in())) and all(
         fn.sparsity_out(i).is_dense() for i in range(fn.n_out())
     )
+
+
+def largest_magnitude(v: ca.SX, zero: ca.SX) -> ca.SX:
+    """``max |v|`` (0 for an empty ``v``), non-finite where any entry of ``v`` is: CasADi's
+    ``mmax`` skips NaN, so ``zero`` (a symbolic input, given 0.0 at every call, that CasADi
+    cannot fold away) times the sum of ``v`` is added (NaN where an entry is NaN or inf)."""
+    if v.numel() == 0:
+        return ca.SX(0.0)
+    return ca.mmax(ca.fabs(v)) + zero * ca.sum1(v)

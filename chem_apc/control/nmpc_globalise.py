@@ -57,7 +57,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from chem_apc.casadi_buffer import BufferedFunction
+from chem_apc.casadi_buffer import BufferedFunction, largest_magnitude
 from chem_apc.control.nlp_backends import NLPBackendSettings, NLPSolution, build_nlp_backend
 
 RTI_BACKENDS = ("rti", "rti_condensed", "sqp_rti")
@@ -65,6 +65,7 @@ RTI_BACKENDS = ("rti", "rti_condensed", "sqp_rti")
 MAX_ITERATIONS = 200
 """IPOPT iterations of one globalised solve (a failing step's time is bounded by them;
 the user plants of the tests converge in 8 to 40)."""
+CSE = {"cse": True}
 INACTIVE_MULTIPLIER = 1e-7
 """IPOPT's multipliers below this fraction of the largest are set to zero: an interior
 point's never are exactly, and the active-set QP of the next real-time iteration reads
@@ -125,8 +126,9 @@ class Globaliser:
         self._max_iterations = min(int(max_iterations), MAX_ITERATIONS)
         rows = np.flatnonzero(np.asarray(equality, bool)).tolist()
         # the largest gap, max |g_eq|, as the function's one output (no NumPy reduction)
-        largest = ca.mmax(ca.fabs(nlp["g"][rows])) if rows else ca.SX(0.0)
-        gaps = ca.Function("shooting_gaps", [nlp["x"], nlp["p"]], [largest], {"cse": True})
+        zero = ca.SX.sym("zero")
+        largest = largest_magnitude(nlp["g"][rows], zero)
+        gaps = ca.Function("shooting_gaps", [nlp["x"], nlp["p"], zero], [largest], CSE)
         self._gaps = BufferedFunction(gaps) if self.enabled else None
         if self.enabled:  # built here, not in the first (cold-start) step
             settings = NLPBackendSettings("ipopt", max_iterations=self._max_iterations)
@@ -200,7 +202,7 @@ class Globaliser:
                 self.last_dual = float("nan")
                 return "residual"
             return "" if self.last_dual <= self.dual_tolerance else "dual residual"
-        self.last_residual = float(self._gaps(sol.x, p)[0][0])
+        self.last_residual = float(self._gaps(sol.x, p, 0.0)[0][0])
         self.last_dual = float("nan")
         if self.measure == "newton" and self.last_residual <= self.residual_tolerance:
             step = backend._step(sol.x, sol.lam_x, sol.lam_g, p, bounds)

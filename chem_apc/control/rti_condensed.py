@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg.blas import dsyrk
 
-from chem_apc.casadi_buffer import BufferedFunction
+from chem_apc.casadi_buffer import BufferedFunction, largest_magnitude
 from chem_apc.control.nlp_backends import NLPBackendSettings, RTIBackend, register_nlp_backend
 from chem_apc.control.rti_condensed_qp import DAQP_SETTINGS, EQUALITY, CondensedQP, sense_of
 from chem_apc.errors import ConfigError
@@ -288,9 +288,11 @@ class CondensedRTIBackend(RTIBackend):
             lam = -stat[defined] / diag
             stat = stat + ca.jtimes(g[rows], x, lam, True)
         weight = ca.SX.sym("w", len(fl))  # 1 / the Hessian's diagonal; 0: left out
-        primal = ca.mmax(ca.fabs(g[el])) if el else ca.SX(0.0)
-        dual = ca.mmax(ca.fabs(stat[fl]) * weight) if fl else ca.SX(0.0)
-        fn = ca.Function(f"{label}_kkt_residual", [x, p, lam_x, lam_g, weight], [primal, dual], CSE)
+        zero = ca.SX.sym("zero")  # (0.0 at every call: non-finite entries show)
+        primal = largest_magnitude(g[el], zero)
+        dual = largest_magnitude(stat[fl] * weight, zero)
+        inputs = [x, p, lam_x, lam_g, weight, zero]
+        fn = ca.Function(f"{label}_kkt_residual", inputs, [primal, dual], CSE)
         if compile_:
             from chem_apc.control.codegen import compiled
 
@@ -325,7 +327,7 @@ class CondensedRTIBackend(RTIBackend):
         else:  # 1 / the curvature of each free move, 0 for a fixed one
             fixed, hess = self._last_qp
             weight = (~fixed[: self._nl]) / hess.diagonal()[: self._nl]
-        out = self._kkt(x, p, lam_x, lam_g, weight)
+        out = self._kkt(x, p, lam_x, lam_g, weight, 0.0)
         return float(out[0][0]), float(out[1][0])
 
     def objective(self, x: np.ndarray, p: np.ndarray) -> float:

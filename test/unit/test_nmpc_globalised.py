@@ -213,6 +213,28 @@ def test_dual_residual_is_the_reduced_gradient_over_the_curvature():
     assert np.isclose(dual, expected, rtol=1e-7, atol=1e-14), (dual, expected)
 
 
+def test_a_non_finite_gap_or_dual_residual_is_too_large():
+    """The residuals' largest magnitudes are reduced inside CasADi, whose ``mmax`` skips
+    NaN: a NaN in one entry must still make them non-finite, so that the step is
+    globalised. The last stage's last state enters only its own gap (the dual residual
+    stays finite); a state of the stage before enters the last interval's dynamics too."""
+    sc = plants.SCENARIOS["van_de_vusse"]
+    run = plants.run(sc, SEED, steps=4)
+    mpc = run["mpc"]
+    p = mpc.last_problem[0]
+    x, lam_x, lam_g = (np.array(a, float) for a in mpc._warm)
+    last_state = mpc.problem.w.rows("x", slice(-1, None))[-1]
+    assert np.isfinite(mpc.globaliser._gaps(x, p, 0.0)[0][0])
+    assert all(np.isfinite(mpc.solver.kkt_residual(x, p, lam_x, lam_g)))
+    x[last_state] = np.nan
+    assert np.isnan(mpc.globaliser._gaps(x, p, 0.0)[0][0])
+    primal, dual = mpc.solver.kkt_residual(x, p, lam_x, lam_g)
+    assert np.isnan(primal) and np.isfinite(dual)
+    x[mpc.problem.w.rows("x", slice(-2, -1))[0]] = np.nan
+    primal, dual = mpc.solver.kkt_residual(x, p, lam_x, lam_g)
+    assert np.isnan(primal) and np.isnan(dual)
+
+
 def test_condensed_qp_with_every_variable_held_and_infinite_rows():
     """The dense QP of a one-MV plant whose move sits at its rate limit: every variable
     held (the box a point). It used to reach LAPACK's dposv with a 0 x 0 matrix and raise
