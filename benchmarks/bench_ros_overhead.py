@@ -7,13 +7,17 @@ For each scenario YAML, in this run, interleaved, ``--repeats`` times each:
   one, else the setpoint_node's setpoints, else the controller's;
 * ROS: the installed nodes in separate processes through the scenario runner (lockstep,
   no bag); the rate counts from the plant's first step to its last, read from its log's
-  wall-clock stamps;
+  wall-clock stamps; once per executor (``CHEM_APC_EXECUTOR``: ``single``, ``events``)
+  and, with ``--baseline TREE``, once for another checkout with its own colcon install
+  (``git worktree add ../base e2c51b7`` and ``colcon build`` there), its own YAML of the
+  same scenario, its own default executor;
 * floor: a raw rclpy request/answer ping-pong between two processes
   (``chem_apc.ros.pingpong``, the same message type, QoS and isolated environment), the
-  least a lockstep step over ROS can cost.
+  least a lockstep step over ROS can cost, per executor.
 
 Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_ros_overhead [--repeats 5]
-[--write-docs]`` (the figures go into docs/benchmarks.md only with ``--write-docs``).
+[--baseline ../base] [--write-docs]`` (the figures go into docs/benchmarks.md only with
+``--write-docs``).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from benchmarks.report import machine_line, write_section
 from chem_apc.config.schema import flatten
 from chem_apc.control import controller_from_config
 from chem_apc.control.config import controller_values
+from chem_apc.ros.executors import EXECUTORS
 from chem_apc.ros.isolation import DomainLease
 from chem_apc.ros.scenario_runner import isolated_env
 from chem_apc.sim.config import (
@@ -99,7 +104,7 @@ def bare_rate(doc: dict) -> float:
     return STEPS / (time.perf_counter() - start)
 
 
-def ros_rate(doc: dict, name: str) -> float:
+def ros_rate(doc: dict, name: str, variant: Variant) -> float:
     """Closed-loop steps per second over ROS (lockstep), from the plant's log."""
     plant_key = next(k for k in doc if k.endswith("plant_sim_node"))
     params = doc[plant_key]["ros__parameters"]
@@ -113,7 +118,8 @@ def ros_rate(doc: dict, name: str) -> float:
         subprocess.run(
             [*cmd, "--out", str(out), "--storage", "none"],
             check=True,
-            cwd=REPO,
+            cwd=variant.tree,
+            env=variant.env(),
             capture_output=True,
         )
         log = next((out / "logs").glob("*plant_sim_node.log")).read_text().splitlines()
@@ -123,11 +129,40 @@ def ros_rate(doc: dict, name: str) -> float:
     return STEPS / elapsed
 
 
-def ping_pong() -> np.ndarray:
+class Variant:
+    """One way of running the ROS loop: a source tree with its install, an executor."""
+
+    def __init__(self, label: str, tree: Path, executor: str | None) -> None:
+        self.label, self.tree, self.executor = label, tree, executor
+
+    def env(self) -> dict:
+        env = dict(os.environ)
+        if self.executor is None:
+            env.pop("CHEM_APC_EXECUTOR", None)
+        else:
+            env["CHEM_APC_EXECUTOR"] = self.executor
+        if self.tree != REPO:  # the other tree's own install, found as ros2 run finds it
+            prefix = self.tree / "install" / "chem_apc"
+            if not (prefix / "lib" / "chem_apc" / "plant_sim_node").is_file():
+                raise SystemExit(f"{prefix}: no colcon install; run colcon build in {self.tree}")
+            rest = [p for p in env.get("AMENT_PREFIX_PATH", "").split(":") if "chem_apc" not in p]
+            env["AMENT_PREFIX_PATH"] = ":".join([str(prefix), *rest])
+            own = [str(p) for p in (prefix / "lib").glob("python3*/site-packages")]
+            others = [p for p in env.get("PYTHONPATH", "").split(":") if p and str(REPO) not in p]
+            env["PYTHONPATH"] = ":".join([*own, str(self.tree), *others])
+        return env
+
+    def scenario(self, name: str) -> str:
+        return (self.tree / "config" / f"{name}.yaml").read_text()
+
+
+def ping_pong(executor: str) -> np.ndarray:
     """Round trips [s] of a raw rclpy ping-pong between two processes, on a domain of
-    their own (leased as the runner leases its domains)."""
+    their own (leased as the runner leases its domains), both on ``executor``."""
     with DomainLease(env={}) as lease:
-        return _ping_pong(isolated_env(lease.domain))
+        env = isolated_env(lease.domain)
+        env["CHEM_APC_EXECUTOR"] = executor
+        return _ping_pong(env)
 
 
 def _ping_pong(env: dict) -> np.ndarray:
@@ -154,18 +189,26 @@ def _spread(values) -> str:
     return f"{np.median(v):.0f} ({v.min():.0f}-{v.max():.0f})"
 
 
-def markdown(rates: dict, floors: list[np.ndarray], repeats: int, load: str) -> str:
-    pooled = np.concatenate(floors) * 1e3
-    floor_med = float(np.median(pooled))
-    per_rep = [float(np.median(f) * 1e3) for f in floors]
+def markdown(bare: dict, ros: dict, floors: dict, repeats: int, load: str) -> str:
+    """The section: per scenario the bare loop and each variant over ROS; the floors."""
+    floor_med = {ex: float(np.median(np.concatenate(f)) * 1e3) for ex, f in floors.items()}
     rows = []
-    for name, r in rates.items():
-        bare, ros = np.array(r["bare"]), np.array(r["ros"])
-        overhead = 1e3 / np.median(ros) - 1e3 / np.median(bare)
-        rows.append(
-            f"| {name} | {_spread(bare)} | {_spread(ros)} | {overhead:.2f} | "
-            f"{overhead - floor_med:.2f} |"
-        )
+    for name, rates in bare.items():
+        b = np.array(rates)
+        rows.append(f"| {name} | bare loop | {_spread(b)} | - | - |")
+        for label, r in ros[name].items():
+            r = np.array(r)
+            overhead = 1e3 / np.median(r) - 1e3 / np.median(b)
+            ex = label.rsplit(" ", 1)[-1]
+            ratio = f"{overhead / floor_med[ex]:.1f}" if ex in floor_med else "-"
+            rows.append(f"| {name} | {label} | {_spread(r)} | {overhead:.2f} | {ratio} |")
+    floor_lines = [
+        f"- `{ex}`: median {m:.3f} ms (repeat medians "
+        f"{min(np.median(f) for f in floors[ex]) * 1e3:.3f}-"
+        f"{max(np.median(f) for f in floors[ex]) * 1e3:.3f} ms), p90 "
+        f"{np.percentile(np.concatenate(floors[ex]), 90) * 1e3:.3f} ms"
+        for ex, m in floor_med.items()
+    ]
     return "\n".join(
         [
             "## ROS overhead: lockstep closed loop over ROS against the bare loop",
@@ -176,22 +219,22 @@ def markdown(rates: dict, floors: list[np.ndarray], repeats: int, load: str) -> 
             "",
             f"Method: {STEPS} closed-loop steps of each scenario YAML. Bare: PlantSimulator "
             "and the controller called in one Python loop, playing the setpoints the ROS run "
-            "sees (the plant's setpoint schedule, else the setpoint_node's). ROS: the "
-            "installed plant_sim_node (lockstep), mpc_node and setpoint_node in separate "
-            "processes via the scenario runner, no bag; rate from the plant's first to last "
-            "step (its log's wall-clock stamps). Overhead per step = 1/median ROS rate - "
-            "1/median bare rate. Floor: a raw rclpy ping-pong between two processes "
-            f"(`chem_apc.ros.pingpong`, Float64MultiArray, the measurement/move QoS, the "
-            f"runner's isolated environment), {PINGS} round trips per repeat.",
+            "sees. ROS: the installed plant_sim_node (lockstep), mpc_node and setpoint_node "
+            "in separate processes via the scenario runner, no bag, once per executor "
+            "(`CHEM_APC_EXECUTOR`) and for the baseline tree (its own install and YAML, its "
+            "own executor); rate from the plant's first to last step (its log's wall-clock "
+            "stamps). Overhead per step = 1/median ROS rate - 1/median bare rate; its ratio "
+            "to the floor of the same executor. Floor: a raw rclpy ping-pong between two "
+            "processes (`chem_apc.ros.pingpong`, Float64MultiArray, the measurement/move QoS, "
+            f"the runner's isolated environment), {PINGS} round trips per repeat.",
             "",
-            "| scenario | bare loop [steps/s] | over ROS, lockstep [steps/s] "
-            "| overhead [ms/step] | overhead above the floor [ms/step] |",
+            "| scenario | variant | steps/s | overhead [ms/step] | overhead / floor |",
             "|---|---|---|---|---|",
             *rows,
             "",
-            f"Floor, raw rclpy round trip between two processes: median {floor_med:.2f} ms "
-            f"(repeat medians {min(per_rep):.2f}-{max(per_rep):.2f} ms), p90 "
-            f"{np.percentile(pooled, 90):.2f} ms, over {pooled.size} round trips.",
+            "Floor, raw rclpy round trip between two processes:",
+            "",
+            *floor_lines,
         ]
     )
 
@@ -200,20 +243,37 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="another checkout with its own colcon install (e.g. a worktree of e2c51b7)",
+    )
+    parser.add_argument(
         "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
     )
     args = parser.parse_args()
     load = " ".join(f"{v:.1f}" for v in os.getloadavg())
-    docs = {n: (REPO / "config" / f"{n}.yaml").read_text() for n in SCENARIOS}
-    rates = {n: {"bare": [], "ros": []} for n in SCENARIOS}
-    floors = []
+    variants = [Variant(f"this tree, {ex}", REPO, ex) for ex in EXECUTORS]
+    if args.baseline is not None:
+        base = args.baseline.resolve()
+        commit = subprocess.run(
+            ["git", "-C", str(base), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+        variants.insert(0, Variant(f"{commit or base.name}, single", base, None))
+    bare = {n: [] for n in SCENARIOS}
+    ros = {n: {v.label: [] for v in variants} for n in SCENARIOS}
+    floors = {ex: [] for ex in EXECUTORS}
     for rep in range(args.repeats):
-        floors.append(ping_pong())
-        for name, text in docs.items():
-            rates[name]["bare"].append(bare_rate(yaml.safe_load(text)))
-            rates[name]["ros"].append(ros_rate(yaml.safe_load(text), name))
-        print(f"repeat {rep + 1}: {rates}", flush=True)
-    md = markdown(rates, floors, args.repeats, load)
+        for ex in EXECUTORS:
+            floors[ex].append(ping_pong(ex))
+        for name in SCENARIOS:
+            bare[name].append(bare_rate(yaml.safe_load(variants[-1].scenario(name))))
+            for v in variants:
+                ros[name][v.label].append(ros_rate(yaml.safe_load(v.scenario(name)), name, v))
+        print(f"repeat {rep + 1}: bare {bare} ros {ros}", flush=True)
+    md = markdown(bare, ros, floors, args.repeats, load)
     print(md)
     if args.write_docs:
         write_section("ros_overhead", md)

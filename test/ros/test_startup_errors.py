@@ -303,3 +303,9 @@ def test_a_bad_blas_thread_count_exits_2_naming_the_variable(tmp_path, launch, m
     monkeypatch.setenv("CHEM_APC_BLAS_THREADS", "two")
     code, out = _run(launch, write_yaml(tmp_path / "plant.yaml", PLANT.format(extra="")))
     _assert_one_fatal_line(code, out, "CHEM_APC_BLAS_THREADS", "'two'")
+
+
+def test_a_bad_executor_name_exits_2_naming_the_variable(tmp_path, launch, monkeypatch):
+    monkeypatch.setenv("CHEM_APC_EXECUTOR", "multi")
+    code, out = _run(launch, write_yaml(tmp_path / "plant.yaml", PLANT.format(extra="")))
+    _assert_one_fatal_line(code, out, "CHEM_APC_EXECUTOR", "'multi'", "events")
