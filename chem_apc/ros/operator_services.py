@@ -31,20 +31,14 @@ class OperatorServices:
         self.node = node
         node.create_service(SetBool, "~/enable", self._enable)
         skipped = []
-        for name in cv_names:
-            if _TOKEN.match(name):
-                node.create_service(
-                    SetBool, f"~/cv/{name}/in_objective", self._membership(name, "cv")
-                )
-            else:
-                skipped.append(name)
-        for name in mv_names:
-            if _TOKEN.match(name):
-                node.create_service(
-                    SetBool, f"~/mv/{name}/in_service", self._membership(name, "mv")
-                )
-            else:
-                skipped.append(name)
+        kinds = (("cv", cv_names, "in_objective"), ("mv", mv_names, "in_service"))
+        for kind, names, suffix in kinds:
+            for name in names:
+                if not _TOKEN.match(name):
+                    skipped.append(name)
+                    continue
+                service = f"~/{kind}/{name}/{suffix}"
+                node.create_service(SetBool, service, self._membership(name, kind))
         if skipped:
             node.get_logger().warn(
                 f"no operator service for {skipped}: not valid ROS name tokens (use "

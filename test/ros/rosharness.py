@@ -147,6 +147,18 @@ def probe():
     rclpy.try_shutdown()
 
 
+COLUMN_MPC_YAML = """
+/column/mpc_node:
+  ros__parameters:
+    model: distillation_column
+    controller: linear
+    prediction_horizon: 10
+    control_horizon: 5
+    setpoints: [0.0, 0.0]
+"""
+"""A linear MPC of the distillation column in /column: the lifecycle and service tests'."""
+
+
 def write_yaml(path: Path, text: str) -> Path:
     path.write_text(text)
     return path

@@ -9,7 +9,7 @@ from lifecycle_msgs.msg import Transition, TransitionEvent
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.srv import ListParameters
 from rclpy.qos import QoSProfile
-from rosharness import write_yaml
+from rosharness import COLUMN_MPC_YAML, write_yaml
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.ros import qos
@@ -18,16 +18,7 @@ from chem_apc.ros.messages import named_array
 pytestmark = pytest.mark.ros
 
 NODE = "/column/mpc_node"
-MPC = """
-/column/mpc_node:
-  ros__parameters:
-    model: distillation_column
-    controller: linear
-    prediction_horizon: 10
-    control_horizon: 5
-    setpoints: [0.5, -0.5]
-    use_sim_time: false
-"""
+MPC = COLUMN_MPC_YAML
 OUTPUTS = ("T_top", "T_bottom")
 INPUTS = ("reflux_ratio", "reflux_flow")
 

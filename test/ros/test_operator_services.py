@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 from rcl_interfaces.srv import GetParameters
-from rosharness import write_yaml
+from rosharness import COLUMN_MPC_YAML, write_yaml
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
@@ -15,15 +15,7 @@ from chem_apc.ros.messages import named_array
 pytestmark = pytest.mark.ros
 
 NODE = "/column/mpc_node"
-MPC = """
-/column/mpc_node:
-  ros__parameters:
-    model: distillation_column
-    controller: linear
-    prediction_horizon: 10
-    control_horizon: 5
-    setpoints: [0.0, 0.0]
-"""
+MPC = COLUMN_MPC_YAML
 
 
 @pytest.fixture
