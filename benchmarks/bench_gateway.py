@@ -15,13 +15,19 @@ script as a subscriber in a third. It measures, per cycle:
   working setpoint coming back equal (the gateway's ``write_latency_ms``); it contains
   up to one DCS scan (33 ms), in which the DCS takes the remote setpoint.
 
+With ``--two-namespaces`` (root) the same loop also runs across two network namespaces
+(``benchmarks/two_namespaces.py``): the DCS and the gateway on one, mpc_node and the
+measuring subscriber on the other.
+
 Run after ``. scripts/env.sh``: ``python -m benchmarks.bench_gateway [--cycles 60]
-[--write-docs]`` (figures go into docs/benchmarks.md only with ``--write-docs``).
+[--two-namespaces] [--write-docs]`` (figures go into docs/benchmarks.md only with
+``--write-docs``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -47,19 +53,24 @@ def _pki(root: Path) -> dict[str, Path]:
     return make_pki(root)
 
 
-def run(cycles: int, publishing_ms: float) -> dict[str, np.ndarray]:
+def run(cycles: int, publishing_ms: float, two_namespaces: bool) -> dict[str, np.ndarray]:
+    """One closed loop; the cycle times of its cycles after the first five."""
     from chem_apc.ros.isolation import DomainLease, default_env
 
-    lease = DomainLease()
-    os.environ["ROS_DOMAIN_ID"] = str(lease.acquire())
-    os.environ.update(default_env())
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from std_msgs.msg import Float64MultiArray
+    with DomainLease(env={}) as lease:
+        env = {**os.environ, **default_env(), "ROS_DOMAIN_ID": str(lease.domain)}
+        tmp = Path(tempfile.mkdtemp(prefix="bench_gateway_"))
+        if not two_namespaces:
+            same = {"env": env, "prefix": []}
+            return _loop(cycles, publishing_ms, tmp, {"dcs": same, "apc": same})
+        from benchmarks.two_namespaces import two_hosts
 
-    from chem_apc.ros import qos
+        with two_hosts(tmp, env) as hosts:
+            return _loop(cycles, publishing_ms, tmp, hosts)
 
-    tmp = Path(tempfile.mkdtemp(prefix="bench_gateway_"))
+
+def _loop(cycles: int, publishing_ms: float, tmp: Path, hosts: dict) -> dict[str, np.ndarray]:
+    """The DCS and the gateway on host 'dcs'; mpc_node and the measuring probe on 'apc'."""
     pki = _pki(tmp / "pki")
     endpoint = "opc.tcp://127.0.0.1:48430/chem_apc/dcs"
     tagmap = tmp / "tagmap.yaml"
@@ -79,13 +90,50 @@ def run(cycles: int, publishing_ms: float) -> dict[str, np.ndarray]:
         "    reengage: auto\n    reengage_after_good_cycles: 3\n    use_sim_time: true\n"
     )
     lib = REPO / "install" / "chem_apc" / "lib" / "chem_apc"
-    env = dict(os.environ)
     ros = ["--ros-args", "-r", "__ns:=/cstr", "--params-file"]
+    dcs, apc = hosts["dcs"], hosts["apc"]
+    scenario = str(REPO / "config" / "cstr_opcua.yaml")
     procs = [
-        _start([str(lib / "mpc_node"), *ros, str(REPO / "config" / "cstr_opcua.yaml")],
-               tmp / "mpc.log", env),
-        _start([str(lib / "opcua_gateway_node"), *ros, str(gw)], tmp / "gw.log", env),
+        _start([*apc["prefix"], str(lib / "mpc_node"), *ros, scenario], tmp / "mpc.log",
+               apc["env"]),
+        _start([*dcs["prefix"], str(lib / "opcua_gateway_node"), *ros, str(gw)], tmp / "gw.log",
+               dcs["env"]),
     ]  # fmt: skip
+    probe = subprocess.Popen(
+        [*apc["prefix"], sys.executable, "-m", "benchmarks.bench_gateway", "--probe", str(cycles)],
+        stdout=subprocess.PIPE, stderr=(tmp / "probe.log").open("w"), text=True,
+        env=apc["env"], cwd=REPO,
+    )  # fmt: skip
+    try:
+        if probe.stdout.readline().strip() != "ready":  # mpc_node is up: start the DCS
+            raise SystemExit(f"the probe did not start: {(tmp / 'probe.log').read_text()}")
+        dcs_cmd = [*dcs["prefix"], sys.executable, "-m", "chem_apc.plant_io.virtual_dcs",
+                   "--config", str(REPO / "config" / "virtual_dcs_cstr.yaml"),
+                   "--endpoint", endpoint, "--real-time-factor", "30", "--scan-s", "1",
+                   "--watchdog-scans", "60", "--certificate", str(pki["dcs_cert"]),
+                   "--private-key", str(pki["dcs_key"]), "--trusted-dir",
+                   str(pki["trusted"]), "--user", "apc:s3cret"]  # fmt: skip
+        procs.append(_start(dcs_cmd, tmp / "dcs.log", dcs["env"]))
+        out, _ = probe.communicate(timeout=90.0 + 3.0 * cycles)
+    finally:
+        if probe.poll() is None:
+            probe.kill()
+        for p in procs:
+            p.terminate()
+            p.wait(20)
+    found = json.loads(out.strip().splitlines()[-1])
+    return {k: np.array(v[5:]) for k, v in found.items()}
+
+
+def probe(cycles: int) -> int:
+    """The measuring subscriber (in its own process, on the controller's host): prints
+    'ready' once mpc_node publishes 'mv', then one JSON line of the cycle times [ms]."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray
+
+    from chem_apc.ros import qos
+
     rclpy.init()
     node = rclpy.create_node("bench_gateway")
     sample_ms: list[float] = []
@@ -118,49 +166,48 @@ def run(cycles: int, publishing_ms: float) -> dict[str, np.ndarray]:
         deadline = time.monotonic() + 90.0
         while node.count_publishers("/cstr/mv") < 1 and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.1)
-        dcs = [sys.executable, "-m", "chem_apc.plant_io.virtual_dcs", "--config",
-               str(REPO / "config" / "virtual_dcs_cstr.yaml"), "--endpoint", endpoint,
-               "--real-time-factor", "30", "--scan-s", "1", "--watchdog-scans", "60",
-               "--certificate", str(pki["dcs_cert"]), "--private-key", str(pki["dcs_key"]),
-               "--trusted-dir", str(pki["trusted"]), "--user", "apc:s3cret"]  # fmt: skip
-        procs.append(_start(dcs, tmp / "dcs.log", env))
+        print("ready", flush=True)
         deadline = time.monotonic() + 60.0 + 2.0 * cycles
         while len(sample_ms) < cycles + 5 and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
     finally:
-        for p in procs:
-            p.terminate()
-            p.wait(20)
         node.destroy_node()
         rclpy.try_shutdown()
-        lease.release()
-    return {"sample": np.array(sample_ms[5:]), "write": np.array(write_ms[5:])}
+    print(json.dumps({"sample": sample_ms, "write": write_ms}), flush=True)
+    return 0
 
 
-def table(runs: dict[float, dict[str, np.ndarray]]) -> str:
+def table(runs: dict[float, list[dict[str, np.ndarray]]]) -> str:
+    """Per publishing interval and path: the pooled cycles of every run, and the spread
+    of the runs' medians (the DCS's scan and the subscription's publishing phase are fixed
+    within a run, so one run's cycles vary little and the runs differ)."""
     rows = [
-        "| publishing interval [ms] | path | samples | median [ms] | p99 [ms] | max [ms] |",
-        "|---|---|---|---|---|---|",
+        "| publishing interval [ms] | path | runs x samples | median [ms] | run medians [ms] "
+        "| p99 [ms] | max [ms] |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for interval, results in runs.items():
-        rows += _rows(interval, results)
+    for interval, repeats in runs.items():
+        rows += _rows(interval, repeats)
     return "\n".join(rows)
 
 
-def _rows(interval: float, results: dict[str, np.ndarray]) -> list[str]:
+def _rows(interval: float, repeats: list[dict[str, np.ndarray]]) -> list[str]:
     rows = []
     for key, label in (
         ("sample", "OPC UA sample (source timestamp) -> `measurements` received"),
         ("write", "`mv` -> setpoint write confirmed by its readback"),
     ):
-        v = results[key]
-        if v.size:
-            rows.append(
-                f"| {interval:g} | {label} | {v.size} | {np.median(v):.1f} | "
-                f"{np.percentile(v, 99):.1f} | {v.max():.1f} |"
-            )
-        else:
-            rows.append(f"| {interval:g} | {label} | 0 | - | - | - |")
+        per_run = [r[key] for r in repeats if r[key].size]
+        if not per_run:
+            rows.append(f"| {interval:g} | {label} | 0 | - | - | - | - |")
+            continue
+        v = np.concatenate(per_run)
+        medians = [float(np.median(r)) for r in per_run]
+        rows.append(
+            f"| {interval:g} | {label} | {len(per_run)} x {v.size // len(per_run)} | "
+            f"{np.median(v):.1f} | {min(medians):.1f}-{max(medians):.1f} | "
+            f"{np.percentile(v, 99):.1f} | {v.max():.1f} |"
+        )
     return rows
 
 
@@ -175,17 +222,42 @@ def main(argv: list[str] | None = None) -> int:
         help="publishing intervals to run, one after the other (the shipped tag map: 20)",
     )
     parser.add_argument(
+        "--two-namespaces",
+        action="store_true",
+        help="also run across two network namespaces (DCS and gateway on one, mpc_node and "
+        "the probe on the other, static DDS peers, multicast off; needs root)",
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="runs per interval and placement")
+    parser.add_argument("--probe", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument(
         "--write-docs", action="store_true", help="write the figures into docs/benchmarks.md"
     )
     args = parser.parse_args(argv)
-    runs = {ms: run(args.cycles, ms) for ms in args.publishing_interval_ms}
+    if args.probe:
+        return probe(args.probe)
+    placements = [False, True] if args.two_namespaces else [False]
+    sections = []
+    for apart in placements:
+        runs = {
+            ms: [run(args.cycles, ms, apart) for _ in range(args.repeats)]
+            for ms in args.publishing_interval_ms
+        }
+        where = (
+            "Two network namespaces joined by a veth pair (multicast off, static DDS peers): "
+            "the DCS and the gateway on one, mpc_node and the measuring subscriber on the "
+            "other, so a sample crosses the link once to 'measurements' and a move once back."
+            if apart
+            else "Loopback: every process on one host."
+        )
+        sections.append(f"{where}\n\n{table(runs)}")
     text = (
         "## OPC UA gateway cycle times (`benchmarks/bench_gateway.py`)\n\n"
-        f"{machine_line()}. Loopback, Basic256Sha256 Sign&Encrypt, 1 s sampling "
+        f"{machine_line()}. Basic256Sha256 Sign&Encrypt, 1 s sampling "
         "(one published sample per wall-clock second: the virtual DCS at a real-time "
-        "factor of 30, a 1 s scan), mpc_node in the loop, one run per publishing "
-        "interval of the subscription. The write path waits for the DCS's next scan (33 "
-        "ms apart) to take the remote setpoint.\n\n" + table(runs) + "\n"
+        "factor of 30, a 1 s scan), mpc_node in the loop, "
+        f"{args.repeats} runs of {args.cycles} cycles per publishing interval of the "
+        "subscription and placement. The write path waits for the DCS's next scan (33 "
+        "ms apart) to take the remote setpoint.\n\n" + "\n\n".join(sections) + "\n"
     )
     print(text)
     if args.write_docs:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from rosharness import CONFIG, REPO, executable, write_yaml
 
-from chem_apc.ros.dds_profiles import static_peers_profile_text
+from benchmarks.two_namespaces import two_hosts
 
 pytestmark = pytest.mark.ros
 
@@ -41,48 +41,19 @@ GATEWAY = f"""
 """
 
 
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
-
-
 @pytest.fixture(scope="module")
 def hosts(tmp_path_factory):
     if os.geteuid() != 0:
         pytest.fail("the two-host test needs root (ip netns); CI runs as root")
     tmp = tmp_path_factory.mktemp("hosts")
-    tag = f"{os.getpid() % 100000}"
-    net = f"10.77.{os.getpid() % 250}"
-    hosts = {
-        "dcs": {"ns": f"capd{tag}", "veth": f"vcd{tag}", "addr": f"{net}.1"},
-        "apc": {"ns": f"capa{tag}", "veth": f"vca{tag}", "addr": f"{net}.2"},
-    }
     procs: list[subprocess.Popen] = []
-    try:
-        for h in hosts.values():
-            _ip("netns", "add", h["ns"])
-        _ip("link", "add", hosts["dcs"]["veth"], "type", "veth", "peer", hosts["apc"]["veth"])
-        for name, h in hosts.items():
-            other = hosts["apc" if name == "dcs" else "dcs"]
-            _ip("link", "set", h["veth"], "netns", h["ns"])
-            _ip("-n", h["ns"], "addr", "add", f"{h['addr']}/24", "dev", h["veth"])
-            _ip("-n", h["ns"], "link", "set", h["veth"], "up", "multicast", "off")
-            _ip("-n", h["ns"], "link", "set", "lo", "up")
-            profile = tmp / f"{name}.xml"
-            profile.write_text(static_peers_profile_text(h["addr"], [other["addr"]]))
-            env = dict(os.environ)
-            env.pop("CHEM_APC_DDS_LOOPBACK", None)
-            env.update(
-                FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
-                ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
-            )
-            h["env"] = env
+    with two_hosts(tmp, dict(os.environ)) as hosts:
 
         def start(host: str, cmd: list[str], log: str) -> subprocess.Popen:
-            fh = (tmp / log).open("w")
             h = hosts[host]
             proc = subprocess.Popen(
-                ["ip", "netns", "exec", h["ns"], *cmd],
-                stdout=fh,
+                [*h["prefix"], *cmd],
+                stdout=(tmp / log).open("w"),
                 stderr=subprocess.STDOUT,
                 env=h["env"],
                 cwd=REPO,
@@ -91,14 +62,13 @@ def hosts(tmp_path_factory):
             return proc
 
         hosts["start"], hosts["tmp"] = start, tmp
-        yield hosts
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-        for h in ("dcs", "apc"):
-            subprocess.run(["ip", "netns", "del", hosts[h]["ns"]], capture_output=True)
+        try:
+            yield hosts
+        finally:
+            for proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
 
 
 def test_message_latency_across_the_link(hosts):
