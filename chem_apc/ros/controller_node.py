@@ -168,9 +168,6 @@ class ControllerNode(ControllerTargets, ManagedNode):
     diagnostic_name = "controller"
     """Suffix of this node's status name in ``/diagnostics`` (``<fqn>: <name>``)."""
 
-    def __init__(self, node_name: str) -> None:
-        super().__init__(node_name)
-
     def configure_node(self) -> None:
         """Lifecycle configure: :meth:`configure`, then the topics, then :meth:`configured`."""
         node_name = self.get_name()

@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 
 from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
+from lifecycle_msgs.srv import ChangeState
 
 SERVICE_TIMEOUT_S = 60.0
 """How long a started node may take to offer its lifecycle services [s, wall clock]."""
@@ -46,55 +46,47 @@ class LifecycleDriver:
         self.thread = threading.Thread(target=self.executor.spin, name="lifecycle", daemon=True)
         self.thread.start()
         self.alive = alive
-        self._clients: dict[tuple[str, str], object] = {}
+        self._clients: dict[str, object] = {}
 
-    def _client(self, fqn: str, kind: str):
-        key = (fqn, kind)
-        if key not in self._clients:
-            srv = ChangeState if kind == "change_state" else GetState
-            self._clients[key] = self.node.create_client(srv, f"{fqn}/{kind}")
-        return self._clients[key]
+    def _client(self, fqn: str):
+        """The node's ``change_state`` client (one per node)."""
+        if fqn not in self._clients:
+            self._clients[fqn] = self.node.create_client(ChangeState, f"{fqn}/change_state")
+        return self._clients[fqn]
 
     def wait_for_node(self, fqn: str, stop: threading.Event) -> str | None:
-        """Wait until ``fqn`` offers its lifecycle services; None, or why not."""
+        """Wait until ``fqn`` offers its lifecycle services; None, or why not (a phrase
+        that follows the node's name, or "stopped")."""
         deadline = time.monotonic() + SERVICE_TIMEOUT_S
-        client = self._client(fqn, "change_state")
+        client = self._client(fqn)
         while not client.service_is_ready():
             if not self.alive(fqn):
-                return f"{fqn} exited before offering its lifecycle services"
+                return "exited before offering its lifecycle services"
             if stop.is_set():
                 return "stopped"
             if time.monotonic() > deadline:
-                return f"{fqn} offered no lifecycle services within {SERVICE_TIMEOUT_S:g} s"
+                return f"offered no lifecycle services within {SERVICE_TIMEOUT_S:g} s"
             time.sleep(POLL_S)
         return None
 
     def transition(self, fqn: str, label: str, stop: threading.Event) -> str | None:
         """Ask ``fqn`` for the transition ``label`` ('configure', 'activate', ...);
-        None if it succeeded, else why not."""
+        None if it succeeded, else why not (as :meth:`wait_for_node`)."""
         request = ChangeState.Request()
         request.transition = Transition(id=_TRANSITION_IDS[label], label=label)
-        future = self._client(fqn, "change_state").call_async(request)
+        future = self._client(fqn).call_async(request)
         deadline = time.monotonic() + TRANSITION_TIMEOUT_S
         while not future.done():
             if not self.alive(fqn):
-                return f"{fqn} exited during its {label} transition"
+                return f"exited during its {label} transition"
             if stop.is_set():
                 return "stopped"
             if time.monotonic() > deadline:
-                return f"{fqn} did not answer its {label} request within {TRANSITION_TIMEOUT_S:g} s"
+                return f"did not answer its {label} request within {TRANSITION_TIMEOUT_S:g} s"
             time.sleep(POLL_S)
         if future.result() is None or not future.result().success:
-            return f"{fqn}: {label} failed"
+            return f"{label} failed"
         return None
-
-    def state(self, fqn: str, timeout_s: float = 10.0) -> str | None:
-        """The node's lifecycle state label, or None if it does not answer."""
-        future = self._client(fqn, "get_state").call_async(GetState.Request())
-        deadline = time.monotonic() + timeout_s
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(POLL_S)
-        return future.result().current_state.label if future.done() else None
 
     def close(self) -> None:
         import rclpy

@@ -30,6 +30,8 @@ import traceback
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
+from chem_apc.errors import ConfigError
+
 AUTOSTART = "autostart"
 """The parameter every managed node declares itself (not part of any node's schema)."""
 MANAGED_PARAMETERS = (AUTOSTART,)
@@ -90,7 +92,7 @@ class ManagedNode(LifecycleNode):
                 if os.environ.get(TRACEBACK_ENV) == "1":
                     traceback.print_exception(exc)
                 self.get_logger().error(
-                    f"configure failed, still unconfigured: {_reason(exc)}; fix the "
+                    f"configure failed, still unconfigured: {startup_reason(exc)}; fix the "
                     "parameters and configure again"
                 )
             return TransitionCallbackReturn.FAILURE
@@ -146,11 +148,10 @@ class ManagedNode(LifecycleNode):
         return self._state_machine.current_state[1]
 
 
-def _reason(exc: BaseException) -> str:
+def startup_reason(exc: BaseException) -> str:
+    """One line for an error raised while a node was built or configured."""
     if isinstance(exc, SystemExit):
         return f"code run at start-up exited with {exc.code!r}"
-    from chem_apc.errors import ConfigError
-
     if isinstance(exc, ConfigError):
         return f"configuration error: {exc}"
     return f"{type(exc).__name__}: {exc}"

@@ -17,7 +17,7 @@ from chem_apc.blas import limit_blas_threads
 from chem_apc.config.yaml_names import check_params_files
 from chem_apc.errors import ConfigError
 from chem_apc.ros.executors import executor_name, make_executor
-from chem_apc.ros.managed import TRACEBACK_ENV, ManagedNode
+from chem_apc.ros.managed import TRACEBACK_ENV, ManagedNode, startup_reason
 
 EXIT_CONFIG_ERROR = 2
 SHUTDOWN_GRACE_S = 1.0
@@ -146,14 +146,14 @@ def _build(factory: Callable[[], Node], files: list[str] = ()) -> Node | int:
 def _startup_error(exc: BaseException, files: list[str]) -> int:
     """Print the one ``[FATAL]`` line of a start-up error; its exit code (2)."""
     if isinstance(exc, ConfigError):
-        return _fatal(_with_files(f"configuration error: {exc}", list(files)))
+        return _fatal(_with_files(startup_reason(exc), list(files)))
     if isinstance(exc, SystemExit):
-        return _fatal(f"start-up error: code run at start-up exited with {exc.code!r}")
+        return _fatal(f"start-up error: {startup_reason(exc)}")
     if os.environ.get(TRACEBACK_ENV) == "1":
         import traceback
 
         traceback.print_exception(exc)
-    text = f"start-up error: {type(exc).__name__}: {exc}"
+    text = f"start-up error: {startup_reason(exc)}"
     return _fatal(f"{_with_files(text, list(files))} (set {TRACEBACK_ENV}=1 for the traceback)")
 
 

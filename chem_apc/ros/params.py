@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from chem_apc.config.schema import ParamSpec, Schema
+from chem_apc.ros.managed import MANAGED_PARAMETERS
 
 # Parameters every rclpy node may receive that are not part of a node's own schema.
 ROS_BUILTIN_PREFIXES = ("use_sim_time", "qos_overrides.", "start_type_description_service")
@@ -41,8 +42,6 @@ ChangeHook = Callable[[Mapping[str, Any]], "str | None"]
 
 def overrides_of(node: Node) -> dict[str, Any]:
     """The values given to the node (params file, ``-p``), without ROS built-ins."""
-    from chem_apc.ros.managed import MANAGED_PARAMETERS
-
     raw = getattr(node, "_parameter_overrides", {})
     return {
         name: p.value

@@ -44,5 +44,4 @@ def _failure(p: NodeProcess, why: str, stop: StopRequest) -> list[str]:
     marker = "configure failed, still unconfigured: "
     logged = [line.split(marker, 1)[1] for line in p.log_lines(marker)]
     reason = logged[-1] if logged else p.fatal_line().lstrip(": ")
-    what = why.split(": ", 1)[-1] if why.startswith(p.fqn + ": ") else why
-    return [f"{p.spec.label} {what}{': ' + reason if reason else ''} (see {p.log_path})"]
+    return [f"{p.spec.label} {why}{': ' + reason if reason else ''} (see {p.log_path})"]

@@ -137,12 +137,7 @@ class NodeProcess:
 
     def fatal_line(self) -> str:
         """': <the last [FATAL] line of the node's log>', or ''."""
-        self._log.flush()
-        try:
-            lines = self.log_path.read_text(errors="replace").splitlines()
-        except OSError:
-            return ""
-        fatal = [line.strip() for line in lines if "[FATAL]" in line]
+        fatal = self.log_lines("[FATAL]")
         return f": {fatal[-1]}" if fatal else ""
 
     def interrupt(self) -> None:
