@@ -70,8 +70,12 @@ def test_rto_killed_mid_run_the_plant_keeps_its_speed(tmp_path, launch, probe):
     print(f"steps per wall second: {before:.1f} before, {after:.1f} after the kill")
     # a step that waited 20 s would give at most 1 step per window
     assert n_after >= 20 and after >= 0.2 * before, (n_before, before, n_after, after)
-    last = diag_values(plant_status()[-1])
-    assert int(last["rto_absent_steps"]) >= n_after and last["rto_present"] == "0", last
+    # every step sent since the plant noticed was released without waiting; counted from
+    # the plant's own diagnostics (its last status may lag the last /clock by a step)
+    first, last = diag_values(plant_status(gone)[0]), diag_values(plant_status()[-1])
+    sent = int(last["rto_sent"]) - int(first["rto_sent"])
+    absent = int(last["rto_absent_steps"]) - int(first["rto_absent_steps"])
+    assert sent >= 20 and absent == sent and last["rto_present"] == "0", (first, last)
     assert plant.proc.poll() is None and mpc.proc.poll() is None, output()
 
     rto = launch("rto_node", path)  # back: the steps wait for its answer again
