@@ -93,6 +93,7 @@ class DcsConfig:
     initial_input: tuple[float, ...] = ()
     measurement_noise_std: tuple[float, ...] = ()
     seed: int = 0
+    model_parameters: dict[str, float] = field(default_factory=dict)
 
     def check_against(self, model: ProcessModel) -> None:
         for what, given, names in (
@@ -120,6 +121,7 @@ KNOWN = {
     "initial_input",
     "measurement_noise_std",
     "seed",
+    "model_parameters",
 }
 
 
@@ -142,6 +144,19 @@ def _loops(entries: Any) -> tuple[LoopSpec, ...]:
             raise ConfigError(f"virtual DCS loop '{spec.name}': tau_s and lambda_s must be > 0")
         out.append(spec)
     return tuple(out)
+
+
+def _parameters(entries: Any) -> dict[str, float]:
+    """``model_parameters``: the plant's constants where they differ from the model's (the
+    plant-model mismatch an RTO adapts to); names are checked when the model is built."""
+    if entries is None:
+        return {}
+    if not isinstance(entries, dict):
+        raise ConfigError("virtual DCS 'model_parameters': expected a mapping of name: value")
+    try:
+        return {str(k): float(v) for k, v in entries.items()}
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"virtual DCS 'model_parameters': {exc}; give numbers") from exc
 
 
 def dcs_config_from_dict(data: dict[str, Any]) -> DcsConfig:
@@ -176,6 +191,7 @@ def dcs_config_from_dict(data: dict[str, Any]) -> DcsConfig:
         initial_input=tuple(float(v) for v in data.get("initial_input") or ()),
         measurement_noise_std=tuple(float(v) for v in data.get("measurement_noise_std") or ()),
         seed=int(data.get("seed", 0)),
+        model_parameters=_parameters(data.get("model_parameters")),
     )
     if not cfg.model:
         raise ConfigError("virtual DCS config: 'model' is required")

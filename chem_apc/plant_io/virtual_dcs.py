@@ -89,7 +89,7 @@ class VirtualDcs:
 
     def __init__(self, cfg: DcsConfig) -> None:
         self.cfg = cfg
-        self.model = create_model(cfg.model)
+        self.model = create_model(cfg.model, cfg.model_parameters)
         cfg.check_against(self.model)
         m = self.model
         u0 = np.array(cfg.initial_input or m.nominal_input(), float)

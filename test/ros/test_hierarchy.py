@@ -19,9 +19,10 @@ import signal
 
 import numpy as np
 import pytest
+from cstr_rto_plant import plant_optimum, plant_profit
 from diagnostic_msgs.msg import DiagnosticArray
 from rosharness import CONFIG, REPO, diag_values, run_scenario, write_yaml
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import brentq
 from std_msgs.msg import Float64MultiArray
 
 from chem_apc.bags.reader import read_bag
@@ -37,34 +38,7 @@ EVERY_TARGET.depth = 100
 measurements, must not lose a target to its own depth-1 queue (the test counts them)."""
 
 SCENARIO = CONFIG / "cstr_rto_hierarchy.yaml"
-A1, A2 = 0.7 * 1.2e10, 0.9 * 3.5e9  # the plant's constants in the scenario
 SIM = ["-p", "use_sim_time:=true"]
-
-
-def plant_profit(T, F, a1=A1, a2=A2):
-    """The plant's steady-state profit [$/h], closed form, numpy-vectorised."""
-    k1 = a1 * np.exp(-75000.0 / (8.314 * T))
-    k2 = a2 * np.exp(-68000.0 / (8.314 * T))
-    tau = 10.0 / F
-    c_a = 1000.0 / (1 + (k1 + k2) * tau)
-    heat = F * 1000.0 * 4.18 * (T - 298.0) / 3600.0
-    profit = 150 * F * k1 * tau * c_a + 40 * F * k2 * tau * c_a - 50 * F * 1000 - 0.08 * heat
-    return profit, 1 - c_a / 1000.0
-
-
-def plant_optimum():
-    T, F = np.meshgrid(np.linspace(320, 380, 121), np.linspace(0.5, 5.0, 901), indexing="ij")
-    p, x = plant_profit(T, F)
-    p = np.where(x >= 0.85, p, -np.inf)
-    i = np.unravel_index(np.argmax(p), p.shape)
-    assert T[i] == 380.0  # on the temperature bound
-    res = minimize_scalar(
-        lambda f: -plant_profit(380.0, f)[0] if plant_profit(380.0, f)[1] >= 0.85 else 1e9,
-        bounds=(F[i] - 0.01, F[i] + 0.01),
-        method="bounded",
-        options={"xatol": 1e-9},
-    )
-    return res.x, -res.fun
 
 
 def _named(msg) -> dict[str, float]:

@@ -13,7 +13,7 @@ import pytest
 from chem_apc.control.safety import SafetyFilter
 from chem_apc.errors import ConfigError
 from chem_apc.models.registry import create_model
-from chem_apc.plant_io.dcs_config import load_dcs_config
+from chem_apc.plant_io.dcs_config import dcs_config_from_dict, load_dcs_config
 from chem_apc.plant_io.dcs_logic import ApcSupervisor, RegulatoryLoop
 from chem_apc.plant_io.gateway_logic import GatewayLogic
 from chem_apc.plant_io.quality import (
@@ -50,6 +50,29 @@ def test_shipped_tag_map_and_dcs_config_fit_the_model(model, tags):
     tags.check_against(model)
     load_dcs_config(CONFIG / "virtual_dcs_cstr.yaml").check_against(model)
     assert set(tags.read_nodes()) >= {"cv:C", "cv:T", "mv:F", "mv_mode:Q", "apc:status", "clock"}
+
+
+def test_the_rto_plant_behind_the_dcs_fits_its_model_with_the_plants_own_kinetics():
+    rto_model = create_model("cstr_rto")
+    load_tag_map(CONFIG / "tagmap_cstr_rto.yaml").check_against(rto_model)
+    cfg = load_dcs_config(CONFIG / "virtual_dcs_cstr_rto.yaml")
+    cfg.check_against(rto_model)
+    plant = create_model(cfg.model, cfg.model_parameters)  # as the DCS builds it
+    assert plant.p["A1"] == pytest.approx(0.7 * rto_model.p["A1"])
+    assert plant.p["A2"] == pytest.approx(0.9 * rto_model.p["A2"])
+    # the initial state is that plant's steady state at the initial input (to 1e-3 relative)
+    x0, u0 = np.array(cfg.initial_state), np.array(cfg.initial_input)
+    rate = np.array(plant.f(x0, u0, plant.nominal_disturbance())).ravel()  # [kg/(m3 h)]
+    assert np.max(np.abs(rate) * plant.sample_time / np.abs(x0)) < 1e-3
+    with pytest.raises(ConfigError, match="give numbers"):
+        dcs_config_from_dict({"model": "cstr_rto", "model_parameters": {"A1": "fast"}})
+    with pytest.raises(ConfigError, match="no parameter"):
+        create_model(
+            "cstr_rto",
+            dcs_config_from_dict(
+                {"model": "cstr_rto", "model_parameters": {"A9": 1.0}}
+            ).model_parameters,
+        )
 
 
 def test_tag_map_refuses_a_wrong_unit_a_missing_mv_and_unknown_keys(model, tags):
