@@ -49,7 +49,10 @@ to the discovery ports of participant ids 0..MAX_PARTICIPANTS-1 on 127.0.0.1 (Fa
 
 
 def loopback_profile_text(
-    max_participants: int = MAX_PARTICIPANTS, shm: bool = True, fast_announce: bool = True
+    max_participants: int = MAX_PARTICIPANTS,
+    shm: bool = True,
+    fast_announce: bool = True,
+    lease_s: int | None = None,
 ) -> str:
     """A Fast DDS XML profile: DDS on 127.0.0.1 only, unicast discovery over the loopback.
 
@@ -62,7 +65,9 @@ def loopback_profile_text(
     announcement, about 3 s late (benchmarks/bench_discovery.py); ``fast_announce``
     False keeps Fast DDS's timing. With ``shm`` Fast DDS's shared-memory transport
     carries data between participants of this host too, as in Fast DDS's default (no
-    socket; segments in /dev/shm).
+    socket; segments in /dev/shm). ``lease_s`` (with ``fast_announce``) is the lease this
+    participant announces: the others drop it that long after its last announcement if it
+    dies without a goodbye (Fast DDS's default, kept when None: 20 s).
     """
     loop = "<locator><udpv4><address>127.0.0.1</address></udpv4></locator>"
     shm_descriptor = (
@@ -81,7 +86,8 @@ def loopback_profile_text(
         "              <period><nanosec>200000000</nanosec></period>\n"
         "            </initialAnnouncements>\n"
         "            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>\n"
-        "          </discovery_config>\n"
+        + (f"            <leaseDuration><sec>{lease_s}</sec></leaseDuration>\n" if lease_s else "")
+        + "          </discovery_config>\n"
         if fast_announce
         else ""
     )

@@ -54,6 +54,7 @@ class NodeProc:
         namespace: str = "/cstr",
         extra: list[str] = (),
         log_dir: Path | None = None,
+        env: dict[str, str] | None = None,
     ) -> None:
         cmd = [str(executable(name)), "--ros-args", "-r", f"__ns:={namespace}"]
         if params is not None:
@@ -66,7 +67,7 @@ class NodeProc:
             stdout=self._fh,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            env=dict(os.environ),
+            env=dict(os.environ if env is None else env),
         )
 
     def output(self) -> str:

@@ -2,15 +2,16 @@
 config/cstr_rto_hierarchy.yaml started by hand (rto_node, mpc_node, plant_sim_node in
 lockstep with the RTO handshake), rto_node killed mid-run with SIGKILL.
 
-Once DDS has dropped the dead participant, the plant warns and steps at full speed again
-(before the fix each step waited the whole rto_ack_timeout_s of 20 s, forever); a new
-rto_node is waited for again. The speed is compared in steps per wall second over a few
-seconds before and after, with bounds far wider than the machine's noise that still fail
-when a step waits 20 s.
+Once DDS has dropped the dead participant (its lease shortened to 4 s here), the plant
+warns and steps at full speed again (before the fix each step waited the whole
+rto_ack_timeout_s of 20 s, forever); a new rto_node is waited for again. The speed is
+compared in steps per wall second over a few seconds before and after, with bounds far
+wider than the machine's noise that still fail when a step waits 20 s.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import pytest
@@ -20,10 +21,12 @@ from rosgraph_msgs.msg import Clock
 from rosharness import CONFIG, diag_values, write_yaml
 
 from chem_apc.ros import qos
+from chem_apc.ros.isolation import PROFILE_VARIABLES, loopback_profile_text
 
 pytestmark = pytest.mark.ros
 
 WINDOW_S = 3.0
+LEASE_S = 4
 
 
 def _config(tmp_path):
@@ -38,11 +41,20 @@ def _steps_per_second(probe, clocks) -> tuple[int, float]:
     return len(clocks) - start, (len(clocks) - start) / (time.monotonic() - t0)
 
 
+def _short_lease_env(tmp_path) -> dict[str, str]:
+    """The harness's loopback profile with a 4 s lease instead of Fast DDS's 20 s: the
+    killed RTO is dropped 4 s after its last announcement (the test waits less; what it
+    checks does not depend on how long DDS takes to notice)."""
+    profile = tmp_path / "short_lease.xml"
+    profile.write_text(loopback_profile_text(lease_s=LEASE_S))
+    return {**os.environ, **{key: str(profile) for key in PROFILE_VARIABLES}}
+
+
 def test_rto_killed_mid_run_the_plant_keeps_its_speed(tmp_path, launch, probe):
     clocks = probe.subscribe(Clock, "/clock", qos.CLOCK)
     diags = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
     path = _config(tmp_path)
-    rto = launch("rto_node", path)
+    rto = launch("rto_node", path, env=_short_lease_env(tmp_path))
     mpc = launch("mpc_node", path)
     plant = launch("plant_sim_node", path)
 
@@ -64,8 +76,10 @@ def test_rto_killed_mid_run_the_plant_keeps_its_speed(tmp_path, launch, probe):
 
     rto.proc.kill()  # no clean exit: DDS notices when the participant's lease ends
     rto.proc.wait()
+    killed = time.monotonic()
     gone = "no RTO on /cstr/rto/measurements / /cstr/rto/ack"
     assert probe.spin_until(lambda: plant_status(gone), 60.0), output()
+    print(f"the plant noticed {time.monotonic() - killed:.1f} s after the kill (lease {LEASE_S} s)")
     n_after, after = _steps_per_second(probe, clocks)
     print(f"steps per wall second: {before:.1f} before, {after:.1f} after the kill")
     # a step that waited 20 s would give at most 1 step per window
