@@ -321,6 +321,7 @@ class ControllerNode(ControllerTargets, ManagedNode):
         self.u_current = u
 
     def _on_measurement(self, msg: Float64MultiArray) -> None:
+        self.trace.mark("meas_in")
         self._measurement_arrived()
         try:
             y = parse_named_array(msg, self.model.output_names, "measurements")
@@ -450,6 +451,7 @@ class ControllerNode(ControllerTargets, ManagedNode):
                 MPCResult(status=SolveStatus.NOT_SOLVED, u=self.u_current.copy(), message=message)
             )
             return
+        self.trace.mark("solve")
         try:
             result = self.controller.step(
                 y,
@@ -463,12 +465,16 @@ class ControllerNode(ControllerTargets, ManagedNode):
             return
         self._filter(result)
         self.u_current = np.asarray(result.u, float).copy()
+        self.trace.mark("solved")
         # The move goes last: in lockstep the plant advances (and publishes the next
         # /clock) as soon as it has the move, so whatever is published after it would be
         # stamped with the next step's time.
         self.publish_extra(result)
+        self.trace.mark("extra_out")
         self._publish_diagnostics(result)
+        self.trace.mark("diag_out")
         self.pub_mv.publish(named_array(self.model.input_names, self.u_current))
+        self.trace.mark("mv_out")
 
     def _step_raised(self, exc: Exception) -> None:
         """An ERROR diagnostic every step; the traceback in the log once per place that

@@ -31,6 +31,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from chem_apc.errors import ConfigError
+from chem_apc.ros.step_trace import StepTrace
 
 AUTOSTART = "autostart"
 """The parameter every managed node declares itself (not part of any node's schema)."""
@@ -55,6 +56,7 @@ class ManagedNode(LifecycleNode):
         self.finished = False
         self.exit_code = 0
         self.configure_failure: BaseException | None = None
+        self.trace = StepTrace(node_name)  # lockstep step marks (CHEM_APC_STEP_TRACE)
         descriptor = ParameterDescriptor(
             description="configure and activate at start (false: wait for an orchestrator "
             "to drive the lifecycle transitions)",

@@ -172,6 +172,7 @@ class PlantSimNode(ManagedNode):
 
     # ------------------------------------------------------------------ inputs
     def _on_mv(self, msg: Float64MultiArray) -> None:
+        self.trace.mark("mv_in")
         try:
             u = parse_named_array(msg, self.model.input_names, "mv")
         except MessageError as exc:
@@ -303,10 +304,12 @@ class PlantSimNode(ManagedNode):
                 self._advance(self.u_latest)
 
     def _advance(self, u: np.ndarray) -> None:
+        self.trace.mark("advance")
         self.awaiting_since = None
         self.last_step_wall = time.monotonic()
         try:
             step = self.sim.step(u)
+            self.trace.mark("stepped")
         except SolverError as exc:
             self.get_logger().error(str(exc))
             self._note(str(exc), DiagnosticLevel.ERROR)
@@ -323,10 +326,12 @@ class PlantSimNode(ManagedNode):
         handshake) the RTO's measurement and its answer, then the controller's."""
         t_s = self.sim.t * self.model.seconds_per_time_unit
         self.pub_clock.publish(ClockMsg(clock=_sim_time_msg(t_s)))
+        self.trace.mark("clock_out")
         y = step.y if step is not None else self.sim.measure()
         self._publish_setpoints()
         self.pub_readback.publish(named_array(self.model.input_names, self.sim.u))
         self._publish_disturbances()
+        self.trace.mark("inputs_out")
         if self.rto is not None:
             lockstep = self.guard.values["mode"] == "lockstep"
             self.rto.send(named_array(self.model.output_names, y), (y, step), wait=lockstep)
@@ -358,7 +363,9 @@ class PlantSimNode(ManagedNode):
 
     def _publish_to_controller(self, y: np.ndarray, step: SimStep | None) -> None:
         self.pub_meas.publish(named_array(self.model.output_names, y))
+        self.trace.mark("meas_out")
         self._publish_diagnostics(step)
+        self.trace.mark("diag_out")
         if self.sim.k >= self.steps_total:
             self.get_logger().info(f"duration reached after {self.sim.k} steps")
             self._wait_until_delivered()
