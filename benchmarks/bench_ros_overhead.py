@@ -104,15 +104,21 @@ def bare_rate(doc: dict) -> float:
     return STEPS / (time.perf_counter() - start)
 
 
-def ros_rate(doc: dict, name: str, variant: Variant) -> float:
-    """Closed-loop steps per second over ROS (lockstep), from the plant's log."""
+def write_steps_scenario(doc: dict, name: str, folder: Path) -> Path:
+    """``doc`` with the plant's duration set to ``STEPS`` steps, written into ``folder``."""
     plant_key = next(k for k in doc if k.endswith("plant_sim_node"))
     params = doc[plant_key]["ros__parameters"]
     dt = params.get("sample_time") or model_from_config(flatten(params)).sample_time
     params["duration"] = float(STEPS * dt)
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def ros_rate(doc: dict, name: str, variant: Variant) -> float:
+    """Closed-loop steps per second over ROS (lockstep), from the plant's log."""
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(doc))
+        path = write_steps_scenario(doc, name, Path(tmp))
         out = Path(tmp) / "run"
         cmd = [sys.executable, "-m", "chem_apc.ros.scenario_runner", str(path)]
         subprocess.run(

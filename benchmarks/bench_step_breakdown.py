@@ -25,12 +25,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from benchmarks.bench_ros_overhead import REPO, SCENARIOS, STEPS, Variant
+from benchmarks.bench_ros_overhead import REPO, SCENARIOS, STEPS, Variant, write_steps_scenario
 from benchmarks.report import machine_line, write_section
-from chem_apc.config.schema import flatten
 from chem_apc.ros.executors import EXECUTORS
 from chem_apc.ros.step_trace import TRACE_VARIABLE, read_trace
-from chem_apc.sim.config import model_from_config
 
 # (label, process of the start mark, start mark, process of the end mark, end mark)
 SEGMENTS = (
@@ -56,13 +54,8 @@ FIRST, LAST = 20, 295
 
 def traced_run(doc: dict, name: str, variant: Variant) -> dict[str, list[tuple[int, str]]]:
     """The plant's and the controller's marks of one lockstep run of ``doc``."""
-    plant_key = next(k for k in doc if k.endswith("plant_sim_node"))
-    params = doc[plant_key]["ros__parameters"]
-    dt = params.get("sample_time") or model_from_config(flatten(params)).sample_time
-    params["duration"] = float(STEPS * dt)
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"{name}.yaml"
-        path.write_text(yaml.safe_dump(doc))
+        path = write_steps_scenario(doc, name, Path(tmp))
         env = {**variant.env(), TRACE_VARIABLE: str(Path(tmp) / "trace")}
         cmd = [sys.executable, "-m", "chem_apc.ros.scenario_runner", str(path)]
         subprocess.run(

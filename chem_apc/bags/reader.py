@@ -25,6 +25,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+from chem_apc.config.diagnostics import STATUS_SUFFIX
 from chem_apc.errors import ChemApcError
 
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
@@ -112,13 +113,15 @@ class NamedSeries:
 
 
 class DiagnosticRecord(NamedTuple):
-    """One DiagnosticStatus: bag time (s), name, level (0..3), message, key values."""
+    """One DiagnosticStatus: bag time (s), name, level (0..3), message, key values, and
+    the topic it came on (``/diagnostics`` or a node's ``<node>/status``)."""
 
     t_s: float
     name: str
     level: int
     message: str
     values: dict[str, str]
+    topic: str = "/diagnostics"
 
 
 class Prediction(NamedTuple):
@@ -138,7 +141,10 @@ class BagData:
         topics: per topic its type and message count (from the metadata).
         series: named 1-D Float64MultiArray topics.
         predictions: 2-D Float64MultiArray topics.
-        diagnostics: all statuses of all DiagnosticArray topics, in time order.
+        diagnostics: all statuses of all DiagnosticArray topics, in time order; a node
+            that publishes its statuses on its own ``<node>/status`` topic (every step,
+            chem_apc.ros.diagnostics_out) is read from that topic alone, not also from
+            the subset it sends to /diagnostics.
         clock: the /clock topic as a series named ('clock',) in s, or None.
         problems: messages left out and why (the first ``MAX_PROBLEMS``).
         left_out: number of messages left out per topic.
@@ -303,7 +309,7 @@ class _Collector:
         if msgtype == FLOAT64_MULTI_ARRAY:
             self._add_array(topic, stamp, msg)
         elif msgtype == DIAGNOSTIC_ARRAY:
-            self._add_diagnostics(stamp, msg)
+            self._add_diagnostics(topic, stamp, msg)
         else:
             self.clock[0].append(stamp)
             self.clock[1].append((msg.clock.sec * 1_000_000_000 + msg.clock.nanosec) * 1e-9)
@@ -318,13 +324,13 @@ class _Collector:
         if reason is not None:
             self._problem(topic, stamp, reason)
 
-    def _add_diagnostics(self, stamp: int, msg: Any) -> None:
+    def _add_diagnostics(self, topic: str, stamp: int, msg: Any) -> None:
         for status in msg.status:
             level = status.level
             level = level[0] if isinstance(level, (bytes, bytearray)) else int(level)
             values = {kv.key: kv.value for kv in status.values}
             self.data.diagnostics.append(
-                DiagnosticRecord(stamp * 1e-9, status.name, level, status.message, values)
+                DiagnosticRecord(stamp * 1e-9, status.name, level, status.message, values, topic)
             )
 
     def _problem(self, topic: str, stamp: int, reason: str) -> None:
@@ -349,7 +355,15 @@ class _Collector:
             data.clock = NamedSeries(
                 t_ns * 1e-9, ("clock",), np.asarray(self.clock[1])[:, None], t_ns
             )
+        data.diagnostics = _one_copy_each(data.diagnostics)
         return data
+
+
+def _one_copy_each(records: list[DiagnosticRecord]) -> list[DiagnosticRecord]:
+    """The statuses with each node read from one topic: its own ``<node>/status`` where it
+    has one (every status it sent), else /diagnostics."""
+    on_status = {r.name for r in records if r.topic.endswith(STATUS_SUFFIX)}
+    return [r for r in records if r.topic.endswith(STATUS_SUFFIX) or r.name not in on_status]
 
 
 def _custom_data(path: Path, reader: Reader) -> dict[str, str]:

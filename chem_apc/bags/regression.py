@@ -2,7 +2,7 @@
 
 A golden bag holds a closed-loop run: the plant side (``measurements``, ``mv_applied``,
 ``setpoints`` or ``targets/*``, ``disturbances``, ``/clock``) and the controller's answers
-(``mv``, ``mpc/prediction`` and its ``/diagnostics`` statuses). The replay
+(``mv``, ``mpc/prediction`` and the statuses on its ``<node>/status`` topic). The replay
 (:mod:`chem_apc.ros.replay`) feeds the recorded plant side into the controller node under
 test in lockstep; this module compares what it answered with what the bag holds.
 
@@ -41,6 +41,7 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 
 from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, BagError, typestore
+from chem_apc.config.diagnostics import STATUS_SUFFIX
 
 
 class Tolerance(NamedTuple):
@@ -153,6 +154,12 @@ def is_plant_side(topic: str, namespace: str, answered: Sequence[str] = CONTROLL
     if name in answered:
         return False
     return name in PLANT_SIDE or name.startswith("targets/") or name.endswith("measurements")
+
+
+def status_topics(node_fqns: Iterable[str]) -> list[str]:
+    """The nodes' own status topics (``/cstr/mpc_node/status``: every status each sent,
+    chem_apc.ros.diagnostics_out), where the replay reads and compares their statuses."""
+    return [f"{fqn}{STATUS_SUFFIX}" for fqn in node_fqns]
 
 
 def controller_status(status_name: str, controller_fqns: Iterable[str]) -> bool:
@@ -390,13 +397,14 @@ def compare_answers(
         _compare_sequence(topic, g, n, tol, out)
     g_diag = _statuses(golden, controller_fqns)
     n_diag = _statuses(new, controller_fqns)
-    out.compared["/diagnostics (controller)"] = min(len(g_diag), len(n_diag))
+    out.compared["statuses (nodes under test)"] = min(len(g_diag), len(n_diag))
     if len(g_diag) != len(n_diag):
         out.add(
-            f"/diagnostics: {len(n_diag)} controller statuses, the golden bag has {len(g_diag)}"
+            f"{', '.join(status_topics(controller_fqns))}: {len(n_diag)} statuses, the golden "
+            f"bag has {len(g_diag)}"
         )
     for (gs, g), (ns, n) in zip(g_diag, n_diag):
-        where = f"/diagnostics {g.name} at t={gs * 1e-9:g} s"
+        where = f"status {g.name} at t={gs * 1e-9:g} s"
         if gs != ns:
             out.add(f"{where}: the replay's status is stamped t={ns * 1e-9:g} s")
         fqn = next((f for f in controller_fqns if controller_status(g.name, [f])), "")
@@ -406,11 +414,9 @@ def compare_answers(
 
 
 def _statuses(messages: Sequence[RawMessage], fqns: Sequence[str]) -> list[tuple[int, Any]]:
+    topics = set(status_topics(fqns))
     return [
-        (m.stamp, s)
-        for m in messages
-        if m.topic == "/diagnostics"
-        for s in _diagnostic_statuses(m, fqns)
+        (m.stamp, s) for m in messages if m.topic in topics for s in _diagnostic_statuses(m, fqns)
     ]
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from chem_apc.config.diagnostics import DIAGNOSTICS_PERIOD_SPEC
 from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema
 from chem_apc.control.nlp_backends import NLP_SOLVERS, QP_SOLVERS
 from chem_apc.errors import ConfigError
@@ -665,6 +666,7 @@ CONTROLLER_NODE_SPECS = (
         (),
         "MVs out of service: held at their value when taken out, the others optimised; tunable",
     ),
+    DIAGNOSTICS_PERIOD_SPEC,
 )
 """Parameters of every controller node (chem_apc.ros.controller_node.ControllerNode)."""
 

@@ -32,6 +32,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from chem_apc.config.diagnostics import DIAGNOSTICS_PERIOD_SPEC
 from chem_apc.config.schema import MODEL_SELECTION_SPECS, REQUIRED, ParamSpec, Schema
 from chem_apc.control.pid import PIDTuning
 from chem_apc.errors import ConfigError
@@ -180,6 +181,7 @@ PID_NODE_SPECS = MODEL_SELECTION_SPECS + (
         (),
         "loops (by loop_setpoints name) in manual: their output held (bumpless back to auto)",
     ),
+    DIAGNOSTICS_PERIOD_SPEC,
 )
 
 

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
+from chem_apc.config.diagnostics import DIAGNOSTICS_PERIOD_SPEC
 from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema, model_parameter_spec
 from chem_apc.models.base import ProcessModel
 from chem_apc.models.registry import create_model
@@ -249,6 +250,7 @@ RTO_SPECS = MODEL_SELECTION_SPECS + (
         "where multi-start solves run: inprocess, pool, ray, ray:<address>",
         read_only=True,
     ),
+    DIAGNOSTICS_PERIOD_SPEC,
 )
 
 

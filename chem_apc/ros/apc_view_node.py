@@ -34,6 +34,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.diagnostics import STATUS_SUFFIX
 from chem_apc.errors import ConfigError
 from chem_apc.ros import qos
 from chem_apc.ros.managed import ManagedNode
@@ -72,6 +73,9 @@ def _names(msg: Float64MultiArray) -> list[str] | None:
     return names if len(names) == len(msg.data) else None
 
 
+DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+
+
 class ApcViewNode(ManagedNode):
     """The bridge between the nodes and the page (see the module docstring); configure
     starts the page's server, cleanup closes it."""
@@ -91,6 +95,8 @@ class ApcViewNode(ManagedNode):
         for ns, unit in self.view.units.items():
             self._subscribe(ns, unit)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, qos.DIAGNOSTICS)
+        self.status_subs: dict[str, Any] = {}  # each node's own <node>/status: every step
+        self._find_status_topics()
         self.create_timer(values["parameter_period_s"], self._poll_parameters, clock=self.wall)
         token = load_token(values["token_file"])
         self.server = ViewServer(
@@ -161,9 +167,12 @@ class ApcViewNode(ManagedNode):
         if names is not None:
             unit.add_economics(self._stamp_ns(), names, list(msg.data))
 
-    def _on_diag(self, msg: DiagnosticArray) -> None:
+    def _on_diag(self, msg: DiagnosticArray, own_topic: bool = False) -> None:
         t_ns = self._stamp_ns()
         for status in msg.status:
+            node = status.name.split(":")[0]
+            if not own_topic and f"{node}{STATUS_SUFFIX}" in self.status_subs:
+                continue  # read from the node's own status topic, every step
             for ns, unit in self.view.units.items():
                 if (
                     status.name.startswith(ns + "/")
@@ -187,7 +196,25 @@ class ApcViewNode(ManagedNode):
                 self.param_clients[node_name] = AsyncParameterClient(self, node_name)
             return self.param_clients[node_name]
 
+    def _find_status_topics(self) -> None:
+        """Subscribe to the units' nodes' status topics as they appear: /diagnostics has a
+        node's status only at a bounded rate, its status topic every step."""
+        for topic, types in self.get_topic_names_and_types():
+            if (
+                topic.endswith(STATUS_SUFFIX)
+                and topic not in self.status_subs
+                and DIAGNOSTIC_ARRAY_TYPE in types
+                and any(topic.startswith(ns + "/") for ns in self.view.units)
+            ):
+                self.status_subs[topic] = self.create_subscription(
+                    DiagnosticArray,
+                    topic,
+                    lambda msg: self._on_diag(msg, own_topic=True),
+                    qos.MEASUREMENTS,
+                )
+
     def _poll_parameters(self) -> None:
+        self._find_status_topics()
         for unit in self.view.units.values():
             node_name = unit.controller_node
             if not node_name:

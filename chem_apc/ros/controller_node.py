@@ -93,11 +93,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.time import Time
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.diagnostics import PERIOD_PARAMETER
 from chem_apc.config.schema import Schema
 from chem_apc.control.config import CONTROLLER_NODE_SPECS
 from chem_apc.control.interface import Controller, VariableModes, held_values
@@ -108,11 +108,11 @@ from chem_apc.models.base import ProcessModel
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
 from chem_apc.ros.controller_targets import ControllerTargets
+from chem_apc.ros.diagnostics_out import DiagnosticsOut
 from chem_apc.ros.feedforward import DISTURBANCE_WAIT_S, feedforward_input
 from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     NoteBook,
-    diagnostic_array,
     diagnostic_status,
     named_array,
     parse_named_array,
@@ -207,7 +207,7 @@ class ControllerNode(ControllerTargets, ManagedNode):
         self._silent_reported = False
         self.guard = ParameterGuard(self, setup.schema, values, self._on_change)
         self.pub_mv = self.create_publisher(Float64MultiArray, "mv", qos.MOVES)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diagnostics_out = DiagnosticsOut(self, lambda: self.guard.values[PERIOD_PARAMETER])
         self._target_sub = None
         self._subscribe_targets(values["target_source"])
         self.create_subscription(Float64MultiArray, "mv_applied", self._on_readback, qos.MOVES)
@@ -395,7 +395,7 @@ class ControllerNode(ControllerTargets, ManagedNode):
         )
         result.diagnostics["plant_silent_s"] = silent_s
         self.get_logger().error(reason, throttle_duration_sec=10.0)
-        self._publish_diagnostics(result)
+        self._publish_diagnostics(result, step=False)
 
     def _on_timer(self) -> None:
         if self.last_y is None:
@@ -501,7 +501,7 @@ class ControllerNode(ControllerTargets, ManagedNode):
             self._refuse(note)
         return {"disturbances": values}
 
-    def _publish_diagnostics(self, r: MPCResult) -> None:
+    def _publish_diagnostics(self, r: MPCResult, step: bool = True) -> None:
         notes = self.notes.lines()
         if r.safety is not None:
             notes += r.safety.messages
@@ -514,7 +514,7 @@ class ControllerNode(ControllerTargets, ManagedNode):
             self.model.name,
             self._diagnostic_values(r),
         )
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
+        self.diagnostics_out.publish(self.get_clock().now().to_msg(), status, step)
         self.notes.clear()
 
     def _diagnostic_values(self, r: MPCResult) -> dict[str, object]:

@@ -34,6 +34,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.diagnostics import STATUS_SUFFIX
 from chem_apc.control.result import DiagnosticLevel
 from chem_apc.control.safety import SafetyFilter
 from chem_apc.errors import ConfigError, MessageError
@@ -119,9 +120,12 @@ class OpcUaGatewayNode(ManagedNode):
         self._controller_status = f"{self.get_namespace().rstrip('/')}/{target}:"
         self._controller_heard = False
         self._controller_missed = values["controller_timeout_cycles"]
-        if target:
+        if target:  # its own status topic: a status every step (/diagnostics: fewer)
             self.create_subscription(
-                DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.DIAGNOSTICS
+                DiagnosticArray,
+                f"{self._controller_status[:-1]}{STATUS_SUFFIX}",
+                self._on_diagnostics,
+                qos.MEASUREMENTS,
             )
         self._modes_sent: tuple | None = None
         self._modes_call = None

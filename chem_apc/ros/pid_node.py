@@ -39,9 +39,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.diagnostics import PERIOD_PARAMETER
 from chem_apc.control.pid import PID, PIDTuning
 from chem_apc.control.pid_config import (
     PID_NODE_SCHEMA,
@@ -55,10 +55,10 @@ from chem_apc.errors import MessageError
 from chem_apc.models import create_model
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
 from chem_apc.ros import qos
+from chem_apc.ros.diagnostics_out import DiagnosticsOut
 from chem_apc.ros.handshake import RTOHandshake
 from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
-    diagnostic_array,
     diagnostic_status,
     named_array,
     parse_named_array,
@@ -114,7 +114,7 @@ class PIDNode(ManagedNode):
         self.pub_plant = self.create_publisher(Float64MultiArray, f"{prefix}mv", qos.MOVES)
         self.pub_meas = self.create_publisher(Float64MultiArray, "measurements", qos.MEASUREMENTS)
         self.pub_applied = self.create_publisher(Float64MultiArray, "mv_applied", qos.MOVES)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diagnostics_out = DiagnosticsOut(self, lambda: self.guard.values[PERIOD_PARAMETER])
         self.create_subscription(Float64MultiArray, "mv", self._on_upper, qos.MOVES)
         self.rto = (
             RTOHandshake(
@@ -339,7 +339,7 @@ class PIDNode(ManagedNode):
         status = diagnostic_status(
             f"{self.get_fully_qualified_name()}: pid", worst, text, self.model.name, values
         )
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
+        self.diagnostics_out.publish(self.get_clock().now().to_msg(), status)
         self.notes = []
 
 

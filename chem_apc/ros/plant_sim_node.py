@@ -36,21 +36,21 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.diagnostics import PERIOD_PARAMETER
 from chem_apc.control.result import DiagnosticLevel
 from chem_apc.errors import MessageError, SolverError
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, implausible
 from chem_apc.ros import qos
+from chem_apc.ros.diagnostics_out import DiagnosticsOut
 from chem_apc.ros.handshake import RTOHandshake
 from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
     NoteBook,
-    diagnostic_array,
     diagnostic_status,
     named_array,
     parse_named_array,
@@ -118,7 +118,7 @@ class PlantSimNode(ManagedNode):
                 Float64MultiArray, values["setpoint_schedule.topic"], qos.SETPOINTS
             )
         self.pub_clock = self.create_publisher(ClockMsg, "/clock", qos.CLOCK)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diagnostics_out = DiagnosticsOut(self, lambda: self.guard.values[PERIOD_PARAMETER])
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
         self.rto = (
             RTOHandshake(
@@ -375,7 +375,8 @@ class PlantSimNode(ManagedNode):
 
     def _wait_until_delivered(self) -> None:
         """Before exiting, let every reader acknowledge the last step (reliable QoS)."""
-        publishers = [self.pub_clock, self.pub_meas, self.pub_readback, self.pub_diag]
+        publishers = [self.pub_clock, self.pub_meas, self.pub_readback]
+        publishers += self.diagnostics_out.publishers
         if self.pub_disturbances is not None:
             publishers.append(self.pub_disturbances)
         if self.rto is not None:
@@ -426,7 +427,7 @@ class PlantSimNode(ManagedNode):
             values,
         )
         stamp = _sim_time_msg(self.sim.t * self.model.seconds_per_time_unit)
-        self.pub_diag.publish(diagnostic_array(stamp, [status]))
+        self.diagnostics_out.publish(stamp, status, step=step is not None)
         self.pending_notes.clear()
         self.level = DiagnosticLevel.OK
 

@@ -11,12 +11,12 @@ step has one phase per measurement topic the plant published in it: with the RTO
 handshake, ``rto/measurements`` (after ``/clock``, readbacks and disturbances), then
 ``measurements``. Each phase's inputs go first, its measurement a moment later, and the
 replay waits for as many answers as the golden bag holds up to the next phase
-(``targets/rto``, ``rto/economics``, ``rto/ack`` and the RTO's ``/diagnostics``; then
-``mv``, ``mpc/prediction`` and the controller's); what the plant side published after
-the last measurement goes once that is answered. Answers are stamped with the step's
+(``targets/rto``, ``rto/economics``, ``rto/ack`` and the RTO's ``rto_node/status``; then
+``mv``, ``mpc/prediction`` and the controller's ``<node>/status``); what the plant side
+published after the last measurement goes once that is answered. Answers are stamped with the step's
 time; :func:`chem_apc.bags.regression.compare_answers` compares them with the recorded
 ones, so a changed RTO price and a changed MPC weight both fail with the topic and time.
-The controllers' ``/diagnostics`` answers are judged as the scenario runner judges a run
+The controllers' statuses are judged as the scenario runner judges a run
 (:class:`chem_apc.ros.runner_verdict.ControlJudge`, the scenario's ``max_bad_step_share``;
 the CV bounds are not judged: the measurements are the recording's, not the controllers'
 doing). Exit code of the command: 0 same answers, 1 different, 2 bad input, 5 control
@@ -34,6 +34,7 @@ from pathlib import Path
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, FLOAT64_MULTI_ARRAY
 from chem_apc.bags.regression import (
     GoldenBag,
     RawMessage,
@@ -41,9 +42,9 @@ from chem_apc.bags.regression import (
     answers_of,
     check_golden_dir,
     compare_answers,
-    controller_status,
     is_plant_side,
     load_golden,
+    status_topics,
     unit_topic,
 )
 from chem_apc.errors import ChemApcError, ConfigError
@@ -133,28 +134,24 @@ class _Replayer:
             if _plant_side(topic, answered)
         }
         self.answer_topics = [unit_topic(ns, n) for ns, names in answered.items() for n in names]
-        self.recorded_answers = [t for t in self.answer_topics if t in types]
+        self.status_topics = status_topics(fqns)
+        self.recorded_answers = [
+            t for t in [*self.answer_topics, *self.status_topics] if t in types
+        ]
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.subs = {}
-        for topic in [*self.answer_topics, "/diagnostics"]:
-            msgtype = types.get(topic, "std_msgs/msg/Float64MultiArray")
+        for topic in [*self.answer_topics, *self.status_topics]:
+            default = DIAGNOSTIC_ARRAY if topic in self.status_topics else FLOAT64_MULTI_ARRAY
+            msgtype = types.get(topic, default)
             self.subs[topic] = self.node.create_subscription(
                 message_class(msgtype), topic, self._keep(topic, msgtype), deep, raw=True
             )
 
     def _keep(self, topic: str, msgtype: str):
         def keep(raw: bytes) -> None:
-            if topic == "/diagnostics" and not self._from_controller(raw):
-                return
             self.answers.append(RawMessage(topic, msgtype, self.stamp, bytes(raw)))
 
         return keep
-
-    def _from_controller(self, raw: bytes) -> bool:
-        from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, typestore
-
-        msg = typestore().deserialize_cdr(bytes(raw), DIAGNOSTIC_ARRAY)
-        return any(controller_status(s.name, self.fqns) for s in msg.status)
 
     def spin_until(self, predicate, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -219,10 +216,9 @@ def _expected_per_phase(golden: GoldenBag, answered: Answered, fqns) -> list[lis
     to the end of that phase (cumulative within the step), by the bag's order: an answer
     belongs to the phase of the last measurement before it (answers before a step's first
     measurement to its first phase)."""
-    from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, typestore
-
     topics = [unit_topic(ns, n) for ns, names in answered.items() for n in names]
-    keys = [*topics, "/diagnostics"]
+    topics += status_topics(fqns)
+    keys = topics
     steps: list[list[dict]] = [[dict.fromkeys(keys, 0)]]
     seen_clock = seen_trigger = False
     for m in golden.messages:
@@ -238,10 +234,6 @@ def _expected_per_phase(golden: GoldenBag, answered: Answered, fqns) -> list[lis
             seen_trigger = True
         elif m.topic in topics:
             steps[-1][-1][m.topic] += 1
-        elif m.topic == "/diagnostics":
-            msg = typestore().deserialize_cdr(m.data, DIAGNOSTIC_ARRAY)
-            if any(controller_status(s.name, fqns) for s in msg.status):
-                steps[-1][-1]["/diagnostics"] += 1
     return steps
 
 
@@ -294,12 +286,13 @@ def replay(
     outcome.answers = replayer.answers
     judge = control_judge(spec, bounds=False)
     if judge is not None:
+        taps = judge.taps()
         for answer in outcome.answers:
-            if answer.topic == "/diagnostics":
-                judge.taps()["/diagnostics"](answer.topic, answer.data)
+            if answer.topic in taps:
+                taps[answer.topic](answer.topic, answer.data)
         outcome.control = judge.failures()
     if outcome.result.passed:
-        kept = {*replayer.answer_topics, "/diagnostics"}
+        kept = {*replayer.answer_topics, *replayer.status_topics}
         golden_answers = [m for m in golden.messages if m.topic in kept]
         tolerances = node_tolerances(nodes, spec.path.resolve().parent)
         outcome.result = _compare_all(golden_answers, outcome.answers, answered, fqns, tolerances)

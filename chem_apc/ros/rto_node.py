@@ -32,9 +32,9 @@ lockstep with the plant.
 from __future__ import annotations
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
+from chem_apc.config.diagnostics import PERIOD_PARAMETER
 from chem_apc.control.result import DiagnosticLevel
 from chem_apc.errors import ConfigError, MessageError
 from chem_apc.models.plausibility import MEASUREMENT_MARGIN, READBACK_MARGIN, implausible
@@ -48,10 +48,10 @@ from chem_apc.optimization.config import (
 from chem_apc.optimization.economic import EconomicStatus
 from chem_apc.optimization.rto import RTOExecution
 from chem_apc.ros import qos
+from chem_apc.ros.diagnostics_out import DiagnosticsOut
 from chem_apc.ros.disturbance_feed import MeasuredDisturbances
 from chem_apc.ros.managed import ManagedNode
 from chem_apc.ros.messages import (
-    diagnostic_array,
     diagnostic_status,
     named_array,
     parse_named_array,
@@ -90,7 +90,7 @@ class RTONode(ManagedNode):
         self.notes: list[str] = []
         self.pub_targets = self.create_publisher(Float64MultiArray, "targets/rto", qos.SETPOINTS)
         self.pub_econ = self.create_publisher(Float64MultiArray, "rto/economics", qos.SETPOINTS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diagnostics_out = DiagnosticsOut(self, lambda: self.guard.values[PERIOD_PARAMETER])
         self.drive_plant = bool(values["drive_plant"])
         if self.drive_plant:
             missing = [n for n in self.model.input_names if n not in self.rto.settings.target_names]
@@ -330,7 +330,7 @@ class RTONode(ManagedNode):
         status = diagnostic_status(
             f"{self.get_fully_qualified_name()}: rto", worst, text, self.model.name, values
         )
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [status]))
+        self.diagnostics_out.publish(self.get_clock().now().to_msg(), status)
         self.notes = []
 
 

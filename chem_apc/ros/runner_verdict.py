@@ -7,6 +7,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from chem_apc.config.diagnostics import STATUS_SUFFIX
+
 if TYPE_CHECKING:
     from chem_apc.ros.runner_processes import StopRequest
     from chem_apc.ros.runner_scenario import Scenario
@@ -123,8 +125,9 @@ class CvBounds:
 class ControlJudge:
     """Whether the controllers controlled, from what they published (issue 18).
 
-    Fed with ``/diagnostics`` statuses and measurements (from the recorder's raw
-    messages, :meth:`tap`, or from decoded records); :meth:`failures` gives one line per
+    Fed with the controllers' statuses (each on its own ``<node>/status`` topic, every
+    step) and measurements (from the recorder's raw messages, :meth:`taps`, or from
+    decoded records); :meth:`failures` gives one line per
     failure, naming the node, the count and the first message. A controller fails when
     more than ``max_bad_step_share`` of its steps raised, held or fell back
     (``BAD_STEP_STATUSES``; the holds of ``STARTUP_HOLDS`` before its first real step, an
@@ -147,7 +150,7 @@ class ControlJudge:
 
     def taps(self) -> dict[str, Callable[[str, bytes], None]]:
         """topic -> raw-message handler, for the recorder (see BagRecorder.taps)."""
-        topics = {"/diagnostics": self._raw_diagnostics}
+        topics = {f"{fqn}{STATUS_SUFFIX}": self._raw_diagnostics for fqn in self.counts}
         for b in self.bounds:
             topics[b.topic] = self._raw_measurement
         return topics

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from chem_apc.config.diagnostics import DIAGNOSTICS_PERIOD_SPEC
 from chem_apc.config.schema import MODEL_SELECTION_SPECS, ParamSpec, Schema, model_parameter_spec
 from chem_apc.errors import ConfigError
 from chem_apc.models import ProcessModel, create_model
@@ -271,6 +272,7 @@ PLANT_SPECS = (
         choices=("setpoints", "targets/schedule"),
         read_only=True,
     ),
+    DIAGNOSTICS_PERIOD_SPEC,
 )
 
 PLANT_SCHEMA = Schema("plant_sim_node", PLANT_SPECS)

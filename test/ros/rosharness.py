@@ -122,6 +122,21 @@ class Probe:
         self.node.create_subscription(msgtype, topic, box.append, qos)
         return box
 
+    def subscribe_status(self, *nodes: str) -> list:
+        """Every status of ``nodes`` (full names, '/cstr/mpc_node'), from each node's own
+        ``<node>/status`` topic, in one list of DiagnosticArray messages (/diagnostics has
+        a node's status at a bounded rate only)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from chem_apc.ros import qos
+
+        box: list = []
+        for fqn in nodes:
+            self.node.create_subscription(
+                DiagnosticArray, f"{fqn}/status", box.append, qos.MEASUREMENTS
+            )
+        return box
+
     def spin_until(self, predicate: Callable[[], bool], timeout: float = 30.0) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

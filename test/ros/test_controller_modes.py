@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
 from rosharness import diag_values, write_yaml
 from std_msgs.msg import Float64MultiArray
 from test_mpc_node import INPUTS, MPC, FakePlant, set_param
@@ -51,7 +50,7 @@ class Loop:
     def __init__(self, probe):
         self.probe = probe
         self.mv = probe.subscribe(Float64MultiArray, "/column/mv", qos.MOVES)
-        self.diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diag = probe.subscribe_status("/column/mpc_node")  # every step's status
 
     def mpc(self, start=0):
         return [

@@ -80,7 +80,10 @@ class Loop:
             "plant": NodeProc("plant_sim_node", write_yaml(tmp / "plant.yaml", PLANT), log_dir=tmp),
         }
         self.column = FakePlant(self.probe, "/column")
-        self.diag = self.column.diag  # every node's /diagnostics
+        # every status of the nodes, from their own status topics
+        self.diag = self.probe.subscribe_status(
+            "/column/mpc_node", "/timed/mpc_node", "/cstr/plant_sim_node"
+        )
         self.column.connect()
 
     def output(self) -> str:

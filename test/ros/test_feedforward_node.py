@@ -10,7 +10,6 @@ import signal
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
 from rosharness import CONFIG, diag_values, run_scenario
 from std_msgs.msg import Float64MultiArray
 
@@ -93,7 +92,7 @@ class FakePlant:
         self.dist = node.create_publisher(Float64MultiArray, f"{ns}/disturbances", qos.MEASUREMENTS)
         self.readback = node.create_publisher(Float64MultiArray, f"{ns}/mv_applied", qos.MOVES)
         self.mv = probe.subscribe(Float64MultiArray, f"{ns}/mv", qos.MOVES)
-        self.diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diag = probe.subscribe_status(f"{ns}/mpc_node")  # every step's status
 
     def connect(self):
         pubs = (self.meas, self.dist, self.readback)

@@ -7,7 +7,6 @@ import signal
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -70,7 +69,7 @@ class FakePlant:
             Float64MultiArray, f"{ns}/mv_applied", qos.MOVES
         )
         self.mv = probe.subscribe(Float64MultiArray, f"{ns}/mv", qos.MOVES)
-        self.diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.diag = probe.subscribe_status(f"{ns}/mpc_node")  # every step's status
 
     def connect(self):
         assert self.probe.spin_until(lambda: self.meas.get_subscription_count() > 0, 30.0)
@@ -208,7 +207,7 @@ def test_restarted_controller_gets_current_setpoint_and_continues(tmp_path, laun
     mpc = launch("mpc_node", scenario, namespace="/column", extra=["-p", "use_sim_time:=true"])
     plant = launch("plant_sim_node", scenario, namespace="/column")
     mv = probe.subscribe(Float64MultiArray, "/column/mv", qos.MOVES)
-    diag = probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+    diag = probe.subscribe_status("/column/mpc_node", "/column/plant_sim_node")
     assert probe.spin_until(lambda: len(mv) >= 5, 30.0), mpc.output() + plant.output()
     assert set_param(probe, "/column/setpoint_node", "setpoints", [-1.5, 1.0]).successful
     probe.spin_for(1.0)

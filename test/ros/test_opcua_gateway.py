@@ -63,7 +63,12 @@ class Loop:
         self.gateway = NodeProc("opcua_gateway_node", params, log_dir=tmp)
         self.mpc = NodeProc("mpc_node", CONFIG / "cstr_opcua.yaml", log_dir=tmp)
         self.probe = Probe()
+        # the gateway's statuses (on /diagnostics, every cycle) and the controller's
+        # (every step on its own status topic; /diagnostics has them at a bounded rate)
         self.diag = self.probe.subscribe(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        self.probe.node.create_subscription(
+            DiagnosticArray, "/cstr/mpc_node/status", self.diag.append, qos.MEASUREMENTS
+        )
         self.quality = self.probe.subscribe(
             Float64MultiArray, "/cstr/measurements_quality", qos.MEASUREMENTS
         )

@@ -41,6 +41,42 @@ def runs(tmp_path_factory):
     return out
 
 
+NODES = ("/cstr/plant_sim_node", "/cstr/mpc_node")
+PERIOD_STEPS = 10  # diagnostics_period_steps: the default, the scenario leaves it
+
+
+def _check_diagnostics_rate(run: Path) -> None:
+    """/diagnostics holds, of each node's status-topic statuses, every one whose level or
+    message differs from the last one sent there, and never skips PERIOD_STEPS in a row:
+    the rate rule, checked on the raw bag (rosbags), not by the package's reader."""
+    by_topic: dict[str, list[tuple[int, str, int, str]]] = {}
+    with Reader(run / "bag") as reader:
+        for connection, _, raw in reader.messages():
+            if connection.msgtype != "diagnostic_msgs/msg/DiagnosticArray":
+                continue
+            msg = typestore().deserialize_cdr(raw, connection.msgtype)
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            for st in msg.status:
+                level = st.level if isinstance(st.level, int) else st.level[0]
+                by_topic.setdefault(connection.topic, []).append(
+                    (stamp, st.name, level, st.message)
+                )
+    sent = set(by_topic["/diagnostics"])
+    for node in NODES:
+        own = by_topic[f"{node}/status"]
+        assert {d for d in sent if d[1].startswith(node + ":")} <= set(own), node
+        last, skipped = None, 0
+        for status in own:
+            key = status[2:]
+            if key != last:
+                assert status in sent, (node, status)  # a change: at once
+            skipped = 0 if status in sent else skipped + 1
+            assert skipped < PERIOD_STEPS, (node, status)
+            last = key if status in sent else last
+        ratio = len([d for d in sent if d[1].startswith(node + ":")]) / len(own)
+        assert ratio <= 0.2, (node, ratio)  # a bounded rate: not every step
+
+
 def _plant_steps(run: Path) -> int:
     log = (run / "logs" / "cstr_plant_sim_node.log").read_text()
     return int(re.findall(r"duration reached after (\d+) steps", log)[-1])
@@ -73,7 +109,9 @@ def test_every_published_message_is_in_the_bag(runs, storage):
     assert counts["/cstr/measurements"] == steps + 1
     assert counts["/cstr/mv"] == counts["/cstr/mpc/prediction"] == steps + 1
     assert counts["/cstr/targets/operator"] == 1  # the setpoint_node publishes once, latched
-    assert counts["/diagnostics"] == 2 * (steps + 1)  # plant and controller, every step
+    for node in NODES:  # every step's status on the node's own status topic
+        assert counts[f"{node}/status"] == steps + 1
+    _check_diagnostics_rate(run)
     assert "/cstr/disturbances" not in counts  # nothing publishes it: not recorded
     data = read_bag(run / "bag")
     plant = [r for r in data.diagnostics if r.name.endswith(": plant")]

@@ -755,17 +755,20 @@ def _answers(values: list[float], pred_scale: float = 1.0, status: str = "optima
         out.append(RawMessage("/column/mv", F64, stamp, serialize(named_array_msg(["L"], [v]))))
         pred = array2d_msg(["T"], np.full((3, 1), v * pred_scale))
         out.append(RawMessage("/column/mpc/prediction", F64, stamp, serialize(pred)))
-        diag = diagnostic_array_msg(
+        own = diagnostic_array_msg(  # the controller's own status topic, every step
             stamp,
             [
                 {
                     "name": "/column/mpc_node: mpc",
                     "values": {"status": status, "u": v, "solve_time_ms": 0.1 * (k + 1)},
-                },
-                {"name": "/column/plant_sim_node: plant", "values": {"step": k}},
+                }
             ],
         )
-        out.append(RawMessage("/diagnostics", DIAG, stamp, serialize(diag)))
+        out.append(RawMessage("/column/mpc_node/status", DIAG, stamp, serialize(own)))
+        plant = diagnostic_array_msg(
+            stamp, [{"name": "/column/plant_sim_node: plant", "values": {"step": k}}]
+        )
+        out.append(RawMessage("/diagnostics", DIAG, stamp, serialize(plant)))
     return out
 
 
@@ -779,7 +782,7 @@ def test_regression_comparison_names_topic_time_and_size():
     assert same.compared == {
         "/column/mv": 3,
         "/column/mpc/prediction": 3,
-        "/diagnostics (controller)": 3,
+        "statuses (nodes under test)": 3,
     }
     within = compare_answers(golden, _answers([0.1, 0.2, 0.3 + 5e-7]), "/column", fqns)
     assert within.passed, within.summary()  # 5e-7 is inside every tolerance

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      7f24d6e1f01353365e0fb91bd588ab8ccaddb4837a90c9fa248d6daaa0acb035
+      e6bc35fb3f5aa9947f47ba97b2d1039077ddcaf143ed1f3aa1530b284eab8659
     chem_apc.run_status: complete
     chem_apc.scenario: "# Feedforward of a measured disturbance on the chapter's CSTR
       (section 3.5's model).\n# The reactor holds the open-loop-unstable middle steady
@@ -33,11 +33,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 2400000000000
-    message_count: 648
+    message_count: 674
     path: bag.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 648
+  message_count: 674
   relative_file_paths:
   - bag.mcap
   ros_distro: jazzy
@@ -45,9 +45,9 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 81
+  - message_count: 4
     topic_metadata:
-      name: /cstr/mv
+      name: /cstr/mpc_node/transition_event
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -65,12 +65,12 @@ rosbag2_bagfile_information:
           sec: 9223372036
         reliability: reliable
       serialization_format: cdr
-      type: std_msgs/msg/Float64MultiArray
+      type: lifecycle_msgs/msg/TransitionEvent
       type_description_hash: 
-        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 162
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
+  - message_count: 4
     topic_metadata:
-      name: /diagnostics
+      name: /cstr/plant_sim_node/transition_event
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
@@ -88,9 +88,9 @@ rosbag2_bagfile_information:
           sec: 9223372036
         reliability: reliable
       serialization_format: cdr
-      type: diagnostic_msgs/msg/DiagnosticArray
+      type: lifecycle_msgs/msg/TransitionEvent
       type_description_hash: 
-        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
   - message_count: 81
     topic_metadata:
       name: /cstr/mpc/prediction
@@ -114,6 +114,75 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 81
+    topic_metadata:
+      name: /cstr/mpc_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 81
+    topic_metadata:
+      name: /cstr/mv
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 18
+    topic_metadata:
+      name: /diagnostics
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
   - message_count: 81
     topic_metadata:
       name: /clock
@@ -183,6 +252,29 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 81
+    topic_metadata:
+      name: /cstr/plant_sim_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
   - message_count: 81
     topic_metadata:
       name: /cstr/measurements

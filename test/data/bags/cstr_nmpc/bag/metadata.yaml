@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      537fe8909cdf701ffd148e6a39b9c5cd4df9b9f0a42f72b6b6d0a75fc317a123
+      40610a1458f83f35597fcddb785434cc2968405339c8e5e52358aba99b424446
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's nonlinear MPC example (section 3.5), closed
       loop over ROS.\n# Start C = 2 kmol/m3, T = 350 K; setpoint C = 5, T = 360 K
@@ -32,11 +32,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 3000000000000
-    message_count: 708
+    message_count: 742
     path: bag.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 708
+  message_count: 742
   relative_file_paths:
   - bag.mcap
   ros_distro: jazzy
@@ -44,6 +44,75 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/setpoint_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/mpc_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/plant_sim_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
   - message_count: 1
     topic_metadata:
       name: /cstr/targets/operator
@@ -92,6 +161,29 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 101
     topic_metadata:
+      name: /cstr/mpc_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 101
+    topic_metadata:
       name: /cstr/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
@@ -113,7 +205,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 202
+  - message_count: 22
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:
@@ -182,6 +274,29 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 101
+    topic_metadata:
+      name: /cstr/plant_sim_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
   - message_count: 101
     topic_metadata:
       name: /cstr/measurements

@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      af2d2994dee361e94d4c482eccfdb57604129ccf53a0b3984f1962dbc0fe3bf3
+      1b92febdfd1d451e89d49cd937787c27fbb4940e8acf6617531016c98f58faf6
     chem_apc.run_status: complete
     chem_apc.scenario: "# The chapter's PPO example (section 3.7), closed loop over
       ROS: rl_policy_node runs the\n# shipped PPO policy (chem_apc/learning/policies/cstr_ppo).
@@ -27,11 +27,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 3600000000000
-    message_count: 728
+    message_count: 762
     path: bag.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 728
+  message_count: 762
   relative_file_paths:
   - bag.mcap
   ros_distro: jazzy
@@ -39,6 +39,52 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/plant_sim_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/rl_policy_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
   - message_count: 121
     topic_metadata:
       name: /cstr/mv
@@ -62,7 +108,53 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 242
+  - message_count: 121
+    topic_metadata:
+      name: /cstr/rl_policy_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 2
+    topic_metadata:
+      name: /cstr/targets/schedule
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: transient_local
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: std_msgs/msg/Float64MultiArray
+      type_description_hash: 
+        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 26
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:
@@ -131,16 +223,16 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 2
+  - message_count: 121
     topic_metadata:
-      name: /cstr/targets/schedule
+      name: /cstr/plant_sim_node/status
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
         deadline:
           nsec: 854775807
           sec: 9223372036
         depth: 0
-        durability: transient_local
+        durability: volatile
         history: unknown
         lifespan:
           nsec: 854775807
@@ -151,9 +243,9 @@ rosbag2_bagfile_information:
           sec: 9223372036
         reliability: reliable
       serialization_format: cdr
-      type: std_msgs/msg/Float64MultiArray
+      type: diagnostic_msgs/msg/DiagnosticArray
       type_description_hash: 
-        RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
   - message_count: 121
     topic_metadata:
       name: /cstr/measurements

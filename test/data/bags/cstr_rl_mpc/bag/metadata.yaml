@@ -3,7 +3,7 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     chem_apc.message_digest: 
-      407cde48496c3fc3ea41be1ec98f22ed06a82b22b0cf46f3b1df2695259c0ade
+      ae6f34b77ea65022dcd2318ba73717c9bf4c41f9eda3190529afabf9a1fa75ec
     chem_apc.run_status: complete
     chem_apc.scenario: "# The NMPC on the plant block of config/cstr_rl.yaml (identical,
       checked by\n# test/ros/test_rl_policy_node.py): the oracle the PPO policy is
@@ -18,7 +18,8 @@ rosbag2_bagfile_information:
       \ values: [4.5]\n\n/cstr/mpc_node:\n  ros__parameters:\n    model: rl_cstr\n\
       \    controller: nonlinear\n    nlp_solver: ipopt                   # the full
       NLP to convergence: the oracle\n    prediction_horizon: 20\n    control_horizon:
-      10\n    cv_names: [C, T_measured]           # T_measured unweighted (see evaluate.CSTR_MPC_CONFIG)\n\
+      10\n    cv_names: [C, T_measured]           # T_measured unweighted: predicted,
+      not tracked; [C] alone builds and moves the same (evaluate.CSTR_MPC_CONFIG)\n\
       \    setpoints: [5.0, 368.0]\n    cv_weights: [1.0, 0.0]\n    estimated_disturbances:
       [C_in]\n    measurement_noise: [0.05, 0.5]\n    move_weights: [0.1, 0.1]\n \
       \   mv_upper: [0.15, 375.0]             # T_measured = T: the CV limit is an
@@ -30,11 +31,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 3600000000000
-    message_count: 849
+    message_count: 883
     path: bag.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 849
+  message_count: 883
   relative_file_paths:
   - bag.mcap
   ros_distro: jazzy
@@ -42,6 +43,52 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/plant_sim_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
+  - message_count: 4
+    topic_metadata:
+      name: /cstr/mpc_node/transition_event
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: lifecycle_msgs/msg/TransitionEvent
+      type_description_hash: 
+        RIHS01_d5f8873a2f0146498f812d7885c7327ce27e463d36811d8792f35ee38c0d6c38
   - message_count: 121
     topic_metadata:
       name: /cstr/mpc/prediction
@@ -67,6 +114,29 @@ rosbag2_bagfile_information:
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
   - message_count: 121
     topic_metadata:
+      name: /cstr/mpc_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
+  - message_count: 121
+    topic_metadata:
       name: /cstr/mv
       offered_qos_profiles:
       - avoid_ros_namespace_conventions: false
@@ -88,7 +158,7 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-  - message_count: 242
+  - message_count: 26
     topic_metadata:
       name: /diagnostics
       offered_qos_profiles:
@@ -157,6 +227,29 @@ rosbag2_bagfile_information:
       type: std_msgs/msg/Float64MultiArray
       type_description_hash: 
         RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
+  - message_count: 121
+    topic_metadata:
+      name: /cstr/plant_sim_node/status
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: reliable
+      serialization_format: cdr
+      type: diagnostic_msgs/msg/DiagnosticArray
+      type_description_hash: 
+        RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
   - message_count: 2
     topic_metadata:
       name: /cstr/targets/schedule
