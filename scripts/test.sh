@@ -7,7 +7,14 @@ scripts/setup.sh
 . scripts/env.sh
 ruff check .
 ruff format --check .
-python -m pytest test --durations=15 "$@"
+if [ "$#" = 0 ]; then
+  # The unit tests are CPU-bound and independent: two workers (pytest-xdist). The ROS tests
+  # run one at a time: they time real processes and share the machine's ports.
+  python -m pytest test/unit -n 2 --durations=15
+  python -m pytest test --ignore=test/unit --durations=15
+else
+  python -m pytest test --durations=15 "$@"
+fi
 if [ "$#" = 0 ]; then
   # Portability: the golden replays again on another torch kernel path (the portable default
   # instead of AVX2/AVX-512) and another BLAS thread count, the test of the test included.
