@@ -1,7 +1,7 @@
-"""The README's parameter tables, generated from the nodes' schemas.
+"""The parameter tables of docs/nodes.md, generated from the nodes' schemas.
 
 Each node's schema lives in the core; this module renders it as a markdown table and
-rewrites the README's tables between markers, so the documentation cannot drift from
+rewrites the page's tables between markers, so the documentation cannot drift from
 what the nodes declare::
 
     <!-- params:plant_sim_node -->
@@ -9,7 +9,7 @@ what the nodes declare::
     ...
     <!-- /params -->
 
-``python -m chem_apc.config.docs README.md`` rewrites the tables in place;
+``python -m chem_apc.config.docs docs/nodes.md`` rewrites the tables in place;
 ``--check`` exits 1 (naming the node) when a table differs from its schema.
 """
 

@@ -355,5 +355,5 @@ def rto_from_config(model: ProcessModel, values: Mapping[str, Any]) -> RealTimeO
 
 
 RTO_DOC_SCHEMA = Schema("rto_node", RTO_SPECS, (_limits_consistent, _moves_consistent))
-"""rto_node's model-independent parameters, for the README's table (the model's
+"""rto_node's model-independent parameters, for its table in docs/nodes.md (the model's
 ``model_parameters.<name>`` come on top, one per model parameter)."""

@@ -807,10 +807,10 @@ def test_regression_comparison_names_topic_time_and_size():
 
 
 def test_readme_bag_example_runs_as_written(tmp_path, monkeypatch):
-    """The README's bag example, with the golden bag standing in for a fresh run (it is
+    """The bag example of docs/bags.md, with the golden bag standing in for a fresh run (it is
     one: a lockstep run of config/cstr_nmpc.yaml)."""
     repo = Path(__file__).resolve().parents[2]
-    text = (repo / "README.md").read_text()
+    text = (repo / "docs" / "bags.md").read_text()
     section = text[text.index("## Bags and reports") :]
     code = section[
         section.index("```python") + len("```python") : section.index(
@@ -827,7 +827,7 @@ def test_readme_bag_example_runs_as_written(tmp_path, monkeypatch):
     lines = code.strip().splitlines()
     lines[-1] = "passed = " + lines[-1]
     scope: dict = {}
-    exec("\n".join(lines), scope)  # noqa: S102 - the README's own code
+    exec("\n".join(lines), scope)  # noqa: S102 - the docs' own code
     assert scope["passed"] is True
     assert len(scope["meas"]) == 101
     assert (tmp_path / "out" / "report.md").is_file()

@@ -1,4 +1,4 @@
-"""The ranges the README's tables state are the ones the schemas enforce (issue 22: the
+"""The ranges the tables of docs/nodes.md state are the ones the schemas enforce (issue 22: the
 tables said "0 .. inf" for `duration` and `mv_rate_limits`, which refuse inf)."""
 
 from __future__ import annotations

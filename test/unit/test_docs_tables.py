@@ -1,6 +1,6 @@
-"""The README's parameter tables are the nodes' schemas, and the schemas are what the
-nodes declare (table, descriptor ranges): a changed spec fails here until the README is
-regenerated with ``python -m chem_apc.config.docs README.md``."""
+"""The parameter tables of docs/nodes.md are the nodes' schemas, and the schemas are what the
+nodes declare (table, descriptor ranges): a changed spec fails here until the page is
+regenerated with ``python -m chem_apc.config.docs docs/nodes.md``."""
 
 from __future__ import annotations
 
@@ -19,14 +19,14 @@ from chem_apc.config.docs import (
 )
 from chem_apc.config.schema import Schema
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "docs" / "nodes.md"
 
 
 def test_every_documented_node_has_its_generated_table_in_the_readme():
     text = README.read_text()
     marked = {m.group("node") for m in MARKER.finditer(text)}
     assert marked == set(NODE_SCHEMAS), (marked, set(NODE_SCHEMAS))
-    assert stale_tables(text) == [], "run: python -m chem_apc.config.docs README.md"
+    assert stale_tables(text) == [], "run: python -m chem_apc.config.docs docs/nodes.md"
 
 
 def test_a_changed_spec_makes_its_table_stale():
@@ -77,4 +77,4 @@ def test_runner_settings_table_in_docs_is_current():
     (regenerate: paste its output into the 'Settings' section)."""
     from chem_apc.ros.runner_scenario import settings_table
 
-    assert settings_table() in (README.parent / "docs" / "runner.md").read_text()
+    assert settings_table() in (README.parent / "runner.md").read_text()
