@@ -118,7 +118,9 @@ def test_sigkill_leaves_no_orphans_and_a_recoverable_bag(tmp_path):
     assert data.run_status.startswith("recovered from bag.mcap")
     steps = len(data["/column/measurements"])
     assert steps >= 10
-    assert steps - 1 <= len(data["/column/mv"]) <= steps
+    # the bag is cut at the kill: the recorder may have written step k's move before its
+    # measurement (two readers, one executor), so either can be the last one kept
+    assert abs(len(data["/column/mv"]) - steps) <= 1
     assert abs(len(data.clock) - steps) <= 1
     assert data.offered_qos["/column/setpoints"][0].durability.name == "TRANSIENT_LOCAL"
 
