@@ -78,9 +78,9 @@ GATEWAY_SPECS = MODEL_SELECTION_SPECS + (
         "controller_timeout_cycles",
         "integer",
         2,
-        "the heartbeat is written only while the controller is alive: a /diagnostics "
-        "status of 'controller_node' within this many control cycles (so a dead controller "
-        "or a cut link to its host sheds the APC on the DCS's watchdog)",
+        "the heartbeat is written only while the controller is alive: a status on the "
+        "status topic of 'controller_node' (<node>/status) within this many control cycles "
+        "(so a dead controller or a cut link to its host sheds the APC on the DCS's watchdog)",
         "cycles",
         lower=1,
         upper=1000,

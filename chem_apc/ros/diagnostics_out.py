@@ -19,10 +19,11 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
+from chem_apc.config.diagnostics import STATUS_SUFFIX
 from chem_apc.ros import qos
 from chem_apc.ros.messages import diagnostic_array
 
-STATUS_TOPIC = "~/status"
+STATUS_TOPIC = "~" + STATUS_SUFFIX
 
 
 class DiagnosticsOut:

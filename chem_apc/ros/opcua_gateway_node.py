@@ -117,13 +117,13 @@ class OpcUaGatewayNode(ManagedNode):
         self.create_subscription(Float64MultiArray, "mv", self._on_mv, qos.MOVES)
         target = values["controller_node"]
         self.params = AsyncParameterClient(self, target) if target else None
-        self._controller_status = f"{self.get_namespace().rstrip('/')}/{target}:"
+        self._controller_fqn = f"{self.get_namespace().rstrip('/')}/{target}"
         self._controller_heard = False
         self._controller_missed = values["controller_timeout_cycles"]
         if target:  # its own status topic: a status every step (/diagnostics: fewer)
             self.create_subscription(
                 DiagnosticArray,
-                f"{self._controller_status[:-1]}{STATUS_SUFFIX}",
+                f"{self._controller_fqn}{STATUS_SUFFIX}",
                 self._on_diagnostics,
                 qos.MEASUREMENTS,
             )
@@ -232,7 +232,7 @@ class OpcUaGatewayNode(ManagedNode):
 
     # ------------------------------------------------------------------ cycle
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        if any(s.name.startswith(self._controller_status) for s in msg.status):
+        if any(s.name.startswith(f"{self._controller_fqn}:") for s in msg.status):
             self._controller_heard = True
 
     def _controller_alive(self) -> bool:
@@ -245,7 +245,7 @@ class OpcUaGatewayNode(ManagedNode):
         alive = self._controller_missed < self.guard.values["controller_timeout_cycles"]
         if not alive:
             self.notes.add(
-                f"controller {self._controller_status[:-1]} not heard for "
+                f"controller {self._controller_fqn} not heard for "
                 f"{self._controller_missed} cycles: heartbeat stopped"
             )
         return alive

@@ -22,7 +22,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosharness import CONFIG, run_scenario
 
-from chem_apc.bags.reader import read_bag, typestore
+from chem_apc.bags.reader import DIAGNOSTIC_ARRAY, read_bag, typestore
 from chem_apc.bags.report import compare_bags
 
 pytestmark = pytest.mark.ros
@@ -52,7 +52,7 @@ def _check_diagnostics_rate(run: Path) -> None:
     by_topic: dict[str, list[tuple[int, str, int, str]]] = {}
     with Reader(run / "bag") as reader:
         for connection, _, raw in reader.messages():
-            if connection.msgtype != "diagnostic_msgs/msg/DiagnosticArray":
+            if connection.msgtype != DIAGNOSTIC_ARRAY:
                 continue
             msg = typestore().deserialize_cdr(raw, connection.msgtype)
             stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
